@@ -1,0 +1,41 @@
+"""The ``facet0`` command line: one sub-command group per module, each adding its own parser.
+
+A group module exposes ``add_parser(subparsers) -> None``; the parser it adds sets
+``func(args) -> int`` as its default. Groups are imported only when ``facet0`` runs.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from typing import Sequence
+
+# (group name, module providing add_parser). Add one line per group.
+COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
+    ("cell", "facet0_ros.cell_check"),
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="facet0",
+        description="Facet-0 Cell: run, record, inspect and test a precision-assembly robot cell.",
+    )
+    subparsers = parser.add_subparsers(dest="group", metavar="COMMAND", required=True)
+    for _, module_name in COMMAND_GROUPS:
+        importlib.import_module(module_name).add_parser(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

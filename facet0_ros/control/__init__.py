@@ -1,0 +1,1 @@
+"""Control laws of the cell (pure cores, no rclpy)."""

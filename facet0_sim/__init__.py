@@ -1,0 +1,1 @@
+"""The MuJoCo cell that stands in for the hardware: robot, task fixtures, sensors, devices, judge, expert."""

@@ -1,0 +1,181 @@
+# The topic contract of Facet-0 Cell: every topic, its standard ROS 2 type, rate, QoS, frame, units
+# and, where a standard type carries a structured payload, the field layout. Nodes build their
+# publishers and subscriptions from this file, so a name or a type lives here only.
+version: 1
+
+frames:
+  base: base_link        # robot base = world; z up
+  tcp: tcp               # tool centre point between the fingertips
+  ft: ft_sensor          # F/T sensor frame, z out of the flange
+
+# The action–wrench chunk: H rows of [x y z rx ry rz gripper | fx fy fz tx ty tz], one row per
+# 1/15 s on the data timeline. Carried as trajectory_msgs/JointTrajectory: joint_names = columns,
+# points[i].positions = row i, points[i].time_from_start = i * row_period_s.
+chunk_layout:
+  columns: [x, y, z, rx, ry, rz, gripper, fx, fy, fz, tx, ty, tz]
+  executable_columns: 7  # only the first seven are ever executed
+  horizon: 50
+  row_period_s: 0.0666666667
+  units: {x: m, y: m, z: m, rx: rad, ry: rad, rz: rad, gripper: "opening fraction [0 closed, 1 open]",
+          fx: N, fy: N, fz: N, tx: N·m, ty: N·m, tz: N·m}
+  frame: base_link       # positions and rotation vectors of the TCP in the base frame; wrench in the tool frame
+
+qos_profiles:
+  sensor:  {reliability: reliable, durability: volatile, history: keep_last, depth: 10}
+  image:   {reliability: reliable, durability: volatile, history: keep_last, depth: 5}
+  command: {reliability: reliable, durability: volatile, history: keep_last, depth: 1}
+  event:   {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
+  latched: {reliability: reliable, durability: transient_local, history: keep_last, depth: 1}
+
+topics:
+  - name: /clock
+    type: rosgraph_msgs/msg/Clock
+    rate_hz: 200
+    qos: sensor
+    publisher: cell_sim
+    description: sim time, lockstep mode only (advanced once per controller tick)
+  - name: /joint_states
+    type: sensor_msgs/msg/JointState
+    rate_hz: 200
+    qos: sensor
+    publisher: arm_driver
+    units: {position: rad, velocity: rad/s, effort: N·m}
+    layout: {name: [joint1, joint2, joint3, joint4, joint5, joint6, joint7]}
+  - name: /arm/ee_pose
+    type: geometry_msgs/msg/PoseStamped
+    rate_hz: 200
+    qos: sensor
+    publisher: arm_driver
+    frame: base_link
+    units: {position: m}
+    description: TCP pose by Pinocchio forward kinematics of /joint_states
+  - name: /gripper/state
+    type: sensor_msgs/msg/JointState
+    rate_hz: 200
+    qos: sensor
+    publisher: arm_driver
+    units: {position: m, velocity: m/s, effort: "1 while grasping, else 0"}
+    layout: {name: [gripper_width]}
+  - name: /arm/effort_command
+    type: std_msgs/msg/Float64MultiArray
+    rate_hz: 200
+    qos: command
+    publisher: hybrid_controller
+    units: {data: N·m}
+    layout: {data: "(7,) joint torques on top of the arm's gravity compensation"}
+  - name: /gripper/command
+    type: std_msgs/msg/Float64
+    rate_hz: 200
+    qos: command
+    publisher: hybrid_controller
+    units: {data: "opening fraction [0 closed, 1 open]"}
+  - name: /ft/wrench
+    type: geometry_msgs/msg/WrenchStamped
+    rate_hz: 500
+    qos: sensor
+    publisher: ft_driver
+    frame: ft_sensor
+    units: {force: N, torque: N·m}
+    description: tared, tool-gravity compensated, low-pass filtered; the wrench the environment applies to the tool
+  - name: /camera/scene_left/image_raw
+    type: sensor_msgs/msg/Image
+    rate_hz: 15
+    qos: image
+    publisher: camera_driver
+    frame: scene_left_optical
+    layout: {encoding: rgb8}
+  - name: /camera/scene_left/camera_info
+    type: sensor_msgs/msg/CameraInfo
+    rate_hz: 15
+    qos: image
+    publisher: camera_driver
+    frame: scene_left_optical
+  - name: /camera/scene_right/image_raw
+    type: sensor_msgs/msg/Image
+    rate_hz: 15
+    qos: image
+    publisher: camera_driver
+    frame: scene_right_optical
+    layout: {encoding: rgb8}
+  - name: /camera/scene_right/camera_info
+    type: sensor_msgs/msg/CameraInfo
+    rate_hz: 15
+    qos: image
+    publisher: camera_driver
+    frame: scene_right_optical
+  - name: /camera/wrist/image_raw
+    type: sensor_msgs/msg/Image
+    rate_hz: 15
+    qos: image
+    publisher: camera_driver
+    frame: wrist_optical
+    layout: {encoding: rgb8}
+  - name: /camera/wrist/camera_info
+    type: sensor_msgs/msg/CameraInfo
+    rate_hz: 15
+    qos: image
+    publisher: camera_driver
+    frame: wrist_optical
+  - name: /policy/coarse_chunk
+    type: trajectory_msgs/msg/JointTrajectory
+    rate_hz: 10
+    qos: command
+    publisher: coarse_policy
+    frame: base_link
+    layout: chunk_layout
+  - name: /policy/refined_chunk
+    type: trajectory_msgs/msg/JointTrajectory
+    rate_hz: 20
+    qos: command
+    publisher: refinement_expert
+    frame: base_link
+    layout: chunk_layout
+  - name: /safety/target
+    type: trajectory_msgs/msg/JointTrajectory
+    rate_hz: 20
+    qos: command
+    publisher: safety_operator
+    frame: base_link
+    layout: {joint_names: [x, y, z, rx, ry, rz, gripper], points: "one point: the applied 7-D target"}
+    description: the only target the controller accepts
+  - name: /safety/events
+    type: diagnostic_msgs/msg/DiagnosticArray
+    rate_hz: 0   # event-driven
+    qos: event
+    publisher: safety_operator
+    layout: {status: "one DiagnosticStatus per intervention: name = event kind, values = field, requested, applied"}
+  - name: /task/instruction
+    type: std_msgs/msg/String
+    rate_hz: 0
+    qos: latched
+    publisher: task_supervisor
+  - name: /task/subgoal
+    type: diagnostic_msgs/msg/DiagnosticStatus
+    rate_hz: 0
+    qos: latched
+    publisher: task_supervisor
+    layout: {name: verb, message: instruction, values: [index, verb, contact_critical, force_axes, force_setpoint, f_max, task_frame]}
+  - name: /task/judge
+    type: diagnostic_msgs/msg/DiagnosticStatus
+    rate_hz: 15
+    qos: sensor
+    publisher: cell_sim
+    layout: {values: [subgoal_index, subgoal_complete, phase, contact, wrench_norm, off_axis_force]}
+    description: the judge's per-step verdict from privileged sim state
+  - name: /task/trial
+    type: diagnostic_msgs/msg/DiagnosticStatus
+    rate_hz: 0
+    qos: event
+    publisher: task_supervisor
+    layout: {name: "start | stop | result", values: [task, trial, seed, success, violation, peak_off_axis_force, placement_error_mm, cycle_time_s]}
+  - name: /diagnostics
+    type: diagnostic_msgs/msg/DiagnosticArray
+    rate_hz: 1
+    qos: event
+    publisher: every node
+    layout: {status: "one per node: rate_hz, deadline_misses, input_staleness_s"}
+
+services:
+  - {name: /ft_driver/tare, type: std_srvs/srv/Trigger, server: ft_driver}
+  - {name: /task_supervisor/start_trial, type: std_srvs/srv/Trigger, server: task_supervisor}
+  - {name: /task_supervisor/abort_trial, type: std_srvs/srv/Trigger, server: task_supervisor}
