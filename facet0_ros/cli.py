@@ -13,6 +13,7 @@ from typing import Sequence
 # (group name, module providing add_parser). Add one line per group.
 COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("cell", "facet0_ros.cell_check"),
+    ("launch", "facet0_ros.launch.launcher"),
 )
 
 

@@ -1,0 +1,1 @@
+"""The cell launcher: every node of a cell description as its own process."""

@@ -1,0 +1,251 @@
+"""Lifecycle plumbing shared by the driver nodes: schema, config, periodic loop, fault -> deactivate, diagnostics.
+
+A driver subclasses :class:`DriverNode` and fills four hooks: ``_configure(config)`` (create its
+core, publishers and subscriptions), ``_step(now_s)`` (one loop pass), ``_safe_stop()`` (put the
+device in its safe state) and ``_cleanup()``. The base declares the schema at construction,
+builds the frozen config on configure, runs the loop timer only while active, turns an exception
+of a device into ``deactivate`` with the fault in ``/diagnostics``, and provides :func:`run_node`,
+the body of every driver's ``main()``.
+"""
+from __future__ import annotations
+
+import sys
+from abc import ABCMeta, abstractmethod
+from typing import Any, Callable, Mapping, Sequence
+
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+
+from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor, now_seconds
+from facet0_ros.params import (
+    LiveConfig,
+    ParameterError,
+    ParamSchema,
+    ParamSpec,
+    check_node_args,
+    declare_parameters,
+    overrides_to_parameters,
+)
+
+AUTOSTART = ParamSpec(
+    "autostart", bool, True,
+    description="configure and activate at start-up (no lifecycle manager needed)",
+)
+DEVICE_SEGMENT = ParamSpec(
+    "device_segment", str, "facet0",
+    description="shared-memory segment of the cell's devices, used when run as its own process",
+)
+
+STAMP_SOURCE = ParamSpec(
+    "stamp_source", str, "ros_clock", choices=("ros_clock", "device"), live=True,
+    description="header stamps from the node's clock (sim time under use_sim_time) or the device's sample time",
+)
+
+
+def stamp_msg(node: Any, stamp_source: str, device_stamp_s: float) -> Any:
+    """The ``builtin_interfaces/Time`` for a sample: the node's clock now, or the device stamp (s)."""
+    from builtin_interfaces.msg import Time
+
+    if stamp_source == "device":
+        nanoseconds = int(round(device_stamp_s * 1e9))
+        return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+    return node.get_clock().now().to_msg()
+
+
+class DriverNode(LifecycleNode, metaclass=ABCMeta):
+    """A lifecycle node around a device: unconfigured -> inactive -> active, deactivated on a device fault.
+
+    Args:
+        node_name: the ROS node name.
+        schema: its parameter schema (must include ``autostart``).
+        config_type: its frozen config dataclass (fields named as parameters).
+        rate_param: the parameter holding the loop rate, Hz.
+        context: the rclpy context (default: the global one).
+        parameter_overrides: parameter values, validated against ``schema`` before the node exists.
+    """
+
+    def __init__(
+        self,
+        node_name: str,
+        schema: ParamSchema,
+        config_type: type,
+        rate_param: str,
+        *,
+        context: Any = None,
+        parameter_overrides: Mapping[str, Any] | None = None,
+    ) -> None:
+        overrides = dict(parameter_overrides or {})
+        schema.validate(overrides, source="parameter_overrides")
+        super().__init__(node_name, context=context, parameter_overrides=overrides_to_parameters(overrides))
+        declare_parameters(self, schema)
+        self._rate_param = rate_param
+        self.live = LiveConfig(self, schema, config_type, on_change=self._on_config_change)
+        self.monitor: RateMonitor | None = None
+        self._diagnostics: DiagnosticsPublisher | None = None
+        self._timer: Any = None
+        self._fault = ""
+        self._active = False
+        if self.get_parameter(AUTOSTART.name).value:
+            self.start()
+
+    # -- hooks -----------------------------------------------------------------------------------
+    @abstractmethod
+    def _configure(self, config: Any) -> None:
+        """Create the core, publishers and subscriptions for ``config``."""
+
+    @abstractmethod
+    def _step(self, now_s: float) -> None:
+        """One pass of the loop at node time ``now_s``."""
+
+    def _safe_stop(self) -> None:
+        """Put the device in its safe state and forget any command (on deactivate and shutdown)."""
+
+    def _cleanup(self) -> None:
+        """Destroy what ``_configure`` created."""
+
+    def _monitored_inputs(self, config: Any) -> Mapping[str, float]:
+        """Input name -> allowed age, s, for the diagnostics."""
+        return {}
+
+    def _diagnostic_values(self) -> Mapping[str, Any]:
+        """Node-specific counters for the diagnostics."""
+        return {}
+
+    def _on_config_change(self, config: Any) -> None:
+        """A live parameter change was applied (the base already holds the new config)."""
+
+    # -- state -----------------------------------------------------------------------------------
+    @property
+    def config(self) -> Any:
+        return self.live.config
+
+    @property
+    def active(self) -> bool:
+        return self._active
+
+    @property
+    def fault(self) -> str:
+        """The last device fault ("" if none since the last activation)."""
+        return self._fault
+
+    def start(self) -> bool:
+        """Configure (if needed) and activate; True if the node is active afterwards."""
+        if self.monitor is None and self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            return False
+        return self.trigger_activate() == TransitionCallbackReturn.SUCCESS
+
+    def safe_stop(self) -> None:
+        """Stop the loop and put the device in its safe state (used on process shutdown)."""
+        self._active = False
+        if self._timer is not None:
+            self._timer.cancel()
+        try:
+            self._safe_stop()
+        except Exception as error:  # the device may be what failed; nothing more can be done here
+            self.get_logger().error(f"could not put the device in its safe state: {error}")
+
+    def report_fault(self, reason: str) -> None:
+        """Record a device fault, log it and deactivate (the device is left in its safe state)."""
+        self._fault = reason
+        self.get_logger().error(f"device fault, deactivating: {reason}")
+        if self._active:
+            self.trigger_deactivate()
+
+    # -- lifecycle transitions -------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        config = self.config
+        self.monitor = RateMonitor(getattr(config, self._rate_param), self._monitored_inputs(config))
+        self._diagnostics = DiagnosticsPublisher(self, self.monitor, lambda: self._fault, self._diagnostic_values)
+        self._configure(config)
+        return super().on_configure(state)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._fault = ""
+        period_s = 1.0 / getattr(self.config, self._rate_param)
+        if self._timer is None:
+            self._timer = self.create_timer(period_s, self._on_timer)
+        else:
+            self._timer.reset()
+        self._active = True
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.safe_stop()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._teardown()
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.safe_stop()
+        self._teardown()
+        return super().on_shutdown(state)
+
+    def _teardown(self) -> None:
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+            self._timer = None
+        if self._diagnostics is not None:
+            self._diagnostics.destroy()
+            self._diagnostics = None
+        self._cleanup()
+        self.monitor = None
+
+    def _on_timer(self) -> None:
+        if not self._active:
+            return
+        now_s = now_seconds(self)
+        self.monitor.tick(now_s)
+        try:
+            self._step(now_s)
+        except Exception as error:  # a device error of any kind: fail safe, report, stay alive
+            self.report_fault(f"{type(error).__name__}: {error}")
+
+
+def run_node(
+    schema: ParamSchema,
+    build: Callable[[Any], DriverNode],
+    attach_devices: Callable[[str], Any],
+    args: Sequence[str] | None = None,
+) -> int:
+    """The body of a driver's ``main()``: check params, attach devices, spin until Ctrl-C or SIGTERM.
+
+    Args:
+        schema: the node's parameter schema (checked against ``--params-file`` and ``-p`` first).
+        build: devices -> the node (parameters come from the command line through rclpy).
+        attach_devices: segment name -> a DeviceSet (``facet0_sim.devices.shm.attach_cell_devices``).
+        args: the command line (default ``sys.argv``).
+
+    Returns:
+        the process exit code: 0 on a clean shutdown, 2 on bad parameters.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    args = list(sys.argv if args is None else args)
+    try:
+        values = check_node_args(args, schema)
+    except ParameterError as error:
+        print(f"{schema.node_name}: {error}", file=sys.stderr)
+        return 2
+    rclpy.init(args=args)
+    devices = attach_devices(values[DEVICE_SEGMENT.name])
+    try:
+        node = build(devices)
+    except BaseException:
+        devices.close()
+        rclpy.try_shutdown()
+        raise
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.safe_stop()
+        executor.shutdown()
+        node.destroy_node()
+        devices.close()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,235 @@
+"""ft_driver: the wrist wrench on /ft/wrench (tared, tool-gravity compensated, filtered) and the tare service.
+
+Core (:class:`FTDriverCore`, no rclpy): keeps the sensor orientation from FK of the latest
+``/joint_states`` and runs each raw sample through ``FTProcessor``; with no orientation, a stale one
+or an invalid sample it yields nothing, so consumers see a missing wrench, never a zero force.
+Node (:class:`FTDriverNode`): reads the F/T device every period, publishes ``/ft/wrench`` in frame
+``ft_sensor``, serves ``/ft_driver/tare`` (std_srvs/Trigger).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from facet0_ros import topics
+from facet0_ros.diagnostics import now_seconds
+from facet0_ros.drivers.ft_processing import FILTER_KINDS, RAW_CONVENTIONS, FTConfig, FTProcessor, ProcessedWrench
+from facet0_ros.lifecycle import AUTOSTART, DEVICE_SEGMENT, STAMP_SOURCE, DriverNode, run_node, stamp_msg
+from facet0_ros.params import ParamSchema, ParamSpec
+from facet0_sim.devices.interfaces import FTSensorDevice, WrenchSample
+from facet0_sim.robot import FT_SITE, ArmKinematics
+
+NODE_NAME = "ft_driver"
+JOINT_STATES = "/joint_states"
+WRENCH = "/ft/wrench"
+TARE_SERVICE = "/ft_driver/tare"
+
+SCHEMA = ParamSchema(
+    NODE_NAME,
+    (
+        ParamSpec("sample_rate_hz", float, 500.0, "Hz", range=(200.0, 1000.0),
+                  description="device read and publish rate; the low-pass filter is designed for it"),
+        ParamSpec("tool_mass", float, 0.0, "kg", range=(0.0, 20.0),
+                  description="mass distal of the sensor (hand, fingers), removed as m R^T g"),
+        ParamSpec("tool_com", tuple, (0.0, 0.0, 0.0), "m", range=(-0.5, 0.5), length=3,
+                  description="tool centre of mass in the sensor frame"),
+        ParamSpec("gravity", tuple, (0.0, 0.0, -9.81), "m/s²", range=(-20.0, 20.0), length=3,
+                  description="gravity in the base frame"),
+        ParamSpec("raw_convention", str, "support", choices=RAW_CONVENTIONS,
+                  description="sign of the raw reading: 'support' (sensor on tool) or 'load' (tool on sensor)"),
+        ParamSpec("tare_samples", int, 50, "samples", range=(1, 10000),
+                  description="valid samples a tare averages into the bias"),
+        ParamSpec("filter_kind", str, "butterworth", choices=FILTER_KINDS, description="low-pass filter"),
+        ParamSpec("cutoff_hz", float, 30.0, "Hz", range=(0.1, 499.0),
+                  description="low-pass cutoff, below sample_rate_hz / 2"),
+        ParamSpec("stale_timeout_s", float, 0.02, "s", range=(0.001, 1.0),
+                  description="a raw sample older than this (device clock) is invalid"),
+        ParamSpec("joint_state_timeout_s", float, 0.05, "s", range=(0.002, 1.0), live=True,
+                  description="sensor orientation from /joint_states older than this is not used"),
+        ParamSpec("tare_on_activate", bool, True,
+                  description="start a tare on activation (hold the tool free of contact)"),
+        STAMP_SOURCE,
+        AUTOSTART,
+        DEVICE_SEGMENT,
+    ),
+)
+
+
+@dataclass(frozen=True)
+class FTDriverConfig:
+    """ft_driver settings (see SCHEMA for units and ranges); the processing fields become an FTConfig."""
+
+    sample_rate_hz: float = 500.0
+    tool_mass: float = 0.0
+    tool_com: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    raw_convention: str = "support"
+    tare_samples: int = 50
+    filter_kind: str = "butterworth"
+    cutoff_hz: float = 30.0
+    stale_timeout_s: float = 0.02
+    joint_state_timeout_s: float = 0.05
+    tare_on_activate: bool = True
+    stamp_source: str = "ros_clock"
+
+    def __post_init__(self) -> None:
+        self.processing()  # FTConfig checks the cross-field limits (cutoff below Nyquist)
+
+    def processing(self) -> FTConfig:
+        """The FTProcessor's config."""
+        return FTConfig(
+            tool_mass=self.tool_mass, tool_com=tuple(self.tool_com), gravity=tuple(self.gravity),
+            raw_convention=self.raw_convention, tare_samples=self.tare_samples,
+            filter_kind=self.filter_kind, cutoff_hz=self.cutoff_hz, sample_rate_hz=self.sample_rate_hz,
+            stale_timeout=self.stale_timeout_s,
+        )
+
+
+class FTDriverCore:
+    """Sensor orientation from joint positions, and raw samples -> contact wrench, without ROS.
+
+    Args:
+        config: the driver settings.
+        kinematics: the arm's Pinocchio model (FK of ``ft_site``).
+    """
+
+    def __init__(self, config: FTDriverConfig, kinematics: ArmKinematics) -> None:
+        self.config = config
+        self.processor = FTProcessor(config.processing())
+        self._kinematics = kinematics
+        self._rotation: np.ndarray | None = None
+        self._rotation_time = -math.inf
+        self._last_stamp = -math.inf
+        self.invalid_samples = 0
+        self.missing_orientation = 0
+        self.tared = False
+
+    def update_joint_positions(self, positions: Sequence[float], now_s: float) -> None:
+        """New joint positions (7,) rad at node time ``now_s``: recompute the sensor orientation."""
+        self._kinematics.update(np.asarray(positions, dtype=np.float64))
+        self._rotation = self._kinematics.frame_pose(FT_SITE)[1].copy()
+        self._rotation_time = now_s
+
+    def sensor_rotation(self, now_s: float) -> np.ndarray | None:
+        """(3, 3) sensor orientation in the base frame, or None if unknown or stale at ``now_s``."""
+        if self._rotation is None or now_s - self._rotation_time > self.config.joint_state_timeout_s:
+            return None
+        return self._rotation
+
+    def step(self, sample: WrenchSample, now_s: float) -> ProcessedWrench | None:
+        """Process one raw sample; None when there is nothing new and valid to publish."""
+        if sample.stamp == self._last_stamp:
+            return None  # the device has not produced a new sample since the last read
+        rotation = self.sensor_rotation(now_s)
+        if rotation is None:
+            self.missing_orientation += 1
+            return None
+        self._last_stamp = sample.stamp
+        result = self.processor.process(sample, rotation)
+        if not result.valid:
+            self.invalid_samples += 1
+            return None
+        self.tared = result.tared
+        return result
+
+    def request_tare(self) -> None:
+        self.processor.request_tare()
+
+
+class FTDriverNode(DriverNode):
+    """The F/T driver as a lifecycle node.
+
+    Args:
+        sensor: the F/T sensor device.
+        kinematics: the arm's Pinocchio model (built from the robot MJCF when None).
+        context: the rclpy context (default: the global one).
+        parameter_overrides: parameter values (checked against SCHEMA).
+    """
+
+    def __init__(
+        self,
+        sensor: FTSensorDevice,
+        kinematics: ArmKinematics | None = None,
+        *,
+        context: Any = None,
+        parameter_overrides: Mapping[str, Any] | None = None,
+    ) -> None:
+        self._sensor = sensor
+        self._kinematics = kinematics or ArmKinematics.from_mjcf()
+        self.core: FTDriverCore | None = None
+        super().__init__(NODE_NAME, SCHEMA, FTDriverConfig, "sample_rate_hz",
+                         context=context, parameter_overrides=parameter_overrides)
+
+    def _configure(self, config: FTDriverConfig) -> None:
+        self.core = FTDriverCore(config, self._kinematics)
+        self._wrench = topics.create_publisher(self, WRENCH)
+        self._joint_states = topics.create_subscription(self, JOINT_STATES, self._on_joint_states)
+        self._tare = topics.create_service(self, TARE_SERVICE, self._on_tare)
+
+    def on_activate(self, state: Any) -> Any:
+        if self.config.tare_on_activate and self.core is not None:
+            self.core.request_tare()
+        return super().on_activate(state)
+
+    def _on_config_change(self, config: FTDriverConfig) -> None:
+        if self.core is not None:
+            self.core.config = config
+
+    def _monitored_inputs(self, config: FTDriverConfig) -> Mapping[str, float]:
+        return {JOINT_STATES: config.joint_state_timeout_s}
+
+    def _diagnostic_values(self) -> Mapping[str, Any]:
+        core = self.core
+        if core is None:
+            return {}
+        return {"tared": core.tared, "taring": core.processor.taring, "invalid_samples": core.invalid_samples,
+                "missing_orientation": core.missing_orientation}
+
+    def _on_joint_states(self, msg: Any) -> None:
+        now_s = now_seconds(self)
+        self.core.update_joint_positions(msg.position, now_s)
+        self.monitor.input_received(JOINT_STATES, now_s)
+
+    def _on_tare(self, request: Any, response: Any) -> Any:
+        if not self.active:
+            response.success, response.message = False, "ft_driver is not active"
+            return response
+        self.core.request_tare()
+        response.success = True
+        response.message = f"tare started: averaging the next {self.config.tare_samples} samples"
+        return response
+
+    def _step(self, now_s: float) -> None:
+        result = self.core.step(self._sensor.read(), now_s)
+        if result is not None:
+            self._publish(result)
+
+    def _publish(self, result: ProcessedWrench) -> None:
+        from geometry_msgs.msg import WrenchStamped
+
+        msg = WrenchStamped()
+        msg.header.stamp = stamp_msg(self, self.config.stamp_source, result.stamp)
+        msg.header.frame_id = topics.topic_spec(WRENCH).frame
+        f, t = msg.wrench.force, msg.wrench.torque
+        f.x, f.y, f.z, t.x, t.y, t.z = result.wrench.tolist()
+        self._wrench.publish(msg)
+
+    def _safe_stop(self) -> None:
+        if self.core is not None:
+            self.core.processor.reset()
+
+    def _cleanup(self) -> None:
+        self.destroy_service(self._tare)
+        self.destroy_subscription(self._joint_states)
+        self.destroy_lifecycle_publisher(self._wrench)
+        self.core = None
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """``ft_driver --ros-args --params-file params/ft_driver.yaml``: attach the cell's F/T sensor and spin."""
+    from facet0_sim.devices.shm import attach_cell_devices
+
+    return run_node(SCHEMA, lambda devices: FTDriverNode(devices.ft_sensor), attach_cell_devices, args)

@@ -1,0 +1,56 @@
+"""Publishers, subscriptions and services built from the topic contract, so nodes never spell a type or QoS."""
+from __future__ import annotations
+
+from typing import Any, Callable
+
+from facet0_ros.contract import Contract, TopicSpec, import_message_type, load_contract
+
+
+def topic_spec(topic_name: str, contract: Contract | None = None) -> TopicSpec:
+    """The contract's record of ``topic_name`` (KeyError naming the contract file if absent)."""
+    return (contract or load_contract()).topic(topic_name)
+
+
+def create_publisher(
+    node: Any, topic_name: str, *, managed: bool | None = None, contract: Contract | None = None
+) -> Any:
+    """A publisher on ``topic_name`` with the contract's type and QoS.
+
+    Args:
+        node: an rclpy Node or LifecycleNode.
+        topic_name: absolute name as in the contract.
+        managed: a lifecycle publisher (publishes only while the node is active); by default
+            True on a LifecycleNode, False on a plain Node.
+    """
+    spec = topic_spec(topic_name, contract)
+    if managed is None:
+        managed = hasattr(node, "create_lifecycle_publisher")
+    factory = node.create_lifecycle_publisher if managed else node.create_publisher
+    return factory(spec.msg_class(), spec.name, spec.qos.to_rclpy())
+
+
+def create_subscription(
+    node: Any, topic_name: str, callback: Callable[[Any], None], *, contract: Contract | None = None
+) -> Any:
+    """A subscription to ``topic_name`` with the contract's type and QoS."""
+    spec = topic_spec(topic_name, contract)
+    return node.create_subscription(spec.msg_class(), spec.name, callback, spec.qos.to_rclpy())
+
+
+def _service_type(service_name: str, contract: Contract | None) -> type:
+    for entry in (contract or load_contract()).services:
+        if entry["name"] == service_name:
+            return import_message_type(entry["type"])
+    raise KeyError(f"service {service_name!r} is not in the contract")
+
+
+def create_service(
+    node: Any, service_name: str, callback: Callable[[Any, Any], Any], *, contract: Contract | None = None
+) -> Any:
+    """A service server for ``service_name`` with the contract's type."""
+    return node.create_service(_service_type(service_name, contract), service_name, callback)
+
+
+def create_client(node: Any, service_name: str, *, contract: Contract | None = None) -> Any:
+    """A service client for ``service_name`` with the contract's type."""
+    return node.create_client(_service_type(service_name, contract), service_name)
