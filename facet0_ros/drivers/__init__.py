@@ -1,0 +1,1 @@
+"""Device drivers of the cell: pure processing cores and their thin rclpy nodes."""
