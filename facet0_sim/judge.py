@@ -126,8 +126,6 @@ class Judge:
         self.spec = spec
         self.fixture = fixture
         self.config = config or JudgeConfig()
-        press_indices = [i for i, g in enumerate(spec.subgoals) if g.verb in ("push", "press")]
-        self._latch_group = dict(zip(press_indices, fixture.layout.latch_groups))
         self.reset()
 
     def reset(self) -> None:
@@ -198,7 +196,7 @@ class Judge:
         if verb == "place":
             return depth >= fx.place_depth - cfg.seat_tolerance and self._in_cavity(lateral)
         clicked = fx.latches_clicked(data)
-        return all(clicked[i] for i in self._latch_group[index])
+        return all(clicked[i] for i in fx.latch_group(index))
 
     def _in_cavity(self, lateral: float) -> bool:
         """The part's axis lies within the cavity's play (its depth then means it is in the slot)."""

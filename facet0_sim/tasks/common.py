@@ -413,6 +413,13 @@ class AssemblyFixture:
                                   LATCH_RETURN_STIFFNESS * r * r, LATCH_HOLD_FORCE * r, lay.lever.open_angle))
         return tuple(laws)
 
+    def latch_group(self, subgoal_index: int) -> tuple[int, ...]:
+        """The latch stages (indices into latches_clicked) a push/press sub-goal must click."""
+        pressing = [i for i, g in enumerate(self.spec.subgoals) if g.verb in ("push", "press")]
+        if subgoal_index not in pressing:
+            raise ValueError(f"sub-goal {subgoal_index} of task {self.layout.name!r} is not a push/press")
+        return self.layout.latch_groups[pressing.index(subgoal_index)]
+
     @property
     def cavity(self) -> tuple[float, float]:
         """(length, width) m of the slot cavity: part size plus clearance."""

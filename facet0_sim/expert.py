@@ -1,0 +1,289 @@
+"""The force-aware scripted expert: stands in for force-feedback teleoperation on every task.
+
+It emits what a policy emits, a 7-D absolute target ``[x y z rx ry rz gripper]`` (TCP position m
+and rotation vector rad in the base frame, gripper opening fraction) once per decision, from the
+privileged state of the fixture. It never sets the controller mode: the force-regulated axes, the
+setpoints and F_max come from the sub-goal in force, as they do in the runtime. On a
+force-regulated axis the expert's target only says which way to go: a target beyond the surface
+(``press_overshoot``) lets the force law drive the contact, a target behind the tool retracts it.
+
+Each sub-goal verb is a short script (a generator) of waypoints: approach, align with the part's
+measured pose in the gripper, insert under compliance, press each latch until it clicks, retract.
+The expert sees the cell through an ``ExpertObservation`` (what a teleoperator sees), so it runs
+the same in the plain-Python loop and behind a ROS policy node.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable, Iterator
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from facet0_sim.tasks.common import AssemblyFixture
+
+Pose = tuple[np.ndarray, np.ndarray]  # (p (3,) m, R (3, 3)) in the base frame
+_HALF_TURN = pin.exp3(np.array([0.0, 0.0, math.pi]))
+OPEN, CLOSED = 1.0, 0.0
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """Waypoint geometry and tolerances of the scripted expert.
+
+    Args:
+        approach_height: m, the pre-grasp pose is this far above the grasp pose.
+        lift_height: m, a picked part is lifted this far above the feeder.
+        transport_clearance: m, the part's bottom edge is this far above the slot entrance while held.
+        align_clearance: m, the part's bottom edge stops this far above the entrance to align.
+        press_overshoot: m, a target on a force-regulated axis lies this far beyond the surface.
+        retract_height: m, the tool backs off this far from the part or lever between presses.
+        position_tolerance: m, a waypoint is reached within this distance ...
+        angle_tolerance: rad, ... and this rotation.
+        waypoint_timeout: s, a waypoint not reached within this time is left anyway.
+        grip_settle_time: s, the gripper is given this long to open or close.
+    """
+
+    approach_height: float = 0.05
+    lift_height: float = 0.04
+    transport_clearance: float = 0.02
+    align_clearance: float = 0.0008
+    press_overshoot: float = 0.01
+    retract_height: float = 0.015
+    position_tolerance: float = 0.0015
+    angle_tolerance: float = 0.03
+    waypoint_timeout: float = 3.0
+    grip_settle_time: float = 0.6
+
+    def __post_init__(self) -> None:
+        for name, low, high in (("approach_height", 0.005, 0.2), ("lift_height", 0.005, 0.2),
+                                ("transport_clearance", 0.005, 0.1), ("align_clearance", 0.0, 0.005),
+                                ("press_overshoot", 0.001, 0.05), ("retract_height", 0.002, 0.1),
+                                ("position_tolerance", 1e-4, 0.02), ("angle_tolerance", 1e-3, 0.3),
+                                ("waypoint_timeout", 0.1, 30.0), ("grip_settle_time", 0.05, 5.0)):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and low <= value <= high):
+                raise ValueError(f"ExpertConfig.{name} = {value} out of range [{low}, {high}]")
+
+
+@dataclass(frozen=True)
+class ExpertObservation:
+    """The cell as the teleoperator sees it at one decision (poses in the base frame).
+
+    Args:
+        time: s.
+        subgoal_index: the sub-goal in force.
+        tcp_pose: the measured TCP pose.
+        part_pose: the part's pose; part_held: whether the gripper holds it.
+        part_goal_pose: the part's installed pose.
+        slot_frame: the task frame at the slot entrance (z into the slot).
+        press_points: TCP poses to press each latch stage, in click order.
+        latches_clicked: one flag per latch stage, in click order.
+    """
+
+    time: float
+    subgoal_index: int
+    tcp_pose: Pose
+    part_pose: Pose
+    part_held: bool
+    part_goal_pose: Pose
+    slot_frame: Pose
+    press_points: tuple[Pose, ...]
+    latches_clicked: tuple[bool, ...]
+
+
+def observe(fixture: AssemblyFixture, data: mujoco.MjData, subgoal_index: int, tcp_pose: Pose,
+            now: float) -> ExpertObservation:
+    """The expert's observation from the fixture's privileged read-outs."""
+    return ExpertObservation(time=now, subgoal_index=subgoal_index, tcp_pose=tcp_pose,
+                             part_pose=fixture.part_pose(data), part_held=fixture.part_held(data),
+                             part_goal_pose=fixture.part_goal_pose(data), slot_frame=fixture.slot_frame(data),
+                             press_points=fixture.press_points(data), latches_clicked=fixture.latches_clicked(data))
+
+
+def pose_to_target(pose: Pose, gripper: float) -> np.ndarray:
+    """(p, R) and a gripper opening -> the 7-D target [x y z rx ry rz gripper]."""
+    return np.concatenate([pose[0], pin.log3(pose[1]), [gripper]])
+
+
+def _angle_between(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(pin.log3(a.T @ b)))
+
+
+def _closest_symmetric(rotation: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """``rotation`` or its half-turn about its own z, whichever is closer to ``reference``."""
+    flipped = rotation @ _HALF_TURN
+    return rotation if _angle_between(rotation, reference) <= _angle_between(flipped, reference) else flipped
+
+
+class ScriptedExpert:
+    """Scripted demonstrations for one task, through the same 7-D target interface as a policy.
+
+    Args:
+        fixture: the task's fixture, bound to the cell's model.
+        config: waypoint geometry and tolerances.
+    """
+
+    def __init__(self, fixture: AssemblyFixture, config: ExpertConfig | None = None) -> None:
+        self.fixture = fixture
+        self.config = config or ExpertConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the trial: the next act() starts the script of the sub-goal it is given."""
+        self._obs: ExpertObservation | None = None
+        self._subgoal = -1
+        self._script: Iterator[np.ndarray] | None = None
+        self._last = np.zeros(7)
+        self._part_in_tcp: Pose | None = None
+
+    def act(self, observation: ExpertObservation) -> np.ndarray:
+        """The next 7-D target [x y z rx ry rz gripper] for the sub-goal in force."""
+        self._obs = observation
+        if self._script is None:
+            self._last = pose_to_target(observation.tcp_pose, OPEN)
+        if observation.part_held:
+            self._part_in_tcp = self._relative_part_pose()
+        if observation.subgoal_index != self._subgoal:
+            self._subgoal = observation.subgoal_index
+            self._script = self._script_for(observation.subgoal_index)
+        self._last = next(self._script, self._last)
+        return self._last.copy()
+
+    # ----- scripts per verb --------------------------------------------------------------
+    def _script_for(self, index: int) -> Iterator[np.ndarray]:
+        goals = self.fixture.spec.subgoals
+        if index >= len(goals):
+            return self._retreat()
+        verb = goals[index].verb
+        rotate_follows = any(g.verb == "rotate" for g in goals[index + 1:])
+        scripts: dict[str, Callable[[], Iterator[np.ndarray]]] = {
+            "pick": self._pick,
+            "hold": lambda: self._transport(keep_yaw=rotate_follows),
+            "rotate": lambda: self._transport(keep_yaw=False),
+            "align": self._align,
+            "place": self._place,
+            "push": lambda: self._press(index),
+            "press": lambda: self._press(index),
+        }
+        return scripts[verb]()
+
+    def _pick(self) -> Iterator[np.ndarray]:
+        cfg = self.config
+        grasp = self._grasp_pose()
+        yield from self._move_to(self._raised(grasp, cfg.approach_height), OPEN)
+        yield from self._move_to(grasp, OPEN)
+        yield from self._wait(lambda: self._obs.part_held, grasp, CLOSED)
+        yield from self._hold_at(self._raised(grasp, cfg.lift_height), CLOSED)
+
+    def _transport(self, keep_yaw: bool) -> Iterator[np.ndarray]:
+        """Carry the part to above the slot entrance; keep its feeder yaw if a rotate sub-goal follows."""
+        p_slot, r_slot = self._obs.slot_frame
+        above = p_slot - r_slot[:, 2] * self.config.transport_clearance
+        rotation = self._goal_rotation()
+        if keep_yaw:
+            rotation = self._yaw_preserved(rotation)
+        yield from self._hold_at(self._obs.tcp_pose_for_part((above, rotation)), CLOSED)
+
+    def _align(self) -> Iterator[np.ndarray]:
+        p_slot, r_slot = self._obs.slot_frame
+        above = p_slot - r_slot[:, 2] * self.config.align_clearance
+        while True:  # re-aim every decision from the part's measured pose in the gripper
+            yield pose_to_target(self._obs.tcp_pose_for_part((above, self._goal_rotation())), CLOSED)
+
+    def _place(self) -> Iterator[np.ndarray]:
+        p_goal, _ = self._obs.part_goal_pose
+        r_slot = self._obs.slot_frame[1]
+        beyond = p_goal + r_slot[:, 2] * self.config.press_overshoot
+        while True:
+            yield pose_to_target(self._obs.tcp_pose_for_part((beyond, self._goal_rotation())), CLOSED)
+
+    def _press(self, index: int) -> Iterator[np.ndarray]:
+        """Release what is held, then press each latch of this sub-goal's group until it clicks."""
+        cfg = self.config
+        if self._obs.part_held:
+            yield from self._release()
+        group = self.fixture.latch_group(index)
+        for latch in group:
+            point = self._obs.press_points[latch]
+            axis = point[1][:, 2]
+            rotation = _closest_symmetric(point[1], self._obs.tcp_pose[1])
+            above = (point[0] - axis * cfg.retract_height, rotation)
+            yield from self._move_to(above, CLOSED)
+            beyond = (point[0] + axis * cfg.press_overshoot, rotation)
+            yield from self._wait(lambda: self._obs.latches_clicked[latch], beyond, CLOSED,
+                                  timeout=4.0 * cfg.waypoint_timeout)
+            yield from self._move_to(above, CLOSED)
+        yield from self._hold_at(self._obs.tcp_pose, CLOSED)
+
+    def _release(self) -> Iterator[np.ndarray]:
+        here = (self._obs.tcp_pose[0].copy(), self._obs.tcp_pose[1].copy())
+        yield from self._wait(lambda: not self._obs.part_held, here, OPEN)
+        yield from self._wait(lambda: False, here, OPEN, timeout=self.config.grip_settle_time)
+        up = self._raised(here, self.config.retract_height)
+        yield from self._move_to(up, OPEN)
+        yield from self._wait(lambda: False, up, CLOSED, timeout=self.config.grip_settle_time)
+
+    def _retreat(self) -> Iterator[np.ndarray]:
+        here = (self._obs.tcp_pose[0].copy(), self._obs.tcp_pose[1].copy())
+        gripper = CLOSED if self._obs.part_held else OPEN
+        yield from self._hold_at(self._raised(here, self.config.approach_height), gripper)
+
+    # ----- waypoint primitives ---------------------------------------------------------------
+    def _move_to(self, pose: Pose, gripper: float) -> Iterator[np.ndarray]:
+        """Yield ``pose`` until the TCP reaches it (or the waypoint times out)."""
+        cfg = self.config
+        yield from self._wait(
+            lambda: (np.linalg.norm(self._obs.tcp_pose[0] - pose[0]) < cfg.position_tolerance
+                     and _angle_between(self._obs.tcp_pose[1], pose[1]) < cfg.angle_tolerance),
+            pose, gripper)
+
+    def _wait(self, done: Callable[[], bool], pose: Pose, gripper: float,
+              timeout: float | None = None) -> Iterator[np.ndarray]:
+        target = pose_to_target(pose, gripper)
+        deadline = self._obs.time + (self.config.waypoint_timeout if timeout is None else timeout)
+        while self._obs.time < deadline and not done():
+            yield target
+
+    def _hold_at(self, pose: Pose, gripper: float) -> Iterator[np.ndarray]:
+        target = pose_to_target(pose, gripper)
+        while True:
+            yield target
+
+    # ----- geometry ------------------------------------------------------------------------
+    def _raised(self, pose: Pose, height: float) -> Pose:
+        return pose[0] + np.array([0.0, 0.0, height]), pose[1]
+
+    def _grasp_pose(self) -> Pose:
+        """TCP pose for grasping the part where it lies, the symmetric twin nearer the current TCP."""
+        p_part, r_part = self._obs.part_pose
+        p_grasp, r_grasp = self.fixture.grasp_pose_on_part
+        rotation = _closest_symmetric(r_part @ r_grasp, self._obs.tcp_pose[1])
+        return p_part + r_part @ p_grasp, rotation
+
+    def _relative_part_pose(self) -> Pose:
+        """The part's pose in the TCP frame, as it is held now."""
+        p_part, r_part = self._obs.part_pose
+        p_tcp, r_tcp = self._obs.tcp_pose
+        return r_tcp.T @ (p_part - p_tcp), r_tcp.T @ r_part
+
+    def _tcp_for_part(self, part_pose: Pose) -> Pose:
+        """The TCP pose that puts the held part at ``part_pose``."""
+        if self._part_in_tcp is None:
+            return self._obs.tcp_pose
+        p_rel, r_rel = self._part_in_tcp
+        rotation = part_pose[1] @ r_rel.T
+        return part_pose[0] - rotation @ p_rel, rotation
+
+    def _goal_rotation(self) -> np.ndarray:
+        """The installed part orientation, the half-turn twin nearer the part's current one."""
+        r_goal = self._obs.part_goal_pose[1]
+        return _closest_symmetric(r_goal, self._obs.part_pose[1])
+
+    def _yaw_preserved(self, r_goal: np.ndarray) -> np.ndarray:
+        """``r_goal`` turned about its z to the part's current yaw about that axis."""
+        r_part = self._obs.part_pose[1]
+        x = r_goal.T @ r_part[:, 0]
+        return r_goal @ pin.exp3(np.array([0.0, 0.0, math.atan2(x[1], x[0])]))

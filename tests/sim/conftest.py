@@ -1,0 +1,24 @@
+"""Shared sim fixtures: the arm kinematics and a cell with the peg test fixture (see sim_helpers)."""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; mujoco picks its GL backend on import
+
+import pytest  # noqa: E402
+from sim_helpers import PegFixture  # noqa: E402
+
+from facet0_sim.cell import Cell, CellConfig  # noqa: E402
+from facet0_sim.robot import ArmKinematics  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def kinematics() -> ArmKinematics:
+    return ArmKinematics.from_mjcf()
+
+
+@pytest.fixture
+def peg_cell() -> Cell:
+    cell = Cell(CellConfig(), PegFixture())
+    yield cell
+    cell.close()
