@@ -14,6 +14,8 @@ from typing import Sequence
 COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("cell", "facet0_ros.cell_check"),
     ("launch", "facet0_ros.launch.launcher"),
+    ("bag", "facet0_ros.bag.cli"),
+    ("topic", "facet0_ros.topic_tools.cli"),
 )
 
 

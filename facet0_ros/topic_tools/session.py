@@ -1,0 +1,67 @@
+"""A command-line tool's ROS world (own context and node) and its one-line error reporting."""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+from contextlib import contextmanager
+from typing import Any, Callable, Iterator
+
+from facet0_ros.bag.errors import BagError
+
+# Errors the tools turn into one line on stderr and exit status 1, never a traceback.
+USER_ERRORS: tuple[type[BaseException], ...] = (BagError, ValueError, KeyError, OSError)
+
+
+def guarded(prog: str, func: Callable[[Any], int]) -> Callable[[Any], int]:
+    """``func`` as a command: a user error prints ``prog: error: ...`` (one line) and returns 1."""
+
+    def command(args: Any) -> int:
+        try:
+            return int(func(args) or 0)
+        except USER_ERRORS as exc:
+            message = str(exc.args[0] if isinstance(exc, KeyError) and exc.args else exc)
+            print(f"{prog}: error: {message.splitlines()[0] if message else type(exc).__name__}", file=sys.stderr)
+            return 1
+
+    return command
+
+
+@contextmanager
+def ros_session(node_name: str) -> Iterator[tuple[Any, Any]]:
+    """``(context, node)`` on ROS_DOMAIN_ID; Ctrl-C and SIGTERM raise KeyboardInterrupt in the
+    main thread (not a context shutdown), so a tool can stop cleanly and print its summary."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    context = Context()
+    rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")), signal_handler_options=SignalHandlerOptions.NO)
+    previous = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+    node = rclpy.create_node(node_name, context=context, start_parameter_services=False)
+    try:
+        yield context, node
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        node.destroy_node()
+        context.try_shutdown()
+
+
+def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def spin_for(node: Any, seconds: float, until: Callable[[], bool] | None = None) -> None:
+    """Spin ``node`` alone for ``seconds`` of wall time, or until ``until()`` is true."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    deadline = time.monotonic() + seconds
+    try:
+        while time.monotonic() < deadline and not (until and until()):
+            executor.spin_once(timeout_sec=min(0.05, max(0.0, deadline - time.monotonic())))
+    finally:
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=0.5)
