@@ -55,6 +55,12 @@ class HybridControllerConfig:
         nullspace_stiffness: N·m/rad, tau_0 = k_ns (q_nominal - q) - d_ns dq, projected into the null space.
         nullspace_damping: N·m·s/rad, d_ns of that law.
         nominal_posture: (7,) rad, the posture the null space is pulled toward.
+        engage_distance: m; a translational force axis regulates force only while the policy's target
+            lies beyond the tool along the force direction: it engages once the target is more than
+            this ahead of the tool and retracts (tracks the target's position) once the target is
+            more than this behind it; in between it keeps its regime. At a mode switch an axis
+            starts position-tracked unless its target is already ahead. This is how a 7-D target
+            commands a retreat from a surface on a force-regulated axis.
         wrench_timeout: s, a wrench older than this is missing (force axes then hold position).
         blend_time: s, the wrench is blended from the old to the new mode over this time at a switch.
     """
@@ -76,6 +82,7 @@ class HybridControllerConfig:
     nullspace_stiffness: float = 10.0
     nullspace_damping: float = 3.0
     nominal_posture: tuple[float, ...] = tuple(float(q) for q in HOME_POSTURE)
+    engage_distance: float = 0.002
     wrench_timeout: float = 0.05
     blend_time: float = 0.1
 
@@ -102,6 +109,7 @@ class HybridControllerConfig:
         _check_range("nullspace_stiffness", self.nullspace_stiffness, 0.0, 500.0)
         _check_range("nullspace_damping", self.nullspace_damping, 0.0, 100.0)
         _check_vector("nominal_posture", self.nominal_posture, ARM_DOF, -2 * np.pi, 2 * np.pi)
+        _check_range("engage_distance", self.engage_distance, 0.0, 0.1)
         _check_range("wrench_timeout", self.wrench_timeout, self.period, 1.0)
         _check_range("blend_time", self.blend_time, 0.0, 5.0)
 
@@ -184,6 +192,7 @@ class ControllerOutput:
 class _ModeState:
     mode: ControlMode
     integral: np.ndarray  # (6,) ∫(F_d - F) dt, N·s, N·m·s, task frame
+    engaged: np.ndarray  # (6,) bool: the force axis regulates force (else it tracks the target's position)
 
 
 @dataclass
@@ -191,6 +200,7 @@ class _CycleInputs:
     """What every mode's law reads in one cycle (base frame)."""
 
     position_error: np.ndarray  # (3,) m, bounded, to the target
+    target_offset: np.ndarray  # (3,) m, unbounded target - tool position
     orientation_error: np.ndarray  # (3,) rad, bounded, to the target
     hold_error: np.ndarray | None  # (6,) [m; rad] bounded error to the hold pose, or None
     twist_error: np.ndarray  # (6,) v_d - v
@@ -198,6 +208,11 @@ class _CycleInputs:
     inertia: np.ndarray  # (6, 6) Cartesian inertia Lambda = (J M^-1 J^T)^-1
     mass_inv_jt: np.ndarray  # (7, 6) M^-1 J^T
     measured: np.ndarray | None  # (6,) environment-on-tool wrench about the TCP, or None when missing
+
+
+def _initial_engagement() -> np.ndarray:
+    """Translational force axes start position-tracked; rotational ones always regulate."""
+    return np.array([False, False, False, True, True, True])
 
 
 def _clip_norm(vector: np.ndarray, limit: float) -> np.ndarray:
@@ -336,12 +351,12 @@ class HybridController:
 
     def _switch_mode(self, mode: ControlMode, now: float) -> None:
         if self._current is None:
-            self._current = _ModeState(mode, np.zeros(6))
+            self._current = _ModeState(mode, np.zeros(6), _initial_engagement())
             return
         if self._current.mode.same_as(mode):
             return
         self._previous = self._current
-        self._current = _ModeState(mode, np.zeros(6))
+        self._current = _ModeState(mode, np.zeros(6), _initial_engagement())
         self._switch_time = now
 
     def _blend(self, now: float) -> float:
@@ -369,7 +384,7 @@ class HybridController:
         jacobian = kin.tcp_jacobian()
         mass_inv_jt = np.linalg.solve(kin.mass_matrix(), jacobian.T)
         inertia = np.linalg.inv(jacobian @ mass_inv_jt)
-        return _CycleInputs(position_error, orientation_error, hold_error, desired - twist, twist,
+        return _CycleInputs(position_error, target_position - position, orientation_error, hold_error, desired - twist, twist,
                             inertia, mass_inv_jt, measured)
 
     def _mode_wrench(self, state: _ModeState, inputs: _CycleInputs,
@@ -378,7 +393,9 @@ class HybridController:
         config, mode = self.config, state.mode
         rt = mode.task_rotation.T  # base -> task
         pose_error = np.concatenate([rt @ inputs.position_error, rt @ inputs.orientation_error])
-        selection = mode.selection
+        if integrate:
+            self._update_engagement(state, rt @ inputs.target_offset)
+        selection = mode.selection * state.engaged
         if inputs.measured is None and inputs.hold_error is not None:
             hold = _rotate6(rt, inputs.hold_error)
             pose_error = (1.0 - selection) * pose_error + selection * hold
@@ -395,6 +412,18 @@ class HybridController:
         wrench = np.clip(wrench, -self._max_wrench, self._max_wrench)
         wrench[:3] = _clip_norm(wrench[:3], mode.f_max)
         return _rotate6(mode.task_rotation, wrench), pose_error, force_error
+
+    def _update_engagement(self, state: _ModeState, task_offset: np.ndarray) -> None:
+        """Engage a translational force axis when its target is ahead, retract it when behind.
+
+        An axis regulated at 0 N has no direction to be ahead in and always regulates."""
+        along = task_offset * np.sign(state.mode.force_setpoint[:3])  # > 0: target beyond the tool
+        distance = self.config.engage_distance
+        engaged = state.engaged[:3]
+        retracting = engaged & (along < -distance)
+        engaging = ~engaged & (along > distance)
+        state.integral[:3][retracting] = 0.0
+        state.engaged[:3] = (engaged & ~retracting) | engaging | (along == 0.0) & (state.mode.force_setpoint[:3] == 0.0)
 
     def _force_law(self, state: _ModeState, force_error: np.ndarray, applied: np.ndarray,
                    task_twist: np.ndarray, integrate: bool) -> np.ndarray:

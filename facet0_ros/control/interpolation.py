@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from ruckig import InputParameter, OutputParameter, Result, Ruckig, Synchronization
+from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
 
 POSE_DIM = 6  # [x y z rx ry rz]
 TARGET_DIM = 7  # [x y z rx ry rz gripper]
@@ -152,13 +152,31 @@ class SetpointInterpolator:
             self._finished = True
             return self._setpoint.copy()
         if not self._finished:
-            result = self._ruckig.update(self._input, self._output)
+            try:
+                result = self._ruckig.update(self._input, self._output)
+            except RuckigError:
+                result = self._replan_nudged()
             if result not in (Result.Working, Result.Finished):
                 raise RuntimeError(f"ruckig failed with {result} for target {self._target}")
             self._output.pass_to_input(self._input)
             self._finished = result == Result.Finished
         self._write_setpoint()
         return self._setpoint.copy()
+
+    def _replan_nudged(self) -> Result:
+        """Retry a plan ruckig failed on, with the target moved by a nanometre per try.
+
+        ruckig 0.19 raises on some exact distances at a boundary between its profile types (e.g.
+        0.01 m + 1 ulp at 2 m/s², 40 m/s³); a target 1e-9 away plans normally.
+        """
+        target = list(self._input.target_position)
+        for attempt in range(1, 4):
+            self._input.target_position = [t + attempt * 1e-9 for t in target]
+            try:
+                return self._ruckig.update(self._input, self._output)
+            except RuckigError:
+                continue
+        raise RuntimeError(f"ruckig failed to plan toward target {self._target}")
 
     def _set_ruckig_target(self, target: np.ndarray) -> None:
         relative = pin.log3(self._anchor.T @ pin.exp3(target[3:6]))

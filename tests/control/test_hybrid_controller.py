@@ -37,12 +37,20 @@ def smooth_targets(plant: Plant, goal: np.ndarray):
 
 
 def assert_torque_rate_bounded(trace, config: HybridControllerConfig = CONFIG) -> None:
-    steps = np.abs(np.diff(np.vstack([np.zeros(7), trace.torques]), axis=0))
+    """Between the cycles of a trace (a trace may continue from a controller's earlier run)."""
+    steps = np.abs(np.diff(trace.torques, axis=0))
     assert steps.max() <= config.max_torque_step + 1e-9
 
 
 def rotation_error(rotvec: np.ndarray, target_rotvec: np.ndarray) -> float:
     return float(np.linalg.norm(pin.log3(pin.exp3(rotvec).T @ pin.exp3(target_rotvec))))
+
+
+def beyond(target: np.ndarray, depth: float = 0.01) -> np.ndarray:
+    """``target`` moved ``depth`` m down, into the surface: a force axis engages on such a target."""
+    moved = target.copy()
+    moved[2] -= depth
+    return moved
 
 
 def settle_above_surface(plant: Plant, ctrl: HybridController, gap: float = 0.005) -> np.ndarray:
@@ -102,7 +110,7 @@ def test_a_stiffer_setting_moves_less_under_the_same_external_force(plant, kinem
 def test_regulates_force_against_a_rigid_surface_while_tracking_the_other_axes(plant, kinematics):
     ctrl = controller(kinematics)
     goal = settle_above_surface(plant, ctrl)
-    trace = plant.run(ctrl, goal, PRESS_Z, 500)
+    trace = plant.run(ctrl, beyond(goal), PRESS_Z, 500)
     settled = trace.contact_force[-100:]  # the true normal contact force, from MuJoCo
     # 95 % rather than all samples: the stiff contact shows rare one-physics-step spikes (a contact
     # point switching) that no 200 Hz command produces and the 50 Hz F/T filter does not pass
@@ -115,6 +123,24 @@ def test_regulates_force_against_a_rigid_surface_while_tracking_the_other_axes(p
     assert_torque_rate_bounded(trace)
 
 
+def test_a_target_behind_the_tool_retracts_a_force_axis_and_one_beyond_engages_it(plant, kinematics):
+    ctrl = controller(kinematics)
+    goal = settle_above_surface(plant, ctrl)
+    at_start = plant.run(ctrl, goal, PRESS_Z, 200)  # a new mode with the target at the tool: no push
+    assert at_start.contact_force.max() == 0.0
+    assert np.abs(at_start.positions[-1] - goal[:3]).max() < 5e-4
+    pressing = plant.run(ctrl, beyond(goal), PRESS_Z, 400)
+    assert abs(np.median(pressing.contact_force[-50:]) - 10.0) < 0.2
+    lifted = goal.copy()
+    lifted[2] += 0.01
+    retracting = plant.run(ctrl, smooth_targets(plant, lifted), PRESS_Z, 400)
+    assert retracting.contact_force[-100:].max() == 0.0
+    assert np.linalg.norm(retracting.positions[-50:] - lifted[:3], axis=1).max() < 5e-4
+    within = beyond(lifted, 0.5 * CONFIG.engage_distance)  # inside the hysteresis band: stays retracted
+    steady = plant.run(ctrl, within, PRESS_Z, 200)
+    assert np.linalg.norm(steady.positions[-50:] - within[:3], axis=1).max() < 5e-4
+
+
 def test_force_axis_in_a_rotated_task_frame(plant, kinematics):
     ctrl = controller(kinematics)
     goal = settle_above_surface(plant, ctrl)
@@ -122,7 +148,7 @@ def test_force_axis_in_a_rotated_task_frame(plant, kinematics):
     flipped = np.diag([1.0, -1.0, -1.0])
     mode = ControlMode(selection=np.array([0, 0, 1.0, 0, 0, 0]), task_rotation=flipped,
                        force_setpoint=np.array([0, 0, 8.0, 0, 0, 0]), f_max=30.0)
-    trace = plant.run(ctrl, goal, mode, 500)
+    trace = plant.run(ctrl, beyond(goal), mode, 500)
     assert abs(np.median(trace.contact_force[-100:]) - 8.0) < 0.1
 
 
@@ -158,7 +184,7 @@ def test_a_missing_wrench_holds_position_instead_of_pushing_as_if_zero_force(pla
 
     ctrl = controller(kinematics)
     hold = plant.tcp_target()  # 17 cm above the surface: nothing to press on
-    trace = plant.run(ctrl, hold, PRESS_Z, 300, wrench_override=bad)
+    trace = plant.run(ctrl, beyond(hold), PRESS_Z, 300, wrench_override=bad)
     assert not any(o.wrench_valid for o in trace.outputs)
     assert np.abs(trace.positions - hold[:3]).max() < 1e-3
 
@@ -166,18 +192,18 @@ def test_a_missing_wrench_holds_position_instead_of_pushing_as_if_zero_force(pla
 def test_the_same_press_with_a_zero_wrench_would_drive_the_tool_down(plant, kinematics):
     ctrl = controller(kinematics)
     hold = plant.tcp_target()
-    trace = plant.run(ctrl, hold, PRESS_Z, 300, wrench_override=lambda w, s: (np.zeros(6), s, True))
+    trace = plant.run(ctrl, beyond(hold), PRESS_Z, 300, wrench_override=lambda w, s: (np.zeros(6), s, True))
     assert hold[2] - trace.positions[-1, 2] > 0.01  # what the hold rule prevents when data is missing
 
 
 def test_force_regulation_resumes_when_the_wrench_returns(plant, kinematics):
     ctrl = controller(kinematics)
     goal = settle_above_surface(plant, ctrl)
-    pressing = plant.run(ctrl, goal, PRESS_Z, 300)
-    dropped = plant.run(ctrl, goal, PRESS_Z, 60, wrench_override=lambda w, s: (np.full(6, np.nan), s, True))
+    pressing = plant.run(ctrl, beyond(goal), PRESS_Z, 300)
+    dropped = plant.run(ctrl, beyond(goal), PRESS_Z, 60, wrench_override=lambda w, s: (np.full(6, np.nan), s, True))
     assert dropped.contact_force.max() <= 10.5  # held, never rammed
     assert np.abs(dropped.positions - pressing.positions[-1]).max() < 1e-3
-    back = plant.run(ctrl, goal, PRESS_Z, 300)
+    back = plant.run(ctrl, beyond(goal), PRESS_Z, 300)
     assert abs(np.median(back.contact_force[-50:]) - 10.0) < 0.1
 
 
@@ -196,7 +222,7 @@ def test_a_nan_target_keeps_the_last_valid_target(plant, kinematics):
 def test_mode_switch_blends_without_torque_steps(plant, kinematics):
     ctrl = controller(kinematics)
     goal = settle_above_surface(plant, ctrl, gap=0.0)
-    pressing = plant.run(ctrl, goal, PRESS_Z, 300)
+    pressing = plant.run(ctrl, beyond(goal), PRESS_Z, 300)
     assert pressing.contact_force[-1] == pytest.approx(10.0, abs=0.5)
     switch = plant.run(ctrl, plant.tcp_target(), FREE, 60)  # the next sub-goal starts where the tool is
     blends = [o.blend for o in switch.outputs]
@@ -209,7 +235,7 @@ def test_mode_switch_blends_without_torque_steps(plant, kinematics):
 def test_mode_switch_without_blend_steps_the_wrench(plant, kinematics):
     ctrl = controller(kinematics, blend_time=0.0)
     goal = settle_above_surface(plant, ctrl, gap=0.0)
-    plant.run(ctrl, goal, PRESS_Z, 300)
+    plant.run(ctrl, beyond(goal), PRESS_Z, 300)
     switch = plant.run(ctrl, plant.tcp_target(), FREE, 10)
     assert any(o.rate_limited for o in switch.outputs)  # only the torque limiter is left to catch it
 

@@ -135,3 +135,16 @@ def test_canonical_rotation_vector_is_unique_at_pi():
     np.testing.assert_allclose(canonical_rotation_vector(rotation, -DOWN), -DOWN, atol=1e-12)
     small = np.array([0.1, -0.2, 0.3])
     np.testing.assert_allclose(canonical_rotation_vector(pin.exp3(small), -small), small, atol=1e-12)
+
+
+def test_a_distance_ruckig_cannot_plan_exactly_is_planned_a_nanometre_off():
+    interpolator = SetpointInterpolator(InterpolatorConfig())
+    start = np.array([0.54, 0.068, 0.06218675015130148, np.pi, 0.0, 0.0, 1.0])
+    interpolator.reset(start)
+    goal = start.copy()
+    goal[2] = 0.05218675015130147  # 0.01 m + 1 ulp: ruckig 0.19 raises on it as given
+    interpolator.set_target(goal)
+    for _ in range(400):
+        setpoint = interpolator.step()
+    assert interpolator.finished
+    assert abs(setpoint[2] - goal[2]) < 1e-8
