@@ -14,13 +14,16 @@ Grasp stand-in: when the gripper is closing and both fingers touch the same body
 ``FixtureMJCF.graspable_bodies``, the cell activates a weld equality (hand <- part) at the current
 relative pose, so sub-millimetre work is not spoiled by finger slip that a simulated grasp would
 show and a real, firm grasp would not; the weld is released as soon as the gripper is commanded to
-open beyond the width it grasped at. The fingers keep squeezing while welded. The gripper's servo
+open beyond the width it grasped at. While welded the gripper servo holds the grasp width (less
+GRASP_SQUEEZE): squeezing further would only make the stiff finger contacts fight the weld. The gripper's servo
 set point moves toward the commanded opening at ``CellConfig.gripper_speed`` (0.05 m/s per finger).
 
 Stepping: each physics step runs ``fixture.apply_passive_forces`` (on a zeroed
-``data.qfrc_applied``), the grasp logic, then MuJoCo's ``mj_step2`` / ``mj_step1``, so after
-``step()`` positions, contacts and poses describe ``time``; the F/T reading (an acceleration-stage
-sensor) is that of the last physics step, at most one timestep old.
+``data.qfrc_applied``), the grasp logic, then ``mj_step``. After ``step()``, ``qpos``/``qvel``
+describe ``time``, while the contacts, their constraint forces, the F/T reading and the body poses
+(``xpos``, ``site_xpos``) are those the last step computed, one timestep (1 ms) earlier, and
+consistent with each other. (Running ``mj_step1`` last instead would give fresh contacts whose
+constraint forces had not been solved yet: ``mj_contactForce`` would read another row's force.)
 """
 from __future__ import annotations
 
@@ -36,6 +39,7 @@ from facet0_sim.robot import (
     ARM_DOF,
     ARM_JOINT_NAMES,
     ARM_TORQUE_LIMITS,
+    BASE_BODY,
     FINGER_JOINT_NAMES,
     FINGER_MAX_TRAVEL,
     FT_BODY,
@@ -51,7 +55,7 @@ from facet0_sim.robot import (
     robot_mjcf_path,
 )
 from facet0_sim.sensors import EncoderConfig, FTSensorConfig, FTSensorModel, JointEncoderModel
-from facet0_sim.tasks.fixture import FixtureMJCF, TaskFixture
+from facet0_sim.tasks.fixture import FIXTURE_ON_ROBOT_SENSOR, FixtureMJCF, TaskFixture
 
 CAMERA_NAMES = ("scene_left", "scene_right", WRIST_CAMERA)
 CHASSIS_BODY = "chassis"
@@ -67,6 +71,8 @@ _SCENE_CAMERAS = {  # name: (position m, look-at point m, vertical fov deg)
 }
 _MUJOCO_DEFAULT_SOLREF = (0.02, 1.0)
 _MUJOCO_DEFAULT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
+MIN_GRASP_WIDTH = 0.002  # m between the pads: narrower, the fingers can only push on a part, not hold it
+GRASP_SQUEEZE = 2e-4  # m per finger the servo set point stays inside the grasp width while welded
 _CLOSING_EPS = 1e-4  # m: the gripper counts as closing when commanded this far inside the fingers
 
 
@@ -173,7 +179,11 @@ def compose_cell_mjcf(config: CellConfig, fixture: FixtureMJCF | None = None) ->
     unknown = set(fixture.sections) - set(FIXTURE_SECTIONS)
     if unknown:
         raise ValueError(f"FixtureMJCF.sections {sorted(unknown)} not among {FIXTURE_SECTIONS}")
-    sections = "\n".join(f"<{tag}>{inner}</{tag}>" for tag, inner in fixture.sections.items())
+    sections = dict(fixture.sections)
+    sections["sensor"] = sections.get("sensor", "") + (
+        f'<contact name="{FIXTURE_ON_ROBOT_SENSOR}" subtree1="{CHASSIS_BODY}" subtree2="{BASE_BODY}" '
+        'data="force" reduce="netforce"/>')
+    sections = "\n".join(f"<{tag}>{inner}</{tag}>" for tag, inner in sections.items())
     welds = "\n".join(f'<weld name="{GRASP_WELD_PREFIX}{body}" body1="{HAND_BODY}" body2="{body}" '
                       f'active="false"/>' for body in fixture.graspable_bodies)
     cameras = "\n".join(_camera_xml(name, *spec) for name, spec in _SCENE_CAMERAS.items())
@@ -249,6 +259,7 @@ class Cell:
         self._gripper_target = FINGER_MAX_TRAVEL  # m per finger, the commanded opening
         self._gripper_slew = self.config.gripper_speed * self.config.timestep  # m per physics step
         self._grasp_finger_position = 0.0
+        self._mean_sensordata = self.data.sensordata.copy()
         self.chassis_offset = np.zeros(3)  # (dx m, dy m, yaw rad) drawn at the last reset
         if fixture is not None:
             fixture.bind(self.model, self.data)
@@ -321,6 +332,7 @@ class Cell:
             mujoco.mj_forward(model, data)
         self._ft_model.reset(ft_rng)
         self._encoder.reset(encoder_rng)
+        self._mean_sensordata = data.sensordata.copy()
 
     def _place_chassis(self, rng: np.random.Generator) -> None:
         xy = rng.uniform(-self.config.chassis_xy_range, self.config.chassis_xy_range, 2)
@@ -332,14 +344,20 @@ class Cell:
     def step(self, n_steps: int = 1) -> None:
         """Advance n_steps physics steps (fixture forces and grasp logic before each)."""
         model, data = self.model, self.data
+        sensor_sum = np.zeros_like(data.sensordata)
         for _ in range(n_steps):
             data.qfrc_applied[:] = 0.0
             if self.fixture is not None:
                 self.fixture.apply_passive_forces(model, data)
             self._update_grasp()
             self._slew_gripper()
-            mujoco.mj_step2(model, data)
-            mujoco.mj_step1(model, data)
+            mujoco.mj_step(model, data)
+            sensor_sum += data.sensordata
+        self._mean_sensordata = sensor_sum / max(n_steps, 1)
+
+    def mean_sensordata(self) -> np.ndarray:
+        """Every sensor's reading averaged over the physics steps of the last step() call."""
+        return self._mean_sensordata.copy()
 
     # -- arm ----------------------------------------------------------------------------------
 
@@ -392,9 +410,11 @@ class Cell:
         self._gripper_target = min(max(opening, 0.0), 1.0) * FINGER_MAX_TRAVEL
 
     def _slew_gripper(self) -> None:
+        target = self._gripper_target
+        if self._grasped >= 0:  # squeezing a welded part further only fights the weld: hold the grasp width
+            target = max(target, self._grasp_finger_position - GRASP_SQUEEZE)
         ctrl = self.data.ctrl[self._gripper_actuator]
-        self.data.ctrl[self._gripper_actuator] = ctrl + min(max(self._gripper_target - ctrl, -self._gripper_slew),
-                                                            self._gripper_slew)
+        self.data.ctrl[self._gripper_actuator] = ctrl + min(max(target - ctrl, -self._gripper_slew), self._gripper_slew)
 
     def gripper_width(self) -> float:
         """m between the finger pads."""
@@ -419,7 +439,8 @@ class Cell:
                 self._grasped = -1
             return
         closing = command < self.data.qpos[self._finger_qpos[0]] - _CLOSING_EPS
-        if closing and self._graspable.size and self.data.ncon:
+        open_enough = self.gripper_width() > MIN_GRASP_WIDTH  # closed fingers pressing on a part do not grasp it
+        if closing and open_enough and self._graspable.size and self.data.ncon:
             body = self._pinched_body()
             if body >= 0:
                 self._attach(body)

@@ -40,8 +40,11 @@ class ExpertConfig:
         align_clearance: m, the part's bottom edge stops this far above the entrance to align.
         press_overshoot: m, a target on a force-regulated axis lies this far beyond the surface.
         retract_height: m, the tool backs off this far from the part or lever between presses.
+        release_clearance: m, after releasing a part the tool backs off this far along its axis, so
+            the fingers clear the part's grip tab before they close again.
         position_tolerance: m, a waypoint is reached within this distance ...
         angle_tolerance: rad, ... and this rotation.
+        guarded_speed: m/s, the target's speed on moves that end in contact (insert, press).
         waypoint_timeout: s, a waypoint not reached within this time is left anyway.
         grip_settle_time: s, the gripper is given this long to open or close.
     """
@@ -52,17 +55,19 @@ class ExpertConfig:
     align_clearance: float = 0.0008
     press_overshoot: float = 0.01
     retract_height: float = 0.015
+    release_clearance: float = 0.035
     position_tolerance: float = 0.0015
     angle_tolerance: float = 0.03
+    guarded_speed: float = 0.008
     waypoint_timeout: float = 3.0
     grip_settle_time: float = 0.6
 
     def __post_init__(self) -> None:
         for name, low, high in (("approach_height", 0.005, 0.2), ("lift_height", 0.005, 0.2),
                                 ("transport_clearance", 0.005, 0.1), ("align_clearance", 0.0, 0.005),
-                                ("press_overshoot", 0.001, 0.05), ("retract_height", 0.002, 0.1),
+                                ("press_overshoot", 0.001, 0.05), ("retract_height", 0.002, 0.1), ("release_clearance", 0.005, 0.2),
                                 ("position_tolerance", 1e-4, 0.02), ("angle_tolerance", 1e-3, 0.3),
-                                ("waypoint_timeout", 0.1, 30.0), ("grip_settle_time", 0.05, 5.0)):
+                                ("guarded_speed", 1e-4, 0.1), ("waypoint_timeout", 0.1, 30.0), ("grip_settle_time", 0.05, 5.0)):
             value = getattr(self, name)
             if not (math.isfinite(value) and low <= value <= high):
                 raise ValueError(f"ExpertConfig.{name} = {value} out of range [{low}, {high}]")
@@ -76,6 +81,7 @@ class ExpertObservation:
         time: s.
         subgoal_index: the sub-goal in force.
         tcp_pose: the measured TCP pose.
+        gripper_opening: the measured opening fraction [0 closed, 1 open].
         part_pose: the part's pose; part_held: whether the gripper holds it.
         part_goal_pose: the part's installed pose.
         slot_frame: the task frame at the slot entrance (z into the slot).
@@ -86,6 +92,7 @@ class ExpertObservation:
     time: float
     subgoal_index: int
     tcp_pose: Pose
+    gripper_opening: float
     part_pose: Pose
     part_held: bool
     part_goal_pose: Pose
@@ -95,9 +102,10 @@ class ExpertObservation:
 
 
 def observe(fixture: AssemblyFixture, data: mujoco.MjData, subgoal_index: int, tcp_pose: Pose,
-            now: float) -> ExpertObservation:
+            gripper_opening: float, now: float) -> ExpertObservation:
     """The expert's observation from the fixture's privileged read-outs."""
     return ExpertObservation(time=now, subgoal_index=subgoal_index, tcp_pose=tcp_pose,
+                             gripper_opening=gripper_opening,
                              part_pose=fixture.part_pose(data), part_held=fixture.part_held(data),
                              part_goal_pose=fixture.part_goal_pose(data), slot_frame=fixture.slot_frame(data),
                              press_points=fixture.press_points(data), latches_clicked=fixture.latches_clicked(data))
@@ -185,20 +193,27 @@ class ScriptedExpert:
         rotation = self._goal_rotation()
         if keep_yaw:
             rotation = self._yaw_preserved(rotation)
-        yield from self._hold_at(self._obs.tcp_pose_for_part((above, rotation)), CLOSED)
+        yield from self._hold_at(self._tcp_for_part((above, rotation)), CLOSED)
 
     def _align(self) -> Iterator[np.ndarray]:
+        """Square up over the slot at the transport height, then lower the part to just above it."""
         p_slot, r_slot = self._obs.slot_frame
+        transport = p_slot - r_slot[:, 2] * self.config.transport_clearance
+        yield from self._move_to(self._tcp_for_part((transport, self._goal_rotation())), CLOSED,
+                                 tolerance_scale=0.2)
         above = p_slot - r_slot[:, 2] * self.config.align_clearance
-        while True:  # re-aim every decision from the part's measured pose in the gripper
-            yield pose_to_target(self._obs.tcp_pose_for_part((above, self._goal_rotation())), CLOSED)
+        # re-aim every decision from the part's measured pose in the gripper
+        yield from self._guarded(lambda: self._tcp_for_part((above, self._goal_rotation())), CLOSED,
+                                 lambda: False, timeout=math.inf)
 
     def _place(self) -> Iterator[np.ndarray]:
-        p_goal, _ = self._obs.part_goal_pose
-        r_slot = self._obs.slot_frame[1]
-        beyond = p_goal + r_slot[:, 2] * self.config.press_overshoot
-        while True:
-            yield pose_to_target(self._obs.tcp_pose_for_part((beyond, self._goal_rotation())), CLOSED)
+        """Insert at the guarded speed toward a point past the seat; the force law takes over on contact."""
+        def beyond() -> Pose:
+            p_goal = self._obs.part_goal_pose[0]
+            r_slot = self._obs.slot_frame[1]
+            return self._tcp_for_part((p_goal + r_slot[:, 2] * self.config.press_overshoot, self._goal_rotation()))
+
+        yield from self._guarded(beyond, CLOSED, lambda: False, timeout=math.inf)
 
     def _press(self, index: int) -> Iterator[np.ndarray]:
         """Release what is held, then press each latch of this sub-goal's group until it clicks."""
@@ -210,21 +225,25 @@ class ScriptedExpert:
             point = self._obs.press_points[latch]
             axis = point[1][:, 2]
             rotation = _closest_symmetric(point[1], self._obs.tcp_pose[1])
-            above = (point[0] - axis * cfg.retract_height, rotation)
-            yield from self._move_to(above, CLOSED)
+            transit = (point[0] - axis * cfg.release_clearance, rotation)  # clear of the part's grip tab
+            yield from self._close_gripper((self._obs.tcp_pose[0].copy(), self._obs.tcp_pose[1].copy()))
+            yield from self._move_over(transit, CLOSED)
+            yield from self._move_to((point[0] - axis * cfg.retract_height, rotation), CLOSED)
             beyond = (point[0] + axis * cfg.press_overshoot, rotation)
-            yield from self._wait(lambda: self._obs.latches_clicked[latch], beyond, CLOSED,
-                                  timeout=4.0 * cfg.waypoint_timeout)
-            yield from self._move_to(above, CLOSED)
+            yield from self._guarded(lambda: beyond, CLOSED, lambda: self._obs.latches_clicked[latch],
+                                     timeout=4.0 * cfg.waypoint_timeout)
+            yield from self._move_to(transit, CLOSED)
         yield from self._hold_at(self._obs.tcp_pose, CLOSED)
 
     def _release(self) -> Iterator[np.ndarray]:
+        """Open the gripper on the part and back off along the tool axis until the fingers clear it."""
         here = (self._obs.tcp_pose[0].copy(), self._obs.tcp_pose[1].copy())
-        yield from self._wait(lambda: not self._obs.part_held, here, OPEN)
-        yield from self._wait(lambda: False, here, OPEN, timeout=self.config.grip_settle_time)
-        up = self._raised(here, self.config.retract_height)
-        yield from self._move_to(up, OPEN)
-        yield from self._wait(lambda: False, up, CLOSED, timeout=self.config.grip_settle_time)
+        yield from self._wait(lambda: not self._obs.part_held and self._obs.gripper_opening > 0.9, here, OPEN)
+        clear = (here[0] - here[1][:, 2] * self.config.release_clearance, here[1])
+        yield from self._move_to(clear, OPEN)
+
+    def _close_gripper(self, pose: Pose) -> Iterator[np.ndarray]:
+        yield from self._wait(lambda: self._obs.gripper_opening < 0.02, pose, CLOSED)
 
     def _retreat(self) -> Iterator[np.ndarray]:
         here = (self._obs.tcp_pose[0].copy(), self._obs.tcp_pose[1].copy())
@@ -232,13 +251,34 @@ class ScriptedExpert:
         yield from self._hold_at(self._raised(here, self.config.approach_height), gripper)
 
     # ----- waypoint primitives ---------------------------------------------------------------
-    def _move_to(self, pose: Pose, gripper: float) -> Iterator[np.ndarray]:
-        """Yield ``pose`` until the TCP reaches it (or the waypoint times out)."""
+    def _move_to(self, pose: Pose, gripper: float, tolerance_scale: float = 1.0) -> Iterator[np.ndarray]:
+        """Yield ``pose`` until the TCP reaches it within the tolerances (times ``tolerance_scale``)."""
         cfg = self.config
         yield from self._wait(
-            lambda: (np.linalg.norm(self._obs.tcp_pose[0] - pose[0]) < cfg.position_tolerance
-                     and _angle_between(self._obs.tcp_pose[1], pose[1]) < cfg.angle_tolerance),
+            lambda: (np.linalg.norm(self._obs.tcp_pose[0] - pose[0]) < cfg.position_tolerance * tolerance_scale
+                     and _angle_between(self._obs.tcp_pose[1], pose[1]) < cfg.angle_tolerance * tolerance_scale),
             pose, gripper)
+
+    def _guarded(self, goal: Callable[[], Pose], gripper: float, done: Callable[[], bool],
+                 timeout: float) -> Iterator[np.ndarray]:
+        """Move the target from the TCP toward ``goal()`` at the guarded speed until ``done()``.
+
+        The force-regulated axis follows the target until it meets the surface, then regulates
+        the sub-goal's force (the target lies past the surface); so the speed chosen here is the
+        contact speed."""
+        start, t0 = self._obs.tcp_pose[0].copy(), self._obs.time
+        while self._obs.time < t0 + timeout and not done():
+            p_goal, r_goal = goal()
+            delta = p_goal - start
+            distance = float(np.linalg.norm(delta))
+            travelled = min(self.config.guarded_speed * (self._obs.time - t0), distance)
+            yield pose_to_target((start + delta * (travelled / distance if distance > 0.0 else 0.0), r_goal), gripper)
+
+    def _move_over(self, pose: Pose, gripper: float) -> Iterator[np.ndarray]:
+        """Reach ``pose`` from above: level with the higher of the TCP and ``pose``, then straight down."""
+        level = (np.array([pose[0][0], pose[0][1], max(pose[0][2], self._obs.tcp_pose[0][2])]), pose[1])
+        yield from self._move_to(level, gripper)
+        yield from self._move_to(pose, gripper)
 
     def _wait(self, done: Callable[[], bool], pose: Pose, gripper: float,
               timeout: float | None = None) -> Iterator[np.ndarray]:

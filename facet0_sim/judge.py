@@ -139,8 +139,16 @@ class Judge:
         self._placement_error = math.nan
         self._steady_since = math.nan
 
-    def step(self, model: mujoco.MjModel, data: mujoco.MjData, subgoal_index: int, now: float) -> JudgeStep:
-        """Judge the state after one control step while sub-goal ``subgoal_index`` is in force."""
+    def step(self, model: mujoco.MjModel, data: mujoco.MjData, subgoal_index: int, now: float,
+             sensordata: np.ndarray | None = None) -> JudgeStep:
+        """Judge the state after one control step while sub-goal ``subgoal_index`` is in force.
+
+        Args:
+            sensordata: the cell's sensor readings averaged over the control step (Cell.mean_sensordata);
+                the contact force of a step is its mean, the impulse exchanged over the step divided by
+                its duration, as a force sensor sampled at the control rate reports it. None: the
+                instantaneous ``data.sensordata``.
+        """
         n = len(self.spec.subgoals)
         if not 0 <= subgoal_index <= n:
             raise ValueError(f"subgoal_index {subgoal_index} out of range [0, {n}]")
@@ -150,13 +158,13 @@ class Judge:
         fx = self.fixture
         depth = fx.insertion_depth(data)
         lateral, yaw = fx.lateral_error(data)
-        wrench = fx.contact_wrench(model, data)
-        force = float(np.linalg.norm(wrench[:3]))
+        contact = fx.contact_force(data.sensordata if sensordata is None else sensordata)
+        force = float(np.linalg.norm(contact))
         in_contact = force > self.config.contact_force
         goal = self.spec.subgoals[min(subgoal_index, n - 1)]
         frame = goal.task_frame if goal.task_frame != "world" else fx.slot_site
         r_task = fx.task_frame_pose(data, frame)[1]
-        off_axis = float(np.linalg.norm((r_task.T @ wrench[:3])[:2]))
+        off_axis = float(np.linalg.norm((r_task.T @ contact)[:2]))
         violation = force > goal.f_max
         complete = subgoal_index < n and self._check(subgoal_index, data, now, depth, lateral, yaw)
         phase = self._phase(subgoal_index, complete, in_contact, depth, lateral)

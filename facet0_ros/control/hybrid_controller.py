@@ -55,12 +55,12 @@ class HybridControllerConfig:
         nullspace_stiffness: N·m/rad, tau_0 = k_ns (q_nominal - q) - d_ns dq, projected into the null space.
         nullspace_damping: N·m·s/rad, d_ns of that law.
         nominal_posture: (7,) rad, the posture the null space is pulled toward.
-        engage_distance: m; a translational force axis regulates force only while the policy's target
-            lies beyond the tool along the force direction: it engages once the target is more than
-            this ahead of the tool and retracts (tracks the target's position) once the target is
-            more than this behind it; in between it keeps its regime. At a mode switch an axis
-            starts position-tracked unless its target is already ahead. This is how a 7-D target
-            commands a retreat from a surface on a force-regulated axis.
+        engage_distance: m; a translational force axis starts every mode position-tracked (it
+            follows the policy's target, so the policy sets the approach speed) and engages force
+            regulation on contact: once the measured force along F_d reaches the contact threshold
+            while the command is not behind the tool by more than this. It retracts to position
+            tracking once the command lies more than this behind the tool. This is how a 7-D target
+            approaches, presses and leaves a surface on a force-regulated axis.
         wrench_timeout: s, a wrench older than this is missing (force axes then hold position).
         blend_time: s, the wrench is blended from the old to the new mode over this time at a switch.
     """
@@ -208,6 +208,7 @@ class _CycleInputs:
     inertia: np.ndarray  # (6, 6) Cartesian inertia Lambda = (J M^-1 J^T)^-1
     mass_inv_jt: np.ndarray  # (7, 6) M^-1 J^T
     measured: np.ndarray | None  # (6,) environment-on-tool wrench about the TCP, or None when missing
+    command_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) m, command - tool position
 
 
 def _initial_engagement() -> np.ndarray:
@@ -287,7 +288,7 @@ class HybridController:
 
     def step(self, q: np.ndarray, dq: np.ndarray, target_pose: np.ndarray, wrench: np.ndarray,
              wrench_stamp: float, mode: ControlMode, now: float, *, wrench_valid: bool = True,
-             target_twist: np.ndarray | None = None) -> ControllerOutput:
+             target_twist: np.ndarray | None = None, commanded_pose: np.ndarray | None = None) -> ControllerOutput:
         """One control cycle.
 
         Args:
@@ -301,6 +302,8 @@ class HybridController:
             now: s, the current time.
             wrench_valid: False marks the wrench missing regardless of its values.
             target_twist: (6,) [v m/s; w rad/s] base-frame velocity feed-forward of the target, or None.
+            commanded_pose: (6,) the safe target the setpoint is interpolated toward (the policy's
+                command), which decides whether a force axis engages; None: ``target_pose``.
 
         Returns:
             the torque command and the status of this cycle.
@@ -313,6 +316,7 @@ class HybridController:
         self._track_hold(measured is None, position, rotation)
         self._switch_mode(mode, now)
         inputs = self._cycle_inputs(position, rotation, dq, target_twist, measured)
+        inputs.command_offset = self._command_offset(commanded_pose, position)
         command, pose_error, force_error = self._mode_wrench(self._current, inputs, integrate=True)
         blend = self._blend(now)
         if blend < 1.0:
@@ -367,6 +371,14 @@ class HybridController:
             self._previous = None
         return s * s * (3.0 - 2.0 * s)  # smoothstep: no wrench-rate step at either end
 
+    def _command_offset(self, commanded_pose: np.ndarray | None, position: np.ndarray) -> np.ndarray:
+        """(3,) m, commanded position - tool position in base (the target's when no command is given)."""
+        if commanded_pose is not None:
+            command = np.asarray(commanded_pose, dtype=float).reshape(-1)
+            if command.shape == (6,) and np.all(np.isfinite(command)):
+                return command[:3] - position
+        return self._target[0] - position
+
     def _cycle_inputs(self, position: np.ndarray, rotation: np.ndarray, dq: np.ndarray,
                       target_twist: np.ndarray | None, measured: np.ndarray | None) -> _CycleInputs:
         kin, config = self.kinematics, self.config
@@ -394,7 +406,8 @@ class HybridController:
         rt = mode.task_rotation.T  # base -> task
         pose_error = np.concatenate([rt @ inputs.position_error, rt @ inputs.orientation_error])
         if integrate:
-            self._update_engagement(state, rt @ inputs.target_offset)
+            applied = None if inputs.measured is None else -_rotate6(rt, inputs.measured)
+            self._update_engagement(state, rt @ inputs.command_offset, applied)
         selection = mode.selection * state.engaged
         if inputs.measured is None and inputs.hold_error is not None:
             hold = _rotate6(rt, inputs.hold_error)
@@ -413,15 +426,22 @@ class HybridController:
         wrench[:3] = _clip_norm(wrench[:3], mode.f_max)
         return _rotate6(mode.task_rotation, wrench), pose_error, force_error
 
-    def _update_engagement(self, state: _ModeState, task_offset: np.ndarray) -> None:
-        """Engage a translational force axis when its target is ahead, retract it when behind.
+    def _update_engagement(self, state: _ModeState, task_offset: np.ndarray, applied: np.ndarray | None) -> None:
+        """Engage a translational force axis on contact, retract it when the command goes behind the tool.
 
-        An axis regulated at 0 N has no direction to be ahead in and always regulates."""
-        along = task_offset * np.sign(state.mode.force_setpoint[:3])  # > 0: target beyond the tool
+        Args:
+            task_offset: (3,) m, command - tool position in the task frame.
+            applied: (6,) the measured wrench the tool applies, task frame; None when missing.
+        An axis regulated at 0 N has no direction to press in and always regulates."""
+        setpoint = state.mode.force_setpoint[:3]
+        direction = np.sign(setpoint)
+        along = task_offset * direction  # > 0: command beyond the tool
         distance = self.config.engage_distance
+        touching = np.zeros(3, dtype=bool) if applied is None else (
+            applied[:3] * direction >= np.minimum(self._contact_threshold[:3], 0.5 * np.abs(setpoint)))
         engaged = state.engaged[:3]
         retracting = engaged & (along < -distance)
-        engaging = ~engaged & (along > distance)
+        engaging = ~engaged & touching & (direction != 0.0) & (along >= -distance)
         state.integral[:3][retracting] = 0.0
         state.engaged[:3] = (engaged & ~retracting) | engaging | (along == 0.0) & (state.mode.force_setpoint[:3] == 0.0)
 

@@ -103,6 +103,11 @@ class SetpointInterpolator:
         return self._finished
 
     @property
+    def target(self) -> np.ndarray:
+        """(7,) the safe target the setpoint is heading to."""
+        return self._target.copy()
+
+    @property
     def twist(self) -> np.ndarray:
         """(6,) [v m/s; w rad/s] of the setpoint in base axes (the velocity feed-forward)."""
         return self._twist.copy()

@@ -29,7 +29,7 @@ import mujoco
 import numpy as np
 import yaml
 
-from facet0_sim.tasks.fixture import FixtureMJCF
+from facet0_sim.tasks.fixture import FIXTURE_ON_ROBOT_SENSOR, FixtureMJCF
 from facet0_sim.tasks.spec import SubGoal, TaskSpec
 
 # TCP orientation relative to a z-up frame: x kept, z pointing down (approach direction).
@@ -280,6 +280,10 @@ class DetentLaw:
         return float(tau), stage
 
 
+def _has_sensor(model: mujoco.MjModel, name: str) -> bool:
+    return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name) >= 0
+
+
 def _fmt(values: Any) -> str:
     return " ".join(f"{float(v):.6g}" for v in np.atleast_1d(values))
 
@@ -383,6 +387,7 @@ class AssemblyFixture:
         self.lever_joint = f"{n}_lever_hinge" if layout.lever else None
         self._stages = np.zeros(len(self.latch_joints) + (1 if layout.lever else 0), dtype=int)
         self._laws = self._make_laws()
+        self._on_part_sensor = f"{n}_fixture_on_part"
         self._bound = False
         self.feeder_pose: tuple[np.ndarray, np.ndarray] | None = None  # where the last reset put the part
 
@@ -439,8 +444,13 @@ class AssemblyFixture:
     # ----- MJCF ----------------------------------------------------------------------------
     def mjcf(self) -> FixtureMJCF:
         return FixtureMJCF(chassis=self._chassis_xml(), worldbody=self._worldbody_xml(),
-                           sections={"default": self._default_xml()},
+                           sections={"default": self._default_xml(), "sensor": self._sensor_xml()},
                            graspable_bodies=() if self.layout.part_starts_seated else (self.part_body,))
+
+    def _sensor_xml(self) -> str:
+        """Net contact force (world axes) of the chassis subtree on the part (the cell adds the robot's)."""
+        return (f'<contact name="{self._on_part_sensor}" subtree1="chassis" body2="{self.part_body}" '
+                f'data="force" reduce="netforce"/>')
 
     def _default_xml(self) -> str:
         p = self.params
@@ -547,6 +557,9 @@ class AssemblyFixture:
         self._moving_geom = (roots != 0) & (roots != self._chassis_body) & (roots != (nest if nest >= 0 else -1))
         self._part_geom = model.geom_bodyid == self._part_id
         self._geom_body = model.geom_bodyid.copy()
+        sensors = [self._on_part_sensor] + ([FIXTURE_ON_ROBOT_SENSOR] if _has_sensor(model, FIXTURE_ON_ROBOT_SENSOR) else [])
+        self._contact_force_adr = np.concatenate([model.sensor_adr[model.sensor(name).id] + np.arange(3)
+                                                  for name in sensors])
         self._weld_eqs = np.flatnonzero((model.eq_type == mujoco.mjtEq.mjEQ_WELD)
                                         & ((model.eq_obj1id == self._part_id) | (model.eq_obj2id == self._part_id)))
         self._bound = True
@@ -720,6 +733,11 @@ class AssemblyFixture:
             wrench[:3] += force
             wrench[3:] += np.cross(c.pos - origin, force)
         return wrench
+
+    def contact_force(self, sensordata: np.ndarray) -> np.ndarray:
+        """(3,) N, world axes: the net force the part and the robot apply to the fixture, from the
+        contact sensors in ``sensordata`` (an instant's, or the mean over a control period)."""
+        return -sensordata[self._contact_force_adr].reshape(-1, 3).sum(axis=0)
 
     def contact_count(self, data: mujoco.MjData) -> int:
         """Contacts between the moving side (part, robot) and the fixture."""

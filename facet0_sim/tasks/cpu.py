@@ -28,7 +28,7 @@ SPEC = TaskSpec(
         free_subgoal("hold", "hold the CPU steady above the socket", F_MAX_CLOSURE),
         free_subgoal("rotate", "rotate the CPU to match the socket orientation", F_MAX_CLOSURE),
         contact_subgoal("align", "align the CPU with the socket", F_MAX_SEATING, SLOT, 1.0, False),
-        contact_subgoal("place", "place the CPU gently onto the socket pins", F_MAX_SEATING, SLOT, 3.0, True),
+        contact_subgoal("place", "place the CPU gently onto the socket pins", F_MAX_SEATING, SLOT, 3.0, False),
         contact_subgoal("push", "push the socket lever down to close the retention frame", F_MAX_CLOSURE,
                         LEVER_FRAME, 16.0, False),
         contact_subgoal("press", "press the socket lever until it locks under its hook", F_MAX_CLOSURE,

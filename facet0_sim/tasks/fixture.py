@@ -14,6 +14,9 @@ import numpy as np
 
 from facet0_sim.tasks.spec import TaskSpec
 
+# The cell's contact sensor (force, world axes, reduce="netforce") of the chassis subtree on the robot.
+FIXTURE_ON_ROBOT_SENSOR = "fixture_on_robot"
+
 
 @dataclass(frozen=True)
 class FixtureMJCF:

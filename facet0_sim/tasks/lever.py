@@ -12,7 +12,7 @@ SPEC = TaskSpec(
     name="lever",
     instruction="close the CPU socket lever",
     subgoals=(
-        contact_subgoal("press", "press the socket lever down past its first detent", F_MAX, LEVER_FRAME, 30.0,
+        contact_subgoal("press", "press the socket lever down past its first detent", F_MAX, LEVER_FRAME, 25.0,
                         False),
         contact_subgoal("press", "press the socket lever until it locks into place", F_MAX, LEVER_FRAME, 45.0,
                         False),
@@ -25,7 +25,7 @@ LAYOUT = FixtureLayout(name="lever", part=CPU_PART, slot=CPU_SOCKET, lever=SOCKE
                        latch_groups=((0,), (1,)), part_starts_seated=True, feeder_nest=False)
 
 DEFAULT_PARAMS = FixtureParams(part_mass=0.03, part_friction=0.3, latch_stiffness=1.0e4,
-                               latch_thresholds=(25.0, 35.0))
+                               latch_thresholds=(20.0, 28.0))
 
 
 def make(params: FixtureParams | None = None) -> AssemblyFixture:

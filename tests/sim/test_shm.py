@@ -81,8 +81,9 @@ def test_reader_in_another_process_never_sees_a_torn_sample(segment: CellSegment
         reader.join(timeout=60)
     assert reader.exitcode == 0
     assert torn == 0
-    # the reader really ran concurrently with the writer: it saw the values change many times
-    assert distinct_arm > 100 and distinct_frames > 20, (distinct_arm, distinct_frames, k)
+    # the reader really ran concurrently with the writer: it saw the values change many times (how
+    # many depends on how the shared cores interleave the two processes, so the bar is low)
+    assert distinct_arm > 20 and distinct_frames > 10, (distinct_arm, distinct_frames, k)
 
 
 def _read_one_arm_state(name: str, results: multiprocessing.Queue) -> None:

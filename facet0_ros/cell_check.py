@@ -1,0 +1,152 @@
+"""``facet0 cell check``: seeded trials of the plain-Python loop, and a per-task results table."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing
+import sys
+from dataclasses import asdict, dataclass
+from typing import Any, Iterable, Sequence
+
+from facet0_sim.tasks import TASKS
+
+ALL = "all"
+MAX_TRIALS = 1000
+
+
+@dataclass(frozen=True)
+class TaskSummary:
+    """Per-task figures over its trials (the paper's protocol metrics)."""
+
+    task: str
+    trials: int
+    success_rate: float
+    violation_rate: float
+    peak_off_axis_force: float  # N, max over trials
+    placement_error_mm: float  # mean over trials that reached insertion
+    cycle_time: float  # s, mean over successful trials
+    subgoal_success: dict[str, float]  # "index:verb" -> completion rate
+
+
+def _positive_int(name: str, upper: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if not 1 <= value <= upper:
+            raise argparse.ArgumentTypeError(f"{name} = {value} out of range [1, {upper}]")
+        return value
+    return parse
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seed must be an integer, got {text!r}") from None
+    if not 0 <= value < 2**31:
+        raise argparse.ArgumentTypeError(f"--seed = {value} out of range [0, 2^31)")
+    return value
+
+
+def add_parser(subparsers: Any) -> None:
+    cell = subparsers.add_parser("cell", help="the simulated cell without ROS",
+                                 description="The simulated cell in plain Python (no ROS).")
+    commands = cell.add_subparsers(dest="cell_command", metavar="COMMAND", required=True)
+    check = commands.add_parser(
+        "check", help="run the scripted expert through safety and control on seeded trials",
+        description="Run the scripted expert -> safety operator -> 200 Hz hybrid controller -> MuJoCo cell "
+                    "loop on seeded randomised trials and print a per-task table: success, violation rate, "
+                    "peak off-axis force, placement error, cycle time.")
+    check.add_argument("--task", default="ram", help=f"one of {', '.join(TASKS.names())} or {ALL} (default: ram)")
+    check.add_argument("--trials", type=_positive_int("--trials", MAX_TRIALS), default=3,
+                       help=f"trials per task, [1, {MAX_TRIALS}] (default: 3)")
+    check.add_argument("--seed", type=_seed, default=0, help="seed of the first trial; trial i uses seed + i")
+    check.add_argument("--jobs", type=_positive_int("--jobs", 64), default=1,
+                       help="worker processes (default: 1)")
+    check.add_argument("--json", action="store_true", help="print one JSON object per task on stdout")
+    check.set_defaults(func=run_check)
+
+
+def _tasks(name: str) -> tuple[str, ...]:
+    if name == ALL:
+        return TASKS.names()
+    TASKS.get(name)  # raises KeyError naming the closest task
+    return (name,)
+
+
+def _run_trials(job: tuple[str, tuple[int, ...]]) -> list[dict]:
+    """Worker: one task's seeds through a fresh loop; plain dicts cross the process boundary."""
+    from facet0_ros.cell_loop import CellLoop
+
+    task, seeds = job
+    loop = CellLoop(task)
+    try:
+        return [_report_dict(loop.run_trial(seed)) for seed in seeds]
+    finally:
+        loop.close()
+
+
+def _report_dict(report: Any) -> dict:
+    return {"seed": report.seed, "result": asdict(report.result),
+            "subgoals": [asdict(s) for s in report.subgoals], "wall_time": report.wall_time}
+
+
+def summarise(task: str, reports: Sequence[dict]) -> TaskSummary:
+    results = [r["result"] for r in reports]
+    n = len(results)
+    placement = [r["placement_error_mm"] for r in results if math.isfinite(r["placement_error_mm"])]
+    cycles = [r["cycle_time"] for r in results if r["success"]]
+    verbs = [s["verb"] for s in reports[0]["subgoals"]]
+    subgoal_success = {f"{i}:{v}": sum(r["subgoals"][i]["completed"] for r in reports) / n for i, v in enumerate(verbs)}
+    return TaskSummary(
+        task=task, trials=n, success_rate=sum(r["success"] for r in results) / n,
+        violation_rate=sum(r["violation"] for r in results) / n,
+        peak_off_axis_force=max(r["peak_off_axis_force"] for r in results),
+        placement_error_mm=sum(placement) / len(placement) if placement else math.nan,
+        cycle_time=sum(cycles) / len(cycles) if cycles else math.nan,
+        subgoal_success=subgoal_success)
+
+
+def format_table(summaries: Iterable[TaskSummary]) -> str:
+    header = (f"{'task':<6} {'trials':>6} {'success':>8} {'violations':>10} {'peak off-axis N':>15} "
+              f"{'placement mm':>12} {'cycle s':>8}  sub-goal completion")
+    lines = [header, "-" * len(header)]
+    for s in summaries:
+        chain = " ".join(f"{k.split(':')[1]} {v:.0%}" for k, v in s.subgoal_success.items())
+        lines.append(f"{s.task:<6} {s.trials:>6} {s.success_rate:>8.0%} {s.violation_rate:>10.0%} "
+                     f"{s.peak_off_axis_force:>15.1f} {s.placement_error_mm:>12.3f} {s.cycle_time:>8.2f}  {chain}")
+    return "\n".join(lines)
+
+
+def run_check(args: argparse.Namespace) -> int:
+    try:
+        tasks = _tasks(args.task)
+    except KeyError as error:
+        print(f"facet0 cell check: error: --task: {error.args[0]}", file=sys.stderr)
+        return 2
+    seeds = tuple(range(args.seed, args.seed + args.trials))
+    jobs = [(task, seeds[i::args.jobs]) for task in tasks for i in range(min(args.jobs, len(seeds)))]
+    if args.jobs > 1:
+        with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
+            outputs = pool.map(_run_trials, jobs)
+    else:
+        outputs = [_progress(job, _run_trials(job)) for job in jobs]
+    by_task: dict[str, list[dict]] = {task: [] for task in tasks}
+    for (task, _), reports in zip(jobs, outputs):
+        by_task[task].extend(reports)
+    summaries = [summarise(task, sorted(by_task[task], key=lambda r: r["seed"])) for task in tasks]
+    if args.json:
+        for summary in summaries:
+            print(json.dumps(asdict(summary)))
+    else:
+        print(format_table(summaries))
+    return 0
+
+
+def _progress(job: tuple[str, tuple[int, ...]], reports: list[dict]) -> list[dict]:
+    done = sum(r["result"]["success"] for r in reports)
+    print(f"[cell check] {job[0]}: {done}/{len(reports)} trials succeeded", file=sys.stderr, flush=True)
+    return reports
