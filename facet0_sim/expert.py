@@ -39,9 +39,10 @@ class ExpertConfig:
         transport_clearance: m, the part's bottom edge is this far above the slot entrance while held.
         align_clearance: m, the part's bottom edge stops this far above the entrance to align.
         press_overshoot: m, a target on a force-regulated axis lies this far beyond the surface.
-        retract_height: m, the tool backs off this far from the part or lever between presses.
         release_clearance: m, after releasing a part the tool backs off this far along its axis, so
             the fingers clear the part's grip tab before they close again.
+        transit_clearance: m, the tool travels between press points this far above them, clear of
+            grip tabs and of a lever still standing open.
         position_tolerance: m, a waypoint is reached within this distance ...
         angle_tolerance: rad, ... and this rotation.
         guarded_speed: m/s, the target's speed on moves that end in contact (insert, press).
@@ -51,11 +52,11 @@ class ExpertConfig:
 
     approach_height: float = 0.05
     lift_height: float = 0.04
-    transport_clearance: float = 0.02
+    transport_clearance: float = 0.04
     align_clearance: float = 0.0008
     press_overshoot: float = 0.01
-    retract_height: float = 0.015
     release_clearance: float = 0.035
+    transit_clearance: float = 0.06
     position_tolerance: float = 0.0015
     angle_tolerance: float = 0.03
     guarded_speed: float = 0.008
@@ -65,7 +66,7 @@ class ExpertConfig:
     def __post_init__(self) -> None:
         for name, low, high in (("approach_height", 0.005, 0.2), ("lift_height", 0.005, 0.2),
                                 ("transport_clearance", 0.005, 0.1), ("align_clearance", 0.0, 0.005),
-                                ("press_overshoot", 0.001, 0.05), ("retract_height", 0.002, 0.1), ("release_clearance", 0.005, 0.2),
+                                ("press_overshoot", 0.001, 0.05), ("release_clearance", 0.005, 0.2), ("transit_clearance", 0.005, 0.2),
                                 ("position_tolerance", 1e-4, 0.02), ("angle_tolerance", 1e-3, 0.3),
                                 ("guarded_speed", 1e-4, 0.1), ("waypoint_timeout", 0.1, 30.0), ("grip_settle_time", 0.05, 5.0)):
             value = getattr(self, name)
@@ -152,6 +153,7 @@ class ScriptedExpert:
         self._obs = observation
         if self._script is None:
             self._last = pose_to_target(observation.tcp_pose, OPEN)
+            self._nominal_tcp = observation.tcp_pose[1].copy()  # the wrist orientation the trial starts in
         if observation.part_held:
             self._part_in_tcp = self._relative_part_pose()
         if observation.subgoal_index != self._subgoal:
@@ -225,10 +227,9 @@ class ScriptedExpert:
             point = self._obs.press_points[latch]
             axis = point[1][:, 2]
             rotation = _closest_symmetric(point[1], self._obs.tcp_pose[1])
-            transit = (point[0] - axis * cfg.release_clearance, rotation)  # clear of the part's grip tab
+            transit = (point[0] - axis * cfg.transit_clearance, rotation)  # clear of grip tabs and open levers
             yield from self._close_gripper((self._obs.tcp_pose[0].copy(), self._obs.tcp_pose[1].copy()))
             yield from self._move_over(transit, CLOSED)
-            yield from self._move_to((point[0] - axis * cfg.retract_height, rotation), CLOSED)
             beyond = (point[0] + axis * cfg.press_overshoot, rotation)
             yield from self._guarded(lambda: beyond, CLOSED, lambda: self._obs.latches_clicked[latch],
                                      timeout=4.0 * cfg.waypoint_timeout)
@@ -297,10 +298,13 @@ class ScriptedExpert:
         return pose[0] + np.array([0.0, 0.0, height]), pose[1]
 
     def _grasp_pose(self) -> Pose:
-        """TCP pose for grasping the part where it lies, the symmetric twin nearer the current TCP."""
+        """TCP pose for grasping the part where it lies: of the two symmetric grasps, the one whose
+        wrist orientation at the installed pose is nearer the nominal one (keeps joint 7 in range)."""
         p_part, r_part = self._obs.part_pose
         p_grasp, r_grasp = self.fixture.grasp_pose_on_part
-        rotation = _closest_symmetric(r_part @ r_grasp, self._obs.tcp_pose[1])
+        candidates = (r_part @ r_grasp, r_part @ r_grasp @ _HALF_TURN)
+        rotation = min(candidates, key=lambda r_tcp: _angle_between(
+            self._goal_rotation(r_tcp.T @ r_part) @ (r_tcp.T @ r_part).T, self._nominal_tcp))
         return p_part + r_part @ p_grasp, rotation
 
     def _relative_part_pose(self) -> Pose:
@@ -317,10 +321,13 @@ class ScriptedExpert:
         rotation = part_pose[1] @ r_rel.T
         return part_pose[0] - rotation @ p_rel, rotation
 
-    def _goal_rotation(self) -> np.ndarray:
-        """The installed part orientation, the half-turn twin nearer the part's current one."""
+    def _goal_rotation(self, part_in_tcp: np.ndarray | None = None) -> np.ndarray:
+        """The installed part orientation: of its two half-turn twins, the one that leaves the wrist
+        nearer its nominal orientation, for the part held at ``part_in_tcp`` (default: as held now)."""
+        r_rel = part_in_tcp if part_in_tcp is not None else (
+            self._part_in_tcp[1] if self._part_in_tcp is not None else np.eye(3))
         r_goal = self._obs.part_goal_pose[1]
-        return _closest_symmetric(r_goal, self._obs.part_pose[1])
+        return min((r_goal, r_goal @ _HALF_TURN), key=lambda r: _angle_between(r @ r_rel.T, self._nominal_tcp))
 
     def _yaw_preserved(self, r_goal: np.ndarray) -> np.ndarray:
         """``r_goal`` turned about its z to the part's current yaw about that axis."""
