@@ -13,6 +13,7 @@ from facet0_sim.tasks import TASKS
 
 ALL = "all"
 MAX_TRIALS = 1000
+JOB_TRIALS = 4  # trials per worker job: one cell model build serves this many
 
 
 @dataclass(frozen=True)
@@ -128,15 +129,18 @@ def run_check(args: argparse.Namespace) -> int:
         print(f"facet0 cell check: error: --task: {error.args[0]}", file=sys.stderr)
         return 2
     seeds = tuple(range(args.seed, args.seed + args.trials))
-    jobs = [(task, seeds[i::args.jobs]) for task in tasks for i in range(min(args.jobs, len(seeds)))]
+    jobs = [(task, seeds[i:i + JOB_TRIALS]) for task in tasks for i in range(0, len(seeds), JOB_TRIALS)]
+    by_task: dict[str, list[dict]] = {task: [] for task in tasks}
+    progress = _Progress(len(tasks) * len(seeds))
     if args.jobs > 1:
         with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
-            outputs = pool.map(_run_trials, jobs)
+            for task, reports in pool.imap_unordered(_run_job, jobs):
+                by_task[task].extend(reports)
+                progress.update(task, reports)
     else:
-        outputs = [_progress(job, _run_trials(job)) for job in jobs]
-    by_task: dict[str, list[dict]] = {task: [] for task in tasks}
-    for (task, _), reports in zip(jobs, outputs):
-        by_task[task].extend(reports)
+        for task, reports in map(_run_job, jobs):
+            by_task[task].extend(reports)
+            progress.update(task, reports)
     summaries = [summarise(task, sorted(by_task[task], key=lambda r: r["seed"])) for task in tasks]
     if args.json:
         for summary in summaries:
@@ -146,7 +150,20 @@ def run_check(args: argparse.Namespace) -> int:
     return 0
 
 
-def _progress(job: tuple[str, tuple[int, ...]], reports: list[dict]) -> list[dict]:
-    done = sum(r["result"]["success"] for r in reports)
-    print(f"[cell check] {job[0]}: {done}/{len(reports)} trials succeeded", file=sys.stderr, flush=True)
-    return reports
+def _run_job(job: tuple[str, tuple[int, ...]]) -> tuple[str, list[dict]]:
+    return job[0], _run_trials(job)
+
+
+class _Progress:
+    """One stderr line per finished batch: trials done of the total, and successes so far per task."""
+
+    def __init__(self, total: int) -> None:
+        self.total, self.done, self.successes = total, 0, {}
+
+    def update(self, task: str, reports: list[dict]) -> None:
+        self.done += len(reports)
+        self.successes[task] = self.successes.get(task, 0) + sum(r["result"]["success"] for r in reports)
+        bar = "#" * round(30 * self.done / self.total)
+        tally = " ".join(f"{t} {n}" for t, n in self.successes.items())
+        print(f"[cell check] [{bar:<30}] {self.done}/{self.total} trials  successes: {tally}",
+              file=sys.stderr, flush=True)
