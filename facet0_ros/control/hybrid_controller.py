@@ -410,9 +410,11 @@ class HybridController:
             self._update_engagement(state, rt @ inputs.command_offset, applied)
         selection = mode.selection * state.engaged
         if inputs.measured is None and inputs.hold_error is not None:
+            # every force-selected axis, engaged or still approaching, holds while the wrench is missing:
+            # without it a contact could not be felt
             hold = _rotate6(rt, inputs.hold_error)
-            pose_error = (1.0 - selection) * pose_error + selection * hold
-            selection = np.zeros(6)  # force axes hold position while the wrench is missing
+            pose_error = (1.0 - mode.selection) * pose_error + mode.selection * hold
+            selection = np.zeros(6)
         damping = 2.0 * config.damping_ratio * np.sqrt(self._stiffness * _task_diagonal(rt, inputs.inertia))
         impedance = self._stiffness * pose_error + damping * _rotate6(rt, inputs.twist_error)
         force_error = np.full(6, np.nan)

@@ -53,6 +53,16 @@ def beyond(target: np.ndarray, depth: float = 0.01) -> np.ndarray:
     return moved
 
 
+def guarded(plant: Plant, start: np.ndarray, depth: float = 0.01, speed: float = 0.01):
+    """A callable step -> (6,) target moving from ``start`` down into the surface at ``speed`` m/s,
+    ending ``depth`` m below ``start``: a guarded approach, as a policy makes one."""
+    def target(step: int) -> np.ndarray:
+        moved = start.copy()
+        moved[2] -= min(speed * step * CONFIG.period, depth + 0.005)
+        return moved
+    return target
+
+
 def settle_above_surface(plant: Plant, ctrl: HybridController, gap: float = 0.005) -> np.ndarray:
     """Bring the TCP to ``gap`` m above the contact height in free space; returns that (6,) target."""
     goal = plant.tcp_target()
@@ -110,7 +120,7 @@ def test_a_stiffer_setting_moves_less_under_the_same_external_force(plant, kinem
 def test_regulates_force_against_a_rigid_surface_while_tracking_the_other_axes(plant, kinematics):
     ctrl = controller(kinematics)
     goal = settle_above_surface(plant, ctrl)
-    trace = plant.run(ctrl, beyond(goal), PRESS_Z, 500)
+    trace = plant.run(ctrl, guarded(plant, goal), PRESS_Z, 500)
     settled = trace.contact_force[-100:]  # the true normal contact force, from MuJoCo
     # 95 % rather than all samples: the stiff contact shows rare one-physics-step spikes (a contact
     # point switching) that no 200 Hz command produces and the 50 Hz F/T filter does not pass
@@ -129,7 +139,7 @@ def test_a_target_behind_the_tool_retracts_a_force_axis_and_one_beyond_engages_i
     at_start = plant.run(ctrl, goal, PRESS_Z, 200)  # a new mode with the target at the tool: no push
     assert at_start.contact_force.max() == 0.0
     assert np.abs(at_start.positions[-1] - goal[:3]).max() < 5e-4
-    pressing = plant.run(ctrl, beyond(goal), PRESS_Z, 400)
+    pressing = plant.run(ctrl, guarded(plant, goal), PRESS_Z, 400)
     assert abs(np.median(pressing.contact_force[-50:]) - 10.0) < 0.2
     lifted = goal.copy()
     lifted[2] += 0.01
@@ -148,7 +158,7 @@ def test_force_axis_in_a_rotated_task_frame(plant, kinematics):
     flipped = np.diag([1.0, -1.0, -1.0])
     mode = ControlMode(selection=np.array([0, 0, 1.0, 0, 0, 0]), task_rotation=flipped,
                        force_setpoint=np.array([0, 0, 8.0, 0, 0, 0]), f_max=30.0)
-    trace = plant.run(ctrl, beyond(goal), mode, 500)
+    trace = plant.run(ctrl, guarded(plant, goal), mode, 500)
     assert abs(np.median(trace.contact_force[-100:]) - 8.0) < 0.1
 
 
@@ -199,7 +209,7 @@ def test_the_same_press_with_a_zero_wrench_would_drive_the_tool_down(plant, kine
 def test_force_regulation_resumes_when_the_wrench_returns(plant, kinematics):
     ctrl = controller(kinematics)
     goal = settle_above_surface(plant, ctrl)
-    pressing = plant.run(ctrl, beyond(goal), PRESS_Z, 300)
+    pressing = plant.run(ctrl, guarded(plant, goal), PRESS_Z, 300)
     dropped = plant.run(ctrl, beyond(goal), PRESS_Z, 60, wrench_override=lambda w, s: (np.full(6, np.nan), s, True))
     assert dropped.contact_force.max() <= 10.5  # held, never rammed
     assert np.abs(dropped.positions - pressing.positions[-1]).max() < 1e-3
@@ -222,7 +232,7 @@ def test_a_nan_target_keeps_the_last_valid_target(plant, kinematics):
 def test_mode_switch_blends_without_torque_steps(plant, kinematics):
     ctrl = controller(kinematics)
     goal = settle_above_surface(plant, ctrl, gap=0.0)
-    pressing = plant.run(ctrl, beyond(goal), PRESS_Z, 300)
+    pressing = plant.run(ctrl, guarded(plant, goal), PRESS_Z, 300)
     assert pressing.contact_force[-1] == pytest.approx(10.0, abs=0.5)
     switch = plant.run(ctrl, plant.tcp_target(), FREE, 60)  # the next sub-goal starts where the tool is
     blends = [o.blend for o in switch.outputs]
@@ -235,7 +245,7 @@ def test_mode_switch_blends_without_torque_steps(plant, kinematics):
 def test_mode_switch_without_blend_steps_the_wrench(plant, kinematics):
     ctrl = controller(kinematics, blend_time=0.0)
     goal = settle_above_surface(plant, ctrl, gap=0.0)
-    plant.run(ctrl, beyond(goal), PRESS_Z, 300)
+    plant.run(ctrl, guarded(plant, goal), PRESS_Z, 300)
     switch = plant.run(ctrl, plant.tcp_target(), FREE, 10)
     assert any(o.rate_limited for o in switch.outputs)  # only the torque limiter is left to catch it
 
