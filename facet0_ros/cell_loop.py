@@ -146,7 +146,7 @@ class CellLoop:
         cell, goals = self.cell, self.spec.subgoals
         index, steps, events = 0, 0, 0
         mode = self._mode(goals[0])
-        tracker = _SubgoalTracker(goals, cell.time)
+        tracker = SubgoalTracker(goals, cell.time)
         while index < len(goals) and cell.time < self.config.max_trial_time:
             if steps % self.config.control_ticks_per_decision == 0:
                 events += self._decide(index, goals[index])
@@ -205,7 +205,7 @@ class CellLoop:
         return index + 1
 
 
-class _SubgoalTracker:
+class SubgoalTracker:
     """Per-sub-goal duration, peak forces and violations of one trial."""
 
     def __init__(self, goals: tuple[SubGoal, ...], now: float) -> None:

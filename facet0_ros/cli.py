@@ -16,6 +16,7 @@ COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("launch", "facet0_ros.launch.launcher"),
     ("bag", "facet0_ros.bag.cli"),
     ("topic", "facet0_ros.topic_tools.cli"),
+    ("run", "facet0_ros.run"),
 )
 
 

@@ -154,20 +154,58 @@ topics:
     rate_hz: 0
     qos: latched
     publisher: task_supervisor
-    layout: {name: verb, message: instruction, values: [index, verb, contact_critical, force_axes, force_setpoint, f_max, task_frame]}
+    layout:
+      name: verb
+      message: instruction
+      hardware_id: task
+      values: [trial, index, verb, contact_critical, force_axes, force_setpoint, f_max, task_frame, task_frame_rotation]
+      encoding: "floats as Python repr (exact); force_axes comma-separated (empty: none); force_setpoint 6 numbers (N, N·m, the wrench the tool applies, task frame); task_frame_rotation the task frame's R (3, 3) in base_link, 9 numbers row-major, filled per trial from /sim/task_frames; bools true/false"
+    description: the sub-goal in force; hybrid_controller builds its ControlMode from it, cell_sim judges it (facet0_ros/nodes/task_supervisor.py codec)
   - name: /task/judge
     type: diagnostic_msgs/msg/DiagnosticStatus
     rate_hz: 15
     qos: sensor
     publisher: cell_sim
-    layout: {values: [subgoal_index, subgoal_complete, phase, contact, wrench_norm, off_axis_force]}
-    description: the judge's per-step verdict from privileged sim state
+    layout:
+      name: judge
+      hardware_id: task
+      values: [subgoal_index, subgoal_complete, phase, contact, wrench_norm, off_axis_force, violation, reset_id, time_s,
+               subgoal_duration_s, subgoal_peak_force, subgoal_peak_off_axis_force, subgoal_violation,
+               success, trial_violation, subgoals_completed, peak_force, peak_off_axis_force, placement_error_mm, cycle_time_s]
+      encoding: "floats as Python repr; bools true/false; wrench_norm, off_axis_force and peaks in N; time_s and durations s of sim time since the cell's reset; reset_id = the cell's reset counter; subgoal_* over the sub-goal in force; the rest are the trial's metrics so far (facet0_sim.judge.TrialResult)"
+    description: the judge's per-step verdict from privileged sim state; also published at once on the step a sub-goal completes
   - name: /task/trial
     type: diagnostic_msgs/msg/DiagnosticStatus
     rate_hz: 0
     qos: event
     publisher: task_supervisor
-    layout: {name: "start | stop | result", values: [task, trial, seed, success, violation, peak_off_axis_force, placement_error_mm, cycle_time_s]}
+    layout:
+      name: "start | stop | result"
+      values: [task, trial, seed, success, violation, peak_off_axis_force, placement_error_mm, cycle_time_s,
+               reason, subgoals_completed, peak_force, duration_s, "subgoal.<i>.{verb, completed, duration_s, peak_force, peak_off_axis_force, violation}"]
+      encoding: "start: task, trial, seed; stop: + reason (complete | timeout | aborted); result: all values"
+  - name: /sim/expert_view
+    type: std_msgs/msg/Float64MultiArray
+    rate_hz: 20
+    qos: sensor
+    publisher: cell_sim
+    frame: base_link
+    units: {stamp: s, position: m, rotation: "matrix entries, row-major", flags: "1.0 true / 0.0 false"}
+    layout:
+      encoding: "layout.dim[i] = one field in this order: label = field, size = item count, stride = float64 values per item; data_offset 0; a pose = p (3,) then R (3, 3) row-major"
+      dim: [stamp (1 x 1), part_pose (1 x 12), part_held (1 x 1), part_goal_pose (1 x 12), slot_frame (1 x 12), press_points (N_press x 12), latches_clicked (N_latch x 1)]
+    description: privileged teleoperator view for the scripted expert behind the policy nodes (facet0_ros/expert_view.py encodes and decodes it); never read by a learned policy
+  - name: /sim/task_frames
+    type: diagnostic_msgs/msg/DiagnosticStatus
+    rate_hz: 0
+    qos: latched
+    publisher: cell_sim
+    frame: base_link
+    layout:
+      name: task_frames
+      hardware_id: task
+      values: [task, reset_id, seed, "frame.<name>: p (3,) m then R (3, 3) row-major, 12 numbers"]
+    description: the trial's task frames (world and every sub-goal's task_frame), published at each reset; the supervisor fills task_frame_rotation from it
   - name: /diagnostics
     type: diagnostic_msgs/msg/DiagnosticArray
     rate_hz: 1
@@ -179,3 +217,4 @@ services:
   - {name: /ft_driver/tare, type: std_srvs/srv/Trigger, server: ft_driver}
   - {name: /task_supervisor/start_trial, type: std_srvs/srv/Trigger, server: task_supervisor}
   - {name: /task_supervisor/abort_trial, type: std_srvs/srv/Trigger, server: task_supervisor}
+  - {name: /cell_sim/reset_trial, type: std_srvs/srv/Trigger, server: cell_sim}   # response message "reset_id=K seed=S"

@@ -121,8 +121,11 @@ def test_a_dying_node_is_reported_with_its_exit_code_and_stops_the_cell(tmp_path
 
 def test_cell_description_loads_and_rejects_unknown_keys(tmp_path: Path) -> None:
     description = load_cell_description(Path(__file__).resolve().parents[2] / "params" / "cell.yaml")
-    assert [n.name for n in description.nodes] == ["arm_driver", "ft_driver", "camera_driver"]
+    assert [n.name for n in description.nodes] == [
+        "cell_sim", "arm_driver", "ft_driver", "camera_driver", "coarse_policy", "refinement_expert",
+        "safety_operator", "hybrid_controller", "task_supervisor"]  # the sim first: it serves the devices
     assert all(n.params_file.is_file() for n in description.nodes)
+    assert all(n.executable == n.name for n in description.nodes)  # each node its own console script
     bad = tmp_path / "params" / "cell.yaml"
     bad.parent.mkdir()
     bad.write_text("cell:\n  nodes:\n    - {name: a, executable: a, param_file: x.yaml}\n")

@@ -1,0 +1,283 @@
+"""Lockstep mode: every node of the cell in one process on one executor, /clock advanced only when all is idle.
+
+Each tick: spin the executor (one that serves its nodes in the order they were added) until no callback is ready (two consecutive zero-timeout waits find
+nothing: the first may only finish the previous wait's batch, the second is a fresh wait), then
+step the cell one control period and publish ``/clock``. Every node runs with ``use_sim_time``, so
+its timers follow ``/clock``; the drivers use in-process devices on the sim's own ``Cell`` (no
+shared memory); publish-to-subscription delivery inside one context is synchronous, so the order
+of callbacks, and with it a seeded run, is the same bit for bit on every run. The context uses
+``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` semantics only for its own participant: nothing from other
+processes on the machine reaches it (see :func:`isolated_context`).
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from facet0_ros.cell_loop import LoopConfig, ft_config_for, safety_config_for
+from facet0_ros.nodes.arm_driver import ArmDriverNode
+from facet0_ros.nodes.camera_driver import CameraDriverNode
+from facet0_ros.nodes.cell_sim import CellSimNode, CellStep
+from facet0_ros.nodes.ft_driver import FTDriverNode
+from facet0_ros.nodes.hybrid_controller import HybridControllerNode, controller_parameters
+from facet0_ros.nodes.safety_operator import SafetyOperatorNode, safety_parameters
+from facet0_ros.nodes.task_supervisor import TaskSupervisorNode
+from facet0_sim.devices.inprocess import in_process_devices
+from facet0_sim.robot import ArmKinematics
+from facet0_sim.tasks import TASKS
+
+SIM_TIME = {"use_sim_time": True}
+_MAX_CALLBACKS_PER_TICK = 100_000
+
+
+@dataclass(frozen=True)
+class LockstepConfig:
+    """What a lockstep cell runs.
+
+    Args:
+        task: a task of facet0_sim.tasks.TASKS.
+        base_seed: trial k resets with base_seed + k.
+        trial_timeout_s: s of sim time after which the supervisor ends a trial as failed.
+        policy_backend: the policy nodes' backend (facet0_ros.policy_backend.BACKENDS).
+        cameras: run the camera driver (three views at 15 Hz); coarse_policy holds without them, whatever
+            its backend.
+        policy_nodes: run coarse_policy and refinement_expert (off: another node, e.g. a test's, publishes
+            /policy/refined_chunk).
+        loop: the controller gains and the cell's timing, shared with facet0_ros.cell_loop.
+    """
+
+    task: str = "ram"
+    base_seed: int = 0
+    trial_timeout_s: float = 40.0
+    policy_backend: str = "scripted"
+    cameras: bool = True
+    policy_nodes: bool = True
+    loop: LoopConfig = field(default_factory=LoopConfig)
+
+    def __post_init__(self) -> None:
+        TASKS.get(self.task)  # KeyError naming the closest task
+        if not 0 <= self.base_seed <= 2**31 - 1:
+            raise ValueError(f"LockstepConfig.base_seed = {self.base_seed}, allowed [0, 2147483647]")
+        if not 1.0 <= self.trial_timeout_s <= 600.0:
+            raise ValueError(f"LockstepConfig.trial_timeout_s = {self.trial_timeout_s} s, allowed [1, 600]")
+
+
+def isolated_context(domain_id: int | None = None) -> Any:
+    """A fresh, initialised rclpy Context whose participant does not discover other processes.
+
+    Args:
+        domain_id: the ROS domain (default: ROS_DOMAIN_ID or 0); irrelevant to isolation, kept for tools.
+    """
+    import rclpy
+    from rclpy.context import Context
+
+    previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"  # read once, when the participant is created
+    try:
+        context = Context()
+        domain = int(os.environ.get("ROS_DOMAIN_ID", "0")) if domain_id is None else domain_id
+        rclpy.init(context=context, domain_id=domain)
+    finally:
+        if previous is None:
+            os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
+        else:
+            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
+    return context
+
+
+def ordered_executor(context: Any) -> Any:
+    """A SingleThreadedExecutor that serves its nodes in the order they were added.
+
+    rclpy keeps an executor's nodes in a ``set``, so the order in which the ready callbacks of one
+    wait run follows the nodes' object ids, which differ from run to run; lockstep needs one order.
+    """
+    from rclpy.executors import SingleThreadedExecutor
+
+    class OrderedExecutor(SingleThreadedExecutor):
+        def __init__(self) -> None:
+            super().__init__(context=context)
+            self._order: list[Any] = []
+
+        def add_node(self, node: Any) -> bool:
+            added = super().add_node(node)
+            if added:
+                self._order.append(node)
+            return added
+
+        def remove_node(self, node: Any) -> None:
+            super().remove_node(node)
+            self._order = [n for n in self._order if n is not node]
+
+        def get_nodes(self) -> list[Any]:
+            present = set(super().get_nodes())
+            return [node for node in self._order if node in present]
+
+    return OrderedExecutor()
+
+
+def spin_until_idle(executor: Any, max_callbacks: int = _MAX_CALLBACKS_PER_TICK) -> int:
+    """Run ready callbacks until a fresh zero-timeout wait finds none; the number run.
+
+    Raises:
+        RuntimeError: more than ``max_callbacks`` in one tick (a callback loop that never settles).
+    """
+    from rclpy.executors import TimeoutException
+
+    ran, idle_waits = 0, 0
+    while idle_waits < 2:
+        try:
+            handler, _, _ = executor.wait_for_ready_callbacks(timeout_sec=0.0)
+        except TimeoutException:
+            idle_waits += 1
+            continue
+        idle_waits = 0
+        handler()
+        if handler.exception() is not None:
+            raise handler.exception()
+        ran += 1
+        if ran > max_callbacks:
+            raise RuntimeError(f"lockstep: more than {max_callbacks} callbacks in one tick; the cell never settles")
+    return ran
+
+
+def driver_overrides(loop: LoopConfig, cell: Any) -> dict[str, dict[str, Any]]:
+    """Parameter overrides that make each node run as ``facet0_ros.cell_loop`` wires the cores.
+
+    The drivers and the controller run once per control period; the F/T processing is
+    ``ft_config_for(cell)``, the safety limits ``safety_config_for(cell)``, the gains ``loop.controller``.
+    """
+    rate = 1.0 / loop.cell.control_period
+    ft = ft_config_for(cell)
+    return {
+        "arm_driver": {"rate_hz": rate, "command_timeout_s": 4.0 / rate},
+        "ft_driver": {"sample_rate_hz": ft.sample_rate_hz, "tool_mass": ft.tool_mass,
+                      "tool_com": tuple(float(c) for c in ft.tool_com), "raw_convention": ft.raw_convention,
+                      "tare_samples": ft.tare_samples, "filter_kind": ft.filter_kind, "cutoff_hz": ft.cutoff_hz,
+                      "stale_timeout_s": ft.stale_timeout},
+        "hybrid_controller": controller_parameters(loop.controller),
+        "safety_operator": {**safety_parameters(safety_config_for(cell)),
+                            "decision_rate_hz": 1.0 / loop.decision_period},
+    }
+
+
+class LockstepCell:
+    """The whole cell in one process, advanced one control period per :meth:`tick`.
+
+    Args:
+        config: task, seeds, which nodes run.
+        extra_nodes: factories ``context -> node`` for further nodes on the same executor (a test's
+            probe, a recorder); they are destroyed with the cell.
+    """
+
+    def __init__(self, config: LockstepConfig | None = None,
+                 extra_nodes: tuple[Callable[[Any], Any], ...] = ()) -> None:
+        self.config = config or LockstepConfig()
+        self.context = isolated_context()
+        self.executor = ordered_executor(self.context)
+        self.nodes: dict[str, Any] = {}
+        try:
+            self._build(extra_nodes)
+        except BaseException:
+            self.close()
+            raise
+
+    def _build(self, extra_nodes: tuple[Callable[[Any], Any], ...]) -> None:
+        config, context = self.config, self.context
+        self.sim = self._add("cell_sim", CellSimNode(
+            context=context, cell_config=config.loop.cell,
+            parameter_overrides={**SIM_TIME, "task": config.task, "mode": "lockstep", "base_seed": config.base_seed}))
+        cell = self.sim.core.cell
+        devices = in_process_devices(cell)
+        overrides = driver_overrides(config.loop, cell)
+        kinematics = ArmKinematics.from_mjcf  # each node gets its own model (nodes must not share state)
+        self._add("arm_driver", ArmDriverNode(devices.arm, devices.gripper, kinematics(), context=context,
+                                              parameter_overrides={**SIM_TIME, **overrides["arm_driver"]}))
+        self._add("ft_driver", FTDriverNode(devices.ft_sensor, kinematics(), context=context,
+                                            parameter_overrides={**SIM_TIME, **overrides["ft_driver"]}))
+        if config.cameras:
+            self._add("camera_driver", CameraDriverNode(devices.cameras, context=context, parameter_overrides=SIM_TIME))
+        if config.policy_nodes:
+            self._add_policy_nodes()
+        self._add("safety_operator", SafetyOperatorNode(
+            context=context, parameter_overrides={**SIM_TIME, **overrides["safety_operator"]}))
+        self._add("hybrid_controller", HybridControllerNode(
+            kinematics(), context=context, parameter_overrides={**SIM_TIME, **overrides["hybrid_controller"]}))
+        self._add("task_supervisor", TaskSupervisorNode(context=context, parameter_overrides={
+            **SIM_TIME, "task": config.task, "trial_timeout_s": config.trial_timeout_s}))
+        for factory in extra_nodes:
+            node = factory(context)
+            self._add(node.get_name(), node)
+
+    def _add_policy_nodes(self) -> None:
+        from facet0_ros.nodes.coarse_policy import CoarsePolicyNode
+        from facet0_ros.nodes.refinement_expert import RefinementExpertNode
+
+        policy = {**SIM_TIME, "task": self.config.task, "backend": self.config.policy_backend}
+        self._add("coarse_policy", CoarsePolicyNode(context=self.context, parameter_overrides=policy))
+        self._add("refinement_expert", RefinementExpertNode(context=self.context, parameter_overrides=policy))
+
+    def _add(self, name: str, node: Any) -> Any:
+        if name in self.nodes:
+            raise ValueError(f"lockstep: a node named {name!r} is already in the cell")
+        self.nodes[name] = node
+        self.executor.add_node(node)
+        return node
+
+    @property
+    def time_s(self) -> float:
+        """s of sim time on /clock."""
+        return self.sim.core.steps * self.sim.core.control_period
+
+    def tick(self) -> CellStep:
+        """Run every callback due now, then step the cell one control period and publish /clock."""
+        spin_until_idle(self.executor)
+        return self.sim.advance()
+
+    def run_until(self, predicate: Callable[[], bool], max_sim_s: float) -> bool:
+        """Tick until ``predicate()`` holds (True) or ``max_sim_s`` of sim time pass (False)."""
+        end = self.time_s + max_sim_s
+        while not predicate():
+            if self.time_s >= end - 1e-9:
+                return False
+            self.tick()
+        return True
+
+    def settle(self, predicate: Callable[[], bool], wall_timeout_s: float = 10.0) -> bool:
+        """Spin without advancing sim time until ``predicate()`` holds (True) or ``wall_timeout_s`` passes.
+
+        For what depends on the ROS graph (a service becoming ready): graph discovery runs on its own
+        thread, so waiting for it in sim time would make the tick it completes at vary between runs.
+        """
+        import time
+
+        deadline = time.monotonic() + wall_timeout_s
+        while not predicate():
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.001)
+        spin_until_idle(self.executor)
+        return True
+
+    def run_for(self, sim_s: float) -> None:
+        """Tick for ``sim_s`` of sim time."""
+        for _ in range(max(0, math.ceil(sim_s / self.sim.core.control_period - 1e-9))):
+            self.tick()
+
+    def close(self) -> None:
+        """Destroy every node (the sim last) and shut the context down."""
+        self.executor.shutdown(timeout_sec=1.0)
+        for name, node in reversed(list(self.nodes.items())):
+            if hasattr(node, "safe_stop"):
+                node.safe_stop()
+            node.destroy_node()
+        self.nodes.clear()
+        self.context.try_shutdown()
+
+    def __enter__(self) -> LockstepCell:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+

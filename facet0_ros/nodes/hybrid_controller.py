@@ -1,0 +1,400 @@
+"""hybrid_controller: the 200 Hz hybrid force–position loop from the safety target, the F/T and the joint states.
+
+Core (:class:`ControllerLoop`, no rclpy): keeps the latest inputs with their arrival times, runs
+the ``SetpointInterpolator`` toward the latest safe target and the ``HybridController`` in the mode
+of the sub-goal in force (``ControlMode`` from ``/task/subgoal``, task frame rotation included), as
+``facet0_ros.cell_loop`` wires them per tick. Stale inputs: a wrench older than ``wrench_timeout_s``
+is missing (the controller's force axes hold the pose they had, never pushed blind); a target older
+than ``target_timeout_s`` is not replaced by anything (the last safe target holds); joint states
+older than ``joint_state_timeout_s`` stop the loop (no command: the arm driver's own timeout then
+commands zero torque). Node (:class:`HybridControllerNode`): one control step per ``/joint_states``
+sample (sense -> compute -> command with no extra period of delay, as a ros2_control read/update/write
+loop; the arm driver publishes at the control rate), publishing ``/arm/effort_command`` and
+``/gripper/command``; the lifecycle timer at ``rate_hz`` is the watchdog that counts periods without
+a fresh joint state. The control step's own period statistics are the ``control_*`` diagnostics.
+Scalar gains change live through ``set_parameters``.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from facet0_ros import topics
+from facet0_ros.cell_loop import tcp_state
+from facet0_ros.chunk_codec import ChunkError, msg_to_target
+from facet0_ros.control.hybrid_controller import ControllerOutput, ControlMode, HybridController, HybridControllerConfig
+from facet0_ros.control.interpolation import InterpolatorConfig, SetpointInterpolator
+from facet0_ros.diagnostics import RateMonitor, now_seconds
+from facet0_ros.lifecycle import AUTOSTART, DriverNode
+from facet0_ros.nodes.task_supervisor import SUBGOAL, TRIAL, msg_to_subgoal, run_plain_node
+from facet0_ros.params import ParamSchema, ParamSpec
+from facet0_sim.robot import GRIPPER_MAX_WIDTH, ArmKinematics
+
+NODE_NAME = "hybrid_controller"
+TARGET = "/safety/target"
+WRENCH = "/ft/wrench"
+JOINT_STATES = "/joint_states"
+GRIPPER_STATE = "/gripper/state"
+EFFORT = "/arm/effort_command"
+GRIPPER_COMMAND = "/gripper/command"
+_C = HybridControllerConfig()
+_I = InterpolatorConfig()
+
+SCHEMA = ParamSchema(
+    NODE_NAME,
+    (
+        ParamSpec("rate_hz", float, 200.0, "Hz", range=(50.0, 1000.0),
+                  description="control rate; the controller's period and the interpolator's step are 1 / rate_hz"),
+        ParamSpec("stiffness", tuple, _C.stiffness, "N/m, N·m/rad", range=(0.0, 20000.0), length=6,
+                  description="impedance K on position axes: W = K e + D (v_d - v), task frame [x y z rx ry rz]"),
+        ParamSpec("damping_ratio", float, _C.damping_ratio, "", range=(0.0, 5.0), live=True,
+                  description="zeta: D_i = 2 zeta sqrt(K_i Lambda_ii)"),
+        ParamSpec("force_kp", float, _C.force_kp, "", range=(0.0, 10.0), live=True,
+                  description="force axes: W = F_d + kp (F_d - F) + ki ∫(F_d - F) dt - D_f v"),
+        ParamSpec("force_ki", float, _C.force_ki, "1/s", range=(0.0, 200.0), live=True,
+                  description="integral gain of the force law"),
+        ParamSpec("force_integral_limit", tuple, _C.force_integral_limit, "N, N·m", range=(0.0, 500.0), length=6,
+                  description="anti-windup clamp on |ki ∫(F_d - F) dt| per axis"),
+        ParamSpec("force_damping", tuple, _C.force_damping, "N·s/m, N·m·s/rad", range=(0.0, 5000.0), length=6,
+                  description="D_f on force axes"),
+        ParamSpec("contact_threshold", tuple, _C.contact_threshold, "N, N·m", range=(0.0, 100.0), length=6,
+                  description="a force axis is in contact once the applied wrench along F_d reaches min(this, |F_d|/2)"),
+        ParamSpec("approach_speed", float, _C.approach_speed, "m/s", range=(1e-4, 0.5), live=True,
+                  description="a force axis not yet in contact drives at most D_f (approach_speed - v)"),
+        ParamSpec("max_position_error", float, _C.max_position_error, "m", range=(1e-4, 0.5),
+                  description="clip on the position error fed to the impedance"),
+        ParamSpec("max_orientation_error", float, _C.max_orientation_error, "rad", range=(1e-3, 3.14),
+                  description="clip on the orientation error fed to the impedance"),
+        ParamSpec("max_wrench", tuple, _C.max_wrench, "N, N·m", range=(1e-3, 1000.0), length=6,
+                  description="per-axis clip on the commanded task-frame wrench"),
+        ParamSpec("max_torque_step", float, _C.max_torque_step, "N·m", range=(1e-3, 100.0),
+                  description="the most a joint torque changes per period"),
+        ParamSpec("nullspace_stiffness", float, _C.nullspace_stiffness, "N·m/rad", range=(0.0, 500.0), live=True,
+                  description="tau_0 = k_ns (q_nominal - q) - d_ns dq, projected into the null space"),
+        ParamSpec("nullspace_damping", float, _C.nullspace_damping, "N·m·s/rad", range=(0.0, 100.0), live=True,
+                  description="d_ns of the null-space law"),
+        ParamSpec("engage_distance", float, _C.engage_distance, "m", range=(0.0, 0.1), live=True,
+                  description="a force axis engages when its target is this far ahead of the tool, retracts when behind"),
+        ParamSpec("blend_time", float, _C.blend_time, "s", range=(0.0, 5.0), live=True,
+                  description="the wrench blends from the old to the new mode over this time at a switch"),
+        ParamSpec("wrench_timeout_s", float, _C.wrench_timeout, "s", range=(0.002, 1.0),
+                  description="a wrench older than this is missing: force axes hold position"),
+        ParamSpec("target_timeout_s", float, 0.5, "s", range=(0.01, 10.0), live=True,
+                  description="no safety target for this long: flagged stale; the last safe target holds"),
+        ParamSpec("joint_state_timeout_s", float, 0.02, "s", range=(0.002, 1.0), live=True,
+                  description="joint states older than this: no command (the arm driver times out to zero torque)"),
+        ParamSpec("smoothing_enabled", bool, _I.enabled, description="jerk-limited interpolation between targets"),
+        ParamSpec("max_linear_velocity", float, _I.max_linear_velocity, "m/s", range=(1e-3, 2.0),
+                  description="interpolator limit per base axis"),
+        ParamSpec("max_linear_acceleration", float, _I.max_linear_acceleration, "m/s²", range=(1e-3, 50.0),
+                  description="interpolator limit"),
+        ParamSpec("max_linear_jerk", float, _I.max_linear_jerk, "m/s³", range=(1e-3, 5000.0),
+                  description="interpolator limit"),
+        ParamSpec("max_angular_velocity", float, _I.max_angular_velocity, "rad/s", range=(1e-3, 10.0),
+                  description="interpolator limit per rotation-vector component"),
+        ParamSpec("max_angular_acceleration", float, _I.max_angular_acceleration, "rad/s²", range=(1e-3, 200.0),
+                  description="interpolator limit"),
+        ParamSpec("max_angular_jerk", float, _I.max_angular_jerk, "rad/s³", range=(1e-3, 50000.0),
+                  description="interpolator limit"),
+        AUTOSTART,
+    ),
+)
+_CONTROLLER_FIELDS = ("stiffness", "damping_ratio", "force_kp", "force_ki", "force_integral_limit", "force_damping",
+                      "contact_threshold", "approach_speed", "max_position_error", "max_orientation_error",
+                      "max_wrench", "max_torque_step", "nullspace_stiffness", "nullspace_damping", "engage_distance",
+                      "blend_time")
+_INTERPOLATOR_FIELDS = ("max_linear_velocity", "max_linear_acceleration", "max_linear_jerk", "max_angular_velocity",
+                        "max_angular_acceleration", "max_angular_jerk")
+
+
+@dataclass(frozen=True)
+class HybridControllerNodeConfig:
+    """hybrid_controller settings (see SCHEMA for units and ranges)."""
+
+    rate_hz: float = 200.0
+    stiffness: tuple[float, ...] = _C.stiffness
+    damping_ratio: float = _C.damping_ratio
+    force_kp: float = _C.force_kp
+    force_ki: float = _C.force_ki
+    force_integral_limit: tuple[float, ...] = _C.force_integral_limit
+    force_damping: tuple[float, ...] = _C.force_damping
+    contact_threshold: tuple[float, ...] = _C.contact_threshold
+    approach_speed: float = _C.approach_speed
+    max_position_error: float = _C.max_position_error
+    max_orientation_error: float = _C.max_orientation_error
+    max_wrench: tuple[float, ...] = _C.max_wrench
+    max_torque_step: float = _C.max_torque_step
+    nullspace_stiffness: float = _C.nullspace_stiffness
+    nullspace_damping: float = _C.nullspace_damping
+    engage_distance: float = _C.engage_distance
+    blend_time: float = _C.blend_time
+    wrench_timeout_s: float = _C.wrench_timeout
+    target_timeout_s: float = 0.5
+    joint_state_timeout_s: float = 0.02
+    smoothing_enabled: bool = _I.enabled
+    max_linear_velocity: float = _I.max_linear_velocity
+    max_linear_acceleration: float = _I.max_linear_acceleration
+    max_linear_jerk: float = _I.max_linear_jerk
+    max_angular_velocity: float = _I.max_angular_velocity
+    max_angular_acceleration: float = _I.max_angular_acceleration
+    max_angular_jerk: float = _I.max_angular_jerk
+
+    def __post_init__(self) -> None:
+        self.controller()  # HybridControllerConfig / InterpolatorConfig check the cross-field limits
+        self.interpolation()
+
+    def controller(self) -> HybridControllerConfig:
+        values = {name: getattr(self, name) for name in _CONTROLLER_FIELDS}
+        return HybridControllerConfig(period=1.0 / self.rate_hz, wrench_timeout=self.wrench_timeout_s, **values)
+
+    def interpolation(self) -> InterpolatorConfig:
+        values = {name: getattr(self, name) for name in _INTERPOLATOR_FIELDS}
+        return InterpolatorConfig(enabled=self.smoothing_enabled, period=1.0 / self.rate_hz, **values)
+
+
+def controller_parameters(config: HybridControllerConfig) -> dict[str, Any]:
+    """The parameter values that reproduce ``config``'s gains (e.g. ``LoopConfig().controller``)."""
+    values = {name: getattr(config, name) for name in _CONTROLLER_FIELDS}
+    values = {k: tuple(float(x) for x in v) if isinstance(v, tuple) else float(v) for k, v in values.items()}
+    values.update(rate_hz=1.0 / config.period, wrench_timeout_s=float(config.wrench_timeout))
+    return values
+
+
+@dataclass(frozen=True)
+class ControlCommand:
+    """One period's output: (7,) N·m on top of gravity compensation, the gripper opening, the core's status."""
+
+    torque: np.ndarray
+    gripper: float
+    output: ControllerOutput
+    wrench_fresh: bool
+    target_stale: bool
+
+
+class ControllerLoop:
+    """Inputs -> interpolator -> hybrid controller, one period per ``step`` (no rclpy).
+
+    Args:
+        config: the node's settings.
+        kinematics: the arm model (the controller updates it each step).
+        latency_window: how many command latencies are kept for the percentiles.
+    """
+
+    def __init__(self, config: HybridControllerNodeConfig, kinematics: ArmKinematics,
+                 latency_window: int = 1000) -> None:
+        self.config = config
+        self.kinematics = kinematics
+        self.controller = HybridController(config.controller(), kinematics)
+        self.interpolator = SetpointInterpolator(config.interpolation())
+        self.latencies: deque[float] = deque(maxlen=latency_window)
+        self.stale_wrench_steps = 0
+        self.rejected_targets = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Trial start or deactivate: clear the reference; the next joint state restarts the setpoint."""
+        self.controller.reset()
+        self.interpolator = SetpointInterpolator(self.config.interpolation())
+        self.mode = ControlMode()
+        self._joints: tuple[np.ndarray, np.ndarray, float] | None = None  # (q, dq, received s)
+        self._opening = 1.0
+        self._wrench: tuple[np.ndarray, float, float] | None = None  # (w, stamp s, received s)
+        self._pending: tuple[np.ndarray, float] | None = None  # (target (7,), observation stamp s)
+        self._target_received = -math.inf
+
+    def set_gains(self, config: HybridControllerNodeConfig) -> None:
+        """Apply a live change: the scalar gains the controller reads every step take effect next period."""
+        self.config = config
+        self.controller.config = config.controller()
+
+    def on_joint_state(self, q: Sequence[float], dq: Sequence[float], now_s: float) -> None:
+        self._joints = (np.asarray(q, dtype=float), np.asarray(dq, dtype=float), now_s)
+
+    def on_gripper_width(self, width_m: float) -> None:
+        self._opening = min(max(width_m / GRIPPER_MAX_WIDTH, 0.0), 1.0)
+
+    def on_wrench(self, wrench: Sequence[float], stamp_s: float, now_s: float) -> None:
+        """(6,) [f N; tau N·m] environment on tool in the sensor frame, stamped ``stamp_s``."""
+        self._wrench = (np.asarray(wrench, dtype=float), stamp_s, now_s)
+
+    def on_target(self, target: np.ndarray, stamp_s: float, now_s: float) -> None:
+        """A safe target (7,) [x y z rx ry rz gripper] from the observation at ``stamp_s``; applied next step."""
+        self._pending = (np.asarray(target, dtype=float), stamp_s)
+        self._target_received = now_s
+
+    def step_due_without_joints(self, now_s: float) -> bool:
+        """No joint state within the last ``joint_state_timeout_s``: the loop is not running."""
+        return self._joints is None or now_s - self._joints[2] > self.config.joint_state_timeout_s
+
+    def target_stale(self, now_s: float) -> bool:
+        return now_s - self._target_received > self.config.target_timeout_s
+
+    def step(self, now_s: float) -> ControlCommand | None:
+        """One period at ``now_s``; None without fresh joint states (nothing is commanded)."""
+        if self.step_due_without_joints(now_s):
+            return None
+        q, dq, _ = self._joints
+        if not self.interpolator.active:
+            self.kinematics.update(q)
+            self.interpolator.reset(tcp_state(*self.kinematics.tcp_pose(), self._opening))
+        if self._pending is not None:
+            target, stamp_s = self._pending
+            self._pending = None
+            self.interpolator.set_target(target)
+            self.latencies.append(now_s - stamp_s)
+        setpoint = self.interpolator.step()
+        wrench, stamp, fresh = self._wrench_input(now_s)
+        output = self.controller.step(q, dq, setpoint[:6], wrench, stamp, self.mode, now_s,
+                                      wrench_valid=fresh, target_twist=self.interpolator.twist,
+                                      commanded_pose=self.interpolator.target[:6])
+        return ControlCommand(output.torque, float(setpoint[6]), output, fresh, self.target_stale(now_s))
+
+    def _wrench_input(self, now_s: float) -> tuple[np.ndarray, float, bool]:
+        if self._wrench is None or now_s - self._wrench[2] > self.config.wrench_timeout_s:
+            self.stale_wrench_steps += 1
+            return np.full(6, np.nan), math.nan, False
+        return self._wrench[0], self._wrench[1], True
+
+    def latency_percentiles(self) -> tuple[float, float]:
+        """s, p50 and p99 of observation -> first executed command (NaN before the first)."""
+        if not self.latencies:
+            return math.nan, math.nan
+        values = np.asarray(self.latencies)
+        return float(np.percentile(values, 50)), float(np.percentile(values, 99))
+
+
+def _seconds(stamp: Any) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+class HybridControllerNode(DriverNode):
+    """The hybrid controller as a lifecycle node.
+
+    Args:
+        kinematics: the arm's Pinocchio model (built from the robot MJCF when None).
+        context: the rclpy context (default: the global one).
+        parameter_overrides: parameter values (checked against SCHEMA).
+    """
+
+    def __init__(self, kinematics: ArmKinematics | None = None, *, context: Any = None,
+                 parameter_overrides: Mapping[str, Any] | None = None) -> None:
+        self._kinematics = kinematics or ArmKinematics.from_mjcf()
+        self.core: ControllerLoop | None = None
+        self.last_command: ControlCommand | None = None
+        super().__init__(NODE_NAME, SCHEMA, HybridControllerNodeConfig, "rate_hz",
+                         context=context, parameter_overrides=parameter_overrides)
+
+    def _configure(self, config: HybridControllerNodeConfig) -> None:
+        self.core = ControllerLoop(config, self._kinematics)
+        self.control_monitor = RateMonitor(config.rate_hz)
+        self.watchdog_misses = 0
+        self._effort = topics.create_publisher(self, EFFORT)
+        self._gripper = topics.create_publisher(self, GRIPPER_COMMAND)
+        self._inputs = [
+            topics.create_subscription(self, TARGET, self._on_target),
+            topics.create_subscription(self, WRENCH, self._on_wrench),
+            topics.create_subscription(self, JOINT_STATES, self._on_joint_states),
+            topics.create_subscription(self, GRIPPER_STATE, self._on_gripper_state),
+            topics.create_subscription(self, SUBGOAL, self._on_subgoal),
+            topics.create_subscription(self, TRIAL, self._on_trial),
+        ]
+
+    def _on_config_change(self, config: HybridControllerNodeConfig) -> None:
+        if self.core is not None:
+            self.core.set_gains(config)
+
+    def _monitored_inputs(self, config: HybridControllerNodeConfig) -> Mapping[str, float]:
+        return {JOINT_STATES: config.joint_state_timeout_s, WRENCH: config.wrench_timeout_s,
+                TARGET: config.target_timeout_s}
+
+    def _diagnostic_values(self) -> Mapping[str, Any]:
+        core = self.core
+        if core is None:
+            return {}
+        p50, p99 = core.latency_percentiles()
+        control = self.control_monitor.stats(now_seconds(self))
+        return {"command_latency_p50_s": p50, "command_latency_p99_s": p99,
+                "control_rate_hz": control.rate_hz, "control_period_p50_s": control.period_p50_s,
+                "control_period_p99_s": control.period_p99_s, "control_deadline_misses": control.deadline_misses,
+                "control_steps": control.ticks, "watchdog_misses": self.watchdog_misses,
+                "stale_wrench_steps": core.stale_wrench_steps, "rejected_targets": core.rejected_targets}
+
+    def _step(self, now_s: float) -> None:
+        """Watchdog: a period without a fresh joint state commands nothing (the arm driver then holds)."""
+        if self.core.step_due_without_joints(now_s):
+            self.watchdog_misses += 1
+
+    def _control(self, now_s: float) -> None:
+        from std_msgs.msg import Float64, Float64MultiArray
+
+        self.control_monitor.tick(now_s)
+        command = self.core.step(now_s)
+        self.last_command = command
+        if command is None:
+            return
+        self._effort.publish(Float64MultiArray(data=command.torque.tolist()))
+        self._gripper.publish(Float64(data=command.gripper))
+
+    def _on_target(self, msg: Any) -> None:
+        now_s = now_seconds(self)
+        try:
+            target = msg_to_target(msg)
+        except ChunkError as error:
+            self.core.rejected_targets += 1
+            self.get_logger().error(f"rejected {TARGET}: {error}; the last target holds", throttle_duration_sec=1.0)
+            return
+        self.core.on_target(target, _seconds(msg.header.stamp), now_s)
+        self.monitor.input_received(TARGET, now_s)
+
+    def _on_wrench(self, msg: Any) -> None:
+        now_s = now_seconds(self)
+        f, t = msg.wrench.force, msg.wrench.torque
+        self.core.on_wrench((f.x, f.y, f.z, t.x, t.y, t.z), _seconds(msg.header.stamp), now_s)
+        self.monitor.input_received(WRENCH, now_s)
+
+    def _on_joint_states(self, msg: Any) -> None:
+        now_s = now_seconds(self)
+        self.core.on_joint_state(msg.position, msg.velocity, now_s)
+        self.monitor.input_received(JOINT_STATES, now_s)
+        if self.active:
+            self._control(now_s)
+
+    def _on_gripper_state(self, msg: Any) -> None:
+        if msg.position:
+            self.core.on_gripper_width(float(msg.position[0]))
+
+    def _on_subgoal(self, msg: Any) -> None:
+        try:
+            self.core.mode = msg_to_subgoal(msg).mode()
+        except ValueError as error:
+            self.get_logger().error(f"{SUBGOAL}: {error}; keeping the current mode")
+
+    def _on_trial(self, msg: Any) -> None:
+        if msg.name == "start" and self.core is not None:
+            self.core.reset()
+
+    def _safe_stop(self) -> None:
+        if self.core is not None:
+            self.core.reset()
+
+    def _cleanup(self) -> None:
+        for subscription in self._inputs:
+            self.destroy_subscription(subscription)
+        self.destroy_lifecycle_publisher(self._effort)
+        self.destroy_lifecycle_publisher(self._gripper)
+        self.core = None
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """``hybrid_controller --ros-args --params-file params/hybrid_controller.yaml``."""
+    return run_plain_node(SCHEMA, lambda: HybridControllerNode(), args)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

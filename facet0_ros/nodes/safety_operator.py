@@ -1,0 +1,318 @@
+"""safety_operator: the row of the refined chunk due now, made safe by S_task, as the controller's only target.
+
+Core (:class:`ChunkExecutor`, no rclpy): holds the latest valid chunk, picks the row due now
+(``floor((now - stamp) / row_period)``; only its first seven columns), and steps the
+``SafetyOperator`` once per decision with the measured TCP state and the sub-goal's
+``contact_critical``. A chunk whose rows have all passed is expired: nothing new is issued and the
+controller keeps the last safe target. Node (:class:`SafetyOperatorNode`): subscribes
+``/policy/refined_chunk``, ``/arm/ee_pose``, ``/gripper/state``, ``/task/subgoal``, ``/task/trial``;
+publishes ``/safety/target`` (header stamp = the chunk's stamp, the observation time) and
+``/safety/events`` (one DiagnosticStatus per intervention). A malformed chunk (names, shape, timing,
+NaN) is rejected and logged, and reported on ``/safety/events`` as ``rejected_chunk``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from facet0_ros import topics
+from facet0_ros.chunk_codec import ChunkError, msg_to_chunk, target_to_msg
+from facet0_ros.contract import load_contract
+from facet0_ros.diagnostics import now_seconds
+from facet0_ros.lifecycle import AUTOSTART, DriverNode
+from facet0_ros.nodes.task_supervisor import SUBGOAL, TRIAL, msg_to_subgoal, run_plain_node
+from facet0_ros.params import ParamSchema, ParamSpec
+from facet0_ros.safety.safety_operator import SafetyConfig, SafetyEvent, SafetyOperator, SafetyOutput
+from facet0_sim.robot import GRIPPER_MAX_WIDTH
+
+NODE_NAME = "safety_operator"
+CHUNK = "/policy/refined_chunk"
+EE_POSE = "/arm/ee_pose"
+GRIPPER_STATE = "/gripper/state"
+TARGET = "/safety/target"
+EVENTS = "/safety/events"
+_DEFAULT = SafetyConfig()
+
+SCHEMA = ParamSchema(
+    NODE_NAME,
+    (
+        ParamSpec("decision_rate_hz", float, 20.0, "Hz", range=(1.0, 200.0),
+                  description="one safety step per decision: on a new chunk, else at this rate on the held chunk"),
+        ParamSpec("workspace_min", tuple, _DEFAULT.workspace_min, "m", range=(-2.0, 2.0), length=3,
+                  description="lower corner of the workspace box (base frame)"),
+        ParamSpec("workspace_max", tuple, _DEFAULT.workspace_max, "m", range=(-2.0, 2.0), length=3,
+                  description="upper corner of the workspace box (base frame)"),
+        ParamSpec("keep_out_enabled", bool, False, description="gate free-space targets around the keep-out box"),
+        ParamSpec("keep_out_min", tuple, (0.0, 0.0, 0.0), "m", range=(-2.0, 2.0), length=3,
+                  description="lower corner of the keep-out box over the chassis"),
+        ParamSpec("keep_out_max", tuple, (0.0, 0.0, 0.0), "m", range=(-2.0, 2.0), length=3,
+                  description="upper corner of the keep-out box; its z is the height free space stays above"),
+        ParamSpec("max_step_translation", float, _DEFAULT.max_step_translation, "m", range=(1e-4, 0.1),
+                  description="the most the safe target translates per decision"),
+        ParamSpec("max_step_rotation", float, _DEFAULT.max_step_rotation, "rad", range=(1e-4, 0.5),
+                  description="the most the safe target rotates per decision"),
+        ParamSpec("state_timeout_s", float, 0.1, "s", range=(0.005, 2.0), live=True,
+                  description="a measured TCP pose or gripper state older than this: no step (the last target holds)"),
+        AUTOSTART,
+    ),
+)
+
+
+@dataclass(frozen=True)
+class SafetyOperatorNodeConfig:
+    """safety_operator settings (see SCHEMA for units and ranges)."""
+
+    decision_rate_hz: float = 20.0
+    workspace_min: tuple[float, float, float] = _DEFAULT.workspace_min
+    workspace_max: tuple[float, float, float] = _DEFAULT.workspace_max
+    keep_out_enabled: bool = False
+    keep_out_min: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    keep_out_max: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    max_step_translation: float = _DEFAULT.max_step_translation
+    max_step_rotation: float = _DEFAULT.max_step_rotation
+    state_timeout_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        self.safety()  # SafetyConfig checks the boxes
+
+    def safety(self) -> SafetyConfig:
+        """The SafetyOperator's config."""
+        return SafetyConfig(workspace_min=tuple(self.workspace_min), workspace_max=tuple(self.workspace_max),
+                            max_step_translation=self.max_step_translation, max_step_rotation=self.max_step_rotation,
+                            keep_out_min=tuple(self.keep_out_min) if self.keep_out_enabled else None,
+                            keep_out_max=tuple(self.keep_out_max) if self.keep_out_enabled else None)
+
+
+def safety_parameters(config: SafetyConfig) -> dict[str, Any]:
+    """The parameter values that reproduce ``config`` (e.g. ``cell_loop.safety_config_for(cell)``)."""
+    values: dict[str, Any] = {
+        "workspace_min": tuple(float(v) for v in config.workspace_min),
+        "workspace_max": tuple(float(v) for v in config.workspace_max),
+        "max_step_translation": float(config.max_step_translation),
+        "max_step_rotation": float(config.max_step_rotation),
+        "keep_out_enabled": config.gated,
+    }
+    if config.gated:
+        values["keep_out_min"] = tuple(float(v) for v in config.keep_out_min)
+        values["keep_out_max"] = tuple(float(v) for v in config.keep_out_max)
+    return values
+
+
+class ChunkExecutor:
+    """Row selection and one safety step per decision, without ROS.
+
+    Args:
+        safety: the safety operator S_task.
+        row_period_s: s between chunk rows (the contract's 1/15 s).
+        executable_columns: columns a target takes from a row (7).
+        decision_period_s: s; the held chunk is stepped again once this much time has passed.
+    """
+
+    def __init__(self, safety: SafetyOperator, row_period_s: float, executable_columns: int,
+                 decision_period_s: float) -> None:
+        self.safety = safety
+        self.row_period_s = row_period_s
+        self.columns = executable_columns
+        self.decision_period_s = decision_period_s
+        self.expired_steps = 0
+        self.steps = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the chunk and the safe reference (trial start): nothing stale is followed."""
+        self.safety.reset()
+        self._chunk: np.ndarray | None = None
+        self._stamp_s = math.nan
+        self._last_step_s = -math.inf
+
+    def set_chunk(self, chunk: np.ndarray, stamp_s: float) -> None:
+        """A new valid chunk (H, 13) whose row 0 is due at ``stamp_s``."""
+        self._chunk = np.asarray(chunk, dtype=float)
+        self._stamp_s = stamp_s
+        self._last_step_s = -math.inf
+
+    def row_due(self, now_s: float) -> int | None:
+        """Index of the row due at ``now_s`` (rows before the stamp clamp to 0); None when none or expired."""
+        if self._chunk is None:
+            return None
+        index = max(0, math.floor((now_s - self._stamp_s) / self.row_period_s + 1e-9))
+        return index if index < self._chunk.shape[0] else None
+
+    def due(self, now_s: float) -> bool:
+        """A decision is due: a chunk arrived since the last step, or a decision period has passed."""
+        return now_s - self._last_step_s >= self.decision_period_s * (1.0 - 1e-6)
+
+    def step(self, now_s: float, state: np.ndarray, contact_critical: bool) -> SafetyOutput | None:
+        """One safety step on the row due now; None when no chunk is held or it has expired.
+
+        Args:
+            now_s: s, the node clock.
+            state: (7,) measured [x y z rx ry rz gripper] (m, rad, opening).
+            contact_critical: the sub-goal in force is contact-critical (opens the spatial gate).
+        """
+        row = self.row_due(now_s)
+        if row is None:
+            if self._chunk is not None:
+                self.expired_steps += 1
+            return None
+        self._last_step_s = now_s
+        self.steps += 1
+        return self.safety.step(self._chunk[row, : self.columns], state, contact_critical)
+
+    @property
+    def stamp_s(self) -> float:
+        return self._stamp_s
+
+
+def measured_state(position: Sequence[float], quaternion_xyzw: Sequence[float], gripper_width: float) -> np.ndarray:
+    """(7,) [x y z rx ry rz gripper] from a TCP pose (m, quaternion [x y z w]) and the finger width (m)."""
+    rotation = pin.Quaternion(np.asarray(quaternion_xyzw, dtype=float)).normalized()  # coeffs [x y z w]
+    opening = min(max(gripper_width / GRIPPER_MAX_WIDTH, 0.0), 1.0)
+    return np.concatenate([np.asarray(position, dtype=float), pin.log3(rotation.toRotationMatrix()), [opening]])
+
+
+def events_to_msg(events: Sequence[SafetyEvent], stamp: Any) -> Any:
+    """``/safety/events``: one DiagnosticStatus per intervention (name = kind; values field, requested, applied)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    msg = DiagnosticArray()
+    msg.header.stamp = stamp
+    for event in events:
+        level = DiagnosticStatus.ERROR if event.kind.startswith("rejected") else DiagnosticStatus.WARN
+        msg.status.append(DiagnosticStatus(level=level, name=event.kind, message=event.field, hardware_id=NODE_NAME,
+                                           values=[KeyValue(key="field", value=event.field),
+                                                   KeyValue(key="requested", value=repr(event.requested)),
+                                                   KeyValue(key="applied", value=repr(event.applied))]))
+    return msg
+
+
+def _seconds(stamp: Any) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+class SafetyOperatorNode(DriverNode):
+    """The safety operator as a lifecycle node.
+
+    Args:
+        context: the rclpy context (default: the global one).
+        parameter_overrides: parameter values (checked against SCHEMA).
+    """
+
+    def __init__(self, *, context: Any = None, parameter_overrides: Mapping[str, Any] | None = None) -> None:
+        self.core: ChunkExecutor | None = None
+        super().__init__(NODE_NAME, SCHEMA, SafetyOperatorNodeConfig, "decision_rate_hz",
+                         context=context, parameter_overrides=parameter_overrides)
+
+    def _configure(self, config: SafetyOperatorNodeConfig) -> None:
+        layout = load_contract().chunk_layout
+        self.core = ChunkExecutor(SafetyOperator(config.safety()), layout.row_period_s, layout.executable_columns,
+                                  1.0 / config.decision_rate_hz)
+        self.rejected_chunks = 0
+        self.missing_state = 0
+        self._pose: tuple[np.ndarray, np.ndarray, float] | None = None  # (p, q xyzw, received s)
+        self._width: tuple[float, float] | None = None  # (m, received s)
+        self._contact_critical = False
+        self._target = topics.create_publisher(self, TARGET)
+        self._events = topics.create_publisher(self, EVENTS)
+        self._inputs = [
+            topics.create_subscription(self, CHUNK, self._on_chunk),
+            topics.create_subscription(self, EE_POSE, self._on_pose),
+            topics.create_subscription(self, GRIPPER_STATE, self._on_gripper),
+            topics.create_subscription(self, SUBGOAL, self._on_subgoal),
+            topics.create_subscription(self, TRIAL, self._on_trial),
+        ]
+
+    def _monitored_inputs(self, config: SafetyOperatorNodeConfig) -> Mapping[str, float]:
+        return {EE_POSE: config.state_timeout_s, GRIPPER_STATE: config.state_timeout_s}
+
+    def _diagnostic_values(self) -> Mapping[str, Any]:
+        core = self.core
+        return {"steps": core.steps, "rejected_chunks": self.rejected_chunks, "expired_steps": core.expired_steps,
+                "missing_state": self.missing_state} if core else {}
+
+    def _on_chunk(self, msg: Any) -> None:
+        if not self.active:
+            return
+        try:
+            chunk = msg_to_chunk(msg)
+        except ChunkError as error:
+            self.rejected_chunks += 1
+            self.get_logger().error(f"rejected {CHUNK}: {error}; the previous safe target holds",
+                                    throttle_duration_sec=1.0)
+            self._events.publish(events_to_msg([SafetyEvent("rejected_chunk", str(error), math.nan, math.nan)],
+                                               self.get_clock().now().to_msg()))
+            return
+        self.core.set_chunk(chunk, _seconds(msg.header.stamp))
+        self._chunk_stamp = msg.header.stamp
+        self._decide(now_seconds(self))
+
+    def _step(self, now_s: float) -> None:
+        if self.core.due(now_s):
+            self._decide(now_s)
+
+    def _decide(self, now_s: float) -> None:
+        state = self._state(now_s)
+        if state is None:
+            self.missing_state += 1
+            return
+        output = self.core.step(now_s, state, self._contact_critical)
+        if output is None:
+            return
+        self._target.publish(target_to_msg(output.target, stamp=self._chunk_stamp))
+        if output.events:
+            self._events.publish(events_to_msg(output.events, self.get_clock().now().to_msg()))
+
+    def _state(self, now_s: float) -> np.ndarray | None:
+        timeout = self.config.state_timeout_s
+        if self._pose is None or self._width is None:
+            return None
+        if now_s - self._pose[2] > timeout or now_s - self._width[1] > timeout:
+            return None
+        return measured_state(self._pose[0], self._pose[1], self._width[0])
+
+    def _on_pose(self, msg: Any) -> None:
+        now_s = now_seconds(self)
+        p, q = msg.pose.position, msg.pose.orientation
+        self._pose = (np.array([p.x, p.y, p.z]), np.array([q.x, q.y, q.z, q.w]), now_s)
+        self.monitor.input_received(EE_POSE, now_s)
+
+    def _on_gripper(self, msg: Any) -> None:
+        now_s = now_seconds(self)
+        self._width = (float(msg.position[0]), now_s)
+        self.monitor.input_received(GRIPPER_STATE, now_s)
+
+    def _on_subgoal(self, msg: Any) -> None:
+        try:
+            self._contact_critical = msg_to_subgoal(msg).subgoal.contact_critical
+        except ValueError as error:
+            self.get_logger().error(f"{SUBGOAL}: {error}")
+
+    def _on_trial(self, msg: Any) -> None:
+        if msg.name == "start" and self.core is not None:
+            self.core.reset()
+
+    def _safe_stop(self) -> None:
+        if self.core is not None:
+            self.core.reset()
+
+    def _cleanup(self) -> None:
+        for subscription in self._inputs:
+            self.destroy_subscription(subscription)
+        self.destroy_lifecycle_publisher(self._target)
+        self.destroy_lifecycle_publisher(self._events)
+        self.core = None
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """``safety_operator --ros-args --params-file params/safety_operator.yaml``."""
+    return run_plain_node(SCHEMA, lambda: SafetyOperatorNode(), args)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

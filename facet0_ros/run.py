@@ -1,0 +1,406 @@
+"""``facet0 run``: launch the cell, run N trials through the supervisor's services, print and save the results.
+
+Realtime: the launcher starts every node of ``params/cell.yaml`` as its own process (the cell_sim
+and task_supervisor parameters are overridden with ``--task`` / ``--seed``), and a client node here
+calls ``/task_supervisor/start_trial`` and collects the ``/task/trial`` results. Lockstep: the
+whole cell in this process (:class:`facet0_ros.lockstep.LockstepCell`). Each trial is recorded to
+``runs/<timestamp>/bag_trialN`` unless ``--no-record``; the results table and JSON are written to
+``runs/<timestamp>/results.txt`` and ``results.json``.
+
+``python -m facet0_ros.run node NAME --ros-args ...`` runs one node's ``main()`` (the cell
+description uses it so that no console script has to be installed).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import yaml
+
+from facet0_ros import topics
+from facet0_ros.nodes.task_supervisor import START_SERVICE, TRIAL, TrialRecord, msg_to_trial_record, status_values
+from facet0_sim.tasks import TASKS
+
+NODE_MODULES: Mapping[str, str] = {
+    "cell_sim": "facet0_ros.nodes.cell_sim",
+    "arm_driver": "facet0_ros.nodes.arm_driver",
+    "ft_driver": "facet0_ros.nodes.ft_driver",
+    "camera_driver": "facet0_ros.nodes.camera_driver",
+    "coarse_policy": "facet0_ros.nodes.coarse_policy",
+    "refinement_expert": "facet0_ros.nodes.refinement_expert",
+    "safety_operator": "facet0_ros.nodes.safety_operator",
+    "hybrid_controller": "facet0_ros.nodes.hybrid_controller",
+    "task_supervisor": "facet0_ros.nodes.task_supervisor",
+}
+MODES = ("realtime", "lockstep")
+DIAGNOSTICS = "/diagnostics"
+REPO_ROOT = Path(__file__).resolve().parents[1]
+_CONTROLLER = "hybrid_controller"
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """A ``facet0 run`` invocation, validated.
+
+    Args:
+        task: a task of TASKS; trials: [1, 1000]; mode: realtime | lockstep.
+        seed: base seed of trial 1 (trial k uses seed + k - 1), [0, 2^31 - 1].
+        record: record each trial to a bag; trial_timeout_s: [1, 600] s.
+        runs_dir: where ``<timestamp>/`` is created.
+    """
+
+    task: str = "ram"
+    trials: int = 1
+    mode: str = "lockstep"
+    seed: int = 0
+    record: bool = True
+    trial_timeout_s: float = 40.0
+    runs_dir: Path = Path("runs")
+
+    def __post_init__(self) -> None:
+        TASKS.get(self.task)  # KeyError: unknown task 'x' (known: ...); did you mean ...?
+        if not 1 <= self.trials <= 1000:
+            raise ValueError(f"--trials {self.trials} out of range [1, 1000]")
+        if self.mode not in MODES:
+            raise ValueError(f"--mode {self.mode!r} not one of {MODES}")
+        if not 0 <= self.seed <= 2**31 - 1:
+            raise ValueError(f"--seed {self.seed} out of range [0, 2147483647]")
+        if not 1.0 <= self.trial_timeout_s <= 600.0:
+            raise ValueError(f"--timeout {self.trial_timeout_s} s out of range [1, 600]")
+
+
+@dataclass
+class ControllerFigures:
+    """The controller's diagnostics at the end of a trial (s; NaN when none arrived)."""
+
+    command_latency_p50_s: float = math.nan
+    control_period_p50_s: float = math.nan
+    control_period_p99_s: float = math.nan
+    control_deadline_misses: int = 0
+
+
+@dataclass
+class TrialOutcome:
+    """One trial's record and the controller's figures during it."""
+
+    record: TrialRecord
+    controller: ControllerFigures = field(default_factory=ControllerFigures)
+
+
+class TrialClient:
+    """A plain node that starts trials and collects their results and the controller's diagnostics.
+
+    Args:
+        node: an rclpy node (spun by the caller).
+    """
+
+    def __init__(self, node: Any) -> None:
+        self.node = node
+        self.results: list[TrialRecord] = []
+        self.controller = ControllerFigures()
+        self._misses_at_start = 0
+        self._client = topics.create_client(node, START_SERVICE)
+        topics.create_subscription(node, TRIAL, self._on_trial)
+        topics.create_subscription(node, DIAGNOSTICS, self._on_diagnostics)
+        self._future: Any = None
+
+    def ready(self) -> bool:
+        return self._client.service_is_ready()
+
+    def start(self) -> None:
+        from std_srvs.srv import Trigger
+
+        self._misses_at_start = self.controller.control_deadline_misses
+        self._future = self._client.call_async(Trigger.Request())
+
+    def start_answered(self) -> bool:
+        return self._future is not None and self._future.done()
+
+    def start_error(self) -> str | None:
+        """The supervisor's refusal message, if it refused."""
+        result = self._future.result() if self.start_answered() else None
+        return None if result is None or result.success else result.message
+
+    def figures(self) -> ControllerFigures:
+        """The controller's figures, deadline misses counted since the last start()."""
+        figures = ControllerFigures(**asdict(self.controller))
+        figures.control_deadline_misses -= self._misses_at_start
+        return figures
+
+    def _on_trial(self, msg: Any) -> None:
+        if msg.name == "result":
+            self.results.append(msg_to_trial_record(msg))
+
+    def _on_diagnostics(self, msg: Any) -> None:
+        for status in msg.status:
+            if status.name == _CONTROLLER:
+                values = status_values(status)
+                self.controller = ControllerFigures(
+                    float(values.get("command_latency_p50_s", "nan")), float(values.get("control_period_p50_s", "nan")),
+                    float(values.get("control_period_p99_s", "nan")), int(values.get("control_deadline_misses", "0")))
+
+
+def _run_trials(client: TrialClient, trials: int, spin_until: Callable[[Callable[[], bool], float], bool],
+                timeout_s: float, recorder: Callable[[int], Any] | None,
+                wait_ready: Callable[[Callable[[], bool], float], bool] | None = None) -> list[TrialOutcome]:
+    """Run ``trials`` trials one after the other; ``spin_until(predicate, seconds)`` drives the executor,
+    ``wait_ready`` waits for the graph (default: spin_until)."""
+    if not (wait_ready or spin_until)(client.ready, 30.0):
+        raise RuntimeError(f"{START_SERVICE} did not come up within 30 s")
+    outcomes = []
+    for trial in range(1, trials + 1):
+        bag = recorder(trial) if recorder is not None else None
+        count = len(client.results)
+        _start(client, spin_until, trial)
+        if not spin_until(lambda: len(client.results) > count, timeout_s + 30.0):
+            raise RuntimeError(f"trial {trial}: no result within {timeout_s + 30.0} s")
+        spin_until(lambda: False, 1.0)  # let the controller's next diagnostics arrive (published at 1 Hz)
+        if bag is not None:
+            bag.stop()
+        outcomes.append(TrialOutcome(client.results[-1], client.figures()))
+    return outcomes
+
+
+def _start(client: TrialClient, spin_until: Callable[[Callable[[], bool], float], bool], trial: int,
+           attempts: int = 60) -> None:
+    """Start a trial; while the supervisor cannot reach the cell yet (processes still discovering each
+    other), ask again every 0.5 s."""
+    for _ in range(attempts):
+        client.start()
+        if not spin_until(client.start_answered, 10.0):
+            raise RuntimeError(f"{START_SERVICE} did not answer within 10 s")
+        error = client.start_error()
+        if error is None:
+            return
+        if "not available" not in error:
+            raise RuntimeError(f"the supervisor refused trial {trial}: {error}")
+        spin_until(lambda: False, 0.5)
+    raise RuntimeError(f"the supervisor could not start trial {trial}: {error}")
+
+
+def _bag_factory(context_or_node: Any, run_dir: Path, enabled: bool) -> Callable[[int], Any] | None:
+    if not enabled:
+        return None
+    from facet0_ros.bag.recorder import Recorder
+
+    def start(trial: int) -> Any:
+        recorder = Recorder(context_or_node, None, run_dir / f"bag_trial{trial}")
+        recorder.start()
+        return recorder
+
+    return start
+
+
+def run_lockstep(options: RunOptions, run_dir: Path) -> list[TrialOutcome]:
+    """The trials in one process, lockstep."""
+    import rclpy
+
+    from facet0_ros.lockstep import SIM_TIME, LockstepCell, LockstepConfig
+
+    holder: dict[str, Any] = {}
+
+    def client_node(context: Any) -> Any:
+        node = rclpy.create_node("run_client", context=context, parameter_overrides=[
+            rclpy.parameter.Parameter("use_sim_time", value=True)])
+        holder["client"] = TrialClient(node)
+        return node
+
+    def recorder_node(context: Any) -> Any:
+        node = rclpy.create_node("run_recorder", context=context, parameter_overrides=[
+            rclpy.parameter.Parameter(k, value=v) for k, v in SIM_TIME.items()])
+        holder["recorder"] = node
+        return node
+
+    factories = (client_node, recorder_node) if options.record else (client_node,)
+    config = LockstepConfig(task=options.task, base_seed=options.seed, trial_timeout_s=options.trial_timeout_s)
+    with LockstepCell(config, extra_nodes=factories) as cell:
+        return _run_trials(holder["client"], options.trials, cell.run_until, options.trial_timeout_s,
+                           _bag_factory(holder.get("recorder"), run_dir, options.record), wait_ready=cell.settle)
+
+
+def realtime_description(options: RunOptions, work_dir: Path, description: Path, segment: str) -> Path:
+    """A copy of the cell description whose params carry the run's options and a segment of its own."""
+    with open(description, encoding="utf-8") as stream:
+        raw = yaml.safe_load(stream)
+    shm = {"device_segment": segment}
+    overrides = {"cell_sim": {"task": options.task, "base_seed": options.seed, "mode": "realtime", **shm},
+                 "arm_driver": shm, "ft_driver": shm, "camera_driver": shm,
+                 "task_supervisor": {"task": options.task, "trial_timeout_s": float(options.trial_timeout_s)},
+                 "coarse_policy": {"task": options.task}, "refinement_expert": {"task": options.task}}
+    for entry in raw["cell"]["nodes"]:
+        params = entry.get("params_file")
+        if params is not None and not Path(params).is_absolute():
+            entry["params_file"] = str(description.resolve().parent.parent / params)
+        if entry["name"] in overrides:
+            with open(entry["params_file"], encoding="utf-8") as stream:
+                values = yaml.safe_load(stream)
+            values[entry["name"]]["ros__parameters"].update(overrides[entry["name"]])
+            path = work_dir / f"{entry['name']}.yaml"
+            path.write_text(yaml.safe_dump(values), encoding="utf-8")
+            entry["params_file"] = str(path)
+    path = work_dir / "cell.yaml"
+    path.write_text(yaml.safe_dump(raw), encoding="utf-8")
+    return path
+
+
+def run_realtime(options: RunOptions, run_dir: Path, description: Path = REPO_ROOT / "params" / "cell.yaml",
+                 log: Any = None) -> list[TrialOutcome]:
+    """The trials on the launched cell (one process per node), paced to the wall clock."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    from facet0_ros.launch.launcher import Launcher, load_cell_description
+    from facet0_sim.devices.shm import new_session_name
+
+    cell_yaml = realtime_description(options, run_dir, description, new_session_name("facet0_run"))
+    log_file = open(run_dir / "cell.log", "w", encoding="utf-8") if log is None else None
+    launcher = Launcher(load_cell_description(cell_yaml), output=log or log_file)
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("run_client", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    client = TrialClient(node)
+
+    def spin_until(predicate: Callable[[], bool], seconds: float) -> bool:
+        deadline = time.monotonic() + seconds
+        while not predicate():
+            if time.monotonic() > deadline:
+                return predicate()
+            executor.spin_once(timeout_sec=0.02)
+        return True
+
+    launcher.start()
+    try:
+        return _run_trials(client, options.trials, spin_until, options.trial_timeout_s,
+                           _bag_factory(context, run_dir, options.record))
+    finally:
+        launcher.shutdown()
+        executor.shutdown()
+        node.destroy_node()
+        context.try_shutdown()
+        if log_file is not None:
+            log_file.close()
+
+
+# ----- results ---------------------------------------------------------------------------------------
+
+def _mean(values: Sequence[float]) -> float:
+    finite = [v for v in values if math.isfinite(v)]
+    return sum(finite) / len(finite) if finite else math.nan
+
+
+def results_summary(options: RunOptions, outcomes: Sequence[TrialOutcome]) -> dict[str, Any]:
+    """Per-sub-goal and per-task figures over the trials, and every trial's record."""
+    spec = TASKS.get(options.task)
+    records = [o.record for o in outcomes]
+    subgoals = []
+    for i, goal in enumerate(spec.subgoals):
+        runs = [r.subgoals[i] for r in records]
+        subgoals.append({
+            "index": i, "verb": goal.verb,
+            "success_rate": sum(s.completed for s in runs) / len(runs),
+            "violations": sum(s.stats.violation for s in runs),
+            "peak_off_axis_force_n": max(s.stats.peak_off_axis_force for s in runs),
+            "mean_duration_s": _mean([s.stats.duration_s for s in runs if s.completed]),
+        })
+    task = {
+        "task": options.task, "mode": options.mode, "trials": len(records),
+        "success_rate": sum(r.metrics.success for r in records) / len(records),
+        "violations": sum(r.metrics.violation for r in records),
+        "peak_off_axis_force_n": max(r.metrics.peak_off_axis_force for r in records),
+        "placement_error_mm": _mean([r.metrics.placement_error_mm for r in records]),
+        "cycle_time_s": _mean([r.metrics.cycle_time_s for r in records]),
+        "command_latency_p50_ms": 1e3 * _mean([o.controller.command_latency_p50_s for o in outcomes]),
+        "control_period_p50_ms": 1e3 * _mean([o.controller.control_period_p50_s for o in outcomes]),
+        "control_period_p99_ms": 1e3 * _mean([o.controller.control_period_p99_s for o in outcomes]),
+        "control_deadline_misses": sum(o.controller.control_deadline_misses for o in outcomes),
+    }
+    trials = [{**asdict(o.record), "controller": asdict(o.controller)} for o in outcomes]
+    return {"task": task, "subgoals": subgoals, "trials": trials}
+
+
+def format_table(summary: Mapping[str, Any]) -> str:
+    """The results as a fixed-width text table."""
+    t = summary["task"]
+    lines = [f"task {t['task']} ({t['mode']}), {t['trials']} trial(s)", "",
+             f"{'#':>2} {'sub-goal':<8} {'success':>8} {'violations':>10} {'peak off-axis N':>16} {'mean time s':>12}"]
+    for s in summary["subgoals"]:
+        lines.append(f"{s['index']:>2} {s['verb']:<8} {s['success_rate']:>8.0%} {s['violations']:>10d} "
+                     f"{s['peak_off_axis_force_n']:>16.2f} {s['mean_duration_s']:>12.2f}")
+    lines += ["", f"{'success':>8} {'violations':>10} {'peak off-axis N':>16} {'placement mm':>13} {'cycle s':>8} "
+                  f"{'latency p50 ms':>15} {'ctrl p50/p99 ms':>16} {'misses':>7}",
+              f"{t['success_rate']:>8.0%} {t['violations']:>10d} {t['peak_off_axis_force_n']:>16.2f} "
+              f"{t['placement_error_mm']:>13.3f} {t['cycle_time_s']:>8.2f} {t['command_latency_p50_ms']:>15.1f} "
+              f"{t['control_period_p50_ms']:>7.2f}/{t['control_period_p99_ms']:<8.2f} {t['control_deadline_misses']:>7d}"]
+    return "\n".join(lines)
+
+
+def run(options: RunOptions, json_output: bool = False, stdout: Any = sys.stdout) -> int:
+    """Run the trials, write ``results.txt`` / ``results.json`` next to the run's log, print the results."""
+    os.environ.setdefault("MUJOCO_GL", "egl")  # the camera driver renders headless
+    run_dir = options.runs_dir / time.strftime("%Y%m%d-%H%M%S")
+    run_dir.mkdir(parents=True, exist_ok=False)
+    runner = run_lockstep if options.mode == "lockstep" else run_realtime
+    outcomes = runner(options, run_dir)
+    summary = results_summary(options, outcomes)
+    table = format_table(summary)
+    (run_dir / "results.txt").write_text(table + "\n", encoding="utf-8")
+    (run_dir / "results.json").write_text(json.dumps(summary, indent=2, default=str) + "\n", encoding="utf-8")
+    if json_output:
+        stdout.write(json.dumps(summary, default=str) + "\n")
+    else:
+        stdout.write(f"{table}\n\nwritten to {run_dir}/results.txt and results.json\n")
+    return 0
+
+
+def _command(args: argparse.Namespace) -> int:
+    try:
+        options = RunOptions(task=args.task, trials=args.trials, mode=args.mode, seed=args.seed,
+                             record=not args.no_record, trial_timeout_s=args.timeout, runs_dir=Path(args.runs_dir))
+    except (KeyError, ValueError) as error:
+        print(f"facet0 run: {error.args[0]}", file=sys.stderr)
+        return 2
+    return run(options, json_output=args.json)
+
+
+def add_parser(subparsers: Any) -> None:
+    """The ``facet0 run`` command."""
+    parser = subparsers.add_parser("run", help="launch the cell and run trials of a task; print the results")
+    parser.add_argument("--task", required=True, help=f"one of {', '.join(TASKS.names())}")
+    parser.add_argument("--trials", type=int, default=1, help="number of trials [1, 1000]")
+    parser.add_argument("--mode", default="realtime", help="realtime (one process per node) or lockstep")
+    parser.add_argument("--seed", type=int, default=0, help="seed of trial 1 (trial k: seed + k - 1)")
+    parser.add_argument("--timeout", type=float, default=40.0, help="s per trial before it ends as failed")
+    parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
+    parser.add_argument("--no-record", action="store_true", help="do not record the trials to bags")
+    parser.add_argument("--runs-dir", default="runs", help="folder the run's <timestamp>/ goes in")
+    parser.set_defaults(func=_command)
+
+
+def node_main(argv: Sequence[str]) -> int:
+    """``python -m facet0_ros.run node NAME [--ros-args ...]``: the node's ``main()``."""
+    if not argv or argv[0] not in NODE_MODULES:
+        print(f"usage: python -m facet0_ros.run node NAME --ros-args ...; NAME one of {sorted(NODE_MODULES)}",
+              file=sys.stderr)
+        return 2
+    module = importlib.import_module(NODE_MODULES[argv[0]])
+    return int(module.main([argv[0], *argv[1:]]) or 0)
+
+
+if __name__ == "__main__":
+    if sys.argv[1:2] == ["node"]:
+        sys.exit(node_main(sys.argv[2:]))
+    top = argparse.ArgumentParser(prog="facet0")
+    add_parser(top.add_subparsers(dest="group", required=True))
+    parsed = top.parse_args(["run", *sys.argv[1:]])
+    sys.exit(parsed.func(parsed))

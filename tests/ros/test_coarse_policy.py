@@ -1,0 +1,105 @@
+"""coarse_policy: the core's hold rules, and the real node on sim time: chunks at its rate, holding on stale images."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from policy_helpers import SIM_TIME, PolicyInputs, RamScene, latest_status, status_values
+
+from facet0_ros.chunk_codec import msg_to_chunk
+from facet0_ros.nodes.coarse_policy import CoarsePolicyConfig, CoarsePolicyCore, CoarsePolicyNode
+from facet0_ros.observation import VIEWS, PolicyObservation, data_ticks
+from facet0_ros.params import ParameterError
+from facet0_ros.policy_backend import BackendConfig, ScriptedBackend
+from facet0_sim.expert import ScriptedExpert
+from facet0_sim.tasks import make_fixture
+
+NODE = "coarse_policy"
+
+
+def _observation(image_age_s: float, state_valid: bool = True) -> PolicyObservation:
+    return PolicyObservation(
+        time_s=2.0, images={}, image_age_s={v: image_age_s for v in VIEWS},
+        image_mask=np.full(3, image_age_s <= 0.2), instruction="", subgoal=None, kinematic_state=np.zeros(7),
+        tcp_pose=None, state_valid=state_valid, wrench_ticks_s=data_ticks(2.0, 10),
+        wrench_history=np.zeros((10, 6)), wrench_mask=np.zeros(10, bool))
+
+
+def test_core_holds_on_stale_images_then_stale_state_then_no_subgoal() -> None:
+    core = CoarsePolicyCore(CoarsePolicyConfig(), ScriptedBackend(BackendConfig()))
+    stale = core.step(_observation(0.5))
+    assert stale.chunk is None and stale.mode == "hold" and "images stale" in stale.reason and "wrist 0.5 s" in stale.reason
+    assert "kinematic state stale" in core.step(_observation(0.05, state_valid=False)).reason
+    assert core.step(_observation(0.05)).reason == "no sub-goal yet"
+
+
+def test_bad_parameters_are_refused_naming_the_key() -> None:
+    with pytest.raises(ParameterError, match=r"'rate_hz' = 20.0 is out of range, expected double in \[5.0, 10.0\]"):
+        CoarsePolicyNode(parameter_overrides={"rate_hz": 20.0})
+    with pytest.raises(ValueError, match="backend: unknown policy backend 'scriptd'.*did you mean 'scripted'"):
+        CoarsePolicyConfig(backend="scriptd")
+    with pytest.raises(ValueError, match="horizon = 40, the contract's chunk_layout fixes it to 50"):
+        CoarsePolicyConfig(horizon=40)
+
+
+@pytest.mark.parametrize("rate_hz", [5.0, 10.0])
+def test_publishes_the_experts_chunks_at_its_rate(ros, rate_hz: float) -> None:
+    node = ros.add(CoarsePolicyNode(context=ros.context, parameter_overrides={**SIM_TIME, "rate_hz": rate_hz}))
+    chunks = ros.collect("/policy/coarse_chunk")
+    inputs = PolicyInputs(ros)
+    inputs.wait_for()
+    inputs.set_subgoal(0)
+    inputs.advance(0.3)  # inputs and the sub-goal arrive
+    first = len(chunks)
+    inputs.advance(2.0)
+    published = chunks[first:]
+    assert abs(len(published) - 2.0 * rate_hz) <= 1, len(published)
+    stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in published])
+    assert np.allclose(np.diff(stamps), 1.0 / rate_hz, atol=0.011)  # sim time, one clock step of slack
+    expected = ScriptedExpert(make_fixture("ram")).act(RamScene().view(0, stamps[0]))  # the pre-grasp pose
+    chunk = msg_to_chunk(published[-1])
+    assert chunk.shape == (50, 13) and np.allclose(chunk[:, :7], expected)
+    assert np.all(chunk[:, 7:] == 0.0)  # free space: no wrench expected
+    assert node.active and node.holds == 0
+
+
+def test_holds_on_stale_images_and_warns(ros) -> None:
+    node = ros.add(CoarsePolicyNode(context=ros.context, parameter_overrides={**SIM_TIME, "image_max_age_s": 0.2}))
+    chunks = ros.collect("/policy/coarse_chunk")
+    diagnostics = ros.collect("/diagnostics")
+    inputs = PolicyInputs(ros)
+    inputs.wait_for()
+    inputs.set_subgoal(0)
+    inputs.advance(1.2)
+    assert chunks and latest_status(diagnostics, NODE).level == b"\x00"  # OK while frames arrive
+    inputs.images_on = False
+    stopped_at = inputs.now
+    inputs.advance(2.2)
+    stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in chunks]
+    assert max(stamps) <= stopped_at + 0.2 + 0.1  # no chunk once the last frame is older than 0.2 s
+    assert node.holds >= 15 and "images stale" in node.last_decision.reason
+    status = latest_status(diagnostics, NODE)
+    assert status.level == b"\x01" and "/camera/" in status.message  # WARN naming the stale view
+    assert "images stale" in status_values(status)["hold_reason"]
+    inputs.images_on = True  # frames return: so do the chunks
+    count = len(chunks)
+    inputs.advance(0.5)
+    assert len(chunks) >= count + 3
+
+
+def test_deactivate_stops_chunks_and_forgets_inputs(ros) -> None:
+    node = ros.add(CoarsePolicyNode(context=ros.context, parameter_overrides=SIM_TIME))
+    chunks = ros.collect("/policy/coarse_chunk")
+    inputs = PolicyInputs(ros)
+    inputs.wait_for()
+    inputs.set_subgoal(0)
+    inputs.advance(0.5)
+    assert chunks and node.backend.calls > 0
+    node.trigger_deactivate()
+    observation = node.assembler.build(inputs.now)  # the last readings are forgotten, the sub-goal kept
+    assert not observation.state_valid and not observation.image_mask.any() and observation.subgoal.index == 0
+    count = len(chunks)
+    inputs.advance(0.5)
+    assert len(chunks) == count and not node.active
+    assert node.start()
+    inputs.advance(0.3)
+    assert len(chunks) > count  # fresh readings: chunks again

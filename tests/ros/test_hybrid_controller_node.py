@@ -1,0 +1,148 @@
+"""hybrid_controller: the loop core against the cores it wires, stale inputs, live gains, the node end to end."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from facet0_ros.cell_loop import LoopConfig, tcp_state
+from facet0_ros.control.hybrid_controller import ControlMode, HybridController
+from facet0_ros.control.interpolation import SetpointInterpolator
+from facet0_ros.nodes.hybrid_controller import (
+    ControllerLoop,
+    HybridControllerNode,
+    HybridControllerNodeConfig,
+    controller_parameters,
+)
+from facet0_ros.params import ParameterError, load_params_file
+from facet0_sim.robot import HOME_POSTURE, ArmKinematics
+from facet0_sim.tasks import TASKS
+
+# press: task-frame z (pointing down, into the slot) force-regulated at 45 N
+PRESS = ControlMode.from_subgoal(TASKS.get("ram").subgoals[4], np.diag([1.0, -1.0, -1.0]))
+ZERO = np.zeros(7)
+
+
+@pytest.fixture
+def loop():
+    return ControllerLoop(HybridControllerNodeConfig(), ArmKinematics.from_mjcf())
+
+
+def home_target(kinematics: ArmKinematics, dz: float = 0.0) -> np.ndarray:
+    kinematics.update(HOME_POSTURE)
+    target = tcp_state(*kinematics.tcp_pose(), 1.0)
+    target[2] += dz
+    return target
+
+
+def test_with_fresh_inputs_the_loop_equals_the_interpolator_and_controller_it_wires(loop):
+    kinematics = ArmKinematics.from_mjcf()
+    target = home_target(kinematics, dz=-0.02)
+    reference = HybridController(HybridControllerNodeConfig().controller(), kinematics)
+    interpolator = SetpointInterpolator(HybridControllerNodeConfig().interpolation())
+    interpolator.reset(home_target(ArmKinematics.from_mjcf()))
+    interpolator.set_target(target)
+    loop.on_gripper_width(0.08)
+    loop.on_target(target, stamp_s=0.0, now_s=0.0)
+    for k in range(1, 6):
+        now = 0.005 * k
+        loop.on_joint_state(HOME_POSTURE, ZERO, now)
+        loop.on_wrench(np.zeros(6), now, now)
+        command = loop.step(now)
+        setpoint = interpolator.step()
+        expected = reference.step(HOME_POSTURE, ZERO, setpoint[:6], np.zeros(6), now, ControlMode(), now,
+                                  target_twist=interpolator.twist)
+        np.testing.assert_array_equal(command.torque, expected.torque)
+    assert loop.latency_percentiles()[0] == pytest.approx(0.005)
+
+
+def test_a_stale_wrench_is_missing_to_the_controller_never_a_zero_force():
+    config = HybridControllerNodeConfig(smoothing_enabled=False)
+    loop = ControllerLoop(config, ArmKinematics.from_mjcf())
+    reference = HybridController(config.controller(), ArmKinematics.from_mjcf())
+    target = home_target(loop.kinematics, dz=-0.05)
+    loop.mode = PRESS
+    loop.on_target(target, 0.0, 0.0)
+    fresh_steps = []
+    for k in range(1, 41):
+        now = 0.005 * k
+        loop.on_joint_state(HOME_POSTURE, ZERO, now)
+        if k <= 20:
+            loop.on_wrench(np.full(6, 0.1), now, now)
+        command = loop.step(now)
+        fresh = now - 0.005 * min(k, 20) <= config.wrench_timeout_s
+        expected = reference.step(HOME_POSTURE, ZERO, target[:6], np.full(6, 0.1) if fresh else np.full(6, np.nan),
+                                  0.005 * min(k, 20), PRESS, now, wrench_valid=fresh)
+        np.testing.assert_array_equal(command.torque, expected.torque)
+        assert command.wrench_fresh == fresh == command.output.wrench_valid
+        fresh_steps.append(fresh)
+    assert fresh_steps.count(False) == 20 - round(config.wrench_timeout_s / 0.005)
+    assert loop.stale_wrench_steps == fresh_steps.count(False)
+
+
+def test_no_fresh_joint_state_commands_nothing(loop):
+    assert loop.step(0.0) is None
+    loop.on_joint_state(HOME_POSTURE, ZERO, 0.0)
+    assert loop.step(0.01) is not None
+    assert loop.step(0.01 + 2 * HybridControllerNodeConfig().joint_state_timeout_s) is None
+
+
+def test_a_live_gain_change_takes_effect_and_a_stiffer_setting_pushes_harder(loop):
+    target = home_target(loop.kinematics, dz=-0.002)
+
+    def z_wrench(kp: float) -> float:
+        loop.set_gains(HybridControllerNodeConfig(force_kp=kp, smoothing_enabled=False))
+        loop.reset()
+        loop.mode = ControlMode()
+        loop.on_target(target, 0.0, 0.0)
+        loop.on_joint_state(HOME_POSTURE, ZERO, 0.005)
+        loop.on_wrench(np.zeros(6), 0.005, 0.005)
+        return loop.step(0.005).output.wrench_command[2]
+
+    stiff = HybridControllerNodeConfig(stiffness=(5000.0,) * 3 + (120.0,) * 3, smoothing_enabled=False)
+    soft = ControllerLoop(HybridControllerNodeConfig(smoothing_enabled=False), ArmKinematics.from_mjcf())
+    hard = ControllerLoop(stiff, ArmKinematics.from_mjcf())
+    forces = []
+    for core in (soft, hard):
+        core.on_target(target, 0.0, 0.0)
+        core.on_joint_state(HOME_POSTURE, ZERO, 0.005)
+        core.on_wrench(np.zeros(6), 0.005, 0.005)
+        forces.append(core.step(0.005).output.wrench_command[2])
+    assert forces[1] == pytest.approx(2.0 * forces[0], rel=1e-6)  # W = K e: twice K, twice the pull
+    assert z_wrench(0.5) == pytest.approx(z_wrench(2.0))  # kp acts on force axes only
+
+
+def test_params_file_holds_the_loops_gains():
+    values = load_params_file(Path(__file__).resolve().parents[2] / "params" / "hybrid_controller.yaml",
+                              "hybrid_controller")
+    for key, value in controller_parameters(LoopConfig().controller).items():
+        assert (tuple(values[key]) if isinstance(value, tuple) else values[key]) == value, key
+
+
+def test_bad_parameters_are_refused_naming_them(ros):
+    with pytest.raises(ParameterError, match="rate_hz"):
+        HybridControllerNode(context=ros.context, parameter_overrides={"rate_hz": 5.0})
+    with pytest.raises(ValueError, match="approach_speed"):
+        HybridControllerNodeConfig(approach_speed=0.001)
+
+
+def test_node_commands_torque_per_joint_state_and_changes_scalar_gains_live(ros):
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    node = ros.add(HybridControllerNode(context=ros.context))
+    efforts, grippers = ros.collect("/arm/effort_command"), ros.collect("/gripper/command")
+    assert ros.wait_for_subscribers("/joint_states")
+    for _ in range(5):
+        ros.publish("/joint_states", JointState(name=[f"joint{i}" for i in range(1, 8)], position=HOME_POSTURE.tolist(),
+                                                velocity=[0.0] * 7, effort=[0.0] * 7))
+        ros.spin_for(0.01)
+    assert ros.spin_until(lambda: len(efforts) >= 5 and grippers, 2.0)
+    assert len(efforts[-1].data) == 7 and all(math.isfinite(t) for t in efforts[-1].data)
+    assert grippers[-1].data == 1.0
+    assert node.set_parameters([Parameter("force_kp", value=1.5)])[0].successful
+    assert node.core.controller.config.force_kp == 1.5
+    result = node.set_parameters([Parameter("stiffness", value=[1.0] * 6)])[0]
+    assert not result.successful and "read-only" in result.reason

@@ -1,0 +1,140 @@
+"""Lockstep: spin-until-idle, /clock-driven timers, bit-for-bit reproducibility, a whole RAM trial in one process."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from facet0_ros import topics
+from facet0_ros.lockstep import LockstepCell, LockstepConfig, driver_overrides, spin_until_idle
+
+
+def test_spin_until_idle_runs_a_whole_chain_of_callbacks(ros):
+    from std_msgs.msg import Float64
+
+    relay = ros.add(__import__("rclpy").create_node("relay", context=ros.context))
+    out = topics.create_publisher(relay, "/gripper/command", managed=False)
+    received = ros.collect("/gripper/command")
+    topics.create_subscription(relay, "/arm/effort_command", lambda msg: out.publish(Float64(data=msg.data[0])))
+    assert ros.wait_for_subscribers("/arm/effort_command")
+    from std_msgs.msg import Float64MultiArray
+
+    ros.publish("/arm/effort_command", Float64MultiArray(data=[2.5] * 7))
+    ran = spin_until_idle(ros.executor)
+    assert ran >= 2 and [m.data for m in received] == [2.5]  # relayed within the same tick
+    assert spin_until_idle(ros.executor) == 0
+
+
+def test_config_is_validated_naming_the_field():
+    with pytest.raises(KeyError, match="did you mean 'ram'"):
+        LockstepConfig(task="rma")
+    with pytest.raises(ValueError, match="trial_timeout_s"):
+        LockstepConfig(trial_timeout_s=0.0)
+
+
+def _start_trial(cell: LockstepCell, probe) -> None:
+    from std_srvs.srv import Trigger
+
+    client = topics.create_client(probe, "/task_supervisor/start_trial")
+    assert cell.settle(client.service_is_ready)
+    future = client.call_async(Trigger.Request())
+    assert cell.run_until(future.done, 0.5) and future.result().success
+
+
+def _probe(holder: dict):
+    def factory(context):
+        import rclpy
+
+        node = rclpy.create_node("probe", context=context)
+        holder["node"] = node
+        return node
+    return factory
+
+
+def _expert_node(context):
+    """A deterministic decider: the scripted expert on /sim/expert_view, one chunk (its target on every row) per 50 ms."""
+    import pinocchio as pin
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from facet0_ros import expert_view
+    from facet0_ros.chunk_codec import chunk_to_msg
+    from facet0_ros.nodes.task_supervisor import msg_to_subgoal
+    from facet0_sim.expert import ScriptedExpert
+    from facet0_sim.robot import GRIPPER_MAX_WIDTH
+    from facet0_sim.tasks import make_fixture
+
+    node = rclpy.create_node("expert", context=context, parameter_overrides=[Parameter("use_sim_time", value=True)])
+    expert, latest = ScriptedExpert(make_fixture("ram")), {}
+    for name in ("/sim/expert_view", "/arm/ee_pose", "/gripper/state", "/task/subgoal"):
+        topics.create_subscription(node, name, lambda msg, name=name: latest.__setitem__(name, msg))
+    chunks = topics.create_publisher(node, "/policy/refined_chunk")
+
+    def decide() -> None:
+        if len(latest) < 4:
+            return
+        pose = latest["/arm/ee_pose"].pose
+        q = pose.orientation
+        tcp = (np.array([pose.position.x, pose.position.y, pose.position.z]),
+               pin.Quaternion(np.array([q.x, q.y, q.z, q.w])).toRotationMatrix())
+        now = node.get_clock().now()
+        view = expert_view.decode(latest["/sim/expert_view"], msg_to_subgoal(latest["/task/subgoal"]).index, tcp,
+                                  now.nanoseconds * 1e-9, latest["/gripper/state"].position[0] / GRIPPER_MAX_WIDTH)
+        chunk = np.zeros((50, 13))
+        chunk[:, :7] = expert.act(view)
+        chunks.publish(chunk_to_msg(chunk, stamp=now.to_msg()))
+
+    node.create_timer(0.05, decide)
+    return node
+
+
+def _joint_trajectory(seed: int, seconds: float) -> np.ndarray:
+    holder: dict = {}
+    config = LockstepConfig(task="ram", base_seed=seed, policy_nodes=False)
+    with LockstepCell(config, extra_nodes=(_probe(holder), _expert_node)) as cell:
+        _start_trial(cell, holder["node"])
+        trajectory = []
+        for _ in range(round(seconds / cell.sim.core.control_period)):
+            cell.tick()
+            trajectory.append(cell.sim.core.cell.true_arm_joint_positions())
+        assert cell.nodes["task_supervisor"].core.state == "running"
+    return np.array(trajectory)
+
+
+def test_two_runs_with_one_seed_give_the_same_joint_trajectory_bit_for_bit():
+    first, second = _joint_trajectory(3, 2.0), _joint_trajectory(3, 2.0)
+    assert np.ptp(first, axis=0).max() > 1e-3  # the arm moved: the trajectory is not trivially equal
+    np.testing.assert_array_equal(first, second)
+
+
+def test_the_timers_follow_the_clock_and_the_drivers_run_at_the_control_rate():
+    holder: dict = {}
+    with LockstepCell(LockstepConfig(task="ram", cameras=False, policy_nodes=False),
+                      extra_nodes=(_probe(holder),)) as cell:
+        joints = []
+        topics.create_subscription(holder["node"], "/joint_states", joints.append)
+        cell.run_for(0.5)
+        stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in joints])
+        assert cell.time_s == pytest.approx(0.5)
+        np.testing.assert_allclose(np.diff(stamps), 0.005, atol=1e-9)  # one sample per control period
+        assert len(joints) == 99
+        assert driver_overrides(cell.config.loop, cell.sim.core.cell)["ft_driver"]["sample_rate_hz"] == 200.0
+
+
+@pytest.mark.slow
+def test_a_ram_trial_runs_through_the_whole_cell_and_the_chain_advances():
+    from facet0_ros.nodes.task_supervisor import msg_to_trial_record
+
+    holder: dict = {}
+    with LockstepCell(LockstepConfig(task="ram", trial_timeout_s=40.0), extra_nodes=(_probe(holder),)) as cell:
+        results, subgoals = [], []
+        topics.create_subscription(holder["node"], "/task/trial", lambda m: m.name == "result" and results.append(m))
+        topics.create_subscription(holder["node"], "/task/subgoal", subgoals.append)
+        _start_trial(cell, holder["node"])
+        assert cell.run_until(lambda: results, 45.0)
+        record = msg_to_trial_record(results[0])
+    # The whole chain completes through the real nodes (expert behind coarse_policy / refinement_expert).
+    # Whether it succeeds also depends on the press staying below F_max = 70 N, which the expert's and
+    # controller's tuning decides (seed 0 peaked at 73 N when this was written): not asserted here.
+    assert record.reason == "complete" and record.metrics.subgoals_completed == 5
+    assert [s.completed for s in record.subgoals] == [True] * 5 and len(subgoals) == 5
+    assert record.metrics.placement_error_mm < 0.18  # the part entered the slot within the clearance

@@ -1,0 +1,164 @@
+"""Policy backends: the registry by name, chunk helpers, and the scripted backend's chunks and predicted wrench."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from policy_helpers import command
+
+from facet0_ros.chunk_codec import chunk_to_msg, msg_to_chunk
+from facet0_ros.contract import load_contract
+from facet0_ros.observation import VIEWS, PolicyObservation, data_ticks
+from facet0_ros.policy_backend import (
+    BACKENDS,
+    BackendConfig,
+    BackendEntry,
+    MissingInput,
+    ScriptedBackend,
+    TimedBackend,
+    advance_chunk,
+    check_chunk,
+    elapsed_rows,
+    make_backend,
+)
+from facet0_sim.expert import ExpertObservation, ScriptedExpert
+from facet0_sim.tasks import TASKS, make_fixture
+
+FLIP = np.diag([1.0, -1.0, -1.0])  # z down
+SLOT = (np.array([0.5, 0.07, 0.06]), FLIP)
+
+
+def ram_view(subgoal_index: int, tcp_rotation: np.ndarray = FLIP, held: bool = False, time: float = 1.0
+             ) -> ExpertObservation:
+    """A RAM cell seen by the teleoperator: part on the feeder (or held), tool above it."""
+    part = (np.array([0.45, -0.1, 0.02]), np.eye(3))
+    press = tuple((SLOT[0] + np.array([x, 0.0, 0.0]), FLIP) for x in (-0.04, 0.04))
+    return ExpertObservation(time=time, subgoal_index=subgoal_index, tcp_pose=(np.array([0.45, -0.1, 0.15]), tcp_rotation),
+                             gripper_opening=1.0, part_pose=part, part_held=held,
+                             part_goal_pose=(SLOT[0] + [0.0, 0.0, -0.02], np.eye(3)), slot_frame=SLOT,
+                             press_points=press, latches_clicked=(False, False))
+
+
+def observation(view: ExpertObservation | None, subgoal_index: int, force_n: float = 0.0,
+                task: str = "ram", task_rotation: np.ndarray = FLIP) -> PolicyObservation:
+    """A policy observation at ``view.time`` whose wrench history reads ``force_n`` N along tool z."""
+    time = view.time if view is not None else 1.0
+    history = np.zeros((10, 6))
+    history[:, 2] = force_n
+    return PolicyObservation(
+        time_s=time, images={}, image_age_s={v: 0.0 for v in VIEWS}, image_mask=np.ones(3, bool), instruction="",
+        subgoal=command(task, subgoal_index, task_rotation),
+        kinematic_state=np.zeros(7), tcp_pose=view.tcp_pose if view else None, state_valid=True,
+        wrench_ticks_s=data_ticks(time, 10), wrench_history=history, wrench_mask=np.ones(10, bool),
+        privileged=view)
+
+
+def test_registry_suggests_the_closest_backend_and_refuses_duplicates() -> None:
+    assert "scripted" in BACKENDS and BACKENDS.get("scripted").privileged
+    with pytest.raises(KeyError, match="did you mean 'scripted'"):
+        make_backend("scriptd", BackendConfig())
+    with pytest.raises(ValueError, match="already registered"):
+        BACKENDS.register("scripted", BackendEntry(ScriptedBackend))
+
+
+def test_backend_config_names_the_bad_field() -> None:
+    with pytest.raises(ValueError, match="BackendConfig.task: unknown task 'rma'.*did you mean 'ram'"):
+        BackendConfig(task="rma")
+    with pytest.raises(ValueError, match=r"BackendConfig.contact_force_n = -1.0 N, allowed \(0, 100\]"):
+        BackendConfig(contact_force_n=-1.0)
+
+
+def test_advance_chunk_drops_elapsed_rows_and_repeats_the_last() -> None:
+    chunk = np.arange(50.0)[:, None] * np.ones((1, 13))
+    advanced = advance_chunk(chunk, 3)
+    assert advanced.shape == (50, 13)
+    assert np.array_equal(advanced[:47, 0], np.arange(3.0, 50.0)) and np.all(advanced[47:, 0] == 49.0)
+    assert np.array_equal(advance_chunk(chunk, 0), chunk)
+    with pytest.raises(ValueError, match="rows = 50"):
+        advance_chunk(chunk, 50)
+    period = 1.0 / 15.0
+    assert elapsed_rows(10.0, 10.0 + 3 * period, period) == 3  # a row exactly due counts as elapsed
+    assert elapsed_rows(10.0, 10.0 + 2.9 * period, period) == 2
+    assert elapsed_rows(10.0, 9.9, period) == 0  # a chunk from the (skewed) future: nothing elapsed
+
+
+def test_check_chunk_names_shape_and_non_finite_entries() -> None:
+    with pytest.raises(ValueError, match=r"shape \(49, 13\), expected \(50, 13\)"):
+        check_chunk(np.zeros((49, 13)), 50)
+    bad = np.zeros((50, 13))
+    bad[4, 9] = math.nan
+    with pytest.raises(ValueError, match="row 4, column 9"):
+        check_chunk(bad, 50)
+
+
+@pytest.mark.parametrize("index", range(5))
+def test_scripted_chunk_has_the_contract_layout_and_row_0_is_the_experts_act(index: int) -> None:
+    layout = load_contract().chunk_layout
+    backend = make_backend("scripted", BackendConfig(task="ram"))
+    reference = ScriptedExpert(make_fixture("ram"))
+    for step in range(3):  # the script advances the same way in both
+        view = ram_view(index, held=index in (1, 2, 3), time=1.0 + 0.05 * step)
+        chunk = backend.infer(observation(view, index))
+        expected = reference.act(view)
+        assert chunk.shape == (layout.horizon, len(layout.columns)) and chunk.dtype == np.float64
+        assert np.all(np.isfinite(chunk))
+        assert np.array_equal(chunk[0, :7], expected)
+        assert np.all(chunk[:, :7] == chunk[0, :7])  # the expert holds its waypoint: rows repeat it
+        assert np.array_equal(msg_to_chunk(chunk_to_msg(chunk)), chunk)  # encodes per the contract
+
+
+def test_scripted_backend_holds_without_the_privileged_view_and_resets_its_script() -> None:
+    backend = ScriptedBackend(BackendConfig(task="ram"))
+    with pytest.raises(MissingInput, match="expert_view"):
+        backend.infer(observation(None, 0))
+    first = backend.infer(observation(ram_view(0, time=1.0), 0))
+    later = backend.infer(observation(ram_view(0, time=9.0), 0))  # waypoint timed out: next waypoint
+    assert not np.array_equal(first[0], later[0])
+    backend.reset()
+    assert np.array_equal(backend.infer(observation(ram_view(0, time=1.0), 0))[0], first[0])
+
+
+@pytest.mark.parametrize("yaw", [0.0, math.pi / 2, 2.5])
+def test_predicted_wrench_in_contact_is_the_reaction_to_the_press_setpoint(yaw: float) -> None:
+    """Pressing RAM down with 45 N: the sensor should read 45 N pushing the tool up, whatever its yaw."""
+    backend = ScriptedBackend(BackendConfig(task="ram", contact_force_n=1.0))
+    press = 4
+    setpoint = TASKS.get("ram").subgoals[press].force_setpoint[2]
+    tcp_rotation = pin.exp3(np.array([0.0, 0.0, yaw])) @ FLIP
+    chunk = backend.infer(observation(ram_view(press, tcp_rotation), press, force_n=-30.0))
+    wrench_tool = chunk[:, 7:]
+    assert np.all(wrench_tool == wrench_tool[0])  # one prediction for every row
+    force_base = tcp_rotation @ wrench_tool[0, :3]
+    assert np.allclose(force_base, [0.0, 0.0, setpoint]), force_base
+    assert np.allclose(wrench_tool[0, 3:], 0.0)
+
+
+def test_predicted_wrench_is_zero_in_free_space_and_before_contact() -> None:
+    backend = ScriptedBackend(BackendConfig(task="ram", contact_force_n=1.0))
+    hold = backend.infer(observation(ram_view(1, held=True), 1, force_n=-30.0))  # no force axes
+    assert np.all(hold[:, 7:] == 0.0)
+    approach = backend.infer(observation(ram_view(4), 4, force_n=-0.3))  # below the contact threshold
+    assert np.all(approach[:, 7:] == 0.0)
+
+
+def test_predicted_wrench_follows_the_trials_task_frame() -> None:
+    """A lever tilted about x: the predicted reaction opposes the setpoint along the tilted lever normal."""
+    backend = ScriptedBackend(BackendConfig(task="lever"))
+    goal = TASKS.get("lever").subgoals[0]
+    tilt = pin.exp3(np.array([0.3, 0.0, 0.0])) @ FLIP  # the trial's lever frame
+    view = ram_view(0)
+    wrench = backend.expected_wrench(observation(view, 0, force_n=-20.0, task="lever", task_rotation=tilt))
+    applied_base = tilt @ (goal.selection[:3] * np.asarray(goal.force_setpoint[:3]))
+    assert np.linalg.norm(applied_base) > 1.0
+    assert np.allclose(view.tcp_pose[1] @ wrench[:3], -applied_base)
+
+
+def test_timed_backend_reports_latency_of_each_call() -> None:
+    timed = TimedBackend(ScriptedBackend(BackendConfig(task="ram")))
+    assert math.isnan(timed.latency_us()["p50"])
+    for step in range(5):
+        timed.infer(observation(ram_view(0, time=1.0 + 0.1 * step), 0))
+    latency = timed.latency_us()
+    assert timed.calls == 5 and 0.0 < latency["p50"] <= latency["p99"]

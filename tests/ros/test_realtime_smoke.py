@@ -1,0 +1,60 @@
+"""Realtime smoke test: the launched cell (one process per node) publishes every contract topic at its rate,
+a trial starts through the supervisor, and shutdown leaves no process and nothing in /dev/shm."""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+from facet0_ros import topics
+from facet0_ros.contract import load_contract
+from facet0_ros.launch.launcher import Launcher, load_cell_description
+from facet0_ros.run import REPO_ROOT, RunOptions, TrialClient, _start, realtime_description
+
+# Topics that only appear with events (trial start, interventions) or only in lockstep.
+_EVENT_OR_LOCKSTEP = {"/clock", "/safety/events", "/task/trial", "/task/instruction", "/task/subgoal",
+                      "/sim/task_frames"}
+WINDOW_S = 4.0
+SIM_STATE_RATE_HZ = 200.0  # the sim serves a new device state once per control period: no topic exceeds it
+
+
+@pytest.mark.slow
+def test_every_contract_topic_at_its_rate_and_a_clean_shutdown(tmp_path, ros):
+    segment = f"facet0_smoke_{os.getpid()}"
+    description = load_cell_description(realtime_description(
+        RunOptions(task="ram", mode="realtime", trial_timeout_s=30.0), tmp_path, REPO_ROOT / "params" / "cell.yaml",
+        segment))
+    log = open(tmp_path / "cell.log", "w", encoding="utf-8")
+    launcher = Launcher(description, output=log)
+    counts: dict[str, list[float]] = {}
+    for spec in load_contract().topics:
+        if spec.name not in _EVENT_OR_LOCKSTEP:
+            arrivals = counts.setdefault(spec.name, [])
+            topics.create_subscription(ros.probe, spec.name, lambda msg, a=arrivals: a.append(time.monotonic()))
+    launcher.start()
+    try:
+        client = TrialClient(ros.probe)
+        assert ros.spin_until(client.ready, 60.0), (tmp_path / "cell.log").read_text()[-3000:]
+        _start(client, ros.spin_until, 1)
+        ros.spin_for(3.0)  # the policy nodes and the controller settle into their rates
+        start = time.monotonic()
+        ros.spin_for(WINDOW_S)
+        rates = {name: sum(1 for t in a if t >= start) / WINDOW_S for name, a in counts.items()}
+    finally:
+        launcher.shutdown()
+        log.close()
+    pids = launcher.pids().values()
+    for spec in load_contract().topics:
+        if spec.name in rates and spec.rate_hz > 0 and spec.name != "/diagnostics":
+            # Nine Python processes and this subscriber share 2 cores (with other work): the band is wide
+            # (rates are a benchmark figure, docs/runtime.md); a topic that stalled or doubled fails.
+            nominal = min(spec.rate_hz, SIM_STATE_RATE_HZ)
+            assert 0.3 * nominal <= rates[spec.name] <= 1.3 * nominal, (spec.name, rates[spec.name])
+    assert rates["/diagnostics"] >= 0.8 * len(description.nodes)  # one status per node per second
+    for pid in pids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    assert not any(name.startswith(segment) for name in os.listdir("/dev/shm"))
+    assert not Path(f"/dev/shm/{segment}").exists()

@@ -1,0 +1,62 @@
+"""``facet0 run``: option validation, the results table and JSON, a lockstep run end to end."""
+from __future__ import annotations
+
+import io
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+from facet0_ros.nodes.task_supervisor import SubgoalResult, SubgoalStats, TrialMetrics, TrialRecord
+from facet0_ros.run import ControllerFigures, RunOptions, TrialOutcome, format_table, results_summary, run
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--task", "rma"], "unknown task 'rma'.*did you mean 'ram'"),
+    (["--task", "ram", "--trials", "0"], "--trials 0 out of range"),
+    (["--task", "ram", "--mode", "fast"], "--mode 'fast' not one of"),
+    (["--task", "ram", "--seed", "-3"], "--seed -3 out of range"),
+])
+def test_bad_options_exit_non_zero_naming_the_option(argv, message):
+    result = subprocess.run([sys.executable, "-m", "facet0_ros.run", *argv], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 2
+    assert __import__("re").search(message, result.stderr), result.stderr
+
+
+def _outcome(success: bool, peak: float, cycle: float) -> TrialOutcome:
+    goals = ("pick", "hold", "align", "place", "press")
+    subgoals = tuple(SubgoalResult(v, success or i < 2, SubgoalStats(1.0 + i, 2.0 * i, peak if i == 4 else 0.5, False))
+                     for i, v in enumerate(goals))
+    metrics = TrialMetrics(success, False, 5 if success else 2, 60.0, peak, 0.05, cycle)
+    return TrialOutcome(TrialRecord("ram", 1, 0, "complete" if success else "timeout", 14.0, metrics, subgoals),
+                        ControllerFigures(0.012, 0.005, 0.0052, 3))
+
+
+def test_results_summary_aggregates_per_subgoal_and_per_task():
+    summary = results_summary(RunOptions(task="ram", trials=2), [_outcome(True, 4.0, 12.0), _outcome(False, 9.0, math.nan)])
+    task, subgoals = summary["task"], summary["subgoals"]
+    assert task["success_rate"] == 0.5 and task["peak_off_axis_force_n"] == 9.0 and task["cycle_time_s"] == 12.0
+    assert task["command_latency_p50_ms"] == pytest.approx(12.0) and task["control_deadline_misses"] == 6
+    assert [s["success_rate"] for s in subgoals] == [1.0, 1.0, 0.5, 0.5, 0.5]
+    assert subgoals[4]["peak_off_axis_force_n"] == 9.0 and subgoals[4]["mean_duration_s"] == 5.0
+    table = format_table(summary)
+    assert "press" in table and "50%" in table and "5.00/5.20" in table
+    json.dumps(summary, default=str)
+
+
+@pytest.mark.slow
+def test_a_lockstep_run_writes_results_next_to_its_log_and_prints_json(tmp_path):
+    out = io.StringIO()
+    options = RunOptions(task="lever", trials=1, mode="lockstep", seed=4, record=True, trial_timeout_s=3.0,
+                         runs_dir=tmp_path)
+    assert run(options, json_output=True, stdout=out) == 0
+    summary = json.loads(out.getvalue())
+    assert summary["task"]["trials"] == 1 and summary["trials"][0]["seed"] == 4
+    assert summary["trials"][0]["reason"] in ("complete", "timeout")
+    (run_dir,) = tmp_path.iterdir()
+    assert (run_dir / "results.txt").read_text().startswith("task lever (lockstep), 1 trial(s)")
+    assert json.loads((run_dir / "results.json").read_text())["task"]["task"] == "lever"
+    assert (run_dir / "bag_trial1" / "metadata.yaml").is_file()
