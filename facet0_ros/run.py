@@ -6,14 +6,10 @@ calls ``/task_supervisor/start_trial`` and collects the ``/task/trial`` results.
 whole cell in this process (:class:`facet0_ros.lockstep.LockstepCell`). Each trial is recorded to
 ``runs/<timestamp>/bag_trialN`` unless ``--no-record``; the results table and JSON are written to
 ``runs/<timestamp>/results.txt`` and ``results.json``.
-
-``python -m facet0_ros.run node NAME --ros-args ...`` runs one node's ``main()`` (the cell
-description uses it so that no console script has to be installed).
 """
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import math
 import os
@@ -29,17 +25,6 @@ from facet0_ros import topics
 from facet0_ros.nodes.task_supervisor import START_SERVICE, TRIAL, TrialRecord, msg_to_trial_record, status_values
 from facet0_sim.tasks import TASKS
 
-NODE_MODULES: Mapping[str, str] = {
-    "cell_sim": "facet0_ros.nodes.cell_sim",
-    "arm_driver": "facet0_ros.nodes.arm_driver",
-    "ft_driver": "facet0_ros.nodes.ft_driver",
-    "camera_driver": "facet0_ros.nodes.camera_driver",
-    "coarse_policy": "facet0_ros.nodes.coarse_policy",
-    "refinement_expert": "facet0_ros.nodes.refinement_expert",
-    "safety_operator": "facet0_ros.nodes.safety_operator",
-    "hybrid_controller": "facet0_ros.nodes.hybrid_controller",
-    "task_supervisor": "facet0_ros.nodes.task_supervisor",
-}
 MODES = ("realtime", "lockstep")
 DIAGNOSTICS = "/diagnostics"
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -387,19 +372,7 @@ def add_parser(subparsers: Any) -> None:
     parser.set_defaults(func=_command)
 
 
-def node_main(argv: Sequence[str]) -> int:
-    """``python -m facet0_ros.run node NAME [--ros-args ...]``: the node's ``main()``."""
-    if not argv or argv[0] not in NODE_MODULES:
-        print(f"usage: python -m facet0_ros.run node NAME --ros-args ...; NAME one of {sorted(NODE_MODULES)}",
-              file=sys.stderr)
-        return 2
-    module = importlib.import_module(NODE_MODULES[argv[0]])
-    return int(module.main([argv[0], *argv[1:]]) or 0)
-
-
 if __name__ == "__main__":
-    if sys.argv[1:2] == ["node"]:
-        sys.exit(node_main(sys.argv[2:]))
     top = argparse.ArgumentParser(prog="facet0")
     add_parser(top.add_subparsers(dest="group", required=True))
     parsed = top.parse_args(["run", *sys.argv[1:]])

@@ -41,6 +41,7 @@ class ExpertConfig:
         press_overshoot: m, a target on a force-regulated axis lies this far beyond the surface.
         release_clearance: m, after releasing a part the tool backs off this far along its axis, so
             the fingers clear the part's grip tab before they close again.
+        release_opening: how much wider (opening fraction) the gripper opens than the grasp to release.
         transit_clearance: m, the tool travels between press points this far above them, clear of
             grip tabs and of a lever still standing open.
         position_tolerance: m, a waypoint is reached within this distance ...
@@ -56,6 +57,7 @@ class ExpertConfig:
     align_clearance: float = 0.0008
     press_overshoot: float = 0.01
     release_clearance: float = 0.035
+    release_opening: float = 0.2
     transit_clearance: float = 0.06
     position_tolerance: float = 0.0015
     angle_tolerance: float = 0.03
@@ -66,7 +68,7 @@ class ExpertConfig:
     def __post_init__(self) -> None:
         for name, low, high in (("approach_height", 0.005, 0.2), ("lift_height", 0.005, 0.2),
                                 ("transport_clearance", 0.005, 0.1), ("align_clearance", 0.0, 0.005),
-                                ("press_overshoot", 0.001, 0.05), ("release_clearance", 0.005, 0.2), ("transit_clearance", 0.005, 0.2),
+                                ("press_overshoot", 0.001, 0.05), ("release_clearance", 0.005, 0.2), ("release_opening", 0.05, 1.0), ("transit_clearance", 0.005, 0.2),
                                 ("position_tolerance", 1e-4, 0.02), ("angle_tolerance", 1e-3, 0.3),
                                 ("guarded_speed", 1e-4, 0.1), ("waypoint_timeout", 0.1, 30.0), ("grip_settle_time", 0.05, 5.0)):
             value = getattr(self, name)
@@ -239,9 +241,12 @@ class ScriptedExpert:
     def _release(self) -> Iterator[np.ndarray]:
         """Open the gripper on the part and back off along the tool axis until the fingers clear it."""
         here = (self._obs.tcp_pose[0].copy(), self._obs.tcp_pose[1].copy())
-        yield from self._wait(lambda: not self._obs.part_held and self._obs.gripper_opening > 0.9, here, OPEN)
+        # open just past the part, not fully: wide-open fingers would strike the walls of a socket
+        opening = min(OPEN, self._obs.gripper_opening + self.config.release_opening)
+        yield from self._wait(lambda: not self._obs.part_held and self._obs.gripper_opening > opening - 0.02,
+                              here, opening)
         clear = (here[0] - here[1][:, 2] * self.config.release_clearance, here[1])
-        yield from self._move_to(clear, OPEN)
+        yield from self._move_to(clear, opening)
 
     def _close_gripper(self, pose: Pose) -> Iterator[np.ndarray]:
         yield from self._wait(lambda: self._obs.gripper_opening < 0.02, pose, CLOSED)

@@ -132,8 +132,6 @@ def plot_trial(bag: Path, output: Path) -> list[str]:
     for ax, (_, draw) in zip(axes[:, 0], panels):
         draw(ax, series)
         ax.grid(True, alpha=0.3)
-        for t, _label in series.events:
-            ax.axvline(t, color="crimson", lw=1.0, ls=":", alpha=0.8)
     axes[-1, 0].set_xlabel("time since bag start [s]")
     axes[-1, 0].set_xlim(0.0, max(series.duration_s, 1e-3))
     fig.suptitle(f"trial {Path(bag).name}" + (f"   (skipped: {', '.join(n.split()[0] for n in notes)})" if notes else ""), fontsize=11)
@@ -197,6 +195,17 @@ def _draw_gripper(ax: Any, s: TrialSeries) -> None:
     ax.set_title("gripper", fontsize=9, loc="left")
 
 
+def _draw_events(ax: Any, events: list[tuple[float, str]]) -> None:
+    """A rug of safety events, one thin row per kind, labelled with the kind and its count."""
+    kinds = sorted({kind for _, label in events for kind in label.split(", ")})
+    for row, kind in enumerate(kinds):
+        times = [t for t, label in events if kind in label.split(", ")]
+        y = 0.35 - 0.7 * (row + 0.5) / len(kinds)
+        ax.plot(times, [y] * len(times), "|", color="crimson", ms=4, alpha=0.6)
+        ax.text(0.0, y, f" {kind} ({len(times)})", color="crimson", fontsize=7, va="center", ha="left",
+                transform=ax.get_yaxis_transform(), clip_on=True)
+
+
 def _draw_timeline(ax: Any, s: TrialSeries) -> None:
     import matplotlib.pyplot as plt
 
@@ -206,10 +215,8 @@ def _draw_timeline(ax: Any, s: TrialSeries) -> None:
         for i, (start, stop, label) in enumerate(_spans(changes, s.duration_s)):
             ax.barh(y, stop - start, left=start, height=0.8, color=colours[i % len(colours)], edgecolor="white")
             ax.text((start + stop) / 2, y, label, ha="center", va="center", fontsize=8, clip_on=True)
-    for t, label in s.events:
-        ax.plot([t], [0.0], marker="v", color="crimson", ms=7)
-        ax.text(t, -0.35, label, color="crimson", fontsize=7, rotation=20, ha="left", va="top", clip_on=True)
+    _draw_events(ax, s.events)
     ax.set_yticks([2.0, 1.0, 0.0], ["sub-goal", "phase", "safety events"])
-    ax.set_ylim(-1.2, 2.6)
+    ax.set_ylim(-0.6, 2.6)
     ax.grid(False)
     ax.set_title("sub-goals (/task/subgoal), contact phase (/task/judge), safety events (/safety/events)", fontsize=9, loc="left")

@@ -12,7 +12,7 @@ TARGET_COLUMNS = ("x", "y", "z", "rx", "ry", "rz", "gripper")
 EVENT_KINDS = (
     "rejected_length",  # wrong-length target: the previous safe target holds
     "rejected_nonfinite",  # NaN/Inf in the target: the previous safe target holds
-    "rotation_canonicalised",  # the rotation vector was rewritten (angle > pi, or the pi hemisphere)
+    "rotation_canonicalised",  # the requested rotation vector had an angle > pi and was rewritten
     "workspace_clip",  # a position coordinate was clipped to the workspace box
     "spatial_gate",  # the keep-out rule moved the target (free-space sub-goals only)
     "translation_limit",  # the per-step translation was limited
@@ -194,7 +194,9 @@ class SafetyOperator:
 
     def _canonicalise(self, rotvec: np.ndarray, reference: np.ndarray, events: list[SafetyEvent]) -> np.ndarray:
         canonical = canonical_rotation_vector(pin.exp3(rotvec), reference)
-        if not np.allclose(canonical, rotvec, rtol=0.0, atol=1e-9):
+        # an event when the request was not canonical (angle > pi); choosing the hemisphere of a
+        # half-turn (the down-pointing tool sits there) rewrites the vector, not the rotation
+        if np.linalg.norm(rotvec) > np.pi + 1e-9:
             events.append(SafetyEvent("rotation_canonicalised", "rotation",
                                       float(np.linalg.norm(rotvec)), float(np.linalg.norm(canonical))))
         return canonical

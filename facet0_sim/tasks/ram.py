@@ -16,7 +16,7 @@ SPEC = TaskSpec(
         free_subgoal("hold", "hold the RAM module steady above the chassis", F_MAX),
         contact_subgoal("align", "align the RAM module with the memory slot", F_MAX, SLOT, 2.0, False),
         contact_subgoal("place", "place the RAM module into the memory slot", F_MAX, SLOT, 10.0, False),
-        contact_subgoal("press", "press down the RAM until it locks into place", F_MAX, SLOT, 30.0, False),
+        contact_subgoal("press", "press down the RAM until it locks into place", F_MAX, SLOT, 28.0, False),
     ),
     clearance_mm=0.18,
     contact_character="sequential per-end latch presses",
@@ -33,7 +33,7 @@ LAYOUT = FixtureLayout(
     latch_groups=((0, 1),),
 )
 
-DEFAULT_PARAMS = FixtureParams(part_mass=0.04, part_friction=0.35, latch_stiffness=1.4e4,
+DEFAULT_PARAMS = FixtureParams(part_mass=0.04, part_friction=0.35, latch_stiffness=1.3e4,
                                latch_thresholds=(25.0, 25.0))
 
 

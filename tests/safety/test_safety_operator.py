@@ -106,7 +106,7 @@ def test_rotation_at_pi_keeps_the_previous_hemisphere():
     flipped[3:6] = -DOWN  # the same rotation written in the other hemisphere
     out = operator.step(flipped, HOME)
     np.testing.assert_allclose(out.target[3:6], DOWN, atol=1e-12)
-    assert kinds(out) == ["rotation_canonicalised"]
+    assert kinds(out) == []  # the same rotation: a rewritten vector is no intervention
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
