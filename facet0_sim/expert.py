@@ -48,7 +48,6 @@ class ExpertConfig:
         angle_tolerance: rad, ... and this rotation.
         guarded_speed: m/s, the target's speed on moves that end in contact (insert, press).
         waypoint_timeout: s, a waypoint not reached within this time is left anyway.
-        grip_settle_time: s, the gripper is given this long to open or close.
     """
 
     approach_height: float = 0.05
@@ -63,14 +62,14 @@ class ExpertConfig:
     angle_tolerance: float = 0.03
     guarded_speed: float = 0.008
     waypoint_timeout: float = 3.0
-    grip_settle_time: float = 0.6
 
     def __post_init__(self) -> None:
         for name, low, high in (("approach_height", 0.005, 0.2), ("lift_height", 0.005, 0.2),
                                 ("transport_clearance", 0.005, 0.1), ("align_clearance", 0.0, 0.005),
-                                ("press_overshoot", 0.001, 0.05), ("release_clearance", 0.005, 0.2), ("release_opening", 0.05, 1.0), ("transit_clearance", 0.005, 0.2),
+                                ("press_overshoot", 0.001, 0.05), ("release_clearance", 0.005, 0.2),
+                                ("release_opening", 0.05, 1.0), ("transit_clearance", 0.005, 0.2),
                                 ("position_tolerance", 1e-4, 0.02), ("angle_tolerance", 1e-3, 0.3),
-                                ("guarded_speed", 1e-4, 0.1), ("waypoint_timeout", 0.1, 30.0), ("grip_settle_time", 0.05, 5.0)):
+                                ("guarded_speed", 1e-4, 0.1), ("waypoint_timeout", 0.1, 30.0)):
             value = getattr(self, name)
             if not (math.isfinite(value) and low <= value <= high):
                 raise ValueError(f"ExpertConfig.{name} = {value} out of range [{low}, {high}]")

@@ -38,7 +38,8 @@ FEEDER_SITE = "feeder"  # the cell's site at the centre of the feeder tray's top
 CONTACT_SOLIMP = "0.9995 0.9999 0.001 0.5 2"  # the cell's contact impedance (facet0_sim.cell.CellConfig)
 GRASP_TAB_MARGIN = 0.009  # m, TCP above the tab bottom: the 16 mm pads end 1 mm above it
 LATCH_ARMATURE = 0.05  # kg (slide) / scaled for hinges: keeps the explicit detent spring stable at 1 ms
-LATCH_DAMPING = 300.0  # N·s/m at the press point: damps the drop of a part end when its latch clicks
+PLUNGER_DAMPING = 300.0  # N·s/m: damps the drop of a part end when its plunger latch clicks
+LEVER_DAMPING = 80.0  # N·s/m at the press point (about critical for the lever on its detent)
 LATCH_HOLD_FORCE = 5.0  # N at the press point, retraction after a final click
 LATCH_RETURN_STIFFNESS = 50.0  # N/m at the press point, light return spring between lever stages
 RETENTION_STIFFNESS = 2.0e4  # N/m, latched part pulled back if it lifts above its seat
@@ -483,7 +484,7 @@ class AssemblyFixture:
         half_h = (plunger.travel + 0.002) / 2.0
         return (f'<body name="{self.latch_joints[i]}_body" pos="{plunger.x:.6g} 0 {h0:.6g}">'
                 f'<joint name="{self.latch_joints[i]}" type="slide" axis="0 0 -1" range="0 {plunger.travel:.6g}" '
-                f'limited="true" damping="{LATCH_DAMPING:.6g}" armature="{LATCH_ARMATURE:.6g}"/>'
+                f'limited="true" damping="{PLUNGER_DAMPING:.6g}" armature="{LATCH_ARMATURE:.6g}"/>'
                 + _box(f"{self.latch_joints[i]}_geom", (plunger.length / 2.0, width / 2.0, half_h),
                        (0.0, 0.0, plunger.travel - half_h), cls="facet0_fixture",
                        extra='mass="0.005" rgba="0.8 0.7 0.2 1"')
@@ -494,7 +495,7 @@ class AssemblyFixture:
         return (f'<body name="{self.layout.name}_lever" pos="{_fmt(lever.hinge)}" '
                 f'quat="{_fmt(_quat_about("x", lever.open_angle))}">'
                 f'<joint name="{self.lever_joint}" type="hinge" axis="-1 0 0" range="0 {lever.open_angle:.6g}" '
-                f'limited="true" damping="{LATCH_DAMPING * r * r:.6g}" armature="{LATCH_ARMATURE * r * r:.6g}"/>'
+                f'limited="true" damping="{LEVER_DAMPING * r * r:.6g}" armature="{LATCH_ARMATURE * r * r:.6g}"/>'
                 f'<geom name="{self.layout.name}_lever_geom" type="capsule" fromto="0 0 0 0 {lever.length:.6g} 0" '
                 f'size="{lever.radius:.6g}" class="facet0_fixture" mass="0.01" rgba="0.75 0.75 0.8 1"/>'
                 f'</body>'

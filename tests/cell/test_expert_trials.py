@@ -60,3 +60,10 @@ def test_a_trial_that_runs_out_of_time_fails_without_completing() -> None:
 def test_loop_config_rejects_a_decision_period_off_the_control_grid() -> None:
     with pytest.raises(ValueError, match="decision_period"):
         LoopConfig(decision_period=0.052)
+
+
+def test_expert_config_rejects_out_of_range_values_naming_the_field() -> None:
+    from facet0_sim.expert import ExpertConfig
+
+    with pytest.raises(ValueError, match=r"ExpertConfig.guarded_speed = 0.5 out of range \[0.0001, 0.1\]"):
+        ExpertConfig(guarded_speed=0.5)

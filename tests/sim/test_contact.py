@@ -115,6 +115,15 @@ def test_lever_stages_click_in_sequence_at_their_thresholds(name: str) -> None:
     assert fixture.latch_positions(data)[-1] == pytest.approx(hinge.open_angle, abs=np.radians(1.0))
 
 
+def _install(fixture: AssemblyFixture, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """The part at its installed pose with its plungers pressed home and clicked (no overlap to eject it)."""
+    fixture.set_part_pose(model, data, *fixture.part_goal_pose(data))
+    for i, plunger in enumerate(fixture.layout.plungers):
+        data.qpos[fixture._joint_qpos[i]] = plunger.travel
+        fixture._stages[i] = 1
+    mujoco.mj_forward(model, data)
+
+
 def _position_controlled_insertion(name: str, offset: float) -> tuple[float, float]:
     """Drive the part straight down the slot axis from 3 mm above the entrance, laterally offset
     by ``offset`` m along slot y, until the place depth or until the contact force exceeds the
@@ -157,7 +166,7 @@ def test_position_control_enters_aligned_and_jams_beyond_the_clearance(name: str
 @pytest.mark.parametrize("axis", [1, 2], ids=["lateral", "axial"])
 def test_penetration_at_f_max_stays_far_below_the_clearance(name: str, axis: int) -> None:
     fixture, model, data = _build(name)
-    fixture.set_part_pose(model, data, *fixture.part_goal_pose(data))
+    _install(fixture, model, data)
     r_slot = fixture.slot_frame(data)[1]
     part = model.body(fixture.part_body).id
     force = r_slot[:, axis] * TASKS.get(name).f_max
