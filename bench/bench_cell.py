@@ -1,4 +1,4 @@
-"""The whole cell: realtime (one process per node) loop periods, latency, topic rates and realtime factor; lockstep speed.
+"""The whole cell: realtime (a process per node) periods, latency, topic rates, realtime factor; lockstep speed.
 
 Realtime: the launcher starts ``params/cell.yaml`` (a task of its own, a device segment of its own, a
 ROS domain derived from this process's id, UDP only); a probe node here starts a RAM trial
@@ -147,7 +147,7 @@ def _stamp_s(stamp: Any) -> float:
 
 
 class CellProbe:
-    """Subscribes every rated contract topic (raw: nothing deserialised but images and /diagnostics).
+    """Subscribes every rated contract topic; only images (their stamps) and /diagnostics are deserialised.
 
     Args:
         node: the probe's rclpy node (spun by the caller).
@@ -155,7 +155,6 @@ class CellProbe:
     """
 
     def __init__(self, node: Any, window: Window) -> None:
-        from facet0_ros import topics
         from facet0_ros.contract import load_contract
         from facet0_ros.topic_tools.graph import subscription_qos
 
@@ -167,12 +166,12 @@ class CellProbe:
             self.rates[spec.name] = spec.rate_hz
             arrivals = window.arrivals.setdefault(spec.name, [])
             if spec.name == DIAGNOSTICS:
-                topics.create_subscription(node, spec.name, lambda msg, a=arrivals: self._on_diagnostics(msg, a))
+                callback, raw = (lambda msg, a=arrivals: self._on_diagnostics(msg, a)), False
             elif spec.name.endswith("/image_raw"):
-                topics.create_subscription(node, spec.name, lambda msg, a=arrivals: self._on_image(msg, a))
+                callback, raw = (lambda msg, a=arrivals: self._on_image(msg, a)), False
             else:
-                node.create_subscription(spec.msg_class(), spec.name, lambda _, a=arrivals: self._arrived(a),
-                                         subscription_qos(node, spec.name), raw=True)
+                callback, raw = (lambda _, a=arrivals: self._arrived(a)), True
+            node.create_subscription(spec.msg_class(), spec.name, callback, subscription_qos(node, spec.name), raw=raw)
 
     def _arrived(self, arrivals: list[float]) -> bool:
         if self.window.open:
@@ -229,11 +228,14 @@ def controller_figures(samples: list[StatusSample], arrivals: list[float]) -> li
     target = f"ms (target {1e3 / rate:g} ± 0.5 ms)" if math.isfinite(rate) else "ms"
     gaps = np.diff(arrivals) if len(arrivals) >= 2 else np.array([math.nan])
     return [
-        ("controller period p50 (node, median of 1 Hz windows)", 1e3 * _median(samples, "control_period_p50_s"), "ms"),
-        ("controller period p99 (node, median of 1 Hz windows)", 1e3 * _median(samples, "control_period_p99_s"), target),
-        ("controller period p99 (node, worst 1 Hz window)", 1e3 * _worst(samples, "control_period_p99_s"), target),
+        ("controller period p50 (node, median of its 1 Hz reports)",
+         1e3 * _median(samples, "control_period_p50_s"), "ms"),
+        ("controller period p99 (node, median of its 1 Hz reports)",
+         1e3 * _median(samples, "control_period_p99_s"), target),
+        ("controller period p99 (node, worst of its 1 Hz reports)",
+         1e3 * _worst(samples, "control_period_p99_s"), target),
         ("controller period max (/arm/effort_command arrivals here)", 1e3 * float(gaps.max()), "ms"),
-        ("controller step rate (node, median of 1 Hz windows)", _median(samples, "control_rate_hz"),
+        ("controller step rate (node, median of its 1 Hz reports)", _median(samples, "control_rate_hz"),
          f"Hz (contract {rate:g} Hz)"),
         ("controller steps in the window", _growth(samples, "control_steps"), "steps"),
         ("controller missed deadlines in the window", _growth(samples, "control_deadline_misses"),
@@ -257,7 +259,8 @@ def rate_figures(window: Window, rates: Mapping[str, float], nodes: int) -> list
 
 def loop_figures(statuses: Mapping[str, list[StatusSample]]) -> list[Figure]:
     """Each node's own loop rate (its RateMonitor) against the rate it expects."""
-    return [(f"loop rate {name}", _median(samples, "rate_hz"), f"Hz (expected {_median(samples, 'expected_rate_hz'):g} Hz)")
+    return [(f"loop rate {name}", _median(samples, "rate_hz"),
+             f"Hz (expected {_median(samples, 'expected_rate_hz'):g} Hz)")
             for name, samples in sorted(statuses.items())]
 
 
@@ -285,8 +288,8 @@ class CpuMeter:
 
     def __init__(self, pids: Mapping[str, int]) -> None:
         self.pids = dict(pids)
-        self._start: tuple[float, dict[str, float], float, float] | None = None
-        self._stop: tuple[float, dict[str, float], float, float] | None = None
+        self._start: tuple[float, dict[str, float], float, tuple[float, float]] | None = None
+        self._stop: tuple[float, dict[str, float], float, tuple[float, float]] | None = None
 
     @staticmethod
     def process_seconds(pid: int) -> float:
@@ -299,15 +302,18 @@ class CpuMeter:
         return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
     @staticmethod
-    def machine_busy_seconds() -> float:
-        """s of CPU all cores spent outside idle and iowait since boot."""
+    def machine_seconds() -> tuple[float, float]:
+        """(busy, stolen): s of CPU all cores spent running (user, nice, system, irq, softirq) and
+        s the hypervisor took from them, since boot."""
         values = [int(v) for v in Path("/proc/stat").read_text(encoding="ascii").split("\n", 1)[0].split()[1:9]]
-        return (sum(values) - values[3] - values[4]) / os.sysconf("SC_CLK_TCK")
+        user, nice, system, _, _, irq, softirq, steal = values
+        tick = os.sysconf("SC_CLK_TCK")
+        return (user + nice + system + irq + softirq) / tick, steal / tick
 
-    def _snapshot(self) -> tuple[float, dict[str, float], float, float]:
+    def _snapshot(self) -> tuple[float, dict[str, float], float, tuple[float, float]]:
         own = os.times()
         return (time.monotonic(), {name: self.process_seconds(pid) for name, pid in self.pids.items()},
-                own.user + own.system, self.machine_busy_seconds())
+                own.user + own.system, self.machine_seconds())
 
     def start(self) -> None:
         self._start = self._snapshot()
@@ -324,10 +330,11 @@ class CpuMeter:
         nodes = {name: self._stop[1][name] - self._start[1][name] for name in self.pids}
         cell = sum(nodes.values())
         probe = self._stop[2] - self._start[2]
-        busy = self._stop[3] - self._start[3]
+        busy, stolen = (after - before for after, before in zip(self._stop[3], self._start[3]))
         unit = f"% of {cores} cores"
         return [
             ("CPU, whole machine busy", 100.0 * busy / (wall * cores), unit),
+            ("CPU, stolen by the hypervisor", 100.0 * stolen / (wall * cores), unit),
             ("CPU, the cell's nodes", 100.0 * cell / (wall * cores), unit),
             *[(f"CPU, {name}", 100.0 * nodes[name] / wall, "% of one core") for name in (CONTROLLER, CELL_SIM)
               if name in nodes],
@@ -498,11 +505,9 @@ def run_lockstep_cell(config: CellBenchConfig) -> list[Figure]:
         holder["client"] = TrialClient(node)
         return node
 
-    lockstep = LockstepConfig(task=config.task, base_seed=config.seed, trial_timeout_s=max(1.0, config.lockstep_span_s + 5.0))
+    lockstep = LockstepConfig(task=config.task, base_seed=config.seed, trial_timeout_s=config.lockstep_span_s + 5.0)
     with environment(TRANSPORT_ENV):
-        started = time.perf_counter()
         with LockstepCell(lockstep, extra_nodes=(client_node,)) as cell, quiet_loggers(list(cell.nodes.values())):
-            built_s = time.perf_counter() - started
             client = holder["client"]
             if not cell.settle(client.ready, 30.0):
                 raise RuntimeError("lockstep: start_trial not served within 30 s")
@@ -516,7 +521,6 @@ def run_lockstep_cell(config: CellBenchConfig) -> list[Figure]:
         (f"lockstep {config.task}: sim s per wall s", sim / wall, f"over {sim:.1f} s of sim time from the trial start"),
         ("lockstep: wall time per control period", 1e3 * wall / periods,
          "ms (every node, one process)"),
-        ("lockstep: cell build", built_s, "s"),
     ]
 
 
