@@ -1,12 +1,12 @@
 """Per-step cost of the 200 Hz control path: hybrid controller, safety operator, setpoint interpolator."""
 from __future__ import annotations
 
-import time
 from typing import Callable
 
 import numpy as np
 import pinocchio as pin
 
+from bench.timing import time_us
 from facet0_ros.control.hybrid_controller import ControlMode, HybridController, HybridControllerConfig
 from facet0_ros.control.interpolation import SetpointInterpolator
 from facet0_ros.safety.safety_operator import SafetyConfig, SafetyOperator
@@ -17,15 +17,7 @@ WARMUP = 100
 
 
 def _time_us(step: Callable[[int], object], steps: int = STEPS) -> np.ndarray:
-    """(steps,) µs per call of step(i), after a warm-up."""
-    for i in range(WARMUP):
-        step(i)
-    times = np.empty(steps)
-    for i in range(steps):
-        start = time.perf_counter()
-        step(i)
-        times[i] = (time.perf_counter() - start) * 1e6
-    return times
+    return time_us(step, steps, WARMUP)
 
 
 def _controller_times(rng: np.random.Generator) -> np.ndarray:

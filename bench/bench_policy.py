@@ -2,11 +2,11 @@
 from __future__ import annotations
 
 import dataclasses
-import time
 from typing import Callable
 
 import numpy as np
 
+from bench.timing import time_us
 from facet0_ros.chunk_codec import chunk_to_msg, msg_to_chunk
 from facet0_ros.nodes.refinement_expert import RefinementConfig, RefinementCore, StampedChunk
 from facet0_ros.observation import (
@@ -31,15 +31,7 @@ FLIP = np.diag([1.0, -1.0, -1.0])
 
 
 def _time_us(step: Callable[[int], object], steps: int = STEPS) -> np.ndarray:
-    """(steps,) µs per call of step(i), after a warm-up."""
-    for i in range(WARMUP):
-        step(i)
-    times = np.empty(steps)
-    for i in range(steps):
-        start = time.perf_counter()
-        step(i)
-        times[i] = (time.perf_counter() - start) * 1e6
-    return times
+    return time_us(step, steps, WARMUP)
 
 
 def _command(index: int) -> SubgoalCommand:
