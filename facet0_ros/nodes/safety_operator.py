@@ -102,6 +102,9 @@ def safety_parameters(config: SafetyConfig) -> dict[str, Any]:
     return values
 
 
+STALL_PERIODS = 1.5  # decision periods without a chunk after which the timer steps the held chunk
+
+
 class ChunkExecutor:
     """Row selection and one safety step per decision, without ROS.
 
@@ -109,7 +112,7 @@ class ChunkExecutor:
         safety: the safety operator S_task.
         row_period_s: s between chunk rows (the contract's 1/15 s).
         executable_columns: columns a target takes from a row (7).
-        decision_period_s: s; the held chunk is stepped again once this much time has passed.
+        decision_period_s: s; when chunks stop arriving the held chunk is stepped at this period.
     """
 
     def __init__(self, safety: SafetyOperator, row_period_s: float, executable_columns: int,
@@ -128,6 +131,7 @@ class ChunkExecutor:
         self._chunk: np.ndarray | None = None
         self._stamp_s = math.nan
         self._last_step_s = -math.inf
+        self._fresh = False
 
     def set_chunk(self, chunk: np.ndarray, stamp_s: float) -> None:
         """A new valid chunk (H, 13) whose row 0 is due at ``stamp_s``."""
@@ -143,8 +147,11 @@ class ChunkExecutor:
         return index if index < self._chunk.shape[0] else None
 
     def due(self, now_s: float) -> bool:
-        """A decision is due: a chunk arrived since the last step, or a decision period has passed."""
-        return now_s - self._last_step_s >= self.decision_period_s * (1.0 - 1e-6)
+        """A timer decision is due: no step for a decision period and a half, i.e. the chunk stream
+        stalled and the held chunk's next row must be executed. A fresh chunk is stepped on arrival;
+        a timer tick at the same instant must not step the old one too (twice the decision rate)."""
+        periods = STALL_PERIODS if self._fresh else 1.0
+        return now_s - self._last_step_s >= periods * self.decision_period_s * (1.0 - 1e-6)
 
     def step(self, now_s: float, state: np.ndarray, contact_critical: bool) -> SafetyOutput | None:
         """One safety step on the row due now; None when no chunk is held or it has expired.
@@ -159,6 +166,7 @@ class ChunkExecutor:
             if self._chunk is not None:
                 self.expired_steps += 1
             return None
+        self._fresh = self._last_step_s == -math.inf  # this is the step on the chunk's arrival
         self._last_step_s = now_s
         self.steps += 1
         return self.safety.step(self._chunk[row, : self.columns], state, contact_critical)

@@ -132,3 +132,15 @@ def test_a_nan_chunk_is_rejected_and_the_previous_target_holds(ros, node):
     assert events[0].status[0].name == "rejected_chunk" and "non-finite" in events[0].status[0].message
     ros.spin_for(0.15)
     assert targets == [] and node.rejected_chunks == 1
+
+
+def test_a_fresh_chunk_is_stepped_once_and_a_stalled_one_at_the_decision_period() -> None:
+    executor = ChunkExecutor(SafetyOperator(SafetyConfig()), 1.0 / 15.0, 7, 0.05)
+    state = np.array([0.5, 0.0, 0.3, np.pi, 0.0, 0.0, 1.0])
+    chunk = np.tile(np.concatenate([state, np.zeros(6)]), (50, 1))
+    executor.set_chunk(chunk, 0.0)
+    assert executor.step(0.0, state, False) is not None  # on arrival
+    assert not executor.due(0.05)  # a timer tick with the next chunk about to arrive: no double step
+    assert executor.due(0.075)  # the stream stalled: step the held chunk ...
+    executor.step(0.075, state, False)
+    assert not executor.due(0.1) and executor.due(0.125)  # ... then at the decision period
