@@ -204,16 +204,18 @@ class DriverNode(LifecycleNode, metaclass=ABCMeta):
 
 def run_node(
     schema: ParamSchema,
-    build: Callable[[Any], DriverNode],
-    attach_devices: Callable[[str], Any],
+    build: Callable[..., Any],
+    attach_devices: Callable[[str], Any] | None = None,
     args: Sequence[str] | None = None,
 ) -> int:
-    """The body of a driver's ``main()``: check params, attach devices, spin until Ctrl-C or SIGTERM.
+    """The body of every node's ``main()``: check params, attach devices, spin until Ctrl-C or SIGTERM.
 
     Args:
         schema: the node's parameter schema (checked against ``--params-file`` and ``-p`` first).
-        build: devices -> the node (parameters come from the command line through rclpy).
-        attach_devices: segment name -> a DeviceSet (``facet0_sim.devices.shm.attach_cell_devices``).
+        build: devices -> the node, or () -> the node for a node without devices (parameters come
+            from the command line through rclpy).
+        attach_devices: segment name -> a DeviceSet (``facet0_sim.devices.shm.attach_cell_devices``),
+            or None for a node without devices.
         args: the command line (default ``sys.argv``).
 
     Returns:
@@ -229,11 +231,12 @@ def run_node(
         print(f"{schema.node_name}: {error}", file=sys.stderr)
         return 2
     rclpy.init(args=args)
-    devices = attach_devices(values[DEVICE_SEGMENT.name])
+    devices = None if attach_devices is None else attach_devices(values[DEVICE_SEGMENT.name])
     try:
-        node = build(devices)
+        node = build() if devices is None else build(devices)
     except BaseException:
-        devices.close()
+        if devices is not None:
+            devices.close()
         rclpy.try_shutdown()
         raise
     executor = SingleThreadedExecutor()
@@ -243,9 +246,11 @@ def run_node(
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.safe_stop()
+        if hasattr(node, "safe_stop"):
+            node.safe_stop()
         executor.shutdown()
         node.destroy_node()
-        devices.close()
+        if devices is not None:
+            devices.close()
         rclpy.try_shutdown()
     return 0

@@ -27,6 +27,7 @@ from rclpy.node import Node
 from facet0_ros import expert_view, topics
 from facet0_ros.cell_loop import SubgoalTracker
 from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor
+from facet0_ros.lifecycle import run_node
 from facet0_ros.nodes.task_supervisor import (
     JUDGE,
     RESET_SERVICE,
@@ -38,7 +39,6 @@ from facet0_ros.nodes.task_supervisor import (
     TrialMetrics,
     judge_to_msg,
     msg_to_subgoal,
-    run_plain_node,
     task_frames_to_msg,
 )
 from facet0_ros.params import LiveConfig, ParamSchema, ParamSpec, declare_parameters, overrides_to_parameters
@@ -386,7 +386,7 @@ class _RealtimeFactor:
 
 def main(args: Sequence[str] | None = None) -> int:
     """``cell_sim --ros-args --params-file params/cell_sim.yaml``: serve the cell's devices and spin."""
-    return run_plain_node(SCHEMA, lambda: CellSimNode(), args)
+    return run_node(SCHEMA, CellSimNode, args=args)
 
 
 if __name__ == "__main__":

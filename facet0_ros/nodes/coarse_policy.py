@@ -11,7 +11,7 @@ Also the plumbing both policy nodes share: :class:`PolicyNode`, a lifecycle node
 a policy between trials: deactivate resets the backend and forgets every input, so nothing stale
 is followed on re-activate; a backend exception deactivates the node with the fault in
 ``/diagnostics``, and the safety operator then holds on the stale chunk). ``main()`` runs it
-with task_supervisor's ``run_plain_node`` (params checked, clean shutdown on Ctrl-C / SIGTERM).
+with ``facet0_ros.lifecycle.run_node`` (params checked, clean shutdown on Ctrl-C / SIGTERM).
 """
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ from facet0_ros import topics
 from facet0_ros.chunk_codec import chunk_to_msg
 from facet0_ros.contract import load_contract
 from facet0_ros.diagnostics import now_seconds
-from facet0_ros.lifecycle import AUTOSTART, DriverNode
+from facet0_ros.lifecycle import AUTOSTART, DriverNode, run_node
 from facet0_ros.nodes.camera_driver import image_topic
 from facet0_ros.observation import (
     VIEWS,
@@ -37,7 +37,6 @@ from facet0_ros.observation import (
     PolicyObservation,
     time_msg,
 )
-from facet0_ros.nodes.task_supervisor import run_plain_node
 from facet0_ros.params import ParamSchema, ParamSpec
 from facet0_ros.policy_backend import (
     BACKENDS,
@@ -354,7 +353,7 @@ class CoarsePolicyNode(PolicyNode):
 
 def main(args: Sequence[str] | None = None) -> int:
     """``coarse_policy --ros-args --params-file params/coarse_policy.yaml``."""
-    return run_plain_node(SCHEMA, CoarsePolicyNode, args)
+    return run_node(SCHEMA, CoarsePolicyNode, args=args)
 
 
 if __name__ == "__main__":

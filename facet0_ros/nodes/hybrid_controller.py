@@ -29,8 +29,8 @@ from facet0_ros.chunk_codec import ChunkError, msg_to_target
 from facet0_ros.control.hybrid_controller import ControllerOutput, ControlMode, HybridController, HybridControllerConfig
 from facet0_ros.control.interpolation import InterpolatorConfig, SetpointInterpolator
 from facet0_ros.diagnostics import RateMonitor, now_seconds
-from facet0_ros.lifecycle import AUTOSTART, DriverNode
-from facet0_ros.nodes.task_supervisor import SUBGOAL, TRIAL, msg_to_subgoal, run_plain_node
+from facet0_ros.lifecycle import AUTOSTART, DriverNode, run_node
+from facet0_ros.nodes.task_supervisor import SUBGOAL, TRIAL, msg_to_subgoal
 from facet0_ros.params import ParamSchema, ParamSpec
 from facet0_sim.robot import GRIPPER_MAX_WIDTH, ArmKinematics
 
@@ -391,7 +391,7 @@ class HybridControllerNode(DriverNode):
 
 def main(args: Sequence[str] | None = None) -> int:
     """``hybrid_controller --ros-args --params-file params/hybrid_controller.yaml``."""
-    return run_plain_node(SCHEMA, lambda: HybridControllerNode(), args)
+    return run_node(SCHEMA, HybridControllerNode, args=args)
 
 
 if __name__ == "__main__":

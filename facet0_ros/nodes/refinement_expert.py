@@ -22,6 +22,7 @@ import numpy as np
 
 from facet0_ros.chunk_codec import msg_to_chunk
 from facet0_ros.contract import load_contract
+from facet0_ros.lifecycle import run_node
 from facet0_ros.nodes.coarse_policy import (
     COARSE_CHUNK,
     POLICY_PARAMS,
@@ -31,7 +32,6 @@ from facet0_ros.nodes.coarse_policy import (
     hold,
     infer_or_hold,
 )
-from facet0_ros.nodes.task_supervisor import run_plain_node
 from facet0_ros.observation import ObservationConfig, PolicyObservation, stamp_seconds
 from facet0_ros.params import ParamSchema, ParamSpec
 from facet0_ros.policy_backend import PolicyBackend, advance_chunk, elapsed_rows
@@ -150,7 +150,7 @@ class RefinementExpertNode(PolicyNode):
 
 def main(args: Sequence[str] | None = None) -> int:
     """``refinement_expert --ros-args --params-file params/refinement_expert.yaml``."""
-    return run_plain_node(SCHEMA, RefinementExpertNode, args)
+    return run_node(SCHEMA, RefinementExpertNode, args=args)
 
 
 if __name__ == "__main__":

@@ -23,8 +23,8 @@ from facet0_ros import topics
 from facet0_ros.chunk_codec import ChunkError, msg_to_chunk, target_to_msg
 from facet0_ros.contract import load_contract
 from facet0_ros.diagnostics import now_seconds
-from facet0_ros.lifecycle import AUTOSTART, DriverNode
-from facet0_ros.nodes.task_supervisor import SUBGOAL, TRIAL, msg_to_subgoal, run_plain_node
+from facet0_ros.lifecycle import AUTOSTART, DriverNode, run_node
+from facet0_ros.nodes.task_supervisor import SUBGOAL, TRIAL, msg_to_subgoal
 from facet0_ros.params import ParamSchema, ParamSpec
 from facet0_ros.safety.safety_operator import SafetyConfig, SafetyEvent, SafetyOperator, SafetyOutput
 from facet0_sim.robot import GRIPPER_MAX_WIDTH
@@ -317,7 +317,7 @@ class SafetyOperatorNode(DriverNode):
 
 def main(args: Sequence[str] | None = None) -> int:
     """``safety_operator --ros-args --params-file params/safety_operator.yaml``."""
-    return run_plain_node(SCHEMA, lambda: SafetyOperatorNode(), args)
+    return run_node(SCHEMA, SafetyOperatorNode, args=args)
 
 
 if __name__ == "__main__":

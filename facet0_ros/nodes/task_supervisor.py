@@ -23,8 +23,8 @@ import numpy as np
 from facet0_ros import topics
 from facet0_ros.control.hybrid_controller import ControlMode
 from facet0_ros.diagnostics import now_seconds
-from facet0_ros.lifecycle import AUTOSTART, DriverNode
-from facet0_ros.params import ParamSchema, ParamSpec, check_node_args
+from facet0_ros.lifecycle import AUTOSTART, DriverNode, run_node
+from facet0_ros.params import ParamSchema, ParamSpec
 from facet0_sim.tasks import TASKS
 from facet0_sim.tasks.spec import SubGoal, TaskSpec
 
@@ -623,39 +623,7 @@ class TaskSupervisorNode(DriverNode):
 
 def main(args: Sequence[str] | None = None) -> int:
     """``task_supervisor --ros-args --params-file params/task_supervisor.yaml``."""
-    return run_plain_node(SCHEMA, lambda: TaskSupervisorNode(), args)
-
-
-def run_plain_node(schema: ParamSchema, build: Any, args: Sequence[str] | None = None) -> int:
-    """A node's ``main()`` without devices: check params, build, spin until Ctrl-C or SIGTERM; the exit code."""
-    import sys
-
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-
-    from facet0_ros.params import ParameterError
-
-    args = list(sys.argv if args is None else args)
-    try:
-        check_node_args(args, schema)
-    except ParameterError as error:
-        print(f"{schema.node_name}: {error}", file=sys.stderr)
-        return 2
-    rclpy.init(args=args)
-    node = build()
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if hasattr(node, "safe_stop"):
-            node.safe_stop()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(SCHEMA, TaskSupervisorNode, args=args)
 
 
 if __name__ == "__main__":
