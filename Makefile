@@ -31,7 +31,7 @@ bench: $(STAMP)
 	$(PY) -m bench
 
 check: $(STAMP)
-	$(VENV)/bin/facet0 cell check --task all --trials 20 --seed 0
+	$(VENV)/bin/facet0 cell check --task all --trials 20 --seed 0 --jobs 2
 
 clean:
 	rm -rf $(VENV) *.egg-info
