@@ -345,27 +345,15 @@ class CpuMeter:
 
 # ----- realtime run ---------------------------------------------------------------------------------
 
-def _spinner(executor: Any) -> Callable[[Callable[[], bool], float], bool]:
-    def spin_until(predicate: Callable[[], bool], seconds: float) -> bool:
-        deadline = time.monotonic() + seconds
-        while not predicate():
-            if time.monotonic() > deadline:
-                return predicate()
-            executor.spin_once(timeout_sec=0.02)
-        return True
-
-    return spin_until
-
-
 def _measure(client: Any, window: Window, cpu: CpuMeter, spin_until: Callable[[Callable[[], bool], float], bool],
              config: CellBenchConfig, log_path: Path) -> int:
     """Start a trial, settle, then hold the window open for ``realtime_s``; the number of trials started."""
-    from facet0_ros.run import _start
+    from facet0_ros.run import start_trial
 
     if not spin_until(client.ready, config.ready_timeout_s):
         tail = log_path.read_text(encoding="utf-8")[-3000:]
         raise RuntimeError(f"start_trial not served within {config.ready_timeout_s:g} s; cell log tail:\n{tail}")
-    _start(client, spin_until, 1)
+    start_trial(client, spin_until, 1)
     trials = 1
     spin_until(lambda: False, config.warmup_s)
     window.start()
@@ -376,7 +364,7 @@ def _measure(client: Any, window: Window, cpu: CpuMeter, spin_until: Callable[[C
         spin_until(lambda: len(client.results) > results, end - time.monotonic())
         if len(client.results) > results and time.monotonic() < end:
             trials += 1
-            _start(client, spin_until, trials)  # keep the cell working: the next trial
+            start_trial(client, spin_until, trials)  # keep the cell working: the next trial
     cpu.stop()
     window.stop()
     return trials
@@ -427,7 +415,7 @@ def run_realtime_cell(config: CellBenchConfig) -> list[Figure]:
     from rclpy.executors import SingleThreadedExecutor
 
     from facet0_ros.launch.launcher import Launcher, load_cell_description
-    from facet0_ros.run import REPO_ROOT, RunOptions, TrialClient, realtime_description
+    from facet0_ros.run import REPO_ROOT, RunOptions, TrialClient, realtime_description, spinner
     from facet0_ros.topic_tools.session import ros_session
     from facet0_sim.devices.shm import new_session_name
 
@@ -455,7 +443,7 @@ def run_realtime_cell(config: CellBenchConfig) -> list[Figure]:
             try:
                 launcher.start()
                 cpu = CpuMeter(launcher.pids())
-                trials = _measure(client, window, cpu, _spinner(executor), config, log_path)
+                trials = _measure(client, window, cpu, spinner(executor), config, log_path)
             finally:
                 launcher.shutdown()
                 executor.shutdown(timeout_sec=1.0)
@@ -495,7 +483,7 @@ def run_lockstep_cell(config: CellBenchConfig) -> list[Figure]:
     from rclpy.parameter import Parameter
 
     from facet0_ros.lockstep import LockstepCell, LockstepConfig
-    from facet0_ros.run import TrialClient, _start
+    from facet0_ros.run import TrialClient, start_trial
 
     holder: dict[str, Any] = {}
 
@@ -511,7 +499,7 @@ def run_lockstep_cell(config: CellBenchConfig) -> list[Figure]:
             client = holder["client"]
             if not cell.settle(client.ready, 30.0):
                 raise RuntimeError("lockstep: start_trial not served within 30 s")
-            _start(client, cell.run_until, 1)
+            start_trial(client, cell.run_until, 1)
             sim_start, wall_start = cell.time_s, time.perf_counter()
             cell.run_for(config.lockstep_span_s)
             wall = time.perf_counter() - wall_start

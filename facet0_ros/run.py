@@ -144,7 +144,7 @@ def _run_trials(client: TrialClient, trials: int, spin_until: Callable[[Callable
     for trial in range(1, trials + 1):
         bag = recorder(trial) if recorder is not None else None
         count = len(client.results)
-        _start(client, spin_until, trial)
+        start_trial(client, spin_until, trial)
         if not spin_until(lambda: len(client.results) > count, timeout_s + 30.0):
             raise RuntimeError(f"trial {trial}: no result within {timeout_s + 30.0} s")
         spin_until(lambda: False, 1.0)  # let the controller's next diagnostics arrive (published at 1 Hz)
@@ -154,7 +154,7 @@ def _run_trials(client: TrialClient, trials: int, spin_until: Callable[[Callable
     return outcomes
 
 
-def _start(client: TrialClient, spin_until: Callable[[Callable[[], bool], float], bool], trial: int,
+def start_trial(client: TrialClient, spin_until: Callable[[Callable[[], bool], float], bool], trial: int,
            attempts: int = 60) -> None:
     """Start a trial; while the supervisor cannot reach the cell yet (processes still discovering each
     other), ask again every 0.5 s."""
@@ -236,6 +236,19 @@ def realtime_description(options: RunOptions, work_dir: Path, description: Path,
     return path
 
 
+def spinner(executor: Any) -> Callable[[Callable[[], bool], float], bool]:
+    """``spin_until(predicate, seconds) -> bool``: spin ``executor`` until the predicate holds or time runs out."""
+    def spin_until(predicate: Callable[[], bool], seconds: float) -> bool:
+        deadline = time.monotonic() + seconds
+        while not predicate():
+            if time.monotonic() > deadline:
+                return predicate()
+            executor.spin_once(timeout_sec=0.02)
+        return True
+
+    return spin_until
+
+
 def run_realtime(options: RunOptions, run_dir: Path, description: Path = REPO_ROOT / "params" / "cell.yaml",
                  log: Any = None) -> list[TrialOutcome]:
     """The trials on the launched cell (one process per node), paced to the wall clock."""
@@ -255,15 +268,7 @@ def run_realtime(options: RunOptions, run_dir: Path, description: Path = REPO_RO
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     client = TrialClient(node)
-
-    def spin_until(predicate: Callable[[], bool], seconds: float) -> bool:
-        deadline = time.monotonic() + seconds
-        while not predicate():
-            if time.monotonic() > deadline:
-                return predicate()
-            executor.spin_once(timeout_sec=0.02)
-        return True
-
+    spin_until = spinner(executor)
     launcher.start()
     try:
         return _run_trials(client, options.trials, spin_until, options.trial_timeout_s,

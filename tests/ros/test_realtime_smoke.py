@@ -11,7 +11,7 @@ import pytest
 from facet0_ros import topics
 from facet0_ros.contract import load_contract
 from facet0_ros.launch.launcher import Launcher, load_cell_description
-from facet0_ros.run import REPO_ROOT, RunOptions, TrialClient, _start, realtime_description
+from facet0_ros.run import REPO_ROOT, RunOptions, TrialClient, realtime_description, start_trial
 
 # Topics that only appear with events (trial start, interventions) or only in lockstep.
 _EVENT_OR_LOCKSTEP = {"/clock", "/safety/events", "/task/trial", "/task/instruction", "/task/subgoal",
@@ -37,7 +37,7 @@ def test_every_contract_topic_at_its_rate_and_a_clean_shutdown(tmp_path, ros):
     try:
         client = TrialClient(ros.probe)
         assert ros.spin_until(client.ready, 60.0), (tmp_path / "cell.log").read_text()[-3000:]
-        _start(client, ros.spin_until, 1)
+        start_trial(client, ros.spin_until, 1)
         ros.spin_for(3.0)  # the policy nodes and the controller settle into their rates
         start = time.monotonic()
         ros.spin_for(WINDOW_S)
