@@ -785,11 +785,9 @@ def free_subgoal(verb: str, instruction: str, f_max: float) -> SubGoal:
     return SubGoal(verb=verb, instruction=instruction, f_max=f_max, task_frame="world")
 
 
-def contact_subgoal(verb: str, instruction: str, f_max: float, task_frame: str, push: float,
-                    compliant_lateral: bool) -> SubGoal:
+def contact_subgoal(verb: str, instruction: str, f_max: float, task_frame: str, push: float) -> SubGoal:
     """A contact-critical sub-goal: force regulated along the insertion axis z (``push`` N into the
-    slot); with ``compliant_lateral`` also x, y regulated at 0 N so the chamfer can steer the part.
-    Rotations are position-tracked."""
-    axes = ("x", "y", "z") if compliant_lateral else ("z",)
-    return SubGoal(verb=verb, instruction=instruction, force_axes=axes,
+    slot), the other axes position-tracked (impedance: compliant enough for the chamfer to steer the
+    part; 0 N force regulation laterally drifted under a residual F/T offset)."""
+    return SubGoal(verb=verb, instruction=instruction, force_axes=("z",),
                    force_setpoint=(0.0, 0.0, push, 0.0, 0.0, 0.0), f_max=f_max, task_frame=task_frame)

@@ -14,8 +14,8 @@ SPEC = TaskSpec(
     subgoals=(
         free_subgoal("pick", "pick up the disk from the feeder", F_MAX),
         free_subgoal("hold", "hold the disk steady above the drive bay", F_MAX),
-        contact_subgoal("align", "align the disk with the drive bay", F_MAX, SLOT, 2.0, False),
-        contact_subgoal("place", "slide the disk down the bay until it seats", F_MAX, SLOT, 8.0, False),
+        contact_subgoal("align", "align the disk with the drive bay", F_MAX, SLOT, 2.0),
+        contact_subgoal("place", "slide the disk down the bay until it seats", F_MAX, SLOT, 8.0),
     ),
     clearance_mm=0.30,
     contact_character="guided bay seating",

@@ -16,9 +16,9 @@ SPEC = TaskSpec(
     subgoals=(
         free_subgoal("pick", "pick up the graphics card from the feeder", F_MAX),
         free_subgoal("rotate", "rotate the graphics card to match the PCIe slot", F_MAX),
-        contact_subgoal("align", "align the card edge with the PCIe slot", F_MAX, SLOT, 2.0, False),
-        contact_subgoal("place", "place the card edge into the PCIe slot", F_MAX, SLOT, 10.0, False),
-        contact_subgoal("press", "press down the card until the latch clicks", F_MAX, SLOT, 40.0, False),
+        contact_subgoal("align", "align the card edge with the PCIe slot", F_MAX, SLOT, 2.0),
+        contact_subgoal("place", "place the card edge into the PCIe slot", F_MAX, SLOT, 10.0),
+        contact_subgoal("press", "press down the card until the latch clicks", F_MAX, SLOT, 40.0),
     ),
     clearance_mm=0.18,
     contact_character="long-edge PCIe alignment; latch click",

@@ -12,10 +12,8 @@ SPEC = TaskSpec(
     name="lever",
     instruction="close the CPU socket lever",
     subgoals=(
-        contact_subgoal("press", "press the socket lever down past its first detent", F_MAX, LEVER_FRAME, 25.0,
-                        False),
-        contact_subgoal("press", "press the socket lever until it locks into place", F_MAX, LEVER_FRAME, 45.0,
-                        False),
+        contact_subgoal("press", "press the socket lever down past its first detent", F_MAX, LEVER_FRAME, 25.0),
+        contact_subgoal("press", "press the socket lever until it locks into place", F_MAX, LEVER_FRAME, 45.0),
     ),
     clearance_mm=0.10,
     contact_character="two sequential lever presses",

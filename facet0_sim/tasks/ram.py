@@ -14,9 +14,9 @@ SPEC = TaskSpec(
     subgoals=(
         free_subgoal("pick", "pick up the RAM module from the feeder", F_MAX),
         free_subgoal("hold", "hold the RAM module steady above the chassis", F_MAX),
-        contact_subgoal("align", "align the RAM module with the memory slot", F_MAX, SLOT, 2.0, False),
-        contact_subgoal("place", "place the RAM module into the memory slot", F_MAX, SLOT, 10.0, False),
-        contact_subgoal("press", "press down the RAM until it locks into place", F_MAX, SLOT, 28.0, False),
+        contact_subgoal("align", "align the RAM module with the memory slot", F_MAX, SLOT, 2.0),
+        contact_subgoal("place", "place the RAM module into the memory slot", F_MAX, SLOT, 10.0),
+        contact_subgoal("press", "press down the RAM until it locks into place", F_MAX, SLOT, 28.0),
     ),
     clearance_mm=0.18,
     contact_character="sequential per-end latch presses",
