@@ -13,6 +13,7 @@ from facet0_ros.topic_tools.session import guarded, ros_session, spin_for
 
 PROG = "facet0 topic"
 FOREVER_S = 1e9
+ACK_TIMEOUT_S = 5.0  # s `pub` waits for matched readers to acknowledge its last message
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -196,6 +197,8 @@ def _pub(args: argparse.Namespace) -> int:
         raise ValueError(f"values are not valid YAML: {str(exc).splitlines()[0]}") from None
     cls = message_class(args.type)
     msg = fill_message(cls(), values)
+    from rclpy.duration import Duration
+
     with ros_session("topic_pub") as (_, node):
         publisher = node.create_publisher(cls, args.topic, _publisher_qos(args.topic))
         wanted = args.wait_matching_subscriptions if args.wait_matching_subscriptions is not None else (1 if times else 0)
@@ -211,7 +214,9 @@ def _pub(args: argparse.Namespace) -> int:
                 print(f"publishing #{count}: {msg}", flush=True)
                 if not times or count < times:
                     time.sleep(1.0 / args.rate)
-            time.sleep(0.1)  # let a reliable write reach the matched readers before the context goes
+            # a reliable write must reach the matched readers before the publisher goes (a fixed pause
+            # lost it on a loaded machine); best-effort returns at once
+            publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
         except KeyboardInterrupt:
             pass
     return 0
