@@ -412,8 +412,7 @@ def _leftovers(pids: Mapping[str, int], segment: str, domain_id: int, grace_s: f
 
 def run_realtime_cell(config: CellBenchConfig) -> list[Figure]:
     """Launch the cell, measure one window, stop the cell; the realtime figures."""
-    from rclpy.executors import SingleThreadedExecutor
-
+    from facet0_ros.executors import make_executor
     from facet0_ros.launch.launcher import Launcher, load_cell_description
     from facet0_ros.run import REPO_ROOT, RunOptions, TrialClient, realtime_description, spinner
     from facet0_ros.topic_tools.session import ros_session
@@ -435,7 +434,7 @@ def run_realtime_cell(config: CellBenchConfig) -> list[Figure]:
         with open(log_path, "w", encoding="utf-8") as log, environment(domain), \
                 ros_session("bench_cell_probe") as (context, node):
             launcher = Launcher(description, output=log, env={**os.environ, "MUJOCO_GL": "egl"})
-            executor = SingleThreadedExecutor(context=context)
+            executor = make_executor(context)
             executor.add_node(node)
             probe = CellProbe(node, window)
             client = TrialClient(node)

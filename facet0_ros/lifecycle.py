@@ -9,7 +9,9 @@ the body of every driver's ``main()``.
 """
 from __future__ import annotations
 
+import os
 import sys
+import threading
 from abc import ABCMeta, abstractmethod
 from typing import Any, Callable, Mapping, Sequence
 
@@ -33,6 +35,19 @@ AUTOSTART = ParamSpec(
 DEVICE_SEGMENT = ParamSpec(
     "device_segment", str, "facet0",
     description="shared-memory segment of the cell's devices, used when run as its own process",
+)
+
+SAMPLE_TRIGGER = ParamSpec(
+    "sample_trigger", str, "device", choices=("device", "timer"),
+    description="device: run the loop when the device signals a new sample (shared-memory devices), "
+                "falling back to the rate_hz timer for a device that cannot signal; timer: always the timer",
+)
+_SAMPLE_WAIT_S = 0.1  # how often the sample thread looks at its stop flag
+
+REALTIME_PRIORITY = ParamSpec(
+    "realtime_priority", int, 0, range=(0, 99),
+    description="when run as its own process: 1-99 runs it (and the middleware threads it starts) under "
+                "SCHED_FIFO at this priority, ahead of every ordinary process; 0 keeps the normal scheduler",
 )
 
 STAMP_SOURCE = ParamSpec(
@@ -82,6 +97,8 @@ class DriverNode(LifecycleNode, metaclass=ABCMeta):
         self.monitor: RateMonitor | None = None
         self._diagnostics: DiagnosticsPublisher | None = None
         self._timer: Any = None
+        self._sample_thread: threading.Thread | None = None
+        self._sample_stop = threading.Event()
         self._fault = ""
         self._active = False
         if self.get_parameter(AUTOSTART.name).value:
@@ -101,6 +118,10 @@ class DriverNode(LifecycleNode, metaclass=ABCMeta):
 
     def _cleanup(self) -> None:
         """Destroy what ``_configure`` created."""
+
+    def _sample_device(self) -> Any:
+        """The device whose new samples pace the loop (has ``wait_for_sample``), or None for the timer."""
+        return None
 
     def _monitored_inputs(self, config: Any) -> Mapping[str, float]:
         """Input name -> allowed age, s, for the diagnostics."""
@@ -138,6 +159,7 @@ class DriverNode(LifecycleNode, metaclass=ABCMeta):
         self._active = False
         if self._timer is not None:
             self._timer.cancel()
+        self._stop_sample_thread()
         try:
             self._safe_stop()
         except Exception as error:  # the device may be what failed; nothing more can be done here
@@ -160,13 +182,42 @@ class DriverNode(LifecycleNode, metaclass=ABCMeta):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._fault = ""
-        period_s = 1.0 / getattr(self.config, self._rate_param)
-        if self._timer is None:
-            self._timer = self.create_timer(period_s, self._on_timer)
+        self._active = True
+        device = self._sample_device()
+        if getattr(self.config, SAMPLE_TRIGGER.name, "timer") == "device" and hasattr(device, "wait_for_sample"):
+            self._start_sample_thread(device)
+        elif self._timer is None:
+            self._timer = self.create_timer(1.0 / getattr(self.config, self._rate_param), self._on_timer)
         else:
             self._timer.reset()
-        self._active = True
         return super().on_activate(state)
+
+    def _start_sample_thread(self, device: Any) -> None:
+        """Run the loop once per signalled sample: a thread blocks on the device and hands each pass to the
+        executor (``create_task`` is thread-safe; the EventsExecutor has no guard conditions), so the
+        pass runs in the executor's thread like every other callback of the node."""
+        self._sample_stop.clear()
+        self._sample_thread = threading.Thread(target=self._wait_for_samples, args=(device,),
+                                               name=f"{self.get_name()}-samples", daemon=True)
+        self._sample_thread.start()
+
+    def _wait_for_samples(self, device: Any) -> None:
+        while not self._sample_stop.is_set():
+            try:
+                signalled = device.wait_for_sample(_SAMPLE_WAIT_S)
+            except OSError as error:
+                self._fault = f"cannot wait for device samples: {error}"
+                self.get_logger().error(self._fault)
+                return
+            executor = self.executor
+            if signalled and executor is not None and not self._sample_stop.is_set():
+                executor.create_task(self._on_timer)
+
+    def _stop_sample_thread(self) -> None:
+        self._sample_stop.set()
+        thread, self._sample_thread = self._sample_thread, None
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=2 * _SAMPLE_WAIT_S + 1.0)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.safe_stop()
@@ -185,6 +236,7 @@ class DriverNode(LifecycleNode, metaclass=ABCMeta):
         if self._timer is not None:
             self.destroy_timer(self._timer)
             self._timer = None
+        self._stop_sample_thread()
         if self._diagnostics is not None:
             self._diagnostics.destroy()
             self._diagnostics = None
@@ -200,6 +252,24 @@ class DriverNode(LifecycleNode, metaclass=ABCMeta):
             self._step(now_s)
         except Exception as error:  # a device error of any kind: fail safe, report, stay alive
             self.report_fault(f"{type(error).__name__}: {error}")
+
+
+def apply_realtime_priority(priority: int, node_name: str) -> bool:
+    """SCHED_FIFO at ``priority`` for this process's threads from now on; False (with a warning) if refused.
+
+    Called before ``rclpy.init`` so the middleware's receive threads inherit the policy. Refusal
+    (no CAP_SYS_NICE, a container without realtime budget) is not an error: the node runs under
+    the normal scheduler, which only costs jitter.
+    """
+    if priority <= 0:
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as error:
+        print(f"[WARN] [{node_name}]: realtime_priority {priority} refused ({error}); normal scheduling",
+              file=sys.stderr, flush=True)
+        return False
+    return True
 
 
 def run_node(
@@ -222,7 +292,9 @@ def run_node(
         the process exit code: 0 on a clean shutdown, 2 on bad parameters.
     """
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
+
+    from facet0_ros.executors import make_executor, spin
 
     args = list(sys.argv if args is None else args)
     try:
@@ -230,6 +302,7 @@ def run_node(
     except ParameterError as error:
         print(f"{schema.node_name}: {error}", file=sys.stderr)
         return 2
+    apply_realtime_priority(values.get(REALTIME_PRIORITY.name, 0), schema.node_name)
     rclpy.init(args=args)
     devices = None if attach_devices is None else attach_devices(values[DEVICE_SEGMENT.name])
     try:
@@ -239,10 +312,10 @@ def run_node(
             devices.close()
         rclpy.try_shutdown()
         raise
-    executor = SingleThreadedExecutor()
+    executor = make_executor()
     executor.add_node(node)
     try:
-        executor.spin()
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -229,6 +229,7 @@ class Recorder:
         self._timer = None
         self._executor = None
         self._spin_thread: threading.Thread | None = None
+        self._stop_spinning = threading.Event()
         self._lock = threading.Lock()
 
     @property
@@ -242,7 +243,8 @@ class Recorder:
     def start(self) -> None:
         """Create the bag and subscribe."""
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
+
+        from facet0_ros.executors import make_executor
 
         if self._core is not None:
             raise RuntimeError("recorder already started")
@@ -259,7 +261,8 @@ class Recorder:
             self.discover()
             self._timer = self._node.create_timer(self.config.discovery_period_s, self.discover)
         if self._own_node:
-            self._executor = SingleThreadedExecutor(context=self._context)
+            # single: the EventsExecutor cannot hand a raw subscription its MessageInfo (source stamps)
+            self._executor = make_executor(self._context, "single")
             self._executor.add_node(self._node)
             self._spin_thread = threading.Thread(target=self._spin, name="recorder-spin", daemon=True)
             self._spin_thread.start()
@@ -267,8 +270,10 @@ class Recorder:
     def _spin(self) -> None:
         from rclpy.executors import ExternalShutdownException
 
+        from facet0_ros.executors import spin
+
         try:
-            self._executor.spin()
+            spin(self._executor, self._context, self._stop_spinning)
         except ExternalShutdownException:
             pass
 
@@ -340,8 +345,9 @@ class Recorder:
             self._node.destroy_timer(self._timer)
             self._timer = None
         if self._executor is not None:
-            self._executor.shutdown()
+            self._stop_spinning.set()
             self._spin_thread.join()
+            self._executor.shutdown()
             self._executor = None
         with self._lock:
             for subscription in self._subscriptions.values():

@@ -105,6 +105,10 @@ def _make_harness(executor_type: str) -> RosHarness:
 
     context = Context()
     rclpy.init(context=context, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
+    if executor_type == "events":  # what the node processes spin (facet0_ros.executors)
+        from rclpy.experimental import EventsExecutor
+
+        return RosHarness(context, EventsExecutor(context=context))
     executor_cls = MultiThreadedExecutor if executor_type == "multi" else SingleThreadedExecutor
     return RosHarness(context, executor_cls(context=context))
 
@@ -131,6 +135,16 @@ def ros() -> Iterator[RosHarness]:
 def ros_multi() -> Iterator[RosHarness]:
     """As ``ros`` with a MultiThreadedExecutor, for tests that block in a callback (service calls)."""
     harness = _make_harness("multi")
+    try:
+        yield harness
+    finally:
+        harness.close()
+
+
+@pytest.fixture
+def ros_events() -> Iterator[RosHarness]:
+    """As ``ros`` with rclpy's EventsExecutor, the executor of every node process."""
+    harness = _make_harness("events")
     try:
         yield harness
     finally:
