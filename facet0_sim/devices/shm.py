@@ -15,6 +15,8 @@ import mmap
 import os
 import re
 import secrets
+import select
+import socket
 import time
 import weakref
 from dataclasses import dataclass
@@ -226,6 +228,84 @@ class _Attachment:
         self._mmap.close()
 
 
+SAMPLE_CHANNELS = ("arm", "ft", "frames")  # arm: arm + gripper states; ft: the F/T sample; frames: a frame set
+
+
+def sample_address(name: str, channel: str) -> str:
+    """The abstract UNIX socket address (Linux) at which a driver hears of new ``channel`` samples of segment ``name``."""
+    if channel not in SAMPLE_CHANNELS:
+        raise ValueError(f"channel: {channel!r}, allowed {SAMPLE_CHANNELS}")
+    return f"\0{_checked_name(name)}.{channel}"
+
+
+class SampleSignal:
+    """Wakes a driver when the server publishes a new sample on ``channel``: a real driver's blocking receive.
+
+    The server sends one datagram per publication to an abstract-namespace UNIX socket (no file to
+    clean up; the address vanishes with the process) that this object binds; ``wait`` blocks until
+    one arrives and drains any backlog (a driver behind by several samples reads only the latest).
+    One listener per channel and segment, as one driver per device.
+
+    Args:
+        name: the server's segment name.
+        channel: one of SAMPLE_CHANNELS.
+
+    Raises:
+        OSError: when another process already listens on this channel of this segment.
+    """
+
+    def __init__(self, name: str, channel: str) -> None:
+        self.channel = channel
+        self._socket = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        try:
+            self._socket.bind(sample_address(name, channel))
+        except OSError as error:
+            self._socket.close()
+            raise OSError(f"cannot listen for {channel!r} samples of segment {name!r}: {error} "
+                          f"(is another driver attached to this device?)") from error
+        self._socket.setblocking(False)
+
+    def wait(self, timeout: float) -> bool:
+        """Block up to ``timeout`` s for a new sample; True if at least one was signalled."""
+        if self._socket.fileno() < 0:
+            return False
+        try:
+            ready, _, _ = select.select([self._socket], [], [], timeout)
+        except (OSError, ValueError):  # closed from another thread while waiting
+            return False
+        if not ready:
+            return False
+        while True:
+            try:
+                self._socket.recv(64)
+            except (BlockingIOError, OSError):
+                return True
+
+    def close(self) -> None:
+        """Stop listening; a ``wait`` in another thread returns False; idempotent."""
+        self._socket.close()
+
+
+class _SampleNotifier:
+    """The server's side of SampleSignal: one datagram per publication, never blocking, never failing."""
+
+    def __init__(self, name: str) -> None:
+        self._socket = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._socket.setblocking(False)
+        self._addresses = {channel: sample_address(name, channel) for channel in SAMPLE_CHANNELS}
+        self.sent = 0
+
+    def notify(self, channel: str) -> None:
+        try:
+            self._socket.sendto(b"\x01", self._addresses[channel])
+            self.sent += 1
+        except OSError:  # nobody listens (ConnectionRefused/FileNotFound) or the listener is behind (full)
+            pass
+
+    def close(self) -> None:
+        self._socket.close()
+
+
 class _ShmClient:
     """Shared part of the clients: attach by name, read one state record, staleness, detach.
 
@@ -236,6 +316,7 @@ class _ShmClient:
     """
 
     _state_record: str
+    _channel: str
 
     def __init__(self, name: str, *, attach_timeout: float = 2.0, read_timeout: float = 0.05) -> None:
         for field, value in (("attach_timeout", attach_timeout), ("read_timeout", read_timeout)):
@@ -244,6 +325,7 @@ class _ShmClient:
         self._read_timeout = read_timeout
         self._attachment = _Attachment(name, attach_timeout)
         self._segment = self._attachment.segment
+        self._signal: SampleSignal | None = None
 
     @property
     def name(self) -> str:
@@ -259,8 +341,19 @@ class _ShmClient:
         host_time, _ = self._record(self._state_record).read(self._read_timeout, field="host_time")
         return time.monotonic() - float(host_time)
 
+    def wait_for_sample(self, timeout: float) -> bool:
+        """Block up to ``timeout`` s until the server publishes a new sample of this device; True if it did.
+
+        The first call starts listening (a SampleSignal); samples published before it are not signalled.
+        """
+        if self._signal is None:
+            self._signal = SampleSignal(self.name, self._channel)
+        return self._signal.wait(timeout)
+
     def close(self) -> None:
-        """Detach (the segment stays: only the server unlinks it); idempotent."""
+        """Detach (the segment stays: only the server unlinks it) and stop listening; idempotent."""
+        if self._signal is not None:
+            self._signal.close()
         self._attachment.close()
 
     def __enter__(self) -> Self:
@@ -285,6 +378,7 @@ class ShmArm(_ShmClient):
     """The cell's arm over shared memory (ArmDevice); the one process that commands the arm."""
 
     _state_record = "arm_state"
+    _channel = "arm"
 
     def read_state(self) -> ArmState:
         return _sample_from(ArmState, self._read_state())
@@ -298,6 +392,7 @@ class ShmGripper(_ShmClient):
     """The cell's gripper over shared memory (GripperDevice)."""
 
     _state_record = "gripper_state"
+    _channel = "arm"
 
     def read_state(self) -> GripperState:
         return _sample_from(GripperState, self._read_state())
@@ -311,6 +406,7 @@ class ShmFTSensor(_ShmClient):
     """The cell's wrist F/T sensor over shared memory (FTSensorDevice)."""
 
     _state_record = "ft_sample"
+    _channel = "ft"
 
     def read(self) -> WrenchSample:
         return _sample_from(WrenchSample, self._read_state())
@@ -320,6 +416,7 @@ class ShmCameras(_ShmClient):
     """The cell's cameras over shared memory (CameraDevice): the latest published frame set."""
 
     _state_record = "frames"
+    _channel = "frames"
 
     def view_names(self) -> tuple[str, ...]:
         return self._segment.layout.view_names
@@ -476,6 +573,7 @@ class ShmCellServer:
         height, width, _ = frames.images[views[0]].shape
         self._layout = CellLayout(view_names=views, height=int(height), width=int(width))
         self._segment = CellSegment(self._layout, name)
+        self._notifier = _SampleNotifier(self._segment.name)
         self._records = self._segment.records
         self._counts = dict.fromkeys(("publishes", "frames", "arm", "gripper", "rejected", "timeouts"), 0)
         self._arm_seq = self._gripper_seq = 0
@@ -567,6 +665,8 @@ class ShmCellServer:
         self._records["gripper_state"].write(_sample_values(devices.gripper.read_state()))
         self._records["ft_sample"].write(_sample_values(devices.ft_sensor.read()))
         self._counts["publishes"] += 1
+        self._notifier.notify("arm")
+        self._notifier.notify("ft")
 
     def publish_frames(self, frames: FrameSet | None = None) -> None:
         """Render (or take ``frames``) and publish a frame set now.
@@ -582,6 +682,7 @@ class ShmCellServer:
         while self._next_frame_time <= frames.stamp + 1e-9:
             self._next_frame_time += self._config.frame_period
         self._counts["frames"] += 1
+        self._notifier.notify("frames")
 
     def health(self) -> ServerHealth:
         counts = self._counts
@@ -598,6 +699,7 @@ class ShmCellServer:
 
     def close(self) -> None:
         """Mark the segment closed, unmap and unlink it; idempotent."""
+        self._notifier.close()
         self._segment.close()
 
     def __enter__(self) -> Self:

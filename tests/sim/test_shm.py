@@ -352,3 +352,47 @@ def test_a_closed_server_refuses_to_step_and_its_clients_disconnect(fresh_cell: 
     with pytest.raises(ValueError, match="closed"):
         server.step()
     assert not (SHM_DIR / server.name).exists()
+
+
+def _wait_for_arm_sample(name: str, results: multiprocessing.Queue) -> None:
+    with ShmArm(name) as arm:
+        arm.wait_for_sample(0.0)  # start listening
+        results.put("listening")
+        results.put((arm.wait_for_sample(10.0), arm.read_state().stamp))
+
+
+def test_a_driver_in_another_process_wakes_when_the_server_publishes(fresh_cell: Cell) -> None:
+    context = multiprocessing.get_context("spawn")
+    results = context.Queue()
+    with ShmCellServer(fresh_cell) as server:
+        reader = context.Process(target=_wait_for_arm_sample, args=(server.name, results))
+        reader.start()
+        assert results.get(timeout=30.0) == "listening"
+        server.step()
+        woke, stamp = results.get(timeout=10.0)
+        reader.join(timeout=10.0)
+    assert woke and stamp == pytest.approx(fresh_cell.time)
+
+
+def test_each_channel_signals_its_own_samples_and_a_backlog_is_one_wake(fresh_cell: Cell) -> None:
+    config = ShmServerConfig(frame_period=0.02)
+    with ShmCellServer(fresh_cell, config=config) as server, attach_cell_devices(server.name) as devices:
+        for device in (devices.arm, devices.ft_sensor, devices.cameras):
+            assert not device.wait_for_sample(0.0)  # listening now; nothing published since
+        server.step()  # a state set, no frame set (the next is due at 0.02 s)
+        assert devices.arm.wait_for_sample(1.0) and devices.ft_sensor.wait_for_sample(1.0)
+        assert not devices.cameras.wait_for_sample(0.0)
+        for _ in range(4):  # the frame set at 0.02 s, and four state sets behind the reader
+            server.step()
+        assert devices.cameras.wait_for_sample(1.0)
+        assert devices.arm.wait_for_sample(1.0)
+        assert not devices.arm.wait_for_sample(0.0)  # the backlog was drained by the one wake
+
+
+def test_a_second_listener_on_a_device_is_refused_by_name(fresh_cell: Cell) -> None:
+    with ShmCellServer(fresh_cell) as server, ShmArm(server.name) as arm, ShmArm(server.name) as other:
+        arm.wait_for_sample(0.0)
+        with pytest.raises(OSError, match=rf"cannot listen for 'arm' samples of segment '{server.name}'"):
+            other.wait_for_sample(0.0)
+        arm.close()
+        assert not other.wait_for_sample(0.0)  # the address is free once the first listener closed
