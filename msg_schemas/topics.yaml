@@ -71,7 +71,7 @@ topics:
     units: {data: "opening fraction [0 closed, 1 open]"}
   - name: /ft/wrench
     type: geometry_msgs/msg/WrenchStamped
-    rate_hz: 500
+    rate_hz: 200
     qos: sensor
     publisher: ft_driver
     frame: ft_sensor

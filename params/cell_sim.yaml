@@ -12,3 +12,4 @@ cell_sim:
     torque_timeout_s: 0.05      # s, no fresh torque command -> the server commands zero
     max_catch_up_steps: 4       # control periods one timer pass may step to catch up
     device_segment: facet0
+    realtime_priority: 60  # SCHED_FIFO 1-99 when run as its own process; 0 = normal scheduling

@@ -30,3 +30,4 @@ hybrid_controller:
     max_angular_acceleration: 8.0  # rad/s²
     max_angular_jerk: 160.0  # rad/s³
     autostart: true
+    realtime_priority: 70  # SCHED_FIFO 1-99 when run as its own process; 0 = normal scheduling

@@ -17,7 +17,16 @@ import pinocchio as pin
 
 from facet0_ros import topics
 from facet0_ros.diagnostics import now_seconds
-from facet0_ros.lifecycle import AUTOSTART, DEVICE_SEGMENT, STAMP_SOURCE, DriverNode, run_node, stamp_msg
+from facet0_ros.lifecycle import (
+    AUTOSTART,
+    DEVICE_SEGMENT,
+    REALTIME_PRIORITY,
+    SAMPLE_TRIGGER,
+    STAMP_SOURCE,
+    DriverNode,
+    run_node,
+    stamp_msg,
+)
 from facet0_ros.params import ParamSchema, ParamSpec
 from facet0_sim.devices.interfaces import ArmDevice, ArmState, GripperDevice, GripperState
 from facet0_sim.robot import ARM_JOINT_NAMES, ARM_TORQUE_LIMITS, ArmKinematics
@@ -29,14 +38,16 @@ GRIPPER_COMMAND = "/gripper/command"
 SCHEMA = ParamSchema(
     NODE_NAME,
     (
-        ParamSpec("rate_hz", float, 250.0, "Hz", range=(200.0, 1000.0),
-                  description="device read and publish rate"),
+        ParamSpec("rate_hz", float, 200.0, "Hz", range=(200.0, 1000.0),
+                  description="the expected sample rate; the loop rate when sample_trigger is timer"),
         ParamSpec("command_timeout_s", float, 0.05, "s", range=(0.002, 1.0), live=True,
                   description="an effort command older than this is stale: the driver then commands "
                               "zero torque and the arm holds under its own gravity compensation"),
         STAMP_SOURCE,
+        SAMPLE_TRIGGER,
         AUTOSTART,
         DEVICE_SEGMENT,
+        REALTIME_PRIORITY,
     ),
 )
 
@@ -45,9 +56,10 @@ SCHEMA = ParamSchema(
 class ArmDriverConfig:
     """arm_driver settings (see SCHEMA for units and ranges)."""
 
-    rate_hz: float = 250.0
+    rate_hz: float = 200.0
     command_timeout_s: float = 0.05
     stamp_source: str = "ros_clock"
+    sample_trigger: str = "device"
 
     def __post_init__(self) -> None:
         if self.command_timeout_s * self.rate_hz < 1.0:
@@ -97,12 +109,22 @@ class ArmDriverCore:
         self._command_time = -math.inf
         self._holding = True
         self._last_gripper: GripperState | None = None
+        self._last_arm_stamp = -math.inf
+        self.repeated_samples = 0
         self.rejected_commands = 0
         self.clipped_commands = 0
         self.stale_events = 0
 
-    def sense(self, arm: ArmState, gripper: GripperState) -> ArmReading:
-        """FK of the TCP at the arm's joint positions, and the finger velocity by finite difference."""
+    def sense(self, arm: ArmState, gripper: GripperState) -> ArmReading | None:
+        """FK of the TCP at the arm's joint positions, and the finger velocity by finite difference.
+
+        None for a sample already sensed (same device stamp): a driver reading faster than the
+        device publishes must not publish it again.
+        """
+        if arm.stamp == self._last_arm_stamp:
+            self.repeated_samples += 1
+            return None
+        self._last_arm_stamp = arm.stamp
         self._kinematics.update(arm.position)
         position, rotation = self._kinematics.tcp_pose()
         quaternion = pin.Quaternion(rotation).coeffs().copy()  # [x y z w]
@@ -185,6 +207,9 @@ class ArmDriverNode(DriverNode):
         super().__init__(NODE_NAME, SCHEMA, ArmDriverConfig, "rate_hz",
                          context=context, parameter_overrides=parameter_overrides)
 
+    def _sample_device(self) -> Any:
+        return self._arm
+
     def _configure(self, config: ArmDriverConfig) -> None:
         self.core = ArmDriverCore(config, self._kinematics)
         self._joint_states = topics.create_publisher(self, "/joint_states")
@@ -205,7 +230,7 @@ class ArmDriverNode(DriverNode):
     def _diagnostic_values(self) -> Mapping[str, Any]:
         core = self.core
         return {"rejected_commands": core.rejected_commands, "clipped_commands": core.clipped_commands,
-                "stale_command_events": core.stale_events} if core else {}
+                "stale_command_events": core.stale_events, "repeated_samples": core.repeated_samples} if core else {}
 
     def _step(self, now_s: float) -> None:
         hold = self.core.hold_torque(now_s)
@@ -214,7 +239,8 @@ class ArmDriverNode(DriverNode):
             self.get_logger().warning(
                 f"{EFFORT_COMMAND} stale for > {self.config.command_timeout_s} s: zero torque (holding)")
         reading = self.core.sense(self._arm.read_state(), self._gripper.read_state())
-        self._publish(reading)
+        if reading is not None:
+            self._publish(reading)
 
     def _publish(self, reading: ArmReading) -> None:
         from geometry_msgs.msg import PoseStamped

@@ -14,7 +14,15 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from facet0_ros import topics
-from facet0_ros.lifecycle import AUTOSTART, DEVICE_SEGMENT, STAMP_SOURCE, DriverNode, run_node, stamp_msg
+from facet0_ros.lifecycle import (
+    AUTOSTART,
+    DEVICE_SEGMENT,
+    SAMPLE_TRIGGER,
+    STAMP_SOURCE,
+    DriverNode,
+    run_node,
+    stamp_msg,
+)
 from facet0_ros.params import ParamSchema, ParamSpec
 from facet0_sim.cameras import intrinsics_from_fovy
 from facet0_sim.devices.interfaces import CameraDevice, FrameSet
@@ -30,6 +38,7 @@ SCHEMA = ParamSchema(
                   description="vertical field of view of the pinhole model used for a view whose "
                               "device reports no intrinsics"),
         STAMP_SOURCE,
+        SAMPLE_TRIGGER,
         AUTOSTART,
         DEVICE_SEGMENT,
     ),
@@ -51,6 +60,7 @@ class CameraDriverConfig:
     rate_hz: float = 15.0
     fovy_deg: float = 45.0
     stamp_source: str = "ros_clock"
+    sample_trigger: str = "device"
 
 
 class CameraDriverCore:
@@ -152,6 +162,9 @@ class CameraDriverNode(DriverNode):
             return self._given_intrinsics
         reader = getattr(self._cameras, "intrinsics", None)
         return {view: reader(view) for view in views} if callable(reader) else {}
+
+    def _sample_device(self) -> Any:
+        return self._cameras
 
     def _configure(self, config: CameraDriverConfig) -> None:
         views = self._cameras.view_names()

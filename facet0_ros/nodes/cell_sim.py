@@ -27,7 +27,7 @@ from rclpy.node import Node
 from facet0_ros import expert_view, topics
 from facet0_ros.cell_loop import SubgoalTracker
 from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor
-from facet0_ros.lifecycle import run_node
+from facet0_ros.lifecycle import REALTIME_PRIORITY, run_node
 from facet0_ros.nodes.task_supervisor import (
     JUDGE,
     RESET_SERVICE,
@@ -77,6 +77,7 @@ SCHEMA = ParamSchema(
                               "a larger backlog is dropped (the realtime factor then falls below 1)"),
         ParamSpec("device_segment", str, "facet0",
                   description="realtime: the shared-memory segment the drivers attach to"),
+        REALTIME_PRIORITY,
     ),
 )
 

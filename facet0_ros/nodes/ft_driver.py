@@ -17,7 +17,16 @@ import numpy as np
 from facet0_ros import topics
 from facet0_ros.diagnostics import now_seconds
 from facet0_ros.drivers.ft_processing import FILTER_KINDS, RAW_CONVENTIONS, FTConfig, FTProcessor, ProcessedWrench
-from facet0_ros.lifecycle import AUTOSTART, DEVICE_SEGMENT, STAMP_SOURCE, DriverNode, run_node, stamp_msg
+from facet0_ros.lifecycle import (
+    AUTOSTART,
+    DEVICE_SEGMENT,
+    REALTIME_PRIORITY,
+    SAMPLE_TRIGGER,
+    STAMP_SOURCE,
+    DriverNode,
+    run_node,
+    stamp_msg,
+)
 from facet0_ros.params import ParamSchema, ParamSpec
 from facet0_sim.devices.interfaces import FTSensorDevice, WrenchSample
 from facet0_sim.robot import FT_SITE, ArmKinematics
@@ -30,8 +39,8 @@ TARE_SERVICE = "/ft_driver/tare"
 SCHEMA = ParamSchema(
     NODE_NAME,
     (
-        ParamSpec("sample_rate_hz", float, 500.0, "Hz", range=(200.0, 1000.0),
-                  description="device read and publish rate; the low-pass filter is designed for it"),
+        ParamSpec("sample_rate_hz", float, 200.0, "Hz", range=(200.0, 1000.0),
+                  description="the device sample rate (the loop rate when sample_trigger is timer); the low-pass filter is designed for it"),
         ParamSpec("tool_mass", float, 0.0, "kg", range=(0.0, 20.0),
                   description="mass distal of the sensor (hand, fingers), removed as m R^T g"),
         ParamSpec("tool_com", tuple, (0.0, 0.0, 0.0), "m", range=(-0.5, 0.5), length=3,
@@ -52,8 +61,10 @@ SCHEMA = ParamSchema(
         ParamSpec("tare_on_activate", bool, True,
                   description="start a tare on activation (hold the tool free of contact)"),
         STAMP_SOURCE,
+        SAMPLE_TRIGGER,
         AUTOSTART,
         DEVICE_SEGMENT,
+        REALTIME_PRIORITY,
     ),
 )
 
@@ -62,7 +73,7 @@ SCHEMA = ParamSchema(
 class FTDriverConfig:
     """ft_driver settings (see SCHEMA for units and ranges); the processing fields become an FTConfig."""
 
-    sample_rate_hz: float = 500.0
+    sample_rate_hz: float = 200.0
     tool_mass: float = 0.0
     tool_com: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
@@ -74,6 +85,7 @@ class FTDriverConfig:
     joint_state_timeout_s: float = 0.05
     tare_on_activate: bool = True
     stamp_source: str = "ros_clock"
+    sample_trigger: str = "device"
 
     def __post_init__(self) -> None:
         self.processing()  # FTConfig checks the cross-field limits (cutoff below Nyquist)
@@ -162,6 +174,9 @@ class FTDriverNode(DriverNode):
         self.core: FTDriverCore | None = None
         super().__init__(NODE_NAME, SCHEMA, FTDriverConfig, "sample_rate_hz",
                          context=context, parameter_overrides=parameter_overrides)
+
+    def _sample_device(self) -> Any:
+        return self._sensor
 
     def _configure(self, config: FTDriverConfig) -> None:
         self.core = FTDriverCore(config, self._kinematics)

@@ -29,7 +29,7 @@ from facet0_ros.chunk_codec import ChunkError, msg_to_target
 from facet0_ros.control.hybrid_controller import ControllerOutput, ControlMode, HybridController, HybridControllerConfig
 from facet0_ros.control.interpolation import InterpolatorConfig, SetpointInterpolator
 from facet0_ros.diagnostics import RateMonitor, now_seconds
-from facet0_ros.lifecycle import AUTOSTART, DriverNode, run_node
+from facet0_ros.lifecycle import AUTOSTART, REALTIME_PRIORITY, DriverNode, run_node
 from facet0_ros.nodes.task_supervisor import SUBGOAL, TRIAL, msg_to_subgoal
 from facet0_ros.params import ParamSchema, ParamSpec
 from facet0_sim.robot import GRIPPER_MAX_WIDTH, ArmKinematics
@@ -101,6 +101,7 @@ SCHEMA = ParamSchema(
         ParamSpec("max_angular_jerk", float, _I.max_angular_jerk, "rad/s³", range=(1e-3, 50000.0),
                   description="interpolator limit"),
         AUTOSTART,
+        REALTIME_PRIORITY,
     ),
 )
 _CONTROLLER_FIELDS = ("stiffness", "damping_ratio", "force_kp", "force_ki", "force_integral_limit", "force_damping",

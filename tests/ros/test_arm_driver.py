@@ -10,6 +10,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from facet0_ros.contract import load_contract
 from facet0_ros.nodes.arm_driver import ArmDriverConfig, ArmDriverCore, ArmDriverNode, CommandRejected
 from facet0_sim.devices.inprocess import in_process_devices
+from facet0_sim.devices.shm import ShmCellServer, attach_cell_devices
 from facet0_sim.robot import ARM_TORQUE_LIMITS, ArmKinematics
 
 KINEMATICS = ArmKinematics.from_mjcf()
@@ -48,7 +49,9 @@ def arm_node(ros, cell):
 
 def test_publishes_contract_topics_consistent_with_fk_and_the_cell(ros, cell, arm_node, run_cell) -> None:
     joints, poses, gripper = ros.collect("/joint_states"), ros.collect("/arm/ee_pose"), ros.collect("/gripper/state")
-    assert run_cell(ros, cell, 2.0, until=lambda: len(joints) >= 5 and poses and gripper)
+    # The pose of a reading may arrive just after its joint state: wait for a pair with one stamp.
+    assert run_cell(ros, cell, 2.0, until=lambda: len(joints) >= 5 and gripper and
+                    poses and any(p.header.stamp == joints[-1].header.stamp for p in poses))
     layout = load_contract().topic("/joint_states").layout
     msg = joints[-1]
     assert list(msg.name) == layout["name"] and len(msg.position) == len(msg.velocity) == len(msg.effort) == 7
@@ -140,3 +143,33 @@ def test_live_timeout_change(ros, arm_node) -> None:
     assert arm_node.set_parameters([Parameter("command_timeout_s", value=0.2)])[0].successful
     assert arm_node.core.config.command_timeout_s == 0.2
     assert not arm_node.set_parameters([Parameter("rate_hz", value=500.0)])[0].successful  # read-only
+
+
+def test_core_senses_a_device_sample_once(cell) -> None:
+    core = ArmDriverCore(ArmDriverConfig(), KINEMATICS)
+    devices = in_process_devices(cell)
+    arm, gripper = devices.arm.read_state(), devices.gripper.read_state()
+    assert core.sense(arm, gripper) is not None
+    assert core.sense(arm, gripper) is None and core.repeated_samples == 1  # same stamp: no new sample
+
+
+@pytest.mark.parametrize("harness", ["ros", "ros_events"])
+def test_on_shared_memory_devices_each_signalled_sample_is_one_loop_pass(request, harness, cell) -> None:
+    ros = request.getfixturevalue(harness)
+    with ShmCellServer(cell) as server, attach_cell_devices(server.name) as devices:
+        # A 1 kHz timer would make five passes per 5 ms sample; the device's signal makes one.
+        node = ros.add(ArmDriverNode(devices.arm, devices.gripper, KINEMATICS, context=ros.context,
+                                     parameter_overrides={"rate_hz": 1000.0, "stamp_source": "device"}))
+        joints = ros.collect("/joint_states")
+        assert ros.wait_for_subscribers("/joint_states")
+        ros.spin_for(0.2)
+        assert joints == []  # nothing new has been published by the sim
+        for count in range(1, 21):
+            server.step()
+            assert ros.spin_until(lambda: len(joints) == count, 2.0)
+        ros.spin_for(0.1)
+        stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in joints]
+        passes = node.monitor.stats(0.0).ticks + 1
+    assert len(joints) == passes == 20
+    period = cell.config.control_period
+    assert stamps == pytest.approx([period * k for k in range(1, 21)], abs=1e-9)  # each sample, in order, once
