@@ -144,6 +144,8 @@ class FTProcessor:
     gravity wrench removed, so a tare in any orientation estimates the sensor offset only). Tare
     after grasping a part to remove the part's weight too. NaN/Inf, stale or out-of-order input gives
     an invalid output whose wrench is NaN; the filter restarts on the next valid sample after a gap.
+    A sample more than ``stale_timeout`` older than the last is a restarted device clock, not an
+    out-of-order one: the stream restarts there (bias and a tare in progress are kept).
 
     Args:
         config: the tool and filter parameters.
@@ -174,8 +176,11 @@ class FTProcessor:
 
     def reset(self) -> None:
         """Forget the stream (filter state, last stamp, a tare in progress); the bias is kept."""
-        self._filter.reset()
         self._taring = False
+        self._restart_stream()
+
+    def _restart_stream(self) -> None:
+        self._filter.reset()
         self._last_stamp = -np.inf
         self._last_output = None
 
@@ -209,8 +214,10 @@ class FTProcessor:
             return self._invalid(sample)
         if not np.isfinite(sample.stamp) or now - sample.stamp > self.config.stale_timeout:
             return self._invalid(sample)
-        if sample.stamp < self._last_stamp:
-            return self._invalid(sample)
+        if sample.stamp < self._last_stamp - self.config.stale_timeout:
+            self._restart_stream()  # the device clock restarted (a sim reset, a sensor power cycle)
+        elif sample.stamp < self._last_stamp:
+            return self._invalid(sample)  # out of order
         if sample.stamp == self._last_stamp and self._last_output is not None:
             return self._last_output  # no new information; the previous output still stands
         if sample.stamp - self._last_stamp > self.config.stale_timeout:

@@ -140,6 +140,18 @@ def test_stale_and_out_of_order_samples_are_invalid():
     assert processor.process(sample(stamp + DT, raw), np.eye(3)).valid
 
 
+def test_a_restarted_device_clock_restarts_the_stream_and_keeps_a_tare_in_progress():
+    config = FTConfig(**TOOL, filter_kind="none", tare_samples=5)
+    processor, _ = tared(config, np.eye(3))
+    assert processor.process(sample(30.0, free_tool_reading(config, np.eye(3))), np.eye(3)).valid  # a trial ends
+    raw = free_tool_reading(config, np.eye(3), contact=np.array([0.0, 0.0, 3.0, 0.0, 0.0, 0.0]))
+    processor.request_tare()  # a trial start: the sim resets (device time back to 0) and the driver tares
+    outputs = [processor.process(sample(k * DT, raw), np.eye(3)) for k in range(1, 7)]
+    assert all(out.valid for out in outputs)  # not "out of order" until device time passes the old stamps
+    assert not processor.taring and outputs[-1].tared
+    np.testing.assert_allclose(outputs[-1].wrench, 0.0, atol=1e-9)  # the new bias took the 3 N in
+
+
 def test_saturation_is_flagged_and_makes_the_wrench_unusable():
     processor, stamp = tared(FTConfig(**TOOL), np.eye(3))
     out = processor.process(sample(stamp + DT, free_tool_reading(processor.config, np.eye(3)), saturated=True), np.eye(3))
