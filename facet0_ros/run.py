@@ -213,6 +213,7 @@ def run_lockstep(options: RunOptions, run_dir: Path) -> list[TrialOutcome]:
 
 def realtime_description(options: RunOptions, work_dir: Path, description: Path, segment: str) -> Path:
     """A copy of the cell description whose params carry the run's options and a segment of its own."""
+    work_dir = work_dir.resolve()  # the copy names its params files absolutely: a relative run dir doubled
     with open(description, encoding="utf-8") as stream:
         raw = yaml.safe_load(stream)
     shm = {"device_segment": segment}
@@ -254,8 +255,7 @@ def run_realtime(options: RunOptions, run_dir: Path, description: Path = REPO_RO
     """The trials on the launched cell (one process per node), paced to the wall clock."""
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-
+    from facet0_ros.executors import make_executor
     from facet0_ros.launch.launcher import Launcher, load_cell_description
     from facet0_sim.devices.shm import new_session_name
 
@@ -265,7 +265,7 @@ def run_realtime(options: RunOptions, run_dir: Path, description: Path = REPO_RO
     context = Context()
     rclpy.init(context=context)
     node = rclpy.create_node("run_client", context=context)
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(context)
     executor.add_node(node)
     client = TrialClient(node)
     spin_until = spinner(executor)

@@ -6,8 +6,10 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+import yaml
 
 from facet0_ros.nodes.task_supervisor import SubgoalResult, SubgoalStats, TrialMetrics, TrialRecord
 from facet0_ros.run import ControllerFigures, RunOptions, TrialOutcome, format_table, results_summary, run
@@ -60,3 +62,18 @@ def test_a_lockstep_run_writes_results_next_to_its_log_and_prints_json(tmp_path)
     assert (run_dir / "results.txt").read_text().startswith("task lever (lockstep), 1 trial(s)")
     assert json.loads((run_dir / "results.json").read_text())["task"]["task"] == "lever"
     assert (run_dir / "bag_trial1" / "metadata.yaml").is_file()
+
+
+def test_the_realtime_description_of_a_relative_run_dir_loads_from_any_directory(tmp_path, monkeypatch):
+    from facet0_ros.launch.launcher import load_cell_description
+    from facet0_ros.run import REPO_ROOT, realtime_description
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "runs" / "now").mkdir(parents=True)
+    options = RunOptions(task="disk", trials=1, mode="realtime", seed=7)
+    path = realtime_description(options, Path("runs/now"), REPO_ROOT / "params" / "cell.yaml", "facet0_test_seg")
+    cell = load_cell_description(path)  # raises if a params file path does not exist
+    files = {node.name: Path(node.params_file) for node in cell.nodes}
+    assert all(f.is_absolute() and f.exists() for f in files.values())
+    sim = yaml.safe_load(files["cell_sim"].read_text())["cell_sim"]["ros__parameters"]
+    assert (sim["task"], sim["base_seed"], sim["device_segment"]) == ("disk", 7, "facet0_test_seg")
