@@ -211,7 +211,10 @@ class DriverNode(LifecycleNode, metaclass=ABCMeta):
                 return
             executor = self.executor
             if signalled and executor is not None and not self._sample_stop.is_set():
-                executor.create_task(self._on_timer)
+                try:
+                    executor.create_task(self._on_timer)
+                except (AttributeError, RuntimeError):  # the executor was shut down before this node
+                    return
 
     def _stop_sample_thread(self) -> None:
         self._sample_stop.set()

@@ -57,6 +57,8 @@ def test_tared_wrench_is_near_zero_and_stays_so_when_the_wrist_turns(ros, cell, 
     _, ft = drivers
     wrenches = ros.collect("/ft/wrench")
     assert run_cell(ros, cell, 3.0, until=lambda: ft.core.tared and len(wrenches) > 20)
+    tared_at = len(wrenches)  # what is in flight when the tare completes was published before it
+    assert run_cell(ros, cell, 1.0, until=lambda: len(wrenches) > tared_at + 5)
     assert wrenches[-1].header.frame_id == "ft_sensor"
     assert np.linalg.norm(force(wrenches[-1])) < 0.3  # bias removed: the sensor's 1.1 N offset is gone
     raw_before = cell.ft_sample().force
