@@ -19,7 +19,7 @@ $(STAMP): $(PY) setup.cfg pyproject.toml
 install: $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/facet0 run --task ram --trials 1 --mode lockstep
+	$(VENV)/bin/facet0 run --task ram --trials 1 --mode realtime
 
 test: $(STAMP)
 	$(PY) -m pytest -q
