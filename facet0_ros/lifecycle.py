@@ -3,7 +3,8 @@
 A driver subclasses :class:`DriverNode` and fills four hooks: ``_configure(config)`` (create its
 core, publishers and subscriptions), ``_step(now_s)`` (one loop pass), ``_safe_stop()`` (put the
 device in its safe state) and ``_cleanup()``. The base declares the schema at construction,
-builds the frozen config on configure, runs the loop timer only while active, turns an exception
+builds the frozen config on configure, runs the loop only while active (on a timer, or once per
+sample a shared-memory device signals: ``sample_trigger``), turns an exception
 of a device into ``deactivate`` with the fault in ``/diagnostics``, and provides :func:`run_node`,
 the body of every driver's ``main()``.
 """
@@ -268,7 +269,7 @@ def apply_realtime_priority(priority: int, node_name: str) -> bool:
         return False
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (PermissionError, OSError) as error:
+    except OSError as error:  # PermissionError without CAP_SYS_NICE
         print(f"[WARN] [{node_name}]: realtime_priority {priority} refused ({error}); normal scheduling",
               file=sys.stderr, flush=True)
         return False
