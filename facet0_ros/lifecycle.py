@@ -206,9 +206,10 @@ class DriverNode(LifecycleNode, metaclass=ABCMeta):
         while not self._sample_stop.is_set():
             try:
                 signalled = device.wait_for_sample(_SAMPLE_WAIT_S)
-            except OSError as error:
-                self._fault = f"cannot wait for device samples: {error}"
-                self.get_logger().error(self._fault)
+            except OSError as error:  # the device was closed or its signal is taken: the loop ends
+                if not self._sample_stop.is_set():
+                    self._fault = f"cannot wait for device samples: {error}"
+                    self.get_logger().error(self._fault)
                 return
             executor = self.executor
             if signalled and executor is not None and not self._sample_stop.is_set():
@@ -222,6 +223,10 @@ class DriverNode(LifecycleNode, metaclass=ABCMeta):
         thread, self._sample_thread = self._sample_thread, None
         if thread is not None and thread is not threading.current_thread():
             thread.join(timeout=2 * _SAMPLE_WAIT_S + 1.0)
+
+    def destroy_node(self) -> None:
+        self._stop_sample_thread()  # destroyed without a shutdown transition (tests, composition)
+        super().destroy_node()
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.safe_stop()

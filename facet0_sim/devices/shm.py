@@ -266,13 +266,16 @@ class SampleSignal:
         self._socket.setblocking(False)
 
     def wait(self, timeout: float) -> bool:
-        """Block up to ``timeout`` s for a new sample; True if at least one was signalled."""
-        if self._socket.fileno() < 0:
-            return False
+        """Block up to ``timeout`` s for a new sample; True if at least one was signalled.
+
+        Raises:
+            DeviceDisconnected: once closed (also when closed from another thread while waiting), so
+                a loop around ``wait`` ends instead of spinning on a dead socket.
+        """
         try:
             ready, _, _ = select.select([self._socket], [], [], timeout)
-        except (OSError, ValueError):  # closed from another thread while waiting
-            return False
+        except (OSError, ValueError):  # a closed socket: fileno() is -1
+            raise DeviceDisconnected(f"the {self.channel!r} sample signal is closed") from None
         if not ready:
             return False
         while True:
@@ -282,7 +285,7 @@ class SampleSignal:
                 return True
 
     def close(self) -> None:
-        """Stop listening; a ``wait`` in another thread returns False; idempotent."""
+        """Stop listening; ``wait`` raises DeviceDisconnected from now on; idempotent."""
         self._socket.close()
 
 
@@ -345,7 +348,12 @@ class _ShmClient:
         """Block up to ``timeout`` s until the server publishes a new sample of this device; True if it did.
 
         The first call starts listening (a SampleSignal); samples published before it are not signalled.
+
+        Raises:
+            DeviceDisconnected: once this client is closed.
         """
+        if self._attachment.closed:
+            raise DeviceDisconnected(f"{type(self).__name__} of {self.name!r} is closed")
         if self._signal is None:
             self._signal = SampleSignal(self.name, self._channel)
         return self._signal.wait(timeout)

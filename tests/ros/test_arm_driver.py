@@ -1,6 +1,8 @@
 """arm_driver: core rules with plain numbers; the node on a real in-process Cell, checked against contract and core."""
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -171,5 +173,7 @@ def test_on_shared_memory_devices_each_signalled_sample_is_one_loop_pass(request
         stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in joints]
         passes = node.monitor.stats(0.0).ticks + 1
     assert len(joints) == passes == 20
+    ros.spin_for(0.3)
+    assert not [t for t in threading.enumerate() if t.name == "arm_driver-samples" and t.is_alive()]
     period = cell.config.control_period
     assert stamps == pytest.approx([period * k for k in range(1, 21)], abs=1e-9)  # each sample, in order, once

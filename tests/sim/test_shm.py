@@ -396,3 +396,5 @@ def test_a_second_listener_on_a_device_is_refused_by_name(fresh_cell: Cell) -> N
             other.wait_for_sample(0.0)
         arm.close()
         assert not other.wait_for_sample(0.0)  # the address is free once the first listener closed
+        with pytest.raises(DeviceDisconnected, match="is closed"):
+            arm.wait_for_sample(0.0)  # a loop around a closed device ends; it does not spin
