@@ -219,6 +219,28 @@ def realtime_factor(samples: list[StatusSample]) -> float:
     return sim / wall if wall > 0.0 else math.nan
 
 
+def reset_times(sim: list[StatusSample]) -> list[float]:
+    """Stamps (s) of the cell_sim statuses after which its sim time went back: a trial reset fell between."""
+    return [after.stamp_s for before, after in zip(sim, sim[1:])
+            if after.number("sim_time_s") < before.number("sim_time_s")]
+
+
+def misses_near_resets(controller: list[StatusSample], resets: list[float], margin_s: float = 1.0) -> tuple[float, float]:
+    """The controller's missed deadlines split into (within ``margin_s`` of a trial reset, elsewhere).
+
+    A reset is known to within one status period, so a report interval counts as "near" when a
+    reset stamp lies within ``margin_s`` of either end.
+    """
+    near = elsewhere = 0.0
+    for before, after in zip(controller, controller[1:]):
+        grew = after.number("control_deadline_misses") - before.number("control_deadline_misses")
+        if any(before.stamp_s - margin_s <= t <= after.stamp_s + margin_s for t in resets):
+            near += grew
+        else:
+            elsewhere += grew
+    return near, elsewhere
+
+
 def controller_figures(samples: list[StatusSample], arrivals: list[float]) -> list[Figure]:
     """The controller's period and latency figures; the max period from /arm/effort_command arrivals."""
     from facet0_ros.diagnostics import RateMonitor
@@ -271,6 +293,9 @@ def window_figures(window: Window, rates: Mapping[str, float], nodes: int) -> li
     latency = np.asarray(window.image_latency_s) if window.image_latency_s else np.array([math.nan])
     return [
         *controller_figures(controller, window.arrivals["/arm/effort_command"]),
+        *zip(("controller missed deadlines within 1 s of a trial reset", "controller missed deadlines elsewhere"),
+             misses_near_resets(controller, reset_times(sim)),
+             (f"count ({len(reset_times(sim))} resets in the window)", "count (steady trial execution)")),
         ("camera frame stamp -> receipt here p50", 1e3 * float(np.median(latency)), "ms (transport of image_raw)"),
         ("realtime factor (cell_sim sim s / wall s)", realtime_factor(sim), "(target >= 1.0)"),
         ("cell_sim control periods dropped (overrun) in the window", _growth(sim, "overrun_steps"), "steps"),
