@@ -291,11 +291,12 @@ def window_figures(window: Window, rates: Mapping[str, float], nodes: int) -> li
     controller = window.statuses.get(CONTROLLER, [])
     sim = window.statuses.get(CELL_SIM, [])
     latency = np.asarray(window.image_latency_s) if window.image_latency_s else np.array([math.nan])
+    resets = reset_times(sim)
+    near_reset, elsewhere = misses_near_resets(controller, resets)
     return [
         *controller_figures(controller, window.arrivals["/arm/effort_command"]),
-        *zip(("controller missed deadlines within 1 s of a trial reset", "controller missed deadlines elsewhere"),
-             misses_near_resets(controller, reset_times(sim)),
-             (f"count ({len(reset_times(sim))} resets in the window)", "count (steady trial execution)")),
+        ("controller missed deadlines within 1 s of a trial reset", near_reset, f"count ({len(resets)} resets in the window)"),
+        ("controller missed deadlines elsewhere", elsewhere, "count (steady trial execution)"),
         ("camera frame stamp -> receipt here p50", 1e3 * float(np.median(latency)), "ms (transport of image_raw)"),
         ("realtime factor (cell_sim sim s / wall s)", realtime_factor(sim), "(target >= 1.0)"),
         ("cell_sim control periods dropped (overrun) in the window", _growth(sim, "overrun_steps"), "steps"),

@@ -281,7 +281,7 @@ class SampleSignal:
         while True:
             try:
                 self._socket.recv(64)
-            except (BlockingIOError, OSError):
+            except OSError:  # BlockingIOError: drained
                 return True
 
     def close(self) -> None:
@@ -296,12 +296,10 @@ class _SampleNotifier:
         self._socket = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
         self._socket.setblocking(False)
         self._addresses = {channel: sample_address(name, channel) for channel in SAMPLE_CHANNELS}
-        self.sent = 0
 
     def notify(self, channel: str) -> None:
         try:
             self._socket.sendto(b"\x01", self._addresses[channel])
-            self.sent += 1
         except OSError:  # nobody listens (ConnectionRefused/FileNotFound) or the listener is behind (full)
             pass
 
