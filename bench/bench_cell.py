@@ -225,7 +225,8 @@ def reset_times(sim: list[StatusSample]) -> list[float]:
             if after.number("sim_time_s") < before.number("sim_time_s")]
 
 
-def misses_near_resets(controller: list[StatusSample], resets: list[float], margin_s: float = 1.0) -> tuple[float, float]:
+def misses_near_resets(controller: list[StatusSample], resets: list[float],
+                       margin_s: float = 1.0) -> tuple[float, float]:
     """The controller's missed deadlines split into (within ``margin_s`` of a trial reset, elsewhere).
 
     A reset is known to within one status period, so a report interval counts as "near" when a
@@ -295,7 +296,8 @@ def window_figures(window: Window, rates: Mapping[str, float], nodes: int) -> li
     near_reset, elsewhere = misses_near_resets(controller, resets)
     return [
         *controller_figures(controller, window.arrivals["/arm/effort_command"]),
-        ("controller missed deadlines within 1 s of a trial reset", near_reset, f"count ({len(resets)} resets in the window)"),
+        ("controller missed deadlines within 1 s of a trial reset", near_reset,
+         f"count ({len(resets)} resets in the window)"),
         ("controller missed deadlines elsewhere", elsewhere, "count (steady trial execution)"),
         ("camera frame stamp -> receipt here p50", 1e3 * float(np.median(latency)), "ms (transport of image_raw)"),
         ("realtime factor (cell_sim sim s / wall s)", realtime_factor(sim), "(target >= 1.0)"),

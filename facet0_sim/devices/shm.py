@@ -232,7 +232,7 @@ SAMPLE_CHANNELS = ("arm", "ft", "frames")  # arm: arm + gripper states; ft: the 
 
 
 def sample_address(name: str, channel: str) -> str:
-    """The abstract UNIX socket address (Linux) at which a driver hears of new ``channel`` samples of segment ``name``."""
+    """The abstract UNIX socket address (Linux) at which a driver hears of new ``channel`` samples of ``name``."""
     if channel not in SAMPLE_CHANNELS:
         raise ValueError(f"channel: {channel!r}, allowed {SAMPLE_CHANNELS}")
     return f"\0{_checked_name(name)}.{channel}"
