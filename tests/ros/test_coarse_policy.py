@@ -97,6 +97,7 @@ def test_deactivate_stops_chunks_and_forgets_inputs(ros) -> None:
     node.trigger_deactivate()
     observation = node.assembler.build(inputs.now)  # the last readings are forgotten, the sub-goal kept
     assert not observation.state_valid and not observation.image_mask.any() and observation.subgoal.index == 0
+    ros.spin_for(0.2)  # a chunk published just before the deactivation may still be in flight: let it land
     count = len(chunks)
     inputs.advance(0.5)
     assert len(chunks) == count and not node.active

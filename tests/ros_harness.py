@@ -1,7 +1,11 @@
-"""ROS test harness: each test owns its rclpy Context, executor and nodes, on a per-process domain id."""
+"""ROS test harness (a pytest plugin, loaded by tests/conftest.py): each test owns its rclpy Context,
+executor and nodes, on a per-process domain id, and its teardown cannot block for ever."""
 from __future__ import annotations
 
+import faulthandler
 import os
+import sys
+import threading
 import time
 from typing import Any, Callable, Iterator
 
@@ -12,11 +16,11 @@ from facet0_ros import topics
 # Fast DDS's default shared-memory transport leaves /dev/shm segments behind when a test process
 # dies; UDP loopback keeps nothing on disk and is as fast for these tests.
 TEST_ENV = {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+TEARDOWN_TIMEOUT_S = 20.0
 
 
-def pytest_configure(config: pytest.Config) -> None:
-    """Headless rendering for the camera tests, before mujoco opens a GL context."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
+class TeardownBlocked(RuntimeError):
+    """Destroying a test's nodes or context did not return within TEARDOWN_TIMEOUT_S."""
 
 
 def domain_id_for_process(pid: int | None = None) -> int:
@@ -90,12 +94,36 @@ class RosHarness:
         publisher = self.publisher(topic_name)
         return self.spin_until(lambda: publisher.get_subscription_count() >= count, timeout_s)
 
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
-        for node in reversed(self.nodes):
-            node.destroy_node()
-        self.nodes.clear()
-        self.context.try_shutdown()
+    def close(self, timeout_s: float = TEARDOWN_TIMEOUT_S) -> None:
+        """Shut the executor down, destroy the nodes (newest first) and the context, within ``timeout_s``.
+
+        The destruction runs in a worker thread: a middleware deadlock in a destroy (Fast DDS has had
+        several) then fails this test's teardown with every thread's stack, instead of hanging the suite.
+
+        Raises:
+            TeardownBlocked: the destruction had not returned after ``timeout_s``.
+        """
+        nodes, self.nodes = list(reversed(self.nodes)), []
+        errors: list[BaseException] = []
+
+        def destroy() -> None:
+            try:
+                self.executor.shutdown(timeout_sec=1.0)
+                for node in nodes:
+                    node.destroy_node()
+                self.context.try_shutdown()
+            except BaseException as error:  # reported in the test's thread below
+                errors.append(error)
+
+        worker = threading.Thread(target=destroy, name="ros-harness-teardown", daemon=True)
+        worker.start()
+        worker.join(timeout_s)
+        if worker.is_alive():
+            faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+            raise TeardownBlocked(f"destroying nodes {[n.get_name() for n in nodes]} blocked for over {timeout_s} s "
+                                  f"(stacks of every thread above; the blocked thread is 'ros-harness-teardown')")
+        if errors:
+            raise errors[0]
 
 
 def _make_harness(executor_type: str) -> RosHarness:
