@@ -7,6 +7,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from facet0_ros.message_guard import rejection_log
 from facet0_ros.topics import create_publisher
 
 DIAGNOSTICS_TOPIC = "/diagnostics"
@@ -168,7 +169,8 @@ class DiagnosticsPublisher:
         stats = self._monitor.stats(now_seconds(self._node))
         msg = DiagnosticArray()
         msg.header.stamp = self._node.get_clock().now().to_msg()
-        msg.status = [diagnostic_status(self._node.get_name(), self._monitor, stats, self._fault(), self._extra())]
+        extra = {**self._extra(), **rejection_log(self._node).diagnostic_values()}
+        msg.status = [diagnostic_status(self._node.get_name(), self._monitor, stats, self._fault(), extra)]
         self._publisher.publish(msg)
 
     def subscription_count(self) -> int:

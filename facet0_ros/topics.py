@@ -4,6 +4,7 @@ from __future__ import annotations
 from typing import Any, Callable
 
 from facet0_ros.contract import Contract, TopicSpec, import_message_type, load_contract
+from facet0_ros.message_guard import guard
 
 
 def topic_spec(topic_name: str, contract: Contract | None = None) -> TopicSpec:
@@ -32,9 +33,10 @@ def create_publisher(
 def create_subscription(
     node: Any, topic_name: str, callback: Callable[[Any], None], *, contract: Contract | None = None
 ) -> Any:
-    """A subscription to ``topic_name`` with the contract's type and QoS."""
+    """A subscription to ``topic_name`` with the contract's type and QoS; a message that breaks the contract,
+    or that ``callback`` raises on, is logged, counted and dropped (:mod:`facet0_ros.message_guard`)."""
     spec = topic_spec(topic_name, contract)
-    return node.create_subscription(spec.msg_class(), spec.name, callback, spec.qos.to_rclpy())
+    return node.create_subscription(spec.msg_class(), spec.name, guard(node, spec, callback), spec.qos.to_rclpy())
 
 
 def _service_type(service_name: str, contract: Contract | None) -> type:

@@ -62,7 +62,7 @@ topics:
     qos: command
     publisher: hybrid_controller
     units: {data: N·m}
-    layout: {data: "(7,) joint torques on top of the arm's gravity compensation"}
+    layout: {data: "(7,) joint torques on top of the arm's gravity compensation", length: 7}
   - name: /gripper/command
     type: std_msgs/msg/Float64
     rate_hz: 200

@@ -109,7 +109,7 @@ class PolicyInputs:
         if self.images_on and now >= self._next_frame - 1e-9:
             self._next_frame += 1.0 / 15.0
             for view in VIEWS:
-                self.ros.publish(image_topic(view), ImageToArray().to_msg(self._image, now))
+                self.ros.publish(image_topic(view), ImageToArray().to_msg(self._image, now, f"{view}_optical"))
 
 
 def latest_status(diagnostics: list[Any], node_name: str) -> Any:

@@ -10,6 +10,7 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, Float64MultiArray
 
 from facet0_ros.contract import load_contract
+from facet0_ros.message_guard import rejection_log
 from facet0_ros.nodes.arm_driver import ArmDriverConfig, ArmDriverCore, ArmDriverNode, CommandRejected
 from facet0_sim.devices.inprocess import in_process_devices
 from facet0_sim.devices.shm import ShmCellServer, attach_cell_devices
@@ -97,9 +98,10 @@ def test_nan_and_wrong_length_commands_keep_the_last_safe_command(ros, cell, run
     good = np.array([0, 1.0, 0, 0, 0, 0, 0])
     ros.publish("/arm/effort_command", effort(good))
     assert run_cell(ros, cell, 0.1, until=lambda: np.allclose(cell.arm_applied_torque(), good))
+    rejections = rejection_log(node).rejected  # the contract check turns them away before the core
     for rejected, bad in enumerate(([0, np.nan, 0, 0, 0, 0, 0], [1.0] * 6), start=1):
         ros.publish("/arm/effort_command", effort(bad))
-        assert run_cell(ros, cell, 0.5, until=lambda: node.core.rejected_commands == rejected)
+        assert run_cell(ros, cell, 0.5, until=lambda: rejections["/arm/effort_command"] == rejected)
         assert np.allclose(cell.arm_applied_torque(), good)
 
 

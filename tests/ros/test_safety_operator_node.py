@@ -92,6 +92,7 @@ def publish_state(ros) -> None:
     from sensor_msgs.msg import JointState
 
     pose = PoseStamped()
+    pose.header.frame_id = "base_link"
     pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = TCP.tolist()
     q = pin.Quaternion(DOWN)
     pose.pose.orientation.x, pose.pose.orientation.y, pose.pose.orientation.z, pose.pose.orientation.w = q.x, q.y, q.z, q.w
