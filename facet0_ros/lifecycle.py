@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import sys
 import threading
+import time
 from abc import ABCMeta, abstractmethod
 from typing import Any, Callable, Mapping, Sequence
 
@@ -37,6 +38,13 @@ DEVICE_SEGMENT = ParamSpec(
     "device_segment", str, "facet0",
     description="shared-memory segment of the cell's devices, used when run as its own process",
 )
+DEVICE_ATTACH_TIMEOUT = ParamSpec(
+    "device_attach_timeout_s", float, 60.0, "s", range=(1.0, 600.0),
+    description="when run as its own process: how long to keep trying to attach to the device segment "
+                "(cell_sim creates it; on a cold machine that takes seconds) before failing start-up",
+)
+_ATTACH_RETRY_S = 0.25
+_ATTACH_LOG_PERIOD_S = 2.0
 
 SAMPLE_TRIGGER = ParamSpec(
     "sample_trigger", str, "device", choices=("device", "timer"),
@@ -281,6 +289,30 @@ def apply_realtime_priority(priority: int, node_name: str) -> bool:
     return True
 
 
+def attach_with_retry(attach_devices: Callable[[str], Any], segment: str, timeout_s: float, node_name: str,
+                      clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep) -> Any:
+    """``attach_devices(segment)``, retried while the segment is missing or not ready, up to ``timeout_s``.
+
+    Logs a line every few seconds while it waits, so a slow start is visible, and raises the last
+    attach error (naming the segment) when ``timeout_s`` runs out.
+    """
+    start = clock()
+    next_log = start + _ATTACH_LOG_PERIOD_S
+    while True:
+        try:
+            return attach_devices(segment)
+        except (FileNotFoundError, ValueError) as error:  # no segment yet, or one still being filled in
+            waited = clock() - start
+            if waited >= timeout_s:
+                raise FileNotFoundError(f"{node_name}: no device segment {segment!r} after {timeout_s:g} s "
+                                        f"(device_attach_timeout_s): {error}") from error
+            if clock() >= next_log:
+                print(f"[INFO] [{node_name}]: waiting for device segment {segment!r} ({waited:.0f} s of "
+                      f"{timeout_s:g} s): {error}", file=sys.stderr, flush=True)
+                next_log += _ATTACH_LOG_PERIOD_S
+            sleep(_ATTACH_RETRY_S)
+
+
 def run_node(
     schema: ParamSchema,
     build: Callable[..., Any],
@@ -313,7 +345,8 @@ def run_node(
         return 2
     apply_realtime_priority(values.get(REALTIME_PRIORITY.name, 0), schema.node_name)
     rclpy.init(args=args)
-    devices = None if attach_devices is None else attach_devices(values[DEVICE_SEGMENT.name])
+    devices = None if attach_devices is None else attach_with_retry(
+        attach_devices, values[DEVICE_SEGMENT.name], values[DEVICE_ATTACH_TIMEOUT.name], schema.node_name)
     try:
         node = build() if devices is None else build(devices)
     except BaseException:

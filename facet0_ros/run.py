@@ -6,6 +6,11 @@ calls ``/task_supervisor/start_trial`` and collects the ``/task/trial`` results.
 whole cell in this process (:class:`facet0_ros.lockstep.LockstepCell`). Each trial is recorded to
 ``runs/<timestamp>/bag_trialN`` unless ``--no-record``; the results table and JSON are written to
 ``runs/<timestamp>/results.txt`` and ``results.json``.
+
+Realtime, trial 1 starts only once the cell is ready: every node reports on ``/diagnostics``, every
+topic that flows before a trial flows, and the supervisor's service answers. A node that dies ends
+the run at once: ``facet0 run`` names it with the last lines of its log, writes that to
+``results.json`` and exits 1; such a trial is never counted as a failure of the policy.
 """
 from __future__ import annotations
 
@@ -22,6 +27,9 @@ from typing import Any, Callable, Mapping, Sequence
 import yaml
 
 from facet0_ros import topics
+from facet0_ros.contract import load_contract
+from facet0_ros.domain import DomainBusy, choose_domain
+from facet0_ros.launch.launcher import NodeDeath
 from facet0_ros.nodes.task_supervisor import START_SERVICE, TRIAL, TrialRecord, msg_to_trial_record, status_values
 from facet0_sim.tasks import TASKS
 
@@ -29,6 +37,35 @@ MODES = ("realtime", "lockstep")
 DIAGNOSTICS = "/diagnostics"
 REPO_ROOT = Path(__file__).resolve().parents[1]
 _CONTROLLER = "hybrid_controller"
+# Nodes whose topics flow before any trial starts (the chunks and sub-goals flow only during a trial).
+_PRE_TRIAL_PUBLISHERS = ("arm_driver", "ft_driver", "camera_driver")
+STARTUP_TIMEOUT_S = 120.0  # covers a cold machine: first imports, EGL and shared memory set-up
+
+
+class CellFailure(RuntimeError):
+    """The cell could not run the trials: a node died, or the cell never became ready.
+
+    Args:
+        message: what happened, for the user.
+        node: the node that died or is missing ("" when none is to blame alone).
+        exit_code: the dead node's exit code, if one died.
+        log_tail: its last log lines.
+    """
+
+    def __init__(self, message: str, node: str = "", exit_code: int | None = None,
+                 log_tail: Sequence[str] = ()) -> None:
+        super().__init__(message)
+        self.node, self.exit_code, self.log_tail = node, exit_code, tuple(log_tail)
+        self.outcomes: list[TrialOutcome] = []  # the trials completed before the failure
+        self.trial: int | None = None  # the trial it happened in, if one was running
+
+    @classmethod
+    def from_death(cls, death: NodeDeath) -> "CellFailure":
+        return cls(death.describe(), death.name, death.exit_code, death.log_tail)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"message": str(self), "node": self.node, "exit_code": self.exit_code, "trial": self.trial,
+                "log_tail": list(self.log_tail)}
 
 
 @dataclass(frozen=True)
@@ -96,6 +133,7 @@ class TrialClient:
         topics.create_subscription(node, TRIAL, self._on_trial)
         topics.create_subscription(node, DIAGNOSTICS, self._on_diagnostics)
         self._future: Any = None
+        self.reporting_nodes: set[str] = set()
 
     def ready(self) -> bool:
         return self._client.service_is_ready()
@@ -126,6 +164,7 @@ class TrialClient:
 
     def _on_diagnostics(self, msg: Any) -> None:
         for status in msg.status:
+            self.reporting_nodes.add(status.name)
             if status.name == _CONTROLLER:
                 values = status_values(status)
                 self.controller = ControllerFigures(
@@ -133,24 +172,84 @@ class TrialClient:
                     float(values.get("control_period_p99_s", "nan")), int(values.get("control_deadline_misses", "0")))
 
 
+class TopicWatch:
+    """Counts the messages arriving on a set of contract topics (to see that they flow).
+
+    Args:
+        node: an rclpy node (spun by the caller).
+        topic_names: the topics to watch.
+    """
+
+    def __init__(self, node: Any, topic_names: Sequence[str]) -> None:
+        self.counts = {name: 0 for name in topic_names}
+        self._subscriptions = [topics.create_subscription(node, name, lambda _msg, n=name: self._count(n))
+                               for name in topic_names]
+
+    def _count(self, name: str) -> None:
+        self.counts[name] += 1
+
+    def silent(self) -> list[str]:
+        """The watched topics that have not delivered a message yet."""
+        return [name for name, count in self.counts.items() if count == 0]
+
+
+def pre_trial_topics() -> list[str]:
+    """The contract topics that flow before any trial: device and driver topics, cameras, /diagnostics."""
+    return [spec.name for spec in load_contract().topics if spec.publisher in _PRE_TRIAL_PUBLISHERS] + [DIAGNOSTICS]
+
+
+def wait_until_ready(client: TrialClient, watch: TopicWatch, nodes: Sequence[str],
+                     spin_until: Callable[[Callable[[], bool], float], bool], timeout_s: float = STARTUP_TIMEOUT_S,
+                     say: Callable[[str], None] = lambda line: None) -> float:
+    """Spin until every node of ``nodes`` reports on /diagnostics, every watched topic flows and the
+    supervisor's service is ready; the seconds it took.
+
+    Raises:
+        CellFailure: naming what had not come up after ``timeout_s``.
+    """
+    start = time.monotonic()
+
+    def missing() -> list[str]:
+        absent = [f"node {n} (no /diagnostics)" for n in nodes if n not in client.reporting_nodes]
+        absent += [f"topic {name}" for name in watch.silent()]
+        return absent + ([] if client.ready() else [f"service {START_SERVICE}"])
+
+    if not spin_until(lambda: not missing(), timeout_s):
+        absent = missing()
+        culprit = absent[0].split()[1] if absent[0].startswith("node ") else ""
+        raise CellFailure(f"the cell was not ready after {timeout_s:g} s; missing: {', '.join(absent)}", culprit)
+    waited = time.monotonic() - start
+    say(f"cell ready after {waited:.1f} s: {len(nodes)} nodes reporting, {len(watch.counts)} topics flowing, "
+        f"{START_SERVICE} answering")
+    return waited
+
+
 def _run_trials(client: TrialClient, trials: int, spin_until: Callable[[Callable[[], bool], float], bool],
                 timeout_s: float, recorder: Callable[[int], Any] | None,
                 wait_ready: Callable[[Callable[[], bool], float], bool] | None = None) -> list[TrialOutcome]:
     """Run ``trials`` trials one after the other; ``spin_until(predicate, seconds)`` drives the executor,
-    ``wait_ready`` waits for the graph (default: spin_until)."""
+    ``wait_ready`` waits for the graph (default: spin_until). A CellFailure raised on the way carries
+    the trials completed before it."""
     if not (wait_ready or spin_until)(client.ready, 30.0):
         raise RuntimeError(f"{START_SERVICE} did not come up within 30 s")
-    outcomes = []
-    for trial in range(1, trials + 1):
-        bag = recorder(trial) if recorder is not None else None
-        count = len(client.results)
-        start_trial(client, spin_until, trial)
-        if not spin_until(lambda: len(client.results) > count, timeout_s + 30.0):
-            raise RuntimeError(f"trial {trial}: no result within {timeout_s + 30.0} s")
-        spin_until(lambda: False, 1.0)  # let the controller's next diagnostics arrive (published at 1 Hz)
-        if bag is not None:
-            bag.stop()
-        outcomes.append(TrialOutcome(client.results[-1], client.figures()))
+    outcomes: list[TrialOutcome] = []
+    trial = 0
+    try:
+        for trial in range(1, trials + 1):
+            bag = recorder(trial) if recorder is not None else None
+            try:
+                count = len(client.results)
+                start_trial(client, spin_until, trial)
+                if not spin_until(lambda: len(client.results) > count, timeout_s + 30.0):
+                    raise RuntimeError(f"trial {trial}: no result within {timeout_s + 30.0} s")
+                spin_until(lambda: False, 1.0)  # let the controller's next diagnostics arrive (published at 1 Hz)
+            finally:
+                if bag is not None:
+                    bag.stop()  # a trial cut short by a failure still leaves a bag that opens
+            outcomes.append(TrialOutcome(client.results[-1], client.figures()))
+    except CellFailure as failure:
+        failure.outcomes, failure.trial = outcomes, trial
+        raise
     return outcomes
 
 
@@ -237,11 +336,13 @@ def realtime_description(options: RunOptions, work_dir: Path, description: Path,
     return path
 
 
-def spinner(executor: Any) -> Callable[[Callable[[], bool], float], bool]:
-    """``spin_until(predicate, seconds) -> bool``: spin ``executor`` until the predicate holds or time runs out."""
+def spinner(executor: Any, check: Callable[[], None] = lambda: None) -> Callable[[Callable[[], bool], float], bool]:
+    """``spin_until(predicate, seconds) -> bool``: spin ``executor`` until the predicate holds or time runs out;
+    ``check()`` runs between spins and may raise to end the wait (a node died)."""
     def spin_until(predicate: Callable[[], bool], seconds: float) -> bool:
         deadline = time.monotonic() + seconds
         while not predicate():
+            check()
             if time.monotonic() > deadline:
                 return predicate()
             executor.spin_once(timeout_sec=0.02)
@@ -250,9 +351,21 @@ def spinner(executor: Any) -> Callable[[Callable[[], bool], float], bool]:
     return spin_until
 
 
+def _raise_on_death(launcher: Any) -> Callable[[], None]:
+    def check() -> None:
+        death = launcher.first_death()
+        if death is not None:
+            raise CellFailure.from_death(death)
+    return check
+
+
 def run_realtime(options: RunOptions, run_dir: Path, description: Path = REPO_ROOT / "params" / "cell.yaml",
-                 log: Any = None) -> list[TrialOutcome]:
-    """The trials on the launched cell (one process per node), paced to the wall clock."""
+                 log: Any = None, say: Callable[[str], None] = lambda line: None) -> list[TrialOutcome]:
+    """The trials on the launched cell (one process per node), paced to the wall clock.
+
+    Raises:
+        CellFailure: a node died, or the cell was not ready within STARTUP_TIMEOUT_S.
+    """
     import rclpy
     from rclpy.context import Context
     from facet0_ros.executors import make_executor
@@ -261,16 +374,20 @@ def run_realtime(options: RunOptions, run_dir: Path, description: Path = REPO_RO
 
     cell_yaml = realtime_description(options, run_dir, description, new_session_name("facet0_run"))
     log_file = open(run_dir / "cell.log", "w", encoding="utf-8") if log is None else None
-    launcher = Launcher(load_cell_description(cell_yaml), output=log or log_file)
+    cell = load_cell_description(cell_yaml)
+    launcher = Launcher(cell, output=log or log_file)
     context = Context()
     rclpy.init(context=context)
     node = rclpy.create_node("run_client", context=context)
     executor = make_executor(context)
     executor.add_node(node)
     client = TrialClient(node)
-    spin_until = spinner(executor)
+    watch = TopicWatch(node, pre_trial_topics())
+    spin_until = spinner(executor, _raise_on_death(launcher))
+    say(f"starting {len(cell.nodes)} nodes (log: {run_dir / 'cell.log'})")
     launcher.start()
     try:
+        wait_until_ready(client, watch, [n.name for n in cell.nodes], spin_until, say=say)
         return _run_trials(client, options.trials, spin_until, options.trial_timeout_s,
                            _bag_factory(context, run_dir, options.record))
     finally:
@@ -338,10 +455,24 @@ def format_table(summary: Mapping[str, Any]) -> str:
 def run(options: RunOptions, json_output: bool = False, stdout: Any = sys.stdout) -> int:
     """Run the trials, write ``results.txt`` / ``results.json`` next to the run's log, print the results."""
     os.environ.setdefault("MUJOCO_GL", "egl")  # the camera driver renders headless
+
+    def say(line: str) -> None:
+        print(f"facet0 run: {line}", file=sys.stderr, flush=True)
+
+    try:
+        choose_domain(say=say)
+    except DomainBusy as error:
+        say(str(error))
+        return 2
     run_dir = options.runs_dir / time.strftime("%Y%m%d-%H%M%S")
     run_dir.mkdir(parents=True, exist_ok=False)
-    runner = run_lockstep if options.mode == "lockstep" else run_realtime
-    outcomes = runner(options, run_dir)
+    try:
+        if options.mode == "lockstep":
+            outcomes = run_lockstep(options, run_dir)
+        else:
+            outcomes = run_realtime(options, run_dir, say=say)
+    except CellFailure as failure:
+        return _report_failure(options, run_dir, failure, stdout, json_output)
     summary = results_summary(options, outcomes)
     table = format_table(summary)
     (run_dir / "results.txt").write_text(table + "\n", encoding="utf-8")
@@ -351,6 +482,20 @@ def run(options: RunOptions, json_output: bool = False, stdout: Any = sys.stdout
     else:
         stdout.write(f"{table}\n\nwritten to {run_dir}/results.txt and results.json\n")
     return 0
+
+
+def _report_failure(options: RunOptions, run_dir: Path, failure: CellFailure, stdout: Any, json_output: bool) -> int:
+    """Write the failure (and any trials completed before it) to results.json, say it, return 1."""
+    summary: dict[str, Any] = {"error": failure.to_json()}
+    if failure.outcomes:
+        summary.update(results_summary(options, failure.outcomes))
+    (run_dir / "results.json").write_text(json.dumps(summary, indent=2, default=str) + "\n", encoding="utf-8")
+    where = f" during trial {failure.trial}" if failure.trial else " before trial 1"
+    print(f"facet0 run: the run stopped{where}: {failure}\n(written to {run_dir}/results.json; "
+          f"the whole cell log is {run_dir}/cell.log)", file=sys.stderr, flush=True)
+    if json_output:
+        stdout.write(json.dumps(summary, default=str) + "\n")
+    return 1
 
 
 def _command(args: argparse.Namespace) -> int:

@@ -3,13 +3,17 @@
 Each node runs as ``EXECUTABLE [ARGS] --ros-args --params-file FILE`` in its own
 process group, so a signal reaches the node and anything it spawned. Ctrl-C or SIGTERM to the
 launcher, or any node exiting on its own, stops the whole cell: SIGINT to every node, then SIGTERM,
-then SIGKILL, each after ``shutdown_timeout_s``. The ROS wheels re-exec Python once at start-up
+then SIGKILL, each after ``shutdown_timeout_s``. A node never outlives its launcher: each child
+asks the kernel for SIGTERM when the launcher dies (``PR_SET_PDEATHSIG``), however it died, SIGKILL
+included. The ROS wheels re-exec Python once at start-up
 (ros-wheels-bootstrapper); the process id stays the same across that execve, and the launcher passes
 its environment through, so a child started from an already bootstrapped launcher does not re-exec.
 """
 from __future__ import annotations
 
 import argparse
+import collections
+import ctypes
 import os
 import shutil
 import signal
@@ -19,13 +23,26 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence, TextIO
+from typing import Any, Callable, Mapping, Sequence, TextIO
 
 import yaml
 
 # A node stopped by the very signal the launcher sent it has shut down as asked.
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _POLL_S = 0.05
+_LOG_TAIL_LINES = 20
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def _die_with_parent(parent_pid: int) -> Callable[[], None]:
+    """A ``preexec_fn``: SIGTERM this child when its parent dies (kept across the wheels' re-exec)."""
+    def arrange() -> None:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) != 0:
+            os._exit(127)
+        if os.getppid() != parent_pid:  # the parent died before the request was in place
+            os._exit(1)
+    return arrange
 
 
 @dataclass(frozen=True)
@@ -122,6 +139,21 @@ class _Running:
     process: subprocess.Popen
     reader: threading.Thread
     exit_code: int | None = None
+    log_tail: collections.deque = field(default_factory=lambda: collections.deque(maxlen=_LOG_TAIL_LINES))
+
+
+@dataclass(frozen=True)
+class NodeDeath:
+    """A node that exited while the cell was meant to run: its name, exit code and last log lines."""
+
+    name: str
+    exit_code: int
+    log_tail: tuple[str, ...]
+
+    def describe(self) -> str:
+        how = f"signal {signal.Signals(-self.exit_code).name}" if self.exit_code < 0 else f"exit code {self.exit_code}"
+        lines = "\n".join(f"  {line}" for line in self.log_tail) or "  (it logged nothing)"
+        return f"node {self.name} died ({how}); the last lines of its log:\n{lines}"
 
 
 @dataclass
@@ -169,20 +201,35 @@ class Launcher:
         self._stop.set()
 
     def start(self) -> None:
+        """Start every node, in description order (call from the thread that lives as long as the launcher:
+        the kernel's parent-death signal follows the thread that started a child)."""
         for spec in self.description.nodes:
             process = subprocess.Popen(
                 spec.command(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                 env=self._env, start_new_session=True, text=True, bufsize=1,
+                preexec_fn=_die_with_parent(os.getpid()),
             )
-            reader = threading.Thread(target=self._forward, args=(spec.name, process.stdout), daemon=True)
-            reader.start()
-            self._running.append(_Running(spec, process, reader))
+            running = _Running(spec, process, threading.Thread())
+            running.reader = threading.Thread(target=self._forward, args=(running,), daemon=True)
+            running.reader.start()
+            self._running.append(running)
             self.log("launcher", f"started {spec.name} (pid {process.pid}): {' '.join(spec.command())}")
 
-    def _forward(self, name: str, stream: Any) -> None:
-        for line in stream:
-            self.log(name, line)
-        stream.close()
+    def _forward(self, running: _Running) -> None:
+        for line in running.process.stdout:
+            running.log_tail.append(line.rstrip())
+            self.log(running.spec.name, line)
+        running.process.stdout.close()
+
+    def first_death(self) -> NodeDeath | None:
+        """The first node found to have exited (none should while the cell runs), or None."""
+        for running in self._running:
+            code = running.process.poll()
+            if code is not None:
+                running.exit_code = code
+                running.reader.join(timeout=1.0)  # its last lines are what tell why
+                return NodeDeath(running.spec.name, code, tuple(running.log_tail))
+        return None
 
     def run(self) -> LaunchReport:
         """Start the cell and supervise it until a stop request or a node exits; then stop everything."""
@@ -200,12 +247,10 @@ class Launcher:
 
     def _supervise(self) -> str | None:
         while not self._stop.wait(_POLL_S):
-            for running in self._running:
-                code = running.process.poll()
-                if code is not None:
-                    running.exit_code = code
-                    self.log("launcher", f"{running.spec.name} died with exit code {code}; stopping the cell")
-                    return running.spec.name
+            death = self.first_death()
+            if death is not None:
+                self.log("launcher", f"{death.describe()}\nstopping the cell")
+                return death.name
         self.log("launcher", "stop requested; shutting the cell down")
         return None
 
@@ -243,8 +288,16 @@ def clean_exit(code: int) -> bool:
 
 
 def launch(path: Path | str) -> int:
-    """Run the cell of ``path`` until Ctrl-C or a node dies; the process exit code."""
-    report = Launcher(load_cell_description(path)).run()
+    """Run the cell of ``path`` until Ctrl-C or a node dies, on a domain of its own; the process exit code."""
+    from facet0_ros.domain import DomainBusy, choose_domain  # rclpy, only once a cell is to start
+
+    description = load_cell_description(path)
+    try:
+        choose_domain(say=lambda line: print(f"[launcher] {line}", flush=True))
+    except DomainBusy as error:
+        print(f"facet0 launch: {error}", file=sys.stderr, flush=True)
+        return 2
+    report = Launcher(description).run()
     if report.failed_node is not None:
         return 1
     return 0 if all(clean_exit(code) for code in report.exit_codes.values()) else 1

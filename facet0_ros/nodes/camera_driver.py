@@ -16,6 +16,7 @@ import numpy as np
 from facet0_ros import topics
 from facet0_ros.lifecycle import (
     AUTOSTART,
+    DEVICE_ATTACH_TIMEOUT,
     DEVICE_SEGMENT,
     SAMPLE_TRIGGER,
     STAMP_SOURCE,
@@ -41,6 +42,7 @@ SCHEMA = ParamSchema(
         SAMPLE_TRIGGER,
         AUTOSTART,
         DEVICE_SEGMENT,
+        DEVICE_ATTACH_TIMEOUT,
     ),
 )
 

@@ -19,6 +19,7 @@ from facet0_ros.diagnostics import now_seconds
 from facet0_ros.drivers.ft_processing import FILTER_KINDS, RAW_CONVENTIONS, FTConfig, FTProcessor, ProcessedWrench
 from facet0_ros.lifecycle import (
     AUTOSTART,
+    DEVICE_ATTACH_TIMEOUT,
     DEVICE_SEGMENT,
     REALTIME_PRIORITY,
     SAMPLE_TRIGGER,
@@ -64,6 +65,7 @@ SCHEMA = ParamSchema(
         SAMPLE_TRIGGER,
         AUTOSTART,
         DEVICE_SEGMENT,
+        DEVICE_ATTACH_TIMEOUT,
         REALTIME_PRIORITY,
     ),
 )

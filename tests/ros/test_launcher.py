@@ -114,7 +114,9 @@ def test_a_dying_node_is_reported_with_its_exit_code_and_stops_the_cell(tmp_path
     launcher = Launcher(description, output=output)
     report = launcher.run()
     assert report.failed_node == "fragile" and report.exit_codes["fragile"] == 3
-    assert "fragile died with exit code 3" in output.getvalue()
+    log = output.getvalue()
+    assert "node fragile died (exit code 3); the last lines of its log:" in log
+    assert "  fragile failing on purpose\nstopping the cell" in log
     assert clean_exit(report.exit_codes["steady"])
     assert not any(alive(pid) for pid in launcher.pids().values())
 

@@ -1,0 +1,169 @@
+"""The realtime cell fails loudly: a node that dies ends the run at once, naming it, and no node outlives
+its launcher, however the launcher died."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from facet0_ros.bag.reader import BagReader
+from facet0_ros.lifecycle import attach_with_retry
+from facet0_ros.run import REPO_ROOT, CellFailure, RunOptions, realtime_description, run_realtime
+
+FACET0 = [sys.executable, "-m", "facet0_ros.cli"]
+
+
+def _children(pid: int) -> list[int]:
+    """Processes whose parent is ``pid``."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                found.append(int(entry))
+    return found
+
+
+def _alive(pids) -> list[int]:
+    alive = []
+    for pid in pids:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            continue
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        if state != "Z":
+            alive.append(pid)
+    return alive
+
+
+def _wait_for_line(process: subprocess.Popen, text: str, timeout_s: float) -> list[str]:
+    lines, deadline = [], time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = process.stderr.readline()
+        if not line and process.poll() is not None:
+            break
+        lines.append(line)
+        if text in line:
+            return lines
+    raise AssertionError(f"{text!r} not seen within {timeout_s} s: {''.join(lines)[-3000:]}")
+
+
+def _node_pid(parent: int, executable: str) -> int:
+    for pid in _children(parent):
+        if f"/{executable}\0" in Path(f"/proc/{pid}/cmdline").read_text():
+            return pid
+    raise AssertionError(f"no {executable} child of {parent}")
+
+
+def test_attaching_retries_with_a_log_line_until_the_segment_appears_and_names_it_when_it_never_does(capsys):
+    now = [0.0]
+    attempts = []
+
+    def attach(segment: str):
+        attempts.append(now[0])
+        if now[0] < 5.0:
+            raise FileNotFoundError(f"no segment /dev/shm/{segment}")
+        return "devices"
+
+    def sleep(seconds: float) -> None:
+        now[0] += seconds
+
+    assert attach_with_retry(attach, "cell", 60.0, "arm_driver", clock=lambda: now[0], sleep=sleep) == "devices"
+    assert len(attempts) == 21 and "waiting for device segment 'cell'" in capsys.readouterr().err
+    now[0], attempts[:] = 0.0, []
+    with pytest.raises(FileNotFoundError, match=r"arm_driver: no device segment 'cell' after 2 s"):
+        attach_with_retry(attach, "cell", 2.0, "arm_driver", clock=lambda: now[0], sleep=sleep)
+
+
+@pytest.mark.slow
+def test_a_node_that_cannot_attach_ends_the_run_at_once_naming_it(tmp_path):
+    description = yaml.safe_load((REPO_ROOT / "params" / "cell.yaml").read_text())
+    for entry in description["cell"]["nodes"]:
+        entry["params_file"] = str(REPO_ROOT / entry["params_file"])
+        if entry["name"] == "arm_driver":  # -p overrides win over the run's params file
+            entry["args"] = ["--ros-args", "-p", f"device_segment:=facet0_absent_{os.getpid()}",
+                             "-p", "device_attach_timeout_s:=1.0"]
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(description))
+    start = time.monotonic()
+    with pytest.raises(CellFailure) as failure:
+        run_realtime(RunOptions(task="ram", mode="realtime", record=False), tmp_path, path)
+    took = time.monotonic() - start
+    assert failure.value.node == "arm_driver" and failure.value.exit_code not in (None, 0)
+    assert any("no device segment" in line for line in failure.value.log_tail)
+    assert took < 30.0  # without the check it ran out the 40 s trial timeout; measured here: about 5 s
+
+
+def _start(tmp_path: Path, command: list[str]) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            cwd=tmp_path, start_new_session=True)
+
+
+@pytest.mark.slow
+def test_a_node_killed_mid_trial_ends_the_run_non_zero_naming_it_and_the_bag_opens(tmp_path):
+    run = _start(tmp_path, [*FACET0, "run", "--task", "ram", "--mode", "realtime", "--runs-dir", str(tmp_path)])
+    try:
+        _wait_for_line(run, "cell ready", 120.0)
+        time.sleep(3.0)  # the trial is under way
+        nodes = _children(run.pid)
+        os.kill(_node_pid(run.pid, "arm_driver"), signal.SIGKILL)
+        killed = time.monotonic()
+        _, err = run.communicate(timeout=60.0)
+        ended_after = time.monotonic() - killed
+    finally:
+        if run.poll() is None:
+            os.killpg(run.pid, signal.SIGKILL)
+    assert run.returncode == 1, err[-3000:]
+    assert "node arm_driver died (signal SIGKILL)" in err and "during trial 1" in err
+    assert ended_after < 20.0  # it went on for 35 s and exited 0 before
+    run_dir = next(tmp_path.glob("2*"))
+    error = json.loads((run_dir / "results.json").read_text())["error"]
+    assert error["node"] == "arm_driver" and error["exit_code"] == -signal.SIGKILL and error["trial"] == 1
+    bag = BagReader(run_dir / "bag_trial1")
+    assert bag.indexed and bag.topics()["/joint_states"].message_count > 0
+    assert not _alive(nodes)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", ["launch", "run"])
+def test_sigkill_of_the_launcher_leaves_no_node_and_no_segment(tmp_path, command):
+    segment = f"facet0_kill_{os.getpid()}_{command}"
+    if command == "launch":
+        cell = realtime_description(RunOptions(mode="realtime"), tmp_path, REPO_ROOT / "params" / "cell.yaml", segment)
+        launcher = _start(tmp_path, [*FACET0, "launch", str(cell)])
+        ready = lambda: os.path.exists(f"/dev/shm/{segment}") and len(_children(launcher.pid)) == 9  # noqa: E731
+    else:
+        launcher = _start(tmp_path, [*FACET0, "run", "--task", "ram", "--mode", "realtime", "--no-record",
+                                     "--runs-dir", str(tmp_path)])
+        _wait_for_line(launcher, "cell ready", 120.0)
+        ready = lambda: True  # noqa: E731
+    try:
+        deadline = time.monotonic() + 120.0
+        while not ready():
+            assert time.monotonic() < deadline and launcher.poll() is None
+            time.sleep(0.2)
+        nodes = _children(launcher.pid)
+        segments_before = {name for name in os.listdir("/dev/shm") if name.startswith("facet0")}
+        os.kill(launcher.pid, signal.SIGKILL)
+        killed = time.monotonic()
+        while _alive(nodes) and time.monotonic() < killed + 15.0:
+            time.sleep(0.1)
+        gone_after = time.monotonic() - killed
+    finally:
+        launcher.wait(timeout=10.0)
+    assert len(nodes) == 9 and not _alive(nodes), [Path(f"/proc/{p}/cmdline").read_text() for p in _alive(nodes)]
+    assert gone_after < 5.0
+    leftover = {name for name in os.listdir("/dev/shm") if name.startswith("facet0")} & segments_before
+    assert not leftover
