@@ -209,15 +209,17 @@ def wait_until_ready(client: TrialClient, watch: TopicWatch, nodes: Sequence[str
     """
     start = time.monotonic()
 
+    def silent_nodes() -> list[str]:
+        return [n for n in nodes if n not in client.reporting_nodes]
+
     def missing() -> list[str]:
-        absent = [f"node {n} (no /diagnostics)" for n in nodes if n not in client.reporting_nodes]
+        absent = [f"node {n} (no /diagnostics)" for n in silent_nodes()]
         absent += [f"topic {name}" for name in watch.silent()]
         return absent + ([] if client.ready() else [f"service {START_SERVICE}"])
 
     if not spin_until(lambda: not missing(), timeout_s):
-        absent = missing()
-        culprit = absent[0].split()[1] if absent[0].startswith("node ") else ""
-        raise CellFailure(f"the cell was not ready after {timeout_s:g} s; missing: {', '.join(absent)}", culprit)
+        culprit = next(iter(silent_nodes()), "")
+        raise CellFailure(f"the cell was not ready after {timeout_s:g} s; missing: {', '.join(missing())}", culprit)
     waited = time.monotonic() - start
     say(f"cell ready after {waited:.1f} s: {len(nodes)} nodes reporting, {len(watch.counts)} topics flowing, "
         f"{START_SERVICE} answering")

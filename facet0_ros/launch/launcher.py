@@ -209,17 +209,17 @@ class Launcher:
                 env=self._env, start_new_session=True, text=True, bufsize=1,
                 preexec_fn=_die_with_parent(os.getpid()),
             )
-            running = _Running(spec, process, threading.Thread())
-            running.reader = threading.Thread(target=self._forward, args=(running,), daemon=True)
-            running.reader.start()
-            self._running.append(running)
+            log_tail: collections.deque = collections.deque(maxlen=_LOG_TAIL_LINES)
+            reader = threading.Thread(target=self._forward, args=(spec.name, process.stdout, log_tail), daemon=True)
+            reader.start()
+            self._running.append(_Running(spec, process, reader, log_tail=log_tail))
             self.log("launcher", f"started {spec.name} (pid {process.pid}): {' '.join(spec.command())}")
 
-    def _forward(self, running: _Running) -> None:
-        for line in running.process.stdout:
-            running.log_tail.append(line.rstrip())
-            self.log(running.spec.name, line)
-        running.process.stdout.close()
+    def _forward(self, name: str, stream: Any, log_tail: collections.deque) -> None:
+        for line in stream:
+            log_tail.append(line.rstrip())
+            self.log(name, line)
+        stream.close()
 
     def first_death(self) -> NodeDeath | None:
         """The first node found to have exited (none should while the cell runs), or None."""
