@@ -1,31 +1,30 @@
 """The cell's control loop in plain Python: expert -> safety operator -> 200 Hz controller -> sim -> judge.
 
-The same cores the ROS nodes wrap, wired in one process without ROS: the scripted expert (or any
-policy with the same ``act``) decides at the refinement rate, the safety operator makes each
-target safe, a jerk-limited interpolator carries it to the 200 Hz hybrid controller, whose force
-loop closes on the processed F/T reading; the judge advances the sub-goal chain.
+The same cores the ROS nodes wrap, wired in one process without ROS and configured from the same
+params files (:class:`~facet0_ros.config.cell.CellParams`): the scripted expert (or any policy with
+the same ``act``) decides at the refinement rate, the safety operator makes each target safe, a
+jerk-limited interpolator carries it to the 200 Hz hybrid controller, whose force loop closes on
+the processed F/T reading; the judge advances the sub-goal chain.
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
 
-from facet0_ros.control.hybrid_controller import ControlMode, HybridController, HybridControllerConfig
+from facet0_ros.config.cell import CellParams
+from facet0_ros.control.hybrid_controller import ControlMode, HybridController
 from facet0_ros.control.interpolation import SetpointInterpolator
-from facet0_ros.drivers.ft_processing import FTConfig, FTProcessor
-from facet0_ros.safety.safety_operator import SafetyConfig, SafetyOperator
-from facet0_sim.cell import CHASSIS_PLATE_HALF_SIZE, Cell, CellConfig
+from facet0_ros.drivers.ft_processing import FTProcessor
+from facet0_ros.safety.safety_operator import SafetyOperator
+from facet0_sim.cell import Cell, CellConfig
 from facet0_sim.expert import ScriptedExpert, observe
 from facet0_sim.judge import Judge, JudgeStep, TrialResult
 from facet0_sim.robot import FT_SITE, ArmKinematics
 from facet0_sim.tasks import TASKS, FixtureParams, make_fixture
 from facet0_sim.tasks.spec import SubGoal
-
-KEEP_OUT_HEIGHT = 0.03  # m above the chassis top that free-space targets over the chassis stay above
 
 
 @dataclass(frozen=True)
@@ -36,13 +35,11 @@ class LoopConfig:
         decision_period: s between decisions (the refinement expert's 20 Hz), a whole number of
             control periods.
         max_trial_time: s of sim time after which a trial is stopped as failed.
-        controller: the hybrid controller's gains.
         cell: the sim's timing, sensors and randomisation.
     """
 
     decision_period: float = 0.05
     max_trial_time: float = 40.0
-    controller: HybridControllerConfig = field(default_factory=HybridControllerConfig)
     cell: CellConfig = field(default_factory=CellConfig)
 
     def __post_init__(self) -> None:
@@ -52,9 +49,6 @@ class LoopConfig:
                              f"(>= 1) of control periods ({self.cell.control_period} s)")
         if not 1.0 <= self.max_trial_time <= 600.0:
             raise ValueError(f"LoopConfig.max_trial_time = {self.max_trial_time} s out of range [1, 600]")
-        if abs(self.controller.period - self.cell.control_period) > 1e-12:
-            raise ValueError(f"LoopConfig.controller.period = {self.controller.period} s must equal the cell's "
-                             f"control_period {self.cell.control_period} s")
 
     @property
     def control_ticks_per_decision(self) -> int:
@@ -87,27 +81,6 @@ class TrialReport:
     wall_time: float  # s
 
 
-def safety_config_for(cell: Cell) -> SafetyConfig:
-    """The task's S_task: a workspace box over the table, and a keep-out over the chassis plate."""
-    chassis = np.asarray(cell.config.chassis_position)
-    margin = cell.config.chassis_xy_range + CHASSIS_PLATE_HALF_SIZE[0] * math.sin(cell.config.chassis_yaw_range)
-    half = np.asarray(CHASSIS_PLATE_HALF_SIZE[:2]) + margin
-    return SafetyConfig(
-        workspace_min=(0.25, -0.4, 0.0),
-        workspace_max=(0.75, 0.4, 0.45),
-        keep_out_min=(chassis[0] - half[0], chassis[1] - half[1], 0.0),
-        keep_out_max=(chassis[0] + half[0], chassis[1] + half[1], chassis[2] + KEEP_OUT_HEIGHT),
-    )
-
-
-def ft_config_for(cell: Cell) -> FTConfig:
-    """F/T processing for the cell's tool, sampled once per control period."""
-    rate = 1.0 / cell.config.control_period
-    return FTConfig(tool_mass=cell.tool_mass(), tool_com=tuple(float(c) for c in cell.tool_com()),
-                    raw_convention="load", sample_rate_hz=rate, cutoff_hz=min(30.0, 0.4 * rate),
-                    tare_samples=20, stale_timeout=2.5 * cell.config.control_period)
-
-
 def tcp_state(position: np.ndarray, rotation: np.ndarray, opening: float) -> np.ndarray:
     """(7,) [x y z rx ry rz gripper] of a measured TCP pose and gripper opening."""
     return np.concatenate([position, pin.log3(rotation), [opening]])
@@ -120,19 +93,25 @@ class CellLoop:
         task: a task name of facet0_sim.tasks.TASKS.
         config: rates and limits.
         fixture_params: physical overrides of the task's fixture (an unseen-module variant), or None.
+        params: the nodes' configs (default: the shipped params files), as the ROS graph runs them.
     """
 
     def __init__(self, task: str, config: LoopConfig | None = None,
-                 fixture_params: FixtureParams | None = None) -> None:
+                 fixture_params: FixtureParams | None = None, params: CellParams | None = None) -> None:
         self.spec = TASKS.get(task)
         self.config = config or LoopConfig()
+        self.params = params or CellParams.load()
+        rate = self.params.hybrid_controller.rate_hz
+        if abs(rate * self.config.cell.control_period - 1.0) > 1e-9:
+            raise ValueError(f"hybrid_controller.rate_hz = {rate} Hz must be 1 / the cell's control_period "
+                             f"({self.config.cell.control_period} s)")
         self.fixture = make_fixture(task, fixture_params)
         self.cell = Cell(self.config.cell, self.fixture)
         self.kinematics = ArmKinematics.from_mjcf()
-        self.controller = HybridController(self.config.controller, self.kinematics)
-        self.safety = SafetyOperator(safety_config_for(self.cell))
-        self.interpolator = SetpointInterpolator(self.safety.config.smoothing)
-        self.ft = FTProcessor(ft_config_for(self.cell))
+        self.controller = HybridController(self.params.hybrid_controller.controller(), self.kinematics)
+        self.safety = SafetyOperator(self.params.safety_operator.safety())
+        self.interpolator = SetpointInterpolator(self.params.hybrid_controller.interpolation())
+        self.ft = FTProcessor(self.params.ft_driver.processing())
         self.expert = ScriptedExpert(self.fixture)
         self.judge = Judge(self.spec, self.fixture)
 

@@ -17,6 +17,7 @@ COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("bag", "facet0_ros.bag.cli"),
     ("topic", "facet0_ros.topic_tools.cli"),
     ("run", "facet0_ros.run"),
+    ("params", "facet0_ros.config.cli"),
 )
 
 

@@ -20,49 +20,17 @@ from typing import Any, Callable, Mapping, Sequence
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor, now_seconds
-from facet0_ros.params import (
-    LiveConfig,
-    ParameterError,
-    ParamSchema,
-    ParamSpec,
-    check_node_args,
-    declare_parameters,
-    overrides_to_parameters,
-)
+from facet0_ros.params import ParameterError, ParamSchema, ParamSpec, check_node_args
+from facet0_ros.ros_params import LiveConfig, declare_parameters, overrides_to_parameters
 
+# Still used by the policy nodes' schemas until they declare their parameters as config fields.
 AUTOSTART = ParamSpec(
     "autostart", bool, True,
     description="configure and activate at start-up (no lifecycle manager needed)",
 )
-DEVICE_SEGMENT = ParamSpec(
-    "device_segment", str, "facet0",
-    description="shared-memory segment of the cell's devices, used when run as its own process",
-)
-DEVICE_ATTACH_TIMEOUT = ParamSpec(
-    "device_attach_timeout_s", float, 60.0, "s", range=(1.0, 600.0),
-    description="when run as its own process: how long to keep trying to attach to the device segment "
-                "(cell_sim creates it; on a cold machine that takes seconds) before failing start-up",
-)
 _ATTACH_RETRY_S = 0.25
 _ATTACH_LOG_PERIOD_S = 2.0
-
-SAMPLE_TRIGGER = ParamSpec(
-    "sample_trigger", str, "device", choices=("device", "timer"),
-    description="device: run the loop when the device signals a new sample (shared-memory devices), "
-                "falling back to the rate_hz timer for a device that cannot signal; timer: always the timer",
-)
 _SAMPLE_WAIT_S = 0.1  # how often the sample thread looks at its stop flag
-
-REALTIME_PRIORITY = ParamSpec(
-    "realtime_priority", int, 0, range=(0, 99),
-    description="when run as its own process: 1-99 runs it (and the middleware threads it starts) under "
-                "SCHED_FIFO at this priority, ahead of every ordinary process; 0 keeps the normal scheduler",
-)
-
-STAMP_SOURCE = ParamSpec(
-    "stamp_source", str, "ros_clock", choices=("ros_clock", "device"), live=True,
-    description="header stamps from the node's clock (sim time under use_sim_time) or the device's sample time",
-)
 
 
 def stamp_msg(node: Any, stamp_source: str, device_stamp_s: float) -> Any:
@@ -110,7 +78,7 @@ class DriverNode(LifecycleNode, metaclass=ABCMeta):
         self._sample_stop = threading.Event()
         self._fault = ""
         self._active = False
-        if self.get_parameter(AUTOSTART.name).value:
+        if self.get_parameter("autostart").value:
             self.start()
 
     # -- hooks -----------------------------------------------------------------------------------
@@ -193,7 +161,7 @@ class DriverNode(LifecycleNode, metaclass=ABCMeta):
         self._fault = ""
         self._active = True
         device = self._sample_device()
-        if getattr(self.config, SAMPLE_TRIGGER.name, "timer") == "device" and hasattr(device, "wait_for_sample"):
+        if getattr(self.config, "sample_trigger", "timer") == "device" and hasattr(device, "wait_for_sample"):
             self._start_sample_thread(device)
         elif self._timer is None:
             self._timer = self.create_timer(1.0 / getattr(self.config, self._rate_param), self._on_timer)
@@ -343,10 +311,10 @@ def run_node(
     except ParameterError as error:
         print(f"{schema.node_name}: {error}", file=sys.stderr)
         return 2
-    apply_realtime_priority(values.get(REALTIME_PRIORITY.name, 0), schema.node_name)
+    apply_realtime_priority(values.get("realtime_priority", 0), schema.node_name)
     rclpy.init(args=args)
     devices = None if attach_devices is None else attach_with_retry(
-        attach_devices, values[DEVICE_SEGMENT.name], values[DEVICE_ATTACH_TIMEOUT.name], schema.node_name)
+        attach_devices, values["device_segment"], values["device_attach_timeout_s"], schema.node_name)
     try:
         node = build() if devices is None else build(devices)
     except BaseException:

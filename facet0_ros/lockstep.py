@@ -16,13 +16,14 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from facet0_ros.cell_loop import LoopConfig, ft_config_for, safety_config_for
+from facet0_ros.cell_loop import LoopConfig
+from facet0_ros.config.cell import file_values
 from facet0_ros.nodes.arm_driver import ArmDriverNode
 from facet0_ros.nodes.camera_driver import CameraDriverNode
 from facet0_ros.nodes.cell_sim import CellSimNode, CellStep
 from facet0_ros.nodes.ft_driver import FTDriverNode
-from facet0_ros.nodes.hybrid_controller import HybridControllerNode, controller_parameters
-from facet0_ros.nodes.safety_operator import SafetyOperatorNode, safety_parameters
+from facet0_ros.nodes.hybrid_controller import HybridControllerNode
+from facet0_ros.nodes.safety_operator import SafetyOperatorNode
 from facet0_ros.nodes.task_supervisor import TaskSupervisorNode
 from facet0_sim.devices.inprocess import in_process_devices
 from facet0_sim.robot import ArmKinematics
@@ -45,7 +46,9 @@ class LockstepConfig:
             its backend.
         policy_nodes: run coarse_policy and refinement_expert (off: another node, e.g. a test's, publishes
             /policy/refined_chunk).
-        loop: the controller gains and the cell's timing, shared with facet0_ros.cell_loop.
+        loop: the cell's timing, shared with facet0_ros.cell_loop.
+        params_dir: the folder of params files the nodes load ("" for the shipped params/), as the
+            realtime processes and the plain-Python loop do.
     """
 
     task: str = "ram"
@@ -55,6 +58,7 @@ class LockstepConfig:
     cameras: bool = True
     policy_nodes: bool = True
     loop: LoopConfig = field(default_factory=LoopConfig)
+    params_dir: str = ""
 
     def __post_init__(self) -> None:
         TASKS.get(self.task)  # KeyError naming the closest task
@@ -142,24 +146,10 @@ def spin_until_idle(executor: Any, max_callbacks: int = _MAX_CALLBACKS_PER_TICK)
     return ran
 
 
-def driver_overrides(loop: LoopConfig, cell: Any) -> dict[str, dict[str, Any]]:
-    """Parameter overrides that make each node run as ``facet0_ros.cell_loop`` wires the cores.
-
-    The drivers and the controller run once per control period; the F/T processing is
-    ``ft_config_for(cell)``, the safety limits ``safety_config_for(cell)``, the gains ``loop.controller``.
-    """
-    rate = 1.0 / loop.cell.control_period
-    ft = ft_config_for(cell)
-    return {
-        "arm_driver": {"rate_hz": rate, "command_timeout_s": 4.0 / rate},
-        "ft_driver": {"sample_rate_hz": ft.sample_rate_hz, "tool_mass": ft.tool_mass,
-                      "tool_com": tuple(float(c) for c in ft.tool_com), "raw_convention": ft.raw_convention,
-                      "tare_samples": ft.tare_samples, "filter_kind": ft.filter_kind, "cutoff_hz": ft.cutoff_hz,
-                      "stale_timeout_s": ft.stale_timeout},
-        "hybrid_controller": controller_parameters(loop.controller),
-        "safety_operator": {**safety_parameters(safety_config_for(cell)),
-                            "decision_rate_hz": 1.0 / loop.decision_period},
-    }
+def node_parameters(node: str, params_dir: str = "", **overrides: Any) -> dict[str, Any]:
+    """What a lockstep node is given: its params file's values (as ``--params-file`` gives a process),
+    sim time, and the run's ``overrides`` (task, seeds)."""
+    return {**file_values(node, params_dir or None), **SIM_TIME, **overrides}
 
 
 class LockstepCell:
@@ -185,27 +175,29 @@ class LockstepCell:
 
     def _build(self, extra_nodes: tuple[Callable[[Any], Any], ...]) -> None:
         config, context = self.config, self.context
+
+        def params(node: str, **overrides: Any) -> dict[str, Any]:
+            return node_parameters(node, config.params_dir, **overrides)
+
         self.sim = self._add("cell_sim", CellSimNode(
             context=context, cell_config=config.loop.cell,
-            parameter_overrides={**SIM_TIME, "task": config.task, "mode": "lockstep", "base_seed": config.base_seed}))
-        cell = self.sim.core.cell
-        devices = in_process_devices(cell)
-        overrides = driver_overrides(config.loop, cell)
+            parameter_overrides=params("cell_sim", task=config.task, mode="lockstep", base_seed=config.base_seed)))
+        devices = in_process_devices(self.sim.core.cell)
         kinematics = ArmKinematics.from_mjcf  # each node gets its own model (nodes must not share state)
         self._add("arm_driver", ArmDriverNode(devices.arm, devices.gripper, kinematics(), context=context,
-                                              parameter_overrides={**SIM_TIME, **overrides["arm_driver"]}))
+                                              parameter_overrides=params("arm_driver")))
         self._add("ft_driver", FTDriverNode(devices.ft_sensor, kinematics(), context=context,
-                                            parameter_overrides={**SIM_TIME, **overrides["ft_driver"]}))
+                                            parameter_overrides=params("ft_driver")))
         if config.cameras:
-            self._add("camera_driver", CameraDriverNode(devices.cameras, context=context, parameter_overrides=SIM_TIME))
+            self._add("camera_driver", CameraDriverNode(devices.cameras, context=context,
+                                                        parameter_overrides=params("camera_driver")))
         if config.policy_nodes:
             self._add_policy_nodes()
-        self._add("safety_operator", SafetyOperatorNode(
-            context=context, parameter_overrides={**SIM_TIME, **overrides["safety_operator"]}))
-        self._add("hybrid_controller", HybridControllerNode(
-            kinematics(), context=context, parameter_overrides={**SIM_TIME, **overrides["hybrid_controller"]}))
-        self._add("task_supervisor", TaskSupervisorNode(context=context, parameter_overrides={
-            **SIM_TIME, "task": config.task, "trial_timeout_s": config.trial_timeout_s}))
+        self._add("safety_operator", SafetyOperatorNode(context=context, parameter_overrides=params("safety_operator")))
+        self._add("hybrid_controller", HybridControllerNode(kinematics(), context=context,
+                                                            parameter_overrides=params("hybrid_controller")))
+        self._add("task_supervisor", TaskSupervisorNode(context=context, parameter_overrides=params(
+            "task_supervisor", task=config.task, trial_timeout_s=config.trial_timeout_s)))
         for factory in extra_nodes:
             node = factory(context)
             self._add(node.get_name(), node)

@@ -1,19 +1,22 @@
-"""Parameter schemas: one place per node giving each parameter its type, default, unit, range and liveness.
+"""Parameter declarations: each parameter declared once, as a config dataclass field, and all else derived.
 
-A node lists its parameters as a :class:`ParamSchema`. :func:`check_node_args` validates the
-``--params-file`` files and ``-p`` overrides of a command line before the node exists (rclpy would
-silently ignore an unknown key), :func:`declare_parameters` declares each parameter with a
-``ParameterDescriptor`` (range, unit in the description, ``read_only`` unless live), and
-:class:`LiveConfig` keeps a node's frozen config dataclass in step with live changes made through
-the standard ``set_parameters`` service.
+A node's config dataclass declares every parameter as a field made by :func:`param` (default,
+unit, range or choices, description, liveness). From it :func:`schema_of` derives the
+:class:`ParamSchema`, :func:`render_params_file` the shipped ``params/<node>.yaml`` (a test checks
+the files equal it), and :func:`check_config` the range checks the config runs on construction.
+:func:`check_node_args` validates the ``--params-file`` files and ``-p`` overrides of a command line
+before the node exists (rclpy would silently ignore an unknown key); :func:`load_config` builds a
+node's config from a params file the same way in every mode. No ROS here: declaring the schema on
+an rclpy node is :mod:`facet0_ros.ros_params`.
 """
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Generic, Iterable, Mapping, Sequence, TypeVar
+from typing import Any, Mapping, Sequence, TypeVar
 
 import yaml
 
@@ -91,7 +94,9 @@ class ParamSpec:
         if self.range is not None and not self.range[0] <= value <= self.range[1]:
             return f"= {value!r} is out of range, expected {self.allowed()}"
         if self.choices is not None and value not in self.choices:
-            return f"= {value!r} is not allowed, expected {self.allowed()}"
+            close = difflib.get_close_matches(str(value), [str(c) for c in self.choices], n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            return f"= {value!r} is not allowed, expected {self.allowed()}{hint}"
         return None
 
     def _check_array(self, value: Any) -> str | None:
@@ -103,27 +108,6 @@ class ParamSpec:
             if self.range is not None and not self.range[0] <= element <= self.range[1]:
                 return f"= {value!r} has element {element!r} out of range, expected {self.allowed()}"
         return None
-
-    def descriptor(self) -> Any:
-        """The ``rcl_interfaces/ParameterDescriptor`` declaring this parameter."""
-        from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-
-        unit = f" [{self.unit}]" if self.unit else ""
-        choices = f" Choices: {list(self.choices)}." if self.choices is not None else ""
-        descriptor = ParameterDescriptor(
-            name=self.name,
-            description=f"{self.description}{unit}{choices}",
-            read_only=not self.live,
-        )
-        if self.range is not None and self.type in (float, tuple):
-            descriptor.floating_point_range = [
-                FloatingPointRange(from_value=float(self.range[0]), to_value=float(self.range[1]), step=0.0)
-            ]
-        elif self.range is not None:
-            descriptor.integer_range = [
-                IntegerRange(from_value=int(self.range[0]), to_value=int(self.range[1]), step=1)
-            ]
-        return descriptor
 
 
 @dataclass(frozen=True)
@@ -249,96 +233,96 @@ def check_node_args(args: Sequence[str], schema: ParamSchema) -> dict[str, Any]:
     return values
 
 
-def overrides_to_parameters(values: Mapping[str, Any]) -> list[Any]:
-    """``{name: value}`` -> a list of ``rclpy.parameter.Parameter`` for a node's ``parameter_overrides``."""
-    from rclpy.parameter import Parameter
-
-    return [Parameter(name, value=value) for name, value in values.items()]
-
-
-def declare_parameters(node: Any, schema: ParamSchema) -> dict[str, Any]:
-    """Declare every parameter of ``schema`` on ``node`` with its descriptor; the declared values."""
-    declared = node.declare_parameters(
-        "", [(spec.name, spec.default, spec.descriptor()) for spec in schema.params]
-    )
-    return {param.name: param.value for param in declared}
-
-
 def config_from_values(config_type: type[ConfigT], values: Mapping[str, Any]) -> ConfigT:
     """Build ``config_type`` (a dataclass whose fields are parameter names) from ``values``."""
     names = [f.name for f in dataclasses.fields(config_type)]
     missing = [n for n in names if n not in values]
     if missing:
         raise ParameterError(f"{config_type.__name__}: no parameter value for fields {missing}")
-    return config_type(**{n: _plain(values[n]) for n in names})
+    return config_type(**{n: plain_value(values[n]) for n in names})
 
 
-def _plain(value: Any) -> Any:
+def plain_value(value: Any) -> Any:
     """rclpy hands double arrays back as array.array; configs hold tuples."""
     return value if isinstance(value, (bool, int, float, str)) else tuple(float(v) for v in value)
 
 
-class LiveConfig(Generic[ConfigT]):
-    """A node's frozen config, rebuilt with ``dataclasses.replace`` on every accepted live change.
+# ----- declarations: one dataclass field per parameter ----------------------------------------------
 
-    rclpy already rejects read-only, wrong-type and out-of-range values through the descriptors;
-    this adds the schema's choices and the config's own cross-field checks (``__post_init__``), and
-    commits only after the whole request succeeded.
+_META_KEY = "facet0_param"
+
+
+@dataclass(frozen=True)
+class _ParamMeta:
+    unit: str
+    range: tuple[float, float] | None
+    choices: tuple[Any, ...] | None
+    description: str
+    live: bool
+
+
+def param(default: Any, description: str, *, unit: str = "", range: tuple[float, float] | None = None,
+          choices: Sequence[Any] | None = None, live: bool = False) -> Any:
+    """A config dataclass field that declares a node parameter of the same name.
+
+    The type (bool, int, float, str, or a tuple of floats for a double array) is the default's.
 
     Args:
-        node: the rclpy node the schema was declared on.
-        schema: its parameter schema.
-        config_type: a frozen dataclass whose fields are a subset of the schema's names.
-        on_change: called with the new config after each accepted change.
+        default: the value used when no params file or override sets it; the shipped file's value.
+        description: what the parameter does; the governing equation where there is one.
+        unit: physical unit ("s", "Hz", "N·m"), "" when unitless.
+        range: (min, max) inclusive, for numbers (each element of a tuple).
+        choices: the allowed values, for strings.
+        live: True if it may change while the node runs through ``set_parameters``.
     """
+    meta = _ParamMeta(unit, range, tuple(choices) if choices is not None else None, description, live)
+    return dataclasses.field(default=default, metadata={_META_KEY: meta})
 
-    def __init__(
-        self,
-        node: Any,
-        schema: ParamSchema,
-        config_type: type[ConfigT],
-        on_change: Callable[[ConfigT], None] | None = None,
-    ) -> None:
-        self._schema = schema
-        self._fields = frozenset(f.name for f in dataclasses.fields(config_type))
-        values = {name: node.get_parameter(name).value for name in schema.names()}
-        self._config = config_from_values(config_type, values)
-        self._pending: ConfigT | None = None
-        self._on_change = on_change
-        node.add_on_set_parameters_callback(self._on_set)
-        node.add_post_set_parameters_callback(self._on_post_set)
 
-    @property
-    def config(self) -> ConfigT:
-        return self._config
+def _spec(field: dataclasses.Field) -> ParamSpec | None:
+    meta = field.metadata.get(_META_KEY)
+    if meta is None:
+        return None
+    default = field.default
+    kind = tuple if isinstance(default, tuple) else type(default)
+    return ParamSpec(field.name, kind, default, meta.unit, meta.range, meta.choices, meta.description, meta.live,
+                     len(default) if kind is tuple else None)
 
-    def _candidate(self, parameters: Iterable[Any]) -> ConfigT:
-        changes = {}
-        for param in parameters:
-            if param.name in ROS_RESERVED_KEYS:
-                continue
-            spec = self._schema.spec(param.name)
-            if not spec.live:
-                raise ParameterError(f"node {self._schema.node_name!r}: parameter {param.name!r} is read-only")
-            value = _plain(param.value)
-            self._schema.check(param.name, value, source="set_parameters")
-            if param.name in self._fields:
-                changes[param.name] = value
-        return dataclasses.replace(self._config, **changes)
 
-    def _on_set(self, parameters: list[Any]) -> Any:
-        from rcl_interfaces.msg import SetParametersResult
+def schema_of(node_name: str, config_type: type) -> ParamSchema:
+    """The node's :class:`ParamSchema`: one spec per :func:`param` field of ``config_type``, in order."""
+    specs = tuple(spec for spec in map(_spec, dataclasses.fields(config_type)) if spec is not None)
+    return ParamSchema(node_name, specs)
 
-        try:
-            self._pending = self._candidate(parameters)
-        except (ParameterError, ValueError, KeyError) as error:
-            self._pending = None
-            return SetParametersResult(successful=False, reason=str(error))
-        return SetParametersResult(successful=True)
 
-    def _on_post_set(self, parameters: list[Any]) -> None:
-        if self._pending is None:
-            return
-        self._config, self._pending = self._pending, None
-        if self._on_change is not None:
-            self._on_change(self._config)
+def check_config(config: Any) -> None:
+    """Check every :func:`param` field of a config against its declaration (call from ``__post_init__``).
+
+    Raises:
+        ValueError: naming the config, the field, the value and what is allowed.
+    """
+    for field in dataclasses.fields(config):
+        spec = _spec(field)
+        error = spec.check(getattr(config, field.name)) if spec is not None else None
+        if error:
+            raise ValueError(f"{type(config).__name__}.{field.name} {error}")
+
+
+def render_params_file(schema: ParamSchema, declared_in: str) -> str:
+    """The ``params/<node>.yaml`` text for ``schema``'s defaults, each key commented with unit and meaning."""
+    lines = [f"# {schema.node_name}: generated from the declarations in {declared_in}; do not edit by hand,",
+             "# run `facet0 params generate` after changing a declaration (a test checks this file equals them).",
+             f"{schema.node_name}:", "  ros__parameters:"]
+    for spec in schema.params:
+        value = list(spec.default) if spec.type is tuple else spec.default
+        text = yaml.safe_dump({spec.name: value}, default_flow_style=True, width=1000).strip()[1:-1]
+        unit = f"[{spec.unit}] " if spec.unit else ""
+        live = " (live)" if spec.live else ""
+        lines.append(f"    {text}  # {unit}{spec.description}{live}")
+    return "\n".join(lines) + "\n"
+
+
+def load_config(config_type: type[ConfigT], schema: ParamSchema, path: Path | str) -> ConfigT:
+    """``config_type`` from the defaults of ``schema`` updated with the node's section of the params file."""
+    values = schema.validate(load_params_file(path, schema.node_name), source=str(path))
+    return config_from_values(config_type, values)

@@ -1,10 +1,12 @@
-# arm_driver: units, ranges and meaning of every key are in facet0_ros/nodes/arm_driver.py (SCHEMA).
+# arm_driver: generated from the declarations in facet0_ros/config/arm_driver.py; do not edit by hand,
+# run `facet0 params generate` after changing a declaration (a test checks this file equals them).
 arm_driver:
   ros__parameters:
-    rate_hz: 200.0              # Hz, the timer rate (sample_trigger: timer) and the expected rate in /diagnostics
-    command_timeout_s: 0.05     # s, an older effort command -> zero torque (the arm holds itself)
-    stamp_source: ros_clock
-    sample_trigger: device      # device: one loop pass per sample the device signals; timer: every 1/rate
-    autostart: true
-    device_segment: facet0
-    realtime_priority: 70  # SCHED_FIFO 1-99 when run as its own process; 0 = normal scheduling
+    rate_hz: 200.0  # [Hz] the expected sample rate; the loop rate when sample_trigger is timer
+    command_timeout_s: 0.05  # [s] an effort command older than this is stale: the driver then commands zero torque and the arm holds under its own gravity compensation (live)
+    stamp_source: ros_clock  # header stamps from the node's clock (sim time under use_sim_time) or the device's sample time (live)
+    sample_trigger: device  # device: run the loop when the device signals a new sample (shared-memory devices), falling back to the rate_hz timer for a device that cannot signal; timer: always the timer
+    autostart: true  # configure and activate at start-up (no lifecycle manager needed)
+    device_segment: facet0  # shared-memory segment of the cell's devices, used when run as its own process
+    device_attach_timeout_s: 60.0  # [s] when run as its own process: how long to keep trying to attach to the device segment (cell_sim creates it; on a cold machine that takes seconds) before failing start-up
+    realtime_priority: 70  # when run as its own process: 1-99 runs it (and the middleware threads it starts) under SCHED_FIFO at this priority, ahead of every ordinary process; 0 keeps the normal scheduler

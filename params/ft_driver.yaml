@@ -1,19 +1,21 @@
-# ft_driver: units, ranges and meaning of every key are in facet0_ros/nodes/ft_driver.py (SCHEMA).
+# ft_driver: generated from the declarations in facet0_ros/config/ft_driver.py; do not edit by hand,
+# run `facet0 params generate` after changing a declaration (a test checks this file equals them).
 ft_driver:
   ros__parameters:
-    sample_rate_hz: 200.0       # Hz, the device rate (the sim publishes one sample per 5 ms control period); the filter is designed for it
-    tool_mass: 0.86             # kg, hand + fingers distal of ft_site (Cell.tool_mass())
-    tool_com: [-0.00849, 0.0, 0.04726]   # m, in the ft_site frame (Cell.tool_com())
-    gravity: [0.0, 0.0, -9.81]  # m/s², base frame
-    raw_convention: load        # the cell's sensor reads the tool's weight as +m R^T g
-    tare_samples: 50
-    filter_kind: butterworth
-    cutoff_hz: 30.0             # Hz
-    stale_timeout_s: 0.02       # s
-    joint_state_timeout_s: 0.05 # s
-    tare_on_activate: true
-    stamp_source: ros_clock
-    sample_trigger: device      # device: one loop pass per sample the device signals; timer: every 1/rate
-    autostart: true
-    device_segment: facet0
-    realtime_priority: 70  # SCHED_FIFO 1-99 when run as its own process; 0 = normal scheduling
+    sample_rate_hz: 200.0  # [Hz] the device sample rate (the loop rate when sample_trigger is timer); the low-pass filter is designed for it
+    tool_mass: 0.86  # [kg] mass distal of the sensor (hand, fingers), removed as m R^T g
+    tool_com: [-0.00849, 0.0, 0.04726]  # [m] tool centre of mass in the sensor frame
+    gravity: [0.0, 0.0, -9.81]  # [m/s²] gravity in the base frame
+    raw_convention: load  # sign of the raw reading: 'load' (tool on sensor: a free tool reads its weight, as this cell's sensor does) or 'support' (sensor on tool)
+    tare_samples: 20  # [samples] valid samples a tare averages into the bias (0.1 s at 200 Hz)
+    filter_kind: butterworth  # low-pass filter
+    cutoff_hz: 30.0  # [Hz] low-pass cutoff, below sample_rate_hz / 2
+    stale_timeout_s: 0.0125  # [s] a raw sample older than this (device clock) is invalid: 2.5 periods at 200 Hz
+    joint_state_timeout_s: 0.05  # [s] sensor orientation from /joint_states older than this is not used (live)
+    tare_on_activate: true  # start a tare on activation (hold the tool free of contact)
+    stamp_source: ros_clock  # header stamps from the node's clock (sim time under use_sim_time) or the device's sample time (live)
+    sample_trigger: device  # device: run the loop when the device signals a new sample (shared-memory devices), falling back to the rate_hz timer for a device that cannot signal; timer: always the timer
+    autostart: true  # configure and activate at start-up (no lifecycle manager needed)
+    device_segment: facet0  # shared-memory segment of the cell's devices, used when run as its own process
+    device_attach_timeout_s: 60.0  # [s] when run as its own process: how long to keep trying to attach to the device segment (cell_sim creates it; on a cold machine that takes seconds) before failing start-up
+    realtime_priority: 70  # when run as its own process: 1-99 runs it (and the middleware threads it starts) under SCHED_FIFO at this priority, ahead of every ordinary process; 0 keeps the normal scheduler

@@ -1,14 +1,14 @@
-# safety_operator: units, ranges and meaning of every key are in facet0_ros/nodes/safety_operator.py (SCHEMA).
-# The boxes are facet0_ros.cell_loop.safety_config_for(Cell()) for the default cell (tests check it).
+# safety_operator: generated from the declarations in facet0_ros/config/safety_operator.py; do not edit by hand,
+# run `facet0 params generate` after changing a declaration (a test checks this file equals them).
 safety_operator:
   ros__parameters:
-    decision_rate_hz: 20.0
-    workspace_min: [0.25, -0.4, 0.0]          # m
-    workspace_max: [0.75, 0.4, 0.45]          # m
-    keep_out_enabled: true
-    keep_out_min: [0.37000249968751864, -0.1599975003124814, 0.0]   # m
-    keep_out_max: [0.6299975003124814, 0.1599975003124814, 0.041999999999999996]   # m
-    max_step_translation: 0.01                # m per decision
-    max_step_rotation: 0.1                    # rad per decision
-    state_timeout_s: 0.1                      # s
-    autostart: true
+    decision_rate_hz: 20.0  # [Hz] one safety step per decision: on a new chunk, else at this rate on the held chunk
+    workspace_min: [0.25, -0.4, 0.0]  # [m] lower corner of the workspace box (base frame)
+    workspace_max: [0.75, 0.4, 0.45]  # [m] upper corner of the workspace box (base frame)
+    keep_out_enabled: true  # gate free-space targets around the keep-out box
+    keep_out_min: [0.37, -0.16, 0.0]  # [m] lower corner of the keep-out box over the chassis
+    keep_out_max: [0.63, 0.16, 0.042]  # [m] upper corner of the keep-out box; its z is the height free space stays above
+    max_step_translation: 0.01  # [m] the most the safe target translates per decision
+    max_step_rotation: 0.1  # [rad] the most the safe target rotates per decision
+    state_timeout_s: 0.1  # [s] a measured TCP pose or gripper state older than this: no step (the last target holds) (live)
+    autostart: true  # configure and activate at start-up (no lifecycle manager needed)

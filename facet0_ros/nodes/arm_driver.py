@@ -16,59 +16,29 @@ import numpy as np
 import pinocchio as pin
 
 from facet0_ros import topics
+from facet0_ros.config.arm_driver import ArmDriverConfig
 from facet0_ros.diagnostics import now_seconds
 from facet0_ros.lifecycle import (
-    AUTOSTART,
-    DEVICE_ATTACH_TIMEOUT,
-    DEVICE_SEGMENT,
-    REALTIME_PRIORITY,
-    SAMPLE_TRIGGER,
-    STAMP_SOURCE,
     DriverNode,
     run_node,
     stamp_msg,
 )
-from facet0_ros.params import ParamSchema, ParamSpec
-from facet0_sim.devices.interfaces import ArmDevice, ArmState, GripperDevice, GripperState
+from facet0_ros.params import schema_of
+from facet0_sim.devices.interfaces import (
+    ArmDevice,
+    ArmState,
+    GripperDevice,
+    GripperState,
+)
 from facet0_sim.robot import ARM_JOINT_NAMES, ARM_TORQUE_LIMITS, ArmKinematics
 
 NODE_NAME = "arm_driver"
 EFFORT_COMMAND = "/arm/effort_command"
 GRIPPER_COMMAND = "/gripper/command"
 
-SCHEMA = ParamSchema(
-    NODE_NAME,
-    (
-        ParamSpec("rate_hz", float, 200.0, "Hz", range=(200.0, 1000.0),
-                  description="the expected sample rate; the loop rate when sample_trigger is timer"),
-        ParamSpec("command_timeout_s", float, 0.05, "s", range=(0.002, 1.0), live=True,
-                  description="an effort command older than this is stale: the driver then commands "
-                              "zero torque and the arm holds under its own gravity compensation"),
-        STAMP_SOURCE,
-        SAMPLE_TRIGGER,
-        AUTOSTART,
-        DEVICE_SEGMENT,
-        DEVICE_ATTACH_TIMEOUT,
-        REALTIME_PRIORITY,
-    ),
-)
 
 
-@dataclass(frozen=True)
-class ArmDriverConfig:
-    """arm_driver settings (see SCHEMA for units and ranges)."""
-
-    rate_hz: float = 200.0
-    command_timeout_s: float = 0.05
-    stamp_source: str = "ros_clock"
-    sample_trigger: str = "device"
-
-    def __post_init__(self) -> None:
-        if self.command_timeout_s * self.rate_hz < 1.0:
-            raise ValueError(
-                f"ArmDriverConfig.command_timeout_s = {self.command_timeout_s} s is shorter than one "
-                f"period at rate_hz = {self.rate_hz} Hz; allowed >= {1.0 / self.rate_hz:.4f} s"
-            )
+SCHEMA = schema_of(NODE_NAME, ArmDriverConfig)
 
 
 class CommandRejected(ValueError):

@@ -8,43 +8,26 @@ Node (:class:`CameraDriverNode`): reads the camera device every period and publi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
 from facet0_ros import topics
+from facet0_ros.config.camera_driver import CameraDriverConfig
 from facet0_ros.lifecycle import (
-    AUTOSTART,
-    DEVICE_ATTACH_TIMEOUT,
-    DEVICE_SEGMENT,
-    SAMPLE_TRIGGER,
-    STAMP_SOURCE,
     DriverNode,
     run_node,
     stamp_msg,
 )
-from facet0_ros.params import ParamSchema, ParamSpec
+from facet0_ros.params import schema_of
 from facet0_sim.cameras import intrinsics_from_fovy
 from facet0_sim.devices.interfaces import CameraDevice, FrameSet
 
 NODE_NAME = "camera_driver"
 
-SCHEMA = ParamSchema(
-    NODE_NAME,
-    (
-        ParamSpec("rate_hz", float, 15.0, "Hz", range=(1.0, 60.0),
-                  description="frame-set read and publish rate (the data timeline is 15 Hz)"),
-        ParamSpec("fovy_deg", float, 45.0, "deg", range=(1.0, 179.0),
-                  description="vertical field of view of the pinhole model used for a view whose "
-                              "device reports no intrinsics"),
-        STAMP_SOURCE,
-        SAMPLE_TRIGGER,
-        AUTOSTART,
-        DEVICE_SEGMENT,
-        DEVICE_ATTACH_TIMEOUT,
-    ),
-)
+
+
+SCHEMA = schema_of(NODE_NAME, CameraDriverConfig)
 
 
 def image_topic(view: str) -> str:
@@ -53,16 +36,6 @@ def image_topic(view: str) -> str:
 
 def info_topic(view: str) -> str:
     return f"/camera/{view}/camera_info"
-
-
-@dataclass(frozen=True)
-class CameraDriverConfig:
-    """camera_driver settings (see SCHEMA for units and ranges)."""
-
-    rate_hz: float = 15.0
-    fovy_deg: float = 45.0
-    stamp_source: str = "ros_clock"
-    sample_trigger: str = "device"
 
 
 class CameraDriverCore:

@@ -21,13 +21,13 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
-
 from rclpy.node import Node
 
 from facet0_ros import expert_view, topics
 from facet0_ros.cell_loop import SubgoalTracker
+from facet0_ros.config.cell_sim import CellSimConfig
 from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor
-from facet0_ros.lifecycle import REALTIME_PRIORITY, run_node
+from facet0_ros.lifecycle import run_node
 from facet0_ros.nodes.task_supervisor import (
     JUDGE,
     RESET_SERVICE,
@@ -41,7 +41,12 @@ from facet0_ros.nodes.task_supervisor import (
     msg_to_subgoal,
     task_frames_to_msg,
 )
-from facet0_ros.params import LiveConfig, ParamSchema, ParamSpec, declare_parameters, overrides_to_parameters
+from facet0_ros.params import schema_of
+from facet0_ros.ros_params import (
+    LiveConfig,
+    declare_parameters,
+    overrides_to_parameters,
+)
 from facet0_sim.cell import Cell, CellConfig
 from facet0_sim.judge import Judge, JudgeStep
 from facet0_sim.tasks import TASKS, make_fixture
@@ -49,59 +54,7 @@ from facet0_sim.tasks import TASKS, make_fixture
 NODE_NAME = "cell_sim"
 CLOCK = "/clock"
 EXPERT_VIEW = "/sim/expert_view"
-MODES = ("realtime", "lockstep")
-_MAX_SEED = 2**31 - 1
-
-SCHEMA = ParamSchema(
-    NODE_NAME,
-    (
-        ParamSpec("task", str, "ram", choices=tuple(TASKS.names()), description="the task fixture on the chassis"),
-        ParamSpec("mode", str, "realtime", choices=MODES,
-                  description="realtime: shared-memory devices, paced to the wall clock; lockstep: stepped per /clock tick"),
-        ParamSpec("base_seed", int, 0, range=(0, _MAX_SEED),
-                  description="trial k (k = 0, 1, ...) resets with seed base_seed + k unless 'seed' is set"),
-        ParamSpec("seed", int, -1, range=(-1, _MAX_SEED), live=True,
-                  description="seed of the next reset; -1 uses base_seed + the reset count"),
-        ParamSpec("fixture_params_file", str, "",
-                  description="YAML of fixture overrides (an unseen module variant); empty for the task's defaults"),
-        ParamSpec("judge_rate_hz", float, 15.0, "Hz", range=(1.0, 200.0),
-                  description="rate of /task/judge (the judge itself runs every control period)"),
-        ParamSpec("expert_view_rate_hz", float, 20.0, "Hz", range=(1.0, 200.0),
-                  description="rate of /sim/expert_view (the decision rate)"),
-        ParamSpec("frame_rate_hz", float, 15.0, "Hz", range=(1.0, 60.0),
-                  description="realtime: rate at which camera frame sets are rendered into shared memory"),
-        ParamSpec("torque_timeout_s", float, 0.05, "s", range=(0.005, 1.0),
-                  description="realtime: device time without a fresh torque command before the server commands zero"),
-        ParamSpec("max_catch_up_steps", int, 4, "steps", range=(1, 50),
-                  description="realtime: control periods one timer pass may step to catch up with the wall clock; "
-                              "a larger backlog is dropped (the realtime factor then falls below 1)"),
-        ParamSpec("device_segment", str, "facet0",
-                  description="realtime: the shared-memory segment the drivers attach to"),
-        REALTIME_PRIORITY,
-    ),
-)
-
-
-@dataclass(frozen=True)
-class CellSimConfig:
-    """cell_sim settings (see SCHEMA for units and ranges)."""
-
-    task: str = "ram"
-    mode: str = "realtime"
-    base_seed: int = 0
-    seed: int = -1
-    fixture_params_file: str = ""
-    judge_rate_hz: float = 15.0
-    expert_view_rate_hz: float = 20.0
-    frame_rate_hz: float = 15.0
-    torque_timeout_s: float = 0.05
-    max_catch_up_steps: int = 4
-    device_segment: str = "facet0"
-
-    def __post_init__(self) -> None:
-        TASKS.get(self.task)
-        if self.mode not in MODES:
-            raise ValueError(f"CellSimConfig.mode = {self.mode!r}, allowed {MODES}")
+SCHEMA = schema_of(NODE_NAME, CellSimConfig)
 
 
 class PublishGrid:

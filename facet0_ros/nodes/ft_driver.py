@@ -9,26 +9,20 @@ Node (:class:`FTDriverNode`): reads the F/T device every period, publishes ``/ft
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from facet0_ros import topics
+from facet0_ros.config.ft_driver import FTDriverConfig
 from facet0_ros.diagnostics import now_seconds
-from facet0_ros.drivers.ft_processing import FILTER_KINDS, RAW_CONVENTIONS, FTConfig, FTProcessor, ProcessedWrench
+from facet0_ros.drivers.ft_processing import FTProcessor, ProcessedWrench
 from facet0_ros.lifecycle import (
-    AUTOSTART,
-    DEVICE_ATTACH_TIMEOUT,
-    DEVICE_SEGMENT,
-    REALTIME_PRIORITY,
-    SAMPLE_TRIGGER,
-    STAMP_SOURCE,
     DriverNode,
     run_node,
     stamp_msg,
 )
-from facet0_ros.params import ParamSchema, ParamSpec
+from facet0_ros.params import schema_of
 from facet0_sim.devices.interfaces import FTSensorDevice, WrenchSample
 from facet0_sim.robot import FT_SITE, ArmKinematics
 
@@ -37,69 +31,9 @@ JOINT_STATES = "/joint_states"
 WRENCH = "/ft/wrench"
 TARE_SERVICE = "/ft_driver/tare"
 
-SCHEMA = ParamSchema(
-    NODE_NAME,
-    (
-        ParamSpec("sample_rate_hz", float, 200.0, "Hz", range=(200.0, 1000.0),
-                  description="the device sample rate (the loop rate when sample_trigger is timer); the low-pass filter is designed for it"),
-        ParamSpec("tool_mass", float, 0.0, "kg", range=(0.0, 20.0),
-                  description="mass distal of the sensor (hand, fingers), removed as m R^T g"),
-        ParamSpec("tool_com", tuple, (0.0, 0.0, 0.0), "m", range=(-0.5, 0.5), length=3,
-                  description="tool centre of mass in the sensor frame"),
-        ParamSpec("gravity", tuple, (0.0, 0.0, -9.81), "m/s²", range=(-20.0, 20.0), length=3,
-                  description="gravity in the base frame"),
-        ParamSpec("raw_convention", str, "support", choices=RAW_CONVENTIONS,
-                  description="sign of the raw reading: 'support' (sensor on tool) or 'load' (tool on sensor)"),
-        ParamSpec("tare_samples", int, 50, "samples", range=(1, 10000),
-                  description="valid samples a tare averages into the bias"),
-        ParamSpec("filter_kind", str, "butterworth", choices=FILTER_KINDS, description="low-pass filter"),
-        ParamSpec("cutoff_hz", float, 30.0, "Hz", range=(0.1, 499.0),
-                  description="low-pass cutoff, below sample_rate_hz / 2"),
-        ParamSpec("stale_timeout_s", float, 0.02, "s", range=(0.001, 1.0),
-                  description="a raw sample older than this (device clock) is invalid"),
-        ParamSpec("joint_state_timeout_s", float, 0.05, "s", range=(0.002, 1.0), live=True,
-                  description="sensor orientation from /joint_states older than this is not used"),
-        ParamSpec("tare_on_activate", bool, True,
-                  description="start a tare on activation (hold the tool free of contact)"),
-        STAMP_SOURCE,
-        SAMPLE_TRIGGER,
-        AUTOSTART,
-        DEVICE_SEGMENT,
-        DEVICE_ATTACH_TIMEOUT,
-        REALTIME_PRIORITY,
-    ),
-)
 
 
-@dataclass(frozen=True)
-class FTDriverConfig:
-    """ft_driver settings (see SCHEMA for units and ranges); the processing fields become an FTConfig."""
-
-    sample_rate_hz: float = 200.0
-    tool_mass: float = 0.0
-    tool_com: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
-    raw_convention: str = "support"
-    tare_samples: int = 50
-    filter_kind: str = "butterworth"
-    cutoff_hz: float = 30.0
-    stale_timeout_s: float = 0.02
-    joint_state_timeout_s: float = 0.05
-    tare_on_activate: bool = True
-    stamp_source: str = "ros_clock"
-    sample_trigger: str = "device"
-
-    def __post_init__(self) -> None:
-        self.processing()  # FTConfig checks the cross-field limits (cutoff below Nyquist)
-
-    def processing(self) -> FTConfig:
-        """The FTProcessor's config."""
-        return FTConfig(
-            tool_mass=self.tool_mass, tool_com=tuple(self.tool_com), gravity=tuple(self.gravity),
-            raw_convention=self.raw_convention, tare_samples=self.tare_samples,
-            filter_kind=self.filter_kind, cutoff_hz=self.cutoff_hz, sample_rate_hz=self.sample_rate_hz,
-            stale_timeout=self.stale_timeout_s,
-        )
+SCHEMA = schema_of(NODE_NAME, FTDriverConfig)
 
 
 class FTDriverCore:

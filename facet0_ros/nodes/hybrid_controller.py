@@ -26,12 +26,17 @@ import numpy as np
 from facet0_ros import topics
 from facet0_ros.cell_loop import tcp_state
 from facet0_ros.chunk_codec import ChunkError, msg_to_target
-from facet0_ros.control.hybrid_controller import ControllerOutput, ControlMode, HybridController, HybridControllerConfig
-from facet0_ros.control.interpolation import InterpolatorConfig, SetpointInterpolator
+from facet0_ros.config.hybrid_controller import HybridControllerNodeConfig
+from facet0_ros.control.hybrid_controller import (
+    ControllerOutput,
+    ControlMode,
+    HybridController,
+)
+from facet0_ros.control.interpolation import SetpointInterpolator
 from facet0_ros.diagnostics import RateMonitor, now_seconds
-from facet0_ros.lifecycle import AUTOSTART, REALTIME_PRIORITY, DriverNode, run_node
+from facet0_ros.lifecycle import DriverNode, run_node
 from facet0_ros.nodes.task_supervisor import SUBGOAL, TRIAL, msg_to_subgoal
-from facet0_ros.params import ParamSchema, ParamSpec
+from facet0_ros.params import schema_of
 from facet0_sim.robot import GRIPPER_MAX_WIDTH, ArmKinematics
 
 NODE_NAME = "hybrid_controller"
@@ -41,128 +46,7 @@ JOINT_STATES = "/joint_states"
 GRIPPER_STATE = "/gripper/state"
 EFFORT = "/arm/effort_command"
 GRIPPER_COMMAND = "/gripper/command"
-_C = HybridControllerConfig()
-_I = InterpolatorConfig()
-
-SCHEMA = ParamSchema(
-    NODE_NAME,
-    (
-        ParamSpec("rate_hz", float, 200.0, "Hz", range=(50.0, 1000.0),
-                  description="control rate; the controller's period and the interpolator's step are 1 / rate_hz"),
-        ParamSpec("stiffness", tuple, _C.stiffness, "N/m, N·m/rad", range=(0.0, 20000.0), length=6,
-                  description="impedance K on position axes: W = K e + D (v_d - v), task frame [x y z rx ry rz]"),
-        ParamSpec("damping_ratio", float, _C.damping_ratio, "", range=(0.0, 5.0), live=True,
-                  description="zeta: D_i = 2 zeta sqrt(K_i Lambda_ii)"),
-        ParamSpec("force_kp", float, _C.force_kp, "", range=(0.0, 10.0), live=True,
-                  description="force axes: W = F_d + kp (F_d - F) + ki ∫(F_d - F) dt - D_f v"),
-        ParamSpec("force_ki", float, _C.force_ki, "1/s", range=(0.0, 200.0), live=True,
-                  description="integral gain of the force law"),
-        ParamSpec("force_integral_limit", tuple, _C.force_integral_limit, "N, N·m", range=(0.0, 500.0), length=6,
-                  description="anti-windup clamp on |ki ∫(F_d - F) dt| per axis"),
-        ParamSpec("force_damping", tuple, _C.force_damping, "N·s/m, N·m·s/rad", range=(0.0, 5000.0), length=6,
-                  description="D_f on force axes"),
-        ParamSpec("contact_threshold", tuple, _C.contact_threshold, "N, N·m", range=(0.0, 100.0), length=6,
-                  description="a force axis is in contact once the applied wrench along F_d reaches min(this, |F_d|/2)"),
-        ParamSpec("approach_speed", float, _C.approach_speed, "m/s", range=(1e-4, 0.5), live=True,
-                  description="a force axis not yet in contact drives at most D_f (approach_speed - v)"),
-        ParamSpec("max_position_error", float, _C.max_position_error, "m", range=(1e-4, 0.5),
-                  description="clip on the position error fed to the impedance"),
-        ParamSpec("max_orientation_error", float, _C.max_orientation_error, "rad", range=(1e-3, 3.14),
-                  description="clip on the orientation error fed to the impedance"),
-        ParamSpec("max_wrench", tuple, _C.max_wrench, "N, N·m", range=(1e-3, 1000.0), length=6,
-                  description="per-axis clip on the commanded task-frame wrench"),
-        ParamSpec("max_torque_step", float, _C.max_torque_step, "N·m", range=(1e-3, 100.0),
-                  description="the most a joint torque changes per period"),
-        ParamSpec("nullspace_stiffness", float, _C.nullspace_stiffness, "N·m/rad", range=(0.0, 500.0), live=True,
-                  description="tau_0 = k_ns (q_nominal - q) - d_ns dq, projected into the null space"),
-        ParamSpec("nullspace_damping", float, _C.nullspace_damping, "N·m·s/rad", range=(0.0, 100.0), live=True,
-                  description="d_ns of the null-space law"),
-        ParamSpec("engage_distance", float, _C.engage_distance, "m", range=(0.0, 0.1), live=True,
-                  description="a force axis engages when its target is this far ahead of the tool, retracts when behind"),
-        ParamSpec("blend_time", float, _C.blend_time, "s", range=(0.0, 5.0), live=True,
-                  description="the wrench blends from the old to the new mode over this time at a switch"),
-        ParamSpec("wrench_timeout_s", float, _C.wrench_timeout, "s", range=(0.002, 1.0),
-                  description="a wrench older than this is missing: force axes hold position"),
-        ParamSpec("target_timeout_s", float, 0.5, "s", range=(0.01, 10.0), live=True,
-                  description="no safety target for this long: flagged stale; the last safe target holds"),
-        ParamSpec("joint_state_timeout_s", float, 0.02, "s", range=(0.002, 1.0), live=True,
-                  description="joint states older than this: no command (the arm driver times out to zero torque)"),
-        ParamSpec("smoothing_enabled", bool, _I.enabled, description="jerk-limited interpolation between targets"),
-        ParamSpec("max_linear_velocity", float, _I.max_linear_velocity, "m/s", range=(1e-3, 2.0),
-                  description="interpolator limit per base axis"),
-        ParamSpec("max_linear_acceleration", float, _I.max_linear_acceleration, "m/s²", range=(1e-3, 50.0),
-                  description="interpolator limit"),
-        ParamSpec("max_linear_jerk", float, _I.max_linear_jerk, "m/s³", range=(1e-3, 5000.0),
-                  description="interpolator limit"),
-        ParamSpec("max_angular_velocity", float, _I.max_angular_velocity, "rad/s", range=(1e-3, 10.0),
-                  description="interpolator limit per rotation-vector component"),
-        ParamSpec("max_angular_acceleration", float, _I.max_angular_acceleration, "rad/s²", range=(1e-3, 200.0),
-                  description="interpolator limit"),
-        ParamSpec("max_angular_jerk", float, _I.max_angular_jerk, "rad/s³", range=(1e-3, 50000.0),
-                  description="interpolator limit"),
-        AUTOSTART,
-        REALTIME_PRIORITY,
-    ),
-)
-_CONTROLLER_FIELDS = ("stiffness", "damping_ratio", "force_kp", "force_ki", "force_integral_limit", "force_damping",
-                      "contact_threshold", "approach_speed", "max_position_error", "max_orientation_error",
-                      "max_wrench", "max_torque_step", "nullspace_stiffness", "nullspace_damping", "engage_distance",
-                      "blend_time")
-_INTERPOLATOR_FIELDS = ("max_linear_velocity", "max_linear_acceleration", "max_linear_jerk", "max_angular_velocity",
-                        "max_angular_acceleration", "max_angular_jerk")
-
-
-@dataclass(frozen=True)
-class HybridControllerNodeConfig:
-    """hybrid_controller settings (see SCHEMA for units and ranges)."""
-
-    rate_hz: float = 200.0
-    stiffness: tuple[float, ...] = _C.stiffness
-    damping_ratio: float = _C.damping_ratio
-    force_kp: float = _C.force_kp
-    force_ki: float = _C.force_ki
-    force_integral_limit: tuple[float, ...] = _C.force_integral_limit
-    force_damping: tuple[float, ...] = _C.force_damping
-    contact_threshold: tuple[float, ...] = _C.contact_threshold
-    approach_speed: float = _C.approach_speed
-    max_position_error: float = _C.max_position_error
-    max_orientation_error: float = _C.max_orientation_error
-    max_wrench: tuple[float, ...] = _C.max_wrench
-    max_torque_step: float = _C.max_torque_step
-    nullspace_stiffness: float = _C.nullspace_stiffness
-    nullspace_damping: float = _C.nullspace_damping
-    engage_distance: float = _C.engage_distance
-    blend_time: float = _C.blend_time
-    wrench_timeout_s: float = _C.wrench_timeout
-    target_timeout_s: float = 0.5
-    joint_state_timeout_s: float = 0.02
-    smoothing_enabled: bool = _I.enabled
-    max_linear_velocity: float = _I.max_linear_velocity
-    max_linear_acceleration: float = _I.max_linear_acceleration
-    max_linear_jerk: float = _I.max_linear_jerk
-    max_angular_velocity: float = _I.max_angular_velocity
-    max_angular_acceleration: float = _I.max_angular_acceleration
-    max_angular_jerk: float = _I.max_angular_jerk
-
-    def __post_init__(self) -> None:
-        self.controller()  # HybridControllerConfig / InterpolatorConfig check the cross-field limits
-        self.interpolation()
-
-    def controller(self) -> HybridControllerConfig:
-        values = {name: getattr(self, name) for name in _CONTROLLER_FIELDS}
-        return HybridControllerConfig(period=1.0 / self.rate_hz, wrench_timeout=self.wrench_timeout_s, **values)
-
-    def interpolation(self) -> InterpolatorConfig:
-        values = {name: getattr(self, name) for name in _INTERPOLATOR_FIELDS}
-        return InterpolatorConfig(enabled=self.smoothing_enabled, period=1.0 / self.rate_hz, **values)
-
-
-def controller_parameters(config: HybridControllerConfig) -> dict[str, Any]:
-    """The parameter values that reproduce ``config``'s gains (e.g. ``LoopConfig().controller``)."""
-    values = {name: getattr(config, name) for name in _CONTROLLER_FIELDS}
-    values = {k: tuple(float(x) for x in v) if isinstance(v, tuple) else float(v) for k, v in values.items()}
-    values.update(rate_hz=1.0 / config.period, wrench_timeout_s=float(config.wrench_timeout))
-    return values
+SCHEMA = schema_of(NODE_NAME, HybridControllerNodeConfig)
 
 
 @dataclass(frozen=True)

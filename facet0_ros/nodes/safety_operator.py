@@ -13,7 +13,6 @@ NaN) is rejected and logged, and reported on ``/safety/events`` as ``rejected_ch
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -21,12 +20,17 @@ import pinocchio as pin
 
 from facet0_ros import topics
 from facet0_ros.chunk_codec import ChunkError, msg_to_chunk, target_to_msg
+from facet0_ros.config.safety_operator import SafetyOperatorNodeConfig
 from facet0_ros.contract import load_contract
 from facet0_ros.diagnostics import now_seconds
-from facet0_ros.lifecycle import AUTOSTART, DriverNode, run_node
+from facet0_ros.lifecycle import DriverNode, run_node
 from facet0_ros.nodes.task_supervisor import SUBGOAL, TRIAL, msg_to_subgoal
-from facet0_ros.params import ParamSchema, ParamSpec
-from facet0_ros.safety.safety_operator import SafetyConfig, SafetyEvent, SafetyOperator, SafetyOutput
+from facet0_ros.params import schema_of
+from facet0_ros.safety.safety_operator import (
+    SafetyEvent,
+    SafetyOperator,
+    SafetyOutput,
+)
 from facet0_sim.robot import GRIPPER_MAX_WIDTH
 
 NODE_NAME = "safety_operator"
@@ -35,71 +39,8 @@ EE_POSE = "/arm/ee_pose"
 GRIPPER_STATE = "/gripper/state"
 TARGET = "/safety/target"
 EVENTS = "/safety/events"
-_DEFAULT = SafetyConfig()
 
-SCHEMA = ParamSchema(
-    NODE_NAME,
-    (
-        ParamSpec("decision_rate_hz", float, 20.0, "Hz", range=(1.0, 200.0),
-                  description="one safety step per decision: on a new chunk, else at this rate on the held chunk"),
-        ParamSpec("workspace_min", tuple, _DEFAULT.workspace_min, "m", range=(-2.0, 2.0), length=3,
-                  description="lower corner of the workspace box (base frame)"),
-        ParamSpec("workspace_max", tuple, _DEFAULT.workspace_max, "m", range=(-2.0, 2.0), length=3,
-                  description="upper corner of the workspace box (base frame)"),
-        ParamSpec("keep_out_enabled", bool, False, description="gate free-space targets around the keep-out box"),
-        ParamSpec("keep_out_min", tuple, (0.0, 0.0, 0.0), "m", range=(-2.0, 2.0), length=3,
-                  description="lower corner of the keep-out box over the chassis"),
-        ParamSpec("keep_out_max", tuple, (0.0, 0.0, 0.0), "m", range=(-2.0, 2.0), length=3,
-                  description="upper corner of the keep-out box; its z is the height free space stays above"),
-        ParamSpec("max_step_translation", float, _DEFAULT.max_step_translation, "m", range=(1e-4, 0.1),
-                  description="the most the safe target translates per decision"),
-        ParamSpec("max_step_rotation", float, _DEFAULT.max_step_rotation, "rad", range=(1e-4, 0.5),
-                  description="the most the safe target rotates per decision"),
-        ParamSpec("state_timeout_s", float, 0.1, "s", range=(0.005, 2.0), live=True,
-                  description="a measured TCP pose or gripper state older than this: no step (the last target holds)"),
-        AUTOSTART,
-    ),
-)
-
-
-@dataclass(frozen=True)
-class SafetyOperatorNodeConfig:
-    """safety_operator settings (see SCHEMA for units and ranges)."""
-
-    decision_rate_hz: float = 20.0
-    workspace_min: tuple[float, float, float] = _DEFAULT.workspace_min
-    workspace_max: tuple[float, float, float] = _DEFAULT.workspace_max
-    keep_out_enabled: bool = False
-    keep_out_min: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    keep_out_max: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    max_step_translation: float = _DEFAULT.max_step_translation
-    max_step_rotation: float = _DEFAULT.max_step_rotation
-    state_timeout_s: float = 0.1
-
-    def __post_init__(self) -> None:
-        self.safety()  # SafetyConfig checks the boxes
-
-    def safety(self) -> SafetyConfig:
-        """The SafetyOperator's config."""
-        return SafetyConfig(workspace_min=tuple(self.workspace_min), workspace_max=tuple(self.workspace_max),
-                            max_step_translation=self.max_step_translation, max_step_rotation=self.max_step_rotation,
-                            keep_out_min=tuple(self.keep_out_min) if self.keep_out_enabled else None,
-                            keep_out_max=tuple(self.keep_out_max) if self.keep_out_enabled else None)
-
-
-def safety_parameters(config: SafetyConfig) -> dict[str, Any]:
-    """The parameter values that reproduce ``config`` (e.g. ``cell_loop.safety_config_for(cell)``)."""
-    values: dict[str, Any] = {
-        "workspace_min": tuple(float(v) for v in config.workspace_min),
-        "workspace_max": tuple(float(v) for v in config.workspace_max),
-        "max_step_translation": float(config.max_step_translation),
-        "max_step_rotation": float(config.max_step_rotation),
-        "keep_out_enabled": config.gated,
-    }
-    if config.gated:
-        values["keep_out_min"] = tuple(float(v) for v in config.keep_out_min)
-        values["keep_out_max"] = tuple(float(v) for v in config.keep_out_max)
-    return values
+SCHEMA = schema_of(NODE_NAME, SafetyOperatorNodeConfig)
 
 
 STALL_PERIODS = 1.5  # decision periods without a chunk after which the timer steps the held chunk

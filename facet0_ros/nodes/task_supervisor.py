@@ -21,10 +21,11 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from facet0_ros import topics
+from facet0_ros.config.task_supervisor import TaskSupervisorConfig
 from facet0_ros.control.hybrid_controller import ControlMode
 from facet0_ros.diagnostics import now_seconds
-from facet0_ros.lifecycle import AUTOSTART, DriverNode, run_node
-from facet0_ros.params import ParamSchema, ParamSpec
+from facet0_ros.lifecycle import DriverNode, run_node
+from facet0_ros.params import schema_of
 from facet0_sim.tasks import TASKS
 from facet0_sim.tasks.spec import SubGoal, TaskSpec
 
@@ -40,25 +41,12 @@ RESET_SERVICE = "/cell_sim/reset_trial"
 TARE_SERVICE = "/ft_driver/tare"
 TRIAL_EVENTS = ("start", "stop", "result")
 
-SCHEMA = ParamSchema(
-    NODE_NAME,
-    (
-        ParamSpec("task", str, "ram", choices=tuple(TASKS.names()),
-                  description="the task whose sub-goal chain is run (must be the cell's)"),
-        ParamSpec("trial_timeout_s", float, 40.0, "s", range=(1.0, 600.0), live=True,
-                  description="a trial not complete after this long (node clock) ends as failed"),
-        ParamSpec("check_rate_hz", float, 20.0, "Hz", range=(1.0, 200.0),
-                  description="rate of the timeout check"),
-        ParamSpec("tare_after_pick", bool, True, live=True,
-                  description="tare the F/T once a pick completes, so the part's weight is not read as contact"),
-        ParamSpec("tare_at_start", bool, True, live=True,
-                  description="tare the F/T when a trial starts (the tool is free at the home posture)"),
-        AUTOSTART,
-    ),
-)
 
 
 # ----- DiagnosticStatus payload codecs ---------------------------------------------------------------
+
+SCHEMA = schema_of(NODE_NAME, TaskSupervisorConfig)
+
 
 def status_values(msg: Any) -> dict[str, str]:
     """The key/value pairs of a ``diagnostic_msgs/DiagnosticStatus``."""
@@ -338,20 +326,6 @@ def msg_to_trial_record(msg: Any) -> TrialRecord:
 
 
 # ----- core ------------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class TaskSupervisorConfig:
-    """task_supervisor settings (see SCHEMA for units and ranges)."""
-
-    task: str = "ram"
-    trial_timeout_s: float = 40.0
-    check_rate_hz: float = 20.0
-    tare_after_pick: bool = True
-    tare_at_start: bool = True
-
-    def __post_init__(self) -> None:
-        TASKS.get(self.task)  # KeyError naming the closest task
-
 
 @dataclass
 class SupervisorActions:

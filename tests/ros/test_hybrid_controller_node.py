@@ -2,21 +2,19 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from facet0_ros.cell_loop import LoopConfig, tcp_state
+from facet0_ros.cell_loop import tcp_state
 from facet0_ros.control.hybrid_controller import ControlMode, HybridController
 from facet0_ros.control.interpolation import SetpointInterpolator
 from facet0_ros.nodes.hybrid_controller import (
     ControllerLoop,
     HybridControllerNode,
     HybridControllerNodeConfig,
-    controller_parameters,
 )
-from facet0_ros.params import ParameterError, load_params_file
+from facet0_ros.params import ParameterError
 from facet0_sim.robot import HOME_POSTURE, ArmKinematics
 from facet0_sim.tasks import TASKS
 
@@ -112,13 +110,6 @@ def test_a_live_gain_change_takes_effect_and_a_stiffer_setting_pushes_harder(loo
         forces.append(core.step(0.005).output.wrench_command[2])
     assert forces[1] == pytest.approx(2.0 * forces[0], rel=1e-6)  # W = K e: twice K, twice the pull
     assert z_wrench(0.5) == pytest.approx(z_wrench(2.0))  # kp acts on force axes only
-
-
-def test_params_file_holds_the_loops_gains():
-    values = load_params_file(Path(__file__).resolve().parents[2] / "params" / "hybrid_controller.yaml",
-                              "hybrid_controller")
-    for key, value in controller_parameters(LoopConfig().controller).items():
-        assert (tuple(values[key]) if isinstance(value, tuple) else values[key]) == value, key
 
 
 def test_bad_parameters_are_refused_naming_them(ros):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from facet0_ros import topics
-from facet0_ros.lockstep import LockstepCell, LockstepConfig, driver_overrides, spin_until_idle
+from facet0_ros.lockstep import LockstepCell, LockstepConfig, spin_until_idle
 
 
 def test_spin_until_idle_runs_a_whole_chain_of_callbacks(ros):
@@ -117,7 +117,6 @@ def test_the_timers_follow_the_clock_and_the_drivers_run_at_the_control_rate():
         assert cell.time_s == pytest.approx(0.5)
         np.testing.assert_allclose(np.diff(stamps), 0.005, atol=1e-9)  # one sample per control period
         assert len(joints) == 99
-        assert driver_overrides(cell.config.loop, cell.sim.core.cell)["ft_driver"]["sample_rate_hz"] == 200.0
 
 
 @pytest.mark.slow

@@ -11,16 +11,8 @@ from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 
-from facet0_ros.params import (
-    LiveConfig,
-    ParameterError,
-    ParamSchema,
-    ParamSpec,
-    check_node_args,
-    config_from_values,
-    declare_parameters,
-    load_params_file,
-)
+from facet0_ros.params import ParameterError, ParamSchema, ParamSpec, check_node_args, config_from_values, load_params_file
+from facet0_ros.ros_params import LiveConfig, declare_parameters
 
 SCHEMA = ParamSchema(
     "loop_node",

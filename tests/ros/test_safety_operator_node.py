@@ -7,18 +7,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from facet0_ros.cell_loop import safety_config_for
 from facet0_ros.chunk_codec import chunk_to_msg, msg_to_target
 from facet0_ros.nodes.safety_operator import (
     ChunkExecutor,
     SafetyOperatorNode,
     SafetyOperatorNodeConfig,
     measured_state,
-    safety_parameters,
 )
-from facet0_ros.params import ParameterError, load_params_file
+from facet0_ros.params import ParameterError
 from facet0_ros.safety.safety_operator import SafetyConfig, SafetyOperator
-from facet0_sim.cell import Cell
 
 ROW = 1.0 / 15.0
 TCP = np.array([0.5, 0.0, 0.3])
@@ -58,20 +55,6 @@ def test_measured_state_is_the_tcp_pose_as_a_rotation_vector_and_the_opening():
     state = measured_state(TCP, [q.x, q.y, q.z, q.w], 0.04)
     np.testing.assert_allclose(pin.exp3(state[3:6]), DOWN, atol=1e-12)
     assert state[6] == pytest.approx(0.5)
-
-
-def test_params_file_matches_the_cells_safety_config():
-    from pathlib import Path
-
-    values = load_params_file(Path(__file__).resolve().parents[2] / "params" / "safety_operator.yaml",
-                              "safety_operator")
-    cell = Cell()
-    try:
-        expected = safety_parameters(safety_config_for(cell))
-    finally:
-        cell.close()
-    for key, value in expected.items():
-        assert tuple(values[key]) == value if isinstance(value, tuple) else values[key] == value, key
 
 
 def test_inconsistent_boxes_are_refused_naming_the_field(ros):

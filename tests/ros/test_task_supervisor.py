@@ -117,7 +117,7 @@ def test_judge_and_trial_messages_round_trip():
 def test_rejects_an_unknown_task_naming_the_closest(ros):
     with pytest.raises(ParameterError, match="'task'"):
         TaskSupervisorNode(context=ros.context, parameter_overrides={"task": "rma"})
-    with pytest.raises(KeyError, match="did you mean 'gpu'"):
+    with pytest.raises(ValueError, match="TaskSupervisorConfig.task = 'gpv' is not allowed.*did you mean 'gpu'"):
         TaskSupervisorConfig(task="gpv")
 
 

@@ -1,0 +1,78 @@
+"""The whole cell's parameters, loaded from one folder of params files: what every mode runs.
+
+Realtime passes ``params/<node>.yaml`` to each process (``params/cell.yaml``), lockstep gives each
+in-process node the same file's values, and the plain-Python loop builds its cores from
+:class:`CellParams`; so a recording made in one mode meets the same configuration in another.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from facet0_ros.config.arm_driver import ArmDriverConfig
+from facet0_ros.config.camera_driver import CameraDriverConfig
+from facet0_ros.config.cell_sim import CellSimConfig
+from facet0_ros.config.ft_driver import FTDriverConfig
+from facet0_ros.config.hybrid_controller import HybridControllerNodeConfig
+from facet0_ros.config.safety_operator import SafetyOperatorNodeConfig
+from facet0_ros.config.task_supervisor import TaskSupervisorConfig
+from facet0_ros.params import ParamSchema, load_config, load_params_file, schema_of
+from facet0_ros.share import params_dir
+
+
+@dataclass(frozen=True)
+class CellParams:
+    """Each node's config, by node name (the field names are the node names)."""
+
+    cell_sim: CellSimConfig
+    arm_driver: ArmDriverConfig
+    ft_driver: FTDriverConfig
+    camera_driver: CameraDriverConfig
+    safety_operator: SafetyOperatorNodeConfig
+    hybrid_controller: HybridControllerNodeConfig
+    task_supervisor: TaskSupervisorConfig
+
+    @staticmethod
+    def node_names() -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(CellParams))
+
+    @staticmethod
+    def schema(node: str) -> ParamSchema:
+        """The parameter schema of ``node`` (the same one the node declares)."""
+        return schema_of(node, _config_type(node))
+
+    @classmethod
+    def load(cls, directory: Path | str | None = None) -> CellParams:
+        """Every node's config from ``directory/<node>.yaml`` (default: the shipped ``params/``).
+
+        Raises:
+            ParameterError: naming the file, the node, the key and the allowed range.
+        """
+        folder = Path(directory) if directory is not None else params_dir()
+        return cls(**{node: load_config(_config_type(node), cls.schema(node), folder / f"{node}.yaml")
+                      for node in cls.node_names()})
+
+
+_TYPES: dict[str, type] = {
+    "cell_sim": CellSimConfig, "arm_driver": ArmDriverConfig, "ft_driver": FTDriverConfig,
+    "camera_driver": CameraDriverConfig, "safety_operator": SafetyOperatorNodeConfig,
+    "hybrid_controller": HybridControllerNodeConfig, "task_supervisor": TaskSupervisorConfig,
+}
+
+
+def _config_type(node: str) -> type:
+    try:
+        return _TYPES[node]
+    except KeyError:
+        raise KeyError(f"no node {node!r} in the cell; nodes: {list(_TYPES)}") from None
+
+
+def file_values(node: str, directory: Path | str | None = None) -> dict[str, Any]:
+    """The values ``<node>.yaml`` sets, as a node's ``parameter_overrides`` (what ``--params-file`` passes)."""
+    folder = Path(directory) if directory is not None else params_dir()
+    path = folder / f"{node}.yaml"
+    values = load_params_file(path, node)
+    CellParams.schema(node).validate(values, source=str(path))
+    return values

@@ -1,0 +1,62 @@
+"""``facet0 params``: write or check the shipped params files from the declarations, show a node's parameters."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from facet0_ros.config.cell import CellParams
+from facet0_ros.params import render_params_file
+from facet0_ros.share import params_dir
+
+
+def declared_in(node: str) -> str:
+    return f"facet0_ros/config/{node}.py"
+
+
+def rendered_files() -> dict[str, str]:
+    """node -> the text its ``params/<node>.yaml`` must have."""
+    return {node: render_params_file(CellParams.schema(node), declared_in(node)) for node in CellParams.node_names()}
+
+
+def generate(folder: Path, check: bool = False) -> int:
+    """Write (or with ``check`` only compare) ``folder/<node>.yaml`` for every node; the exit status."""
+    stale = []
+    for node, text in rendered_files().items():
+        path = folder / f"{node}.yaml"
+        current = path.read_text(encoding="utf-8") if path.is_file() else None
+        if current == text:
+            continue
+        stale.append(str(path))
+        if not check:
+            path.write_text(text, encoding="utf-8")
+            print(f"wrote {path}")
+    if check and stale:
+        print("params files differ from the declarations (run `facet0 params generate`): " + ", ".join(stale),
+              file=sys.stderr)
+        return 1
+    if not stale:
+        print(f"{folder}: every params file equals its declarations")
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    for spec in CellParams.schema(args.node).params:
+        unit = f" {spec.unit}" if spec.unit else ""
+        live = ", live" if spec.live else ""
+        print(f"{spec.name} = {spec.default!r}{unit}  ({spec.allowed()}{live})\n    {spec.description}")
+    return 0
+
+
+def add_parser(subparsers: Any) -> None:
+    parser = subparsers.add_parser("params", help="the nodes' parameter declarations and the shipped params files")
+    commands = parser.add_subparsers(dest="params_command", metavar="SUBCOMMAND", required=True)
+    writer = commands.add_parser("generate", help="write params/<node>.yaml from the declarations in "
+                                                    "facet0_ros/config/")
+    writer.add_argument("--check", action="store_true", help="only check; exit 1 if a file differs")
+    writer.add_argument("--dir", default="", help="the params folder (default: the shipped params/)")
+    writer.set_defaults(func=lambda args: generate(Path(args.dir) if args.dir else params_dir(), args.check))
+    show = commands.add_parser("show", help="a node's parameters: default, unit, range, meaning")
+    show.add_argument("node", choices=CellParams.node_names())
+    show.set_defaults(func=_show)

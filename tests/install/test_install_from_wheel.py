@@ -1,0 +1,71 @@
+"""The package installs from a wheel, without the repository, and runs a lockstep trial from another folder."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _copy_sources(destination: Path) -> Path:
+    """The tracked files only (no .venv, no build output), so the wheel is built as a fresh clone would."""
+    files = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, check=True, capture_output=True).stdout
+    for name in filter(None, files.decode().split("\0")):
+        source = REPO / name
+        if source.is_file():
+            target = destination / name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(source, target)
+    return destination
+
+
+def _venv_on_top_of_this_one(path: Path) -> Path:
+    """A new venv whose own site-packages come first, with this environment's dependencies behind them.
+
+    Installing torch, MuJoCo and the ROS wheels again would take minutes and gigabytes; the
+    dependencies are not under test, the package's own install is. The .pth runs ``addsitedir``
+    so the dependencies' own .pth hooks (the ROS bootstrapper, cmeel) still run.
+    """
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(path)], check=True)
+    python = path / "bin" / "python"
+    purelib = subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                             check=True, capture_output=True, text=True).stdout.strip()
+    ours = sysconfig.get_paths()["purelib"]
+    Path(purelib, "zz_facet0_dependencies.pth").write_text(f"import site; site.addsitedir({ours!r})\n")
+    return python
+
+
+@pytest.mark.slow
+def test_a_wheel_installed_into_a_fresh_venv_runs_a_lockstep_trial_from_another_folder(tmp_path: Path) -> None:
+    sources = _copy_sources(tmp_path / "src")
+    wheels = tmp_path / "wheels"
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
+                    "-w", str(wheels), str(sources)], check=True, timeout=300)
+    python = _venv_on_top_of_this_one(tmp_path / "venv")
+    wheel = next(wheels.glob("facet0_cell-*.whl"))
+    subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--quiet", "--no-deps",
+                    str(wheel)], check=True, timeout=300)
+    shutil.rmtree(sources)  # nothing may come from a source tree
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "ROS_DOMAIN_ID")}
+    where = subprocess.run([str(python), "-c", "import facet0_ros, facet0_ros.share as s; "
+                            "print(facet0_ros.__file__); print(s.params_dir()); print(s.contract_path())"],
+                           cwd=elsewhere, env=env, check=True, capture_output=True, text=True).stdout.split()
+    venv = str(tmp_path / "venv")
+    assert all(line.startswith(venv) for line in where), where
+    facet0 = tmp_path / "venv" / "bin" / "facet0"
+    result = subprocess.run([str(facet0), "run", "--task", "ram", "--trials", "1", "--mode", "lockstep",
+                             "--json", "--runs-dir", str(elsewhere / "runs")],
+                            cwd=elsewhere, env=env, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads(result.stdout)
+    assert summary["task"]["trials"] == 1 and "error" not in summary
+    assert list((elsewhere / "runs").rglob("*.mcap")), "no bag was recorded"
