@@ -20,9 +20,11 @@ from facet0_ros.drivers.ft_processing import FTConfig, FTProcessor
 from facet0_ros.safety.safety_operator import SafetyConfig, SafetyOperator
 from facet0_sim.cell import CHASSIS_PLATE_HALF_SIZE, Cell, CellConfig
 from facet0_sim.expert import ScriptedExpert, observe
+from facet0_sim.fixtures import make_fixture
 from facet0_sim.judge import Judge, JudgeStep, TrialResult
 from facet0_sim.robot import FT_SITE, ArmKinematics
-from facet0_sim.tasks import TASKS, FixtureParams, make_fixture
+from facet0_sim.tasks import TASKS
+from facet0_sim.tasks.params import FixtureParams
 from facet0_sim.tasks.spec import SubGoal
 
 KEEP_OUT_HEIGHT = 0.03  # m above the chassis top that free-space targets over the chassis stay above

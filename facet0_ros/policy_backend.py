@@ -18,8 +18,10 @@ import numpy as np
 
 from facet0_ros.observation import DATA_RATE_HZ, PolicyObservation
 from facet0_sim.expert import ExpertConfig, ScriptedExpert
+from facet0_sim.fixtures import make_fixture
+from facet0_sim.fixtures.assembly import AssemblyFixture
 from facet0_sim.registry import Registry
-from facet0_sim.tasks import TASKS, AssemblyFixture, make_fixture
+from facet0_sim.tasks import TASKS
 
 CHUNK_COLUMNS = 13
 EXECUTABLE_COLUMNS = 7

@@ -55,7 +55,7 @@ from facet0_sim.robot import (
     robot_mjcf_path,
 )
 from facet0_sim.sensors import EncoderConfig, FTSensorConfig, FTSensorModel, JointEncoderModel
-from facet0_sim.tasks.fixture import FIXTURE_ON_ROBOT_SENSOR, FixtureMJCF, TaskFixture
+from facet0_sim.fixtures.contract import FIXTURE_ON_ROBOT_SENSOR, FixtureMJCF, TaskFixture
 
 CAMERA_NAMES = ("scene_left", "scene_right", WRIST_CAMERA)
 CHASSIS_BODY = "chassis"

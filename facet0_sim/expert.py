@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from facet0_sim.tasks.common import AssemblyFixture
+from facet0_sim.fixtures.assembly import AssemblyFixture
 
 Pose = tuple[np.ndarray, np.ndarray]  # (p (3,) m, R (3, 3)) in the base frame
 _HALF_TURN = pin.exp3(np.array([0.0, 0.0, math.pi]))

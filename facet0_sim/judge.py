@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from facet0_sim.tasks.common import AssemblyFixture
+from facet0_sim.fixtures.assembly import AssemblyFixture
 from facet0_sim.tasks.spec import TaskSpec
 
 

@@ -43,8 +43,9 @@ from facet0_ros.nodes.task_supervisor import (
 )
 from facet0_ros.params import LiveConfig, ParamSchema, ParamSpec, declare_parameters, overrides_to_parameters
 from facet0_sim.cell import Cell, CellConfig
+from facet0_sim.fixtures import make_fixture
 from facet0_sim.judge import Judge, JudgeStep
-from facet0_sim.tasks import TASKS, make_fixture
+from facet0_sim.tasks import TASKS
 
 NODE_NAME = "cell_sim"
 CLOCK = "/clock"

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import math
 
-from facet0_sim.tasks.common import (AssemblyFixture, FixtureLayout, FixtureParams, LeverGeometry, PartGeometry,
-                                     SlotGeometry, contact_subgoal, free_subgoal)
-from facet0_sim.tasks.spec import TaskSpec
+from facet0_sim.tasks.layout import FixtureLayout, LeverGeometry, PartGeometry, SlotGeometry
+from facet0_sim.tasks.params import FixtureParams
+from facet0_sim.tasks.spec import TaskSpec, contact_subgoal, free_subgoal
 
 F_MAX_SEATING = 8.0  # N, fragile pin array
 F_MAX_CLOSURE = 35.0  # N, ZIF lever / retention frame
@@ -43,7 +43,3 @@ LAYOUT = FixtureLayout(name="cpu", part=CPU_PART, slot=CPU_SOCKET, lever=SOCKET_
 
 DEFAULT_PARAMS = FixtureParams(part_mass=0.03, part_friction=0.3, latch_stiffness=1.0e4,
                                latch_thresholds=(12.0, 20.0))
-
-
-def make(params: FixtureParams | None = None) -> AssemblyFixture:
-    return AssemblyFixture(SPEC, LAYOUT, params or DEFAULT_PARAMS)

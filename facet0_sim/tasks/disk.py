@@ -1,9 +1,9 @@
 """Disk install: a drive into a guided bay with a long lead-in, seated on the bay floor (no latch)."""
 from __future__ import annotations
 
-from facet0_sim.tasks.common import (AssemblyFixture, FixtureLayout, FixtureParams, PartGeometry, SlotGeometry,
-                                     contact_subgoal, free_subgoal)
-from facet0_sim.tasks.spec import TaskSpec
+from facet0_sim.tasks.layout import FixtureLayout, PartGeometry, SlotGeometry
+from facet0_sim.tasks.params import FixtureParams
+from facet0_sim.tasks.spec import TaskSpec, contact_subgoal, free_subgoal
 
 F_MAX = 20.0  # N
 SLOT = "disk_slot"
@@ -29,7 +29,3 @@ LAYOUT = FixtureLayout(
 )
 
 DEFAULT_PARAMS = FixtureParams(part_mass=0.15, part_friction=0.3)
-
-
-def make(params: FixtureParams | None = None) -> AssemblyFixture:
-    return AssemblyFixture(SPEC, LAYOUT, params or DEFAULT_PARAMS)

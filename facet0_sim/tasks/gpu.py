@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import math
 
-from facet0_sim.tasks.common import (AssemblyFixture, FixtureLayout, FixtureParams, PartGeometry, PlungerLatch,
-                                     SlotGeometry, contact_subgoal, free_subgoal)
-from facet0_sim.tasks.spec import TaskSpec
+from facet0_sim.tasks.layout import FixtureLayout, PartGeometry, PlungerLatch, SlotGeometry
+from facet0_sim.tasks.params import FixtureParams
+from facet0_sim.tasks.spec import TaskSpec, contact_subgoal, free_subgoal
 
 F_MAX = 55.0  # N
 SLOT = "gpu_slot"
@@ -37,7 +37,3 @@ LAYOUT = FixtureLayout(
 
 DEFAULT_PARAMS = FixtureParams(part_mass=0.2, part_friction=0.35, latch_stiffness=2.5e4,
                                latch_thresholds=(30.0,))
-
-
-def make(params: FixtureParams | None = None) -> AssemblyFixture:
-    return AssemblyFixture(SPEC, LAYOUT, params or DEFAULT_PARAMS)

@@ -1,9 +1,10 @@
 """LEVER closure: the CPU socket lever in isolation (CPU pre-seated), closed by two sequential presses."""
 from __future__ import annotations
 
-from facet0_sim.tasks.common import AssemblyFixture, FixtureLayout, FixtureParams, contact_subgoal
 from facet0_sim.tasks.cpu import CPU_PART, CPU_SOCKET, SOCKET_LEVER
-from facet0_sim.tasks.spec import TaskSpec
+from facet0_sim.tasks.layout import FixtureLayout
+from facet0_sim.tasks.params import FixtureParams
+from facet0_sim.tasks.spec import TaskSpec, contact_subgoal
 
 F_MAX = 60.0  # N
 LEVER_FRAME = "lever_lever_frame"
@@ -24,7 +25,3 @@ LAYOUT = FixtureLayout(name="lever", part=CPU_PART, slot=CPU_SOCKET, lever=SOCKE
 
 DEFAULT_PARAMS = FixtureParams(part_mass=0.03, part_friction=0.3, latch_stiffness=1.0e4,
                                latch_thresholds=(20.0, 28.0))
-
-
-def make(params: FixtureParams | None = None) -> AssemblyFixture:
-    return AssemblyFixture(SPEC, LAYOUT, params or DEFAULT_PARAMS)

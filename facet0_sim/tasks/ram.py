@@ -1,9 +1,9 @@
 """RAM install: a DIMM-like module into a memory slot, seated by two per-end latch presses."""
 from __future__ import annotations
 
-from facet0_sim.tasks.common import (AssemblyFixture, FixtureLayout, FixtureParams, PartGeometry, PlungerLatch,
-                                     SlotGeometry, contact_subgoal, free_subgoal)
-from facet0_sim.tasks.spec import TaskSpec
+from facet0_sim.tasks.layout import FixtureLayout, PartGeometry, PlungerLatch, SlotGeometry
+from facet0_sim.tasks.params import FixtureParams
+from facet0_sim.tasks.spec import TaskSpec, contact_subgoal, free_subgoal
 
 F_MAX = 70.0  # N
 SLOT = "ram_slot"
@@ -35,7 +35,3 @@ LAYOUT = FixtureLayout(
 
 DEFAULT_PARAMS = FixtureParams(part_mass=0.04, part_friction=0.35, latch_stiffness=1.3e4,
                                latch_thresholds=(25.0, 25.0))
-
-
-def make(params: FixtureParams | None = None) -> AssemblyFixture:
-    return AssemblyFixture(SPEC, LAYOUT, params or DEFAULT_PARAMS)

@@ -83,3 +83,16 @@ class TaskSpec:
     @property
     def f_max(self) -> float:
         return max(s.f_max for s in self.subgoals)
+
+
+def free_subgoal(verb: str, instruction: str, f_max: float) -> SubGoal:
+    """A free-space sub-goal (pick, hold, rotate): position control on every axis, world frame."""
+    return SubGoal(verb=verb, instruction=instruction, f_max=f_max, task_frame="world")
+
+
+def contact_subgoal(verb: str, instruction: str, f_max: float, task_frame: str, push: float) -> SubGoal:
+    """A contact-critical sub-goal: force regulated along the insertion axis z (``push`` N into the
+    slot), the other axes position-tracked (impedance: compliant enough for the chamfer to steer the
+    part; 0 N force regulation laterally drifted under a residual F/T offset)."""
+    return SubGoal(verb=verb, instruction=instruction, force_axes=("z",),
+                   force_setpoint=(0.0, 0.0, push, 0.0, 0.0, 0.0), f_max=f_max, task_frame=task_frame)

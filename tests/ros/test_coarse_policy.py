@@ -11,7 +11,7 @@ from facet0_ros.observation import VIEWS, PolicyObservation, data_ticks
 from facet0_ros.params import ParameterError
 from facet0_ros.policy_backend import BackendConfig, ScriptedBackend
 from facet0_sim.expert import ScriptedExpert
-from facet0_sim.tasks import make_fixture
+from facet0_sim.fixtures import make_fixture
 
 NODE = "coarse_policy"
 

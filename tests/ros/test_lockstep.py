@@ -60,8 +60,8 @@ def _expert_node(context):
     from facet0_ros.chunk_codec import chunk_to_msg
     from facet0_ros.nodes.task_supervisor import msg_to_subgoal
     from facet0_sim.expert import ScriptedExpert
+    from facet0_sim.fixtures import make_fixture
     from facet0_sim.robot import GRIPPER_MAX_WIDTH
-    from facet0_sim.tasks import make_fixture
 
     node = rclpy.create_node("expert", context=context, parameter_overrides=[Parameter("use_sim_time", value=True)])
     expert, latest = ScriptedExpert(make_fixture("ram")), {}

@@ -24,7 +24,8 @@ from facet0_ros.policy_backend import (
     make_backend,
 )
 from facet0_sim.expert import ExpertObservation, ScriptedExpert
-from facet0_sim.tasks import TASKS, make_fixture
+from facet0_sim.fixtures import make_fixture
+from facet0_sim.tasks import TASKS
 
 FLIP = np.diag([1.0, -1.0, -1.0])  # z down
 SLOT = (np.array([0.5, 0.07, 0.06]), FLIP)

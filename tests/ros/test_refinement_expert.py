@@ -11,7 +11,7 @@ from facet0_ros.nodes.refinement_expert import RefinementConfig, RefinementCore,
 from facet0_ros.observation import VIEWS, PolicyObservation, data_ticks, stamp_seconds, time_msg
 from facet0_ros.policy_backend import BackendConfig, ScriptedBackend, advance_chunk
 from facet0_sim.expert import ScriptedExpert
-from facet0_sim.tasks import make_fixture
+from facet0_sim.fixtures import make_fixture
 
 NODE = "refinement_expert"
 PERIOD = load_contract().chunk_layout.row_period_s

@@ -6,7 +6,7 @@ import numpy as np
 
 from facet0_sim.cell import FEEDER_POSITION, Cell
 from facet0_sim.robot import ArmKinematics
-from facet0_sim.tasks.fixture import FixtureMJCF
+from facet0_sim.fixtures.contract import FixtureMJCF
 from facet0_sim.tasks.spec import SubGoal, TaskSpec
 
 PEG_HALF_SIZE = (0.01, 0.01, 0.025)  # m

@@ -8,7 +8,7 @@ from sim_helpers import PEG_HALF_SIZE, PEG_MASS, PegFixture, joint_pd_torque, ru
 
 from facet0_sim.cell import CHASSIS_BODY, FEEDER_POSITION, Cell, CellConfig, compose_cell_mjcf
 from facet0_sim.robot import ARM_DOF, ARM_TORQUE_LIMITS, HOME_POSTURE
-from facet0_sim.tasks.fixture import FixtureMJCF
+from facet0_sim.fixtures.contract import FixtureMJCF
 
 GRAVITY = 9.81
 PRESS_FORCE = 70.0  # N, the RAM task's F_max

@@ -5,8 +5,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from facet0_sim.tasks import TASKS, default_params, make_fixture
-from facet0_sim.tasks.common import AssemblyFixture, FixtureParams, mat_to_quat, standalone_mjcf
+from facet0_sim.fixtures import make_fixture
+from facet0_sim.fixtures.assembly import AssemblyFixture
+from facet0_sim.fixtures.frames import lever_point_on_chassis, mat_to_quat
+from facet0_sim.fixtures.standalone import standalone_mjcf
+from facet0_sim.tasks import DEFAULT_PARAMS, TASKS
+from facet0_sim.tasks.params import FixtureParams
 
 RAMP_S = 0.2  # s, applied forces ramp up like a force-controlled push (no impact)
 PUSHER = '<body name="pusher" mocap="true" pos="0 0 0.3"/>'
@@ -80,7 +84,7 @@ def test_ram_latches_click_per_end_in_sequence_and_lock_the_module() -> None:
 def test_stiffer_latch_deflects_less_under_the_same_force() -> None:
     deflections = []
     for stiffness in (2.5e4, 5.0e4):
-        params = default_params("ram").with_overrides({"latch_stiffness": stiffness})
+        params = DEFAULT_PARAMS.get("ram").with_overrides({"latch_stiffness": stiffness})
         fixture, model, data = _build("ram", params)
         _seat_on_latches(fixture, model, data)
         part = model.body(fixture.part_body).id
@@ -102,7 +106,7 @@ def test_lever_stages_click_in_sequence_at_their_thresholds(name: str) -> None:
     hinge = fixture.layout.lever
 
     def press_point(d: mujoco.MjData) -> np.ndarray:
-        return fixture.chassis_pose(d)[0] + fixture._lever_point_local(fixture.latch_positions(d)[-1])
+        return fixture.chassis_pose(d)[0] + lever_point_on_chassis(fixture.layout.lever, fixture.latch_positions(d)[-1])
 
     down = np.array([0.0, 0.0, -1.0])
     _push(fixture, model, data, lever, press_point, 0.8 * first * down)

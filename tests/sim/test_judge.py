@@ -7,9 +7,11 @@ import mujoco
 import numpy as np
 import pytest
 
+from facet0_sim.fixtures import make_fixture
+from facet0_sim.fixtures.assembly import AssemblyFixture
+from facet0_sim.fixtures.frames import lever_point_on_chassis
+from facet0_sim.fixtures.standalone import standalone_mjcf
 from facet0_sim.judge import Judge, JudgeConfig
-from facet0_sim.tasks import make_fixture
-from facet0_sim.tasks.common import AssemblyFixture, standalone_mjcf
 
 HOLDER = '<body name="holder" mocap="true" pos="0 0 0.5"/>'
 
@@ -105,7 +107,7 @@ def _press_lever(fixture, model, data, force: float, steps: int = 500) -> None:
     lever = model.body(f"{fixture.layout.name}_lever").id
     for k in range(steps):
         fixture.apply_passive_forces(model, data)
-        point = fixture.chassis_pose(data)[0] + fixture._lever_point_local(fixture.latch_positions(data)[-1])
+        point = fixture.chassis_pose(data)[0] + lever_point_on_chassis(fixture.layout.lever, fixture.latch_positions(data)[-1])
         f = np.array([0.0, 0.0, -force * min(1.0, k / 200)])
         data.xfrc_applied[lever, :3] = f
         data.xfrc_applied[lever, 3:] = np.cross(point - data.xipos[lever], f)

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from facet0_sim.cell import Cell
-from facet0_sim.tasks import TASKS, default_params, make_fixture
-from facet0_sim.tasks.common import FixtureParams
+from facet0_sim.fixtures import make_fixture
+from facet0_sim.tasks import DEFAULT_PARAMS, TASKS
+from facet0_sim.tasks.params import FixtureParams
 
 # The paper's task table: chain, clearance (mm), F_max per sub-goal (N).
 TABLE = {
@@ -132,7 +133,7 @@ def test_readouts_are_finite_and_consistent_at_the_goal(cell: Cell) -> None:
 
 
 def test_threshold_at_or_above_f_max_margin_is_refused() -> None:
-    base = default_params("ram")
+    base = DEFAULT_PARAMS.get("ram")
     with pytest.raises(ValueError, match=r"latch_thresholds\[1\] = 60.0 N must be below 80 % of F_max 70.0"):
         make_fixture("ram", base.with_overrides({"latch_thresholds": (35.0, 60.0)}))
     with pytest.raises(ValueError, match=r"FixtureParams.part_mass = -1.0 out of range"):
