@@ -9,7 +9,9 @@ import numpy as np
 
 from facet0_sim.cell import Cell, CellConfig
 from facet0_sim.devices.layout import CellLayout
-from facet0_sim.devices.shm import CellSegment, ShmArm, ShmCameras, ShmCellServer, ShmServerConfig, new_session_name
+from facet0_sim.devices.shm.clients import ShmArm, ShmCameras
+from facet0_sim.devices.shm.segment import CellSegment, new_session_name
+from facet0_sim.devices.shm.server import ShmCellServer, ShmServerConfig
 
 LAYOUT = CellLayout(view_names=("scene_left", "scene_right", "wrist"), height=96, width=96)
 N_TIMED = 20_000

@@ -325,7 +325,7 @@ def run_node(
         schema: the node's parameter schema (checked against ``--params-file`` and ``-p`` first).
         build: devices -> the node, or () -> the node for a node without devices (parameters come
             from the command line through rclpy).
-        attach_devices: segment name -> a DeviceSet (``facet0_sim.devices.shm.attach_cell_devices``),
+        attach_devices: segment name -> a DeviceSet (``facet0_sim.devices.shm.clients.attach_cell_devices``),
             or None for a node without devices.
         args: the command line (default ``sys.argv``).
 

@@ -372,7 +372,7 @@ def run_realtime(options: RunOptions, run_dir: Path, description: Path = REPO_RO
     from rclpy.context import Context
     from facet0_ros.executors import make_executor
     from facet0_ros.launch.launcher import Launcher, load_cell_description
-    from facet0_sim.devices.shm import new_session_name
+    from facet0_sim.devices.shm.segment import new_session_name
 
     cell_yaml = realtime_description(options, run_dir, description, new_session_name("facet0_run"))
     log_file = open(run_dir / "cell.log", "w", encoding="utf-8") if log is None else None

@@ -206,6 +206,6 @@ class CameraDriverNode(DriverNode):
 
 def main(args: Sequence[str] | None = None) -> int:
     """``camera_driver --ros-args --params-file params/camera_driver.yaml``: attach the cell's cameras and spin."""
-    from facet0_sim.devices.shm import attach_cell_devices
+    from facet0_sim.devices.shm.clients import attach_cell_devices
 
     return run_node(SCHEMA, lambda devices: CameraDriverNode(devices.cameras), attach_cell_devices, args)

@@ -155,7 +155,7 @@ class CellSimCore:
         self.judge = Judge(self.spec, self.fixture)
         self.server = None
         if serve_devices:
-            from facet0_sim.devices.shm import ShmCellServer, ShmServerConfig
+            from facet0_sim.devices.shm.server import ShmCellServer, ShmServerConfig
 
             self.server = ShmCellServer(self.cell, config.device_segment, ShmServerConfig(
                 frame_period=1.0 / config.frame_rate_hz, torque_timeout=config.torque_timeout_s))

@@ -13,7 +13,8 @@ from facet0_ros.contract import load_contract
 from facet0_ros.message_guard import rejection_log
 from facet0_ros.nodes.arm_driver import ArmDriverConfig, ArmDriverCore, ArmDriverNode, CommandRejected
 from facet0_sim.devices.inprocess import in_process_devices
-from facet0_sim.devices.shm import ShmCellServer, attach_cell_devices
+from facet0_sim.devices.shm.clients import attach_cell_devices
+from facet0_sim.devices.shm.server import ShmCellServer
 from facet0_sim.robot import ARM_TORQUE_LIMITS, ArmKinematics
 
 KINEMATICS = ArmKinematics.from_mjcf()

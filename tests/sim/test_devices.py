@@ -23,7 +23,8 @@ from facet0_sim.devices.interfaces import (
     GripperState,
     WrenchSample,
 )
-from facet0_sim.devices.shm import ShmArm, ShmCameras, ShmCellServer, ShmFTSensor, ShmGripper, attach_cell_devices
+from facet0_sim.devices.shm.clients import ShmArm, ShmCameras, ShmFTSensor, ShmGripper, attach_cell_devices
+from facet0_sim.devices.shm.server import ShmCellServer
 from facet0_sim.robot import ARM_TORQUE_LIMITS, GRIPPER_MAX_WIDTH
 
 PROTOCOLS = (ArmDevice, GripperDevice, FTSensorDevice, CameraDevice)

@@ -13,20 +13,10 @@ import pytest
 
 from facet0_sim.cell import Cell, CellConfig
 from facet0_sim.devices.layout import ARM_STATE_DTYPE, CellLayout
-from facet0_sim.devices.shm import (
-    CellSegment,
-    DeviceDisconnected,
-    SeqlockRecord,
-    SeqlockTimeout,
-    ShmArm,
-    ShmCameras,
-    ShmCellServer,
-    ShmFTSensor,
-    ShmGripper,
-    ShmServerConfig,
-    attach_cell_devices,
-    new_session_name,
-)
+from facet0_sim.devices.shm.clients import ShmArm, ShmCameras, ShmFTSensor, ShmGripper, attach_cell_devices
+from facet0_sim.devices.shm.segment import CellSegment, DeviceDisconnected, new_session_name
+from facet0_sim.devices.shm.seqlock import SeqlockRecord, SeqlockTimeout
+from facet0_sim.devices.shm.server import ShmCellServer, ShmServerConfig
 
 LAYOUT = CellLayout(view_names=("scene_left", "scene_right", "wrist"), height=96, width=96)
 SHM_DIR = Path("/dev/shm")
@@ -94,7 +84,7 @@ def _read_one_arm_state(name: str, results: multiprocessing.Queue) -> None:
 def test_client_process_exit_leaves_the_segment_to_the_server(segment: CellSegment) -> None:
     # an independent interpreter has its own resource tracker, as a driver node started by the launcher
     script = (
-        "import sys; from facet0_sim.devices.shm import ShmArm; "
+        "import sys; from facet0_sim.devices.shm.clients import ShmArm; "
         "arm = ShmArm(sys.argv[1]); print(arm.read_state().stamp); arm.close()"
     )
     done = subprocess.run([sys.executable, "-c", script, segment.name], capture_output=True, text=True, timeout=60)
