@@ -21,9 +21,11 @@ from facet0_ros.drivers.ft_processing import FTProcessor
 from facet0_ros.safety.safety_operator import SafetyOperator
 from facet0_sim.cell import Cell, CellConfig
 from facet0_sim.expert import ScriptedExpert, observe
+from facet0_sim.fixtures import make_fixture
 from facet0_sim.judge import Judge, JudgeStep, TrialResult
 from facet0_sim.robot import FT_SITE, ArmKinematics
-from facet0_sim.tasks import TASKS, FixtureParams, make_fixture
+from facet0_sim.tasks import TASKS
+from facet0_sim.tasks.params import FixtureParams
 from facet0_sim.tasks.spec import SubGoal
 
 

@@ -48,8 +48,9 @@ from facet0_ros.ros_params import (
     overrides_to_parameters,
 )
 from facet0_sim.cell import Cell, CellConfig
+from facet0_sim.fixtures import make_fixture
 from facet0_sim.judge import Judge, JudgeStep
-from facet0_sim.tasks import TASKS, make_fixture
+from facet0_sim.tasks import TASKS
 
 NODE_NAME = "cell_sim"
 CLOCK = "/clock"
@@ -107,7 +108,7 @@ class CellSimCore:
         self.judge = Judge(self.spec, self.fixture)
         self.server = None
         if serve_devices:
-            from facet0_sim.devices.shm import ShmCellServer, ShmServerConfig
+            from facet0_sim.devices.shm.server import ShmCellServer, ShmServerConfig
 
             self.server = ShmCellServer(self.cell, config.device_segment, ShmServerConfig(
                 frame_period=1.0 / config.frame_rate_hz, torque_timeout=config.torque_timeout_s))
