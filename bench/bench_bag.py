@@ -49,12 +49,13 @@ class PacedPublisher:
 
     def __init__(self, node, streams: dict[str, tuple[str, float]]):
         from facet0_ros.contract import import_message_type, load_contract
+        from facet0_ros.qos import profile
 
         contract = load_contract()
         self.streams = streams
         self.publishers = {}
         for name, (type_name, _) in streams.items():
-            qos = contract.topic(name).qos.to_rclpy() if name in contract.topic_names() else 10
+            qos = profile(contract.topic(name).qos) if name in contract.topic_names() else 10
             self.publishers[name] = node.create_publisher(import_message_type(type_name), name, qos)
         self.payloads = {name: _payload(t) for name, (t, _) in streams.items()}
         self.sent = {name: 0 for name in streams}
@@ -83,6 +84,7 @@ def naive_record_main(bag_dir: str, topics: list[str]) -> None:
     from facet0_ros.bag.metadata import TopicInfo
     from facet0_ros.bag.recorder import RecordingCore
     from facet0_ros.contract import load_contract
+    from facet0_ros.qos import profile
 
     contract = load_contract()
     rclpy.init(domain_id=BENCH_DOMAIN_ID, signal_handler_options=SignalHandlerOptions.NO)
@@ -92,7 +94,7 @@ def naive_record_main(bag_dir: str, topics: list[str]) -> None:
     for name in topics:
         spec = contract.topic(name)
         core.add_topic(TopicInfo(name, spec.type))
-        qos = spec.qos.to_rclpy()
+        qos = profile(spec.qos)
         qos.depth = 1000
         node.create_subscription(
             spec.msg_class(), name, lambda msg, n=name: core.on_message(n, serialize_message(msg), time.time_ns(), 0), qos

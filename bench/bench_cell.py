@@ -443,7 +443,7 @@ def run_realtime_cell(config: CellBenchConfig) -> list[Figure]:
     from facet0_ros.executors import make_executor
     from facet0_ros.launch.launcher import Launcher, load_cell_description
     from facet0_ros.run import REPO_ROOT, RunOptions, TrialClient, realtime_description, spinner
-    from facet0_ros.topic_tools.session import ros_session
+    from facet0_ros.tooling import ros_session
     from facet0_sim.devices.shm import new_session_name
 
     options = RunOptions(task=config.task, trials=1, mode="realtime", seed=config.seed, record=False,

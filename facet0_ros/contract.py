@@ -1,7 +1,8 @@
-"""The topic contract (``msg_schemas/topics.yaml``) as typed, validated records.
+"""The topic contract (``msg_schemas/topics.yaml``) as typed, validated records (light: yaml only).
 
-Nodes, the recorder and the topic tools take topic names, types and QoS from here, so that each
-lives in one place.
+Nodes, the recorder and the topic tools take topic names, types, QoS and the chunk layout from
+here, so that each lives in one place; :func:`facet0_ros.qos.profile` turns a QoS record into an
+rclpy profile.
 """
 from __future__ import annotations
 
@@ -40,17 +41,6 @@ class QosSpec:
                 raise ValueError(f"qos_profiles.{self.name}.{key} = {value!r}, allowed: {allowed}")
         if not 1 <= self.depth <= 10_000:
             raise ValueError(f"qos_profiles.{self.name}.depth = {self.depth}, allowed range [1, 10000]")
-
-    def to_rclpy(self) -> Any:
-        """The equivalent ``rclpy.qos.QoSProfile``."""
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-        return QoSProfile(
-            reliability=ReliabilityPolicy[self.reliability.upper()],
-            durability=DurabilityPolicy[self.durability.upper()],
-            history=HistoryPolicy[self.history.upper()],
-            depth=self.depth,
-        )
 
 
 @dataclass(frozen=True)

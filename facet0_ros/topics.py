@@ -5,6 +5,7 @@ from typing import Any, Callable
 
 from facet0_ros.contract import Contract, TopicSpec, import_message_type, load_contract
 from facet0_ros.message_guard import guard
+from facet0_ros.qos import profile
 
 
 def topic_spec(topic_name: str, contract: Contract | None = None) -> TopicSpec:
@@ -27,7 +28,7 @@ def create_publisher(
     if managed is None:
         managed = hasattr(node, "create_lifecycle_publisher")
     factory = node.create_lifecycle_publisher if managed else node.create_publisher
-    return factory(spec.msg_class(), spec.name, spec.qos.to_rclpy())
+    return factory(spec.msg_class(), spec.name, profile(spec.qos))
 
 
 def create_subscription(
@@ -36,7 +37,7 @@ def create_subscription(
     """A subscription to ``topic_name`` with the contract's type and QoS; a message that breaks the contract,
     or that ``callback`` raises on, is logged, counted and dropped (:mod:`facet0_ros.message_guard`)."""
     spec = topic_spec(topic_name, contract)
-    return node.create_subscription(spec.msg_class(), spec.name, guard(node, spec, callback), spec.qos.to_rclpy())
+    return node.create_subscription(spec.msg_class(), spec.name, guard(node, spec, callback), profile(spec.qos))
 
 
 def _service_type(service_name: str, contract: Contract | None) -> type:

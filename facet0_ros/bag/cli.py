@@ -8,7 +8,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Sequence
 
-from facet0_ros.topic_tools.session import guarded, ros_session
+from facet0_ros.tooling import guarded, ros_session
 
 PROG = "facet0 bag"
 

@@ -11,7 +11,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from facet0_ros.bag.errors import BagError
-from facet0_ros.bag.qos import replay_qos
+from facet0_ros.qos import replay_qos
 from facet0_ros.bag.reader import BagMessage, BagReader
 
 CLOCK_TOPIC = "/clock"

@@ -1,37 +1,14 @@
-"""QoS profiles as rosbag2 (metadata version 9) serialises them, to and from ``rclpy`` profiles."""
+"""rosbag2's serialised ``offered_qos_profiles`` (metadata version 9): to and from YAML.
+
+The profile conversions themselves (rclpy profile <-> dict, replay QoS) are in :mod:`facet0_ros.qos`.
+"""
 from __future__ import annotations
 
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import yaml
 
 from facet0_ros.bag.errors import BagError
-
-# rmw's "infinite" duration as rosbag2 writes it: RMW_DURATION_INFINITE = INT64_MAX ns.
-INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}
-_POLICIES = ("history", "reliability", "durability", "liveliness")
-
-
-def _duration_dict(duration: Any) -> dict[str, int]:
-    nanoseconds = int(duration.nanoseconds)
-    if nanoseconds <= 0 or nanoseconds >= 9223372036854775807:
-        return dict(INFINITE_DURATION)
-    return {"sec": nanoseconds // 1_000_000_000, "nsec": nanoseconds % 1_000_000_000}
-
-
-def qos_to_dict(qos: Any) -> dict[str, Any]:
-    """One ``rclpy.qos.QoSProfile`` as a rosbag2 v9 ``offered_qos_profiles`` entry."""
-    return {
-        "history": qos.history.name.lower(),
-        "depth": int(qos.depth),
-        "reliability": qos.reliability.name.lower(),
-        "durability": qos.durability.name.lower(),
-        "deadline": _duration_dict(qos.deadline),
-        "lifespan": _duration_dict(qos.lifespan),
-        "liveliness": qos.liveliness.name.lower(),
-        "liveliness_lease_duration": _duration_dict(qos.liveliness_lease_duration),
-        "avoid_ros_namespace_conventions": bool(qos.avoid_ros_namespace_conventions),
-    }
 
 
 def qos_list_to_yaml(profiles: Sequence[Mapping[str, Any]]) -> str:
@@ -49,47 +26,3 @@ def parse_qos_list(raw: Any) -> list[dict[str, Any]]:
     if not isinstance(items, list) or not all(isinstance(i, Mapping) for i in items):
         raise BagError(f"offered_qos_profiles is not a list of QoS mappings: {str(raw)[:80]!r}")
     return [dict(i) for i in items]
-
-
-def _policy(enum: Any, value: Any, fallback: str) -> Any:
-    """A policy from its v9 name ('reliable') or v8 integer; unknown/system_default -> fallback."""
-    try:
-        member = enum(value) if isinstance(value, int) else enum[str(value).upper()]
-    except (KeyError, ValueError):
-        return enum[fallback]
-    return enum[fallback] if member.name in ("UNKNOWN", "SYSTEM_DEFAULT") else member
-
-
-def replay_qos(profiles: Iterable[Mapping[str, Any]], default_depth: int = 10) -> Any:
-    """The QoS a replay publisher offers, adapted from the recorded publishers' profiles.
-
-    Reliable only if every recorded publisher was reliable (a reliable offer would not reach a
-    best-effort-only audience otherwise, and vice versa); transient-local only if all were; keep-last
-    with the recorded depth, or ``default_depth`` where the graph reported none.
-    """
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    profiles = list(profiles)
-    if not profiles:
-        return QoSProfile(depth=default_depth)
-    reliabilities = {_policy(ReliabilityPolicy, p.get("reliability"), "RELIABLE") for p in profiles}
-    durabilities = {_policy(DurabilityPolicy, p.get("durability"), "VOLATILE") for p in profiles}
-    depth = max(int(p.get("depth") or 0) for p in profiles) or default_depth
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliabilities == {ReliabilityPolicy.RELIABLE} else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if durabilities == {DurabilityPolicy.TRANSIENT_LOCAL} else DurabilityPolicy.VOLATILE,
-    )
-
-
-def subscription_qos_for_publishers(endpoints: Sequence[Any], depth: int) -> Any:
-    """A subscription QoS compatible with every publisher endpoint seen on the graph.
-
-    Args:
-        endpoints: ``rclpy`` TopicEndpointInfo of the topic's publishers.
-        depth: the subscription's keep-last depth (the graph does not report publishers' depths).
-    """
-    qos = replay_qos([qos_to_dict(e.qos_profile) for e in endpoints], default_depth=depth)
-    qos.depth = depth
-    return qos

@@ -17,7 +17,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 from facet0_ros.bag.errors import BagError
 from facet0_ros.bag.metadata import CONTRACT_VERSION_KEY, TopicInfo
-from facet0_ros.bag.qos import qos_to_dict, subscription_qos_for_publishers
+from facet0_ros.qos import profile, qos_to_dict, subscription_qos_for_publishers
 from facet0_ros.bag.writer import BagWriter, WriterConfig
 
 # Graph topics never recorded by -a / -e: the recorder's own noise is not cell data.
@@ -279,8 +279,8 @@ class Recorder:
 
     def _subscribe_contract_topic(self, name: str) -> None:
         spec = self._contract.topic(name)
-        offered = spec.qos.to_rclpy()
-        qos = spec.qos.to_rclpy()
+        offered = profile(spec.qos)
+        qos = profile(spec.qos)
         qos.depth = max(qos.depth, self.config.subscription_depth)
         self._subscribe(name, spec.type, qos, [qos_to_dict(offered)])
 

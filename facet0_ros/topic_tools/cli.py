@@ -9,7 +9,7 @@ from typing import Any, Callable, Sequence
 
 import yaml
 
-from facet0_ros.topic_tools.session import guarded, ros_session, spin_for
+from facet0_ros.tooling import guarded, message_class, ros_session, spin_for
 
 PROG = "facet0 topic"
 FOREVER_S = 1e9
@@ -90,7 +90,6 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _subscribe_raw(node: Any, topic: str, type_name: str, callback: Callable[[bytes], None]) -> Any:
-    from facet0_ros.bag.reader import message_class
     from facet0_ros.topic_tools.graph import subscription_qos
 
     return node.create_subscription(message_class(type_name), topic, callback, subscription_qos(node, topic), raw=True)
@@ -99,7 +98,6 @@ def _subscribe_raw(node: Any, topic: str, type_name: str, callback: Callable[[by
 def _echo(args: argparse.Namespace) -> int:
     from rclpy.serialization import deserialize_message
 
-    from facet0_ros.bag.reader import message_class
     from facet0_ros.topic_tools.graph import resolve_type
     from facet0_ros.topic_tools.message_fields import get_field, message_to_csv, message_to_yaml, to_plain
 
@@ -185,7 +183,6 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _pub(args: argparse.Namespace) -> int:
-    from facet0_ros.bag.reader import message_class
     from facet0_ros.topic_tools.message_fields import fill_message
 
     if not args.rate > 0:
@@ -226,9 +223,10 @@ def _publisher_qos(topic: str) -> Any:
     from rclpy.qos import QoSProfile
 
     from facet0_ros.contract import load_contract
+    from facet0_ros.qos import profile
 
     contract = load_contract()
-    return contract.topic(topic).qos.to_rclpy() if topic in contract.topic_names() else QoSProfile(depth=10)
+    return profile(contract.topic(topic).qos) if topic in contract.topic_names() else QoSProfile(depth=10)
 
 
 def _check(args: argparse.Namespace) -> int:

@@ -5,9 +5,9 @@ import time
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping
 
-from facet0_ros.bag.errors import BagError
-from facet0_ros.bag.qos import subscription_qos_for_publishers
 from facet0_ros.contract import Contract, load_contract
+from facet0_ros.qos import profile, subscription_qos_for_publishers
+from facet0_ros.tooling import ToolError
 
 
 def wait_for_type(node: Any, topic: str, timeout_s: float) -> str | None:
@@ -31,7 +31,7 @@ def resolve_type(node: Any, topic: str, given: str | None, timeout_s: float) -> 
         return contract.topic(topic).type
     found = wait_for_type(node, topic, timeout_s)
     if found is None:
-        raise BagError(f"topic {topic} is not in the contract and has no publisher after {timeout_s:g} s; pass its TYPE")
+        raise ToolError(f"topic {topic} is not in the contract and has no publisher after {timeout_s:g} s; pass its TYPE")
     return found
 
 
@@ -39,7 +39,7 @@ def subscription_qos(node: Any, topic: str, depth: int = 100) -> Any:
     """The contract's QoS for a contract topic, else one compatible with the graph's publishers."""
     contract = load_contract()
     if topic in contract.topic_names():
-        qos = contract.topic(topic).qos.to_rclpy()
+        qos = profile(contract.topic(topic).qos)
         qos.depth = max(qos.depth, depth)
         return qos
     return subscription_qos_for_publishers(node.get_publishers_info_by_topic(topic), depth)

@@ -16,7 +16,7 @@ from std_msgs.msg import String
 from facet0_ros.bag.errors import BagError
 from facet0_ros.bag.metadata import TopicInfo
 from facet0_ros.bag.player import Player, PlayerConfig
-from facet0_ros.bag.qos import qos_to_dict
+from facet0_ros.qos import profile, qos_to_dict
 from facet0_ros.bag.writer import BagWriter
 from facet0_ros.contract import load_contract
 
@@ -31,7 +31,7 @@ def write_timed_bag(bag_dir: Path) -> tuple[list[bytes], list[int]]:
     stamps = [START_NS + int(t * 1e9) for t in np.concatenate([[0.0], np.cumsum(GAPS_S)])]
     payloads = [serialize_message(sample_message(spec.type, seed)) for seed in range(len(stamps))]
     with BagWriter(bag_dir) as writer:
-        writer.add_topic(TopicInfo(spec.name, spec.type, offered_qos_profiles=(qos_to_dict(spec.qos.to_rclpy()),)))
+        writer.add_topic(TopicInfo(spec.name, spec.type, offered_qos_profiles=(qos_to_dict(profile(spec.qos)),)))
         writer.add_topic(TopicInfo("/chatter", "std_msgs/msg/String"))
         for stamp, data in zip(stamps, payloads):
             writer.write(spec.name, data, stamp)

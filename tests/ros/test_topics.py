@@ -11,6 +11,7 @@ from std_msgs.msg import String
 from facet0_ros import topics
 from facet0_ros.contract import load_contract
 from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor
+from facet0_ros.qos import profile
 
 CONTRACT = load_contract()
 
@@ -51,7 +52,7 @@ def test_wrench_round_trip(ros) -> None:
 
 
 def test_latched_instruction_reaches_a_late_subscriber(ros) -> None:
-    assert CONTRACT.topic("/task/instruction").qos.to_rclpy().durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert profile(CONTRACT.topic("/task/instruction").qos).durability == DurabilityPolicy.TRANSIENT_LOCAL
     ros.publish("/task/instruction", String(data="pick up the RAM and install it"))
     late = ros.collect("/task/instruction")
     assert ros.spin_until(lambda: late)

@@ -1,4 +1,5 @@
-"""A command-line tool's ROS world (own context and node) and its one-line error reporting."""
+"""What the command-line tools (``facet0 bag``, ``facet0 topic``) share: the one-line user error,
+a tool's own ROS session, spinning a node for a while, message classes by type name."""
 from __future__ import annotations
 
 import os
@@ -8,10 +9,15 @@ import time
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator
 
-from facet0_ros.bag.errors import BagError
+from facet0_ros.contract import import_message_type
+
+
+class ToolError(Exception):
+    """Input a tool cannot use (a bag, topic or type); the message is one line meant for the user."""
+
 
 # Errors the tools turn into one line on stderr and exit status 1, never a traceback.
-USER_ERRORS: tuple[type[BaseException], ...] = (BagError, ValueError, KeyError, OSError)
+USER_ERRORS: tuple[type[BaseException], ...] = (ToolError, ValueError, KeyError, OSError)
 
 
 def guarded(prog: str, func: Callable[[Any], int]) -> Callable[[Any], int]:
@@ -26,6 +32,14 @@ def guarded(prog: str, func: Callable[[Any], int]) -> Callable[[Any], int]:
             return 1
 
     return command
+
+
+def message_class(type_name: str) -> type:
+    """The Python class of ``pkg/msg/Type``; ToolError if it is not installed."""
+    try:
+        return import_message_type(type_name)
+    except (ImportError, ValueError) as exc:
+        raise ToolError(f"unknown message type {type_name!r} ({exc})") from None
 
 
 @contextmanager
