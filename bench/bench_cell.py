@@ -183,7 +183,7 @@ class CellProbe:
             self.window.image_latency_s.append(time.time() - _stamp_s(msg.header.stamp))
 
     def _on_diagnostics(self, msg: Any, arrivals: list[float]) -> None:
-        from facet0_ros.nodes.task_supervisor import status_values
+        from facet0_ros.wire import status_values
 
         if self._arrived(arrivals):
             for status in msg.status:

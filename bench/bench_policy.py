@@ -7,7 +7,8 @@ from typing import Callable
 import numpy as np
 
 from bench.timing import time_us
-from facet0_ros.chunk_codec import chunk_to_msg, msg_to_chunk
+from facet0_ros.messages import to_msg
+from facet0_ros.wire import decode_chunk, encode_chunk
 from facet0_ros.nodes.refinement_expert import RefinementConfig, RefinementCore, StampedChunk
 from facet0_ros.observation import (
     VIEWS,
@@ -19,7 +20,7 @@ from facet0_ros.observation import (
     StatusToSubgoal,
     WrenchToArray,
 )
-from facet0_ros.nodes.task_supervisor import SubgoalCommand
+from facet0_ros.wire import SubgoalCommand
 from facet0_ros.policy_backend import BackendConfig, ScriptedBackend
 from facet0_sim.expert import ExpertObservation
 from facet0_sim.tasks import TASKS
@@ -74,9 +75,9 @@ def run() -> list[tuple[str, float, str]]:
                     for i in range(STEPS + WARMUP)]
     infer = _time_us(lambda i: backend.infer(observations[i]))
     chunk = backend.infer(observations[0])
-    encode = _time_us(lambda i: chunk_to_msg(chunk))
-    msg = chunk_to_msg(chunk)
-    decode = _time_us(lambda i: msg_to_chunk(msg))
+    encode = _time_us(lambda i: to_msg(encode_chunk(chunk)))
+    msg = to_msg(encode_chunk(chunk))
+    decode = _time_us(lambda i: decode_chunk(msg))
     core = RefinementCore(RefinementConfig(), backend)
     free = dataclasses.replace(observation, subgoal=_command(1))
     coarse = StampedChunk(now - 0.1, chunk)

@@ -26,7 +26,7 @@ from typing import Any, Mapping
 import numpy as np
 import pinocchio as pin
 
-from facet0_ros.nodes.task_supervisor import SubgoalCommand, msg_to_subgoal, subgoal_to_msg
+from facet0_ros.wire import SubgoalCommand, decode_subgoal, encode_subgoal
 from facet0_sim.expert import ExpertObservation
 from facet0_sim.robot import GRIPPER_MAX_WIDTH
 
@@ -173,11 +173,13 @@ class StatusToSubgoal:
     task: str = ""
 
     def __call__(self, msg: Any) -> SubgoalCommand:
-        return msg_to_subgoal(msg)
+        return decode_subgoal(msg)
 
     def to_msg(self, command: SubgoalCommand) -> Any:
         """The ``/task/subgoal`` message this transform reads back as ``command``."""
-        return subgoal_to_msg(command, self.task)
+        from facet0_ros import messages
+
+        return messages.to_msg(encode_subgoal(command, self.task))
 
 
 def kinematic_state(tcp_pose: Pose, opening: float) -> np.ndarray:
@@ -352,9 +354,9 @@ _IDENTITY_POSE: Pose = (np.zeros(3), np.eye(3))
 def decode_expert_view(msg: Any) -> ExpertObservation:
     """The static part of a ``/sim/expert_view`` message (validated); the per-decision fields
     (time, sub-goal index, TCP pose, gripper opening) are placeholders the assembler fills in."""
-    from facet0_ros import expert_view
+    from facet0_ros import expert_view, wire
 
-    return expert_view.decode(msg, 0, _IDENTITY_POSE, 0.0)
+    return expert_view.expert_observation(wire.decode_expert_view(msg), 0, _IDENTITY_POSE, 0.0)
 
 
 class ObservationAssembler:

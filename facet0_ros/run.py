@@ -30,7 +30,7 @@ from facet0_ros import topics
 from facet0_ros.contract import load_contract
 from facet0_ros.domain import DomainBusy, choose_domain
 from facet0_ros.launch.launcher import NodeDeath
-from facet0_ros.nodes.task_supervisor import START_SERVICE, TRIAL, TrialRecord, msg_to_trial_record, status_values
+from facet0_ros.wire import START_SERVICE, TRIAL, TrialRecord, decode_trial_record, status_values
 from facet0_sim.tasks import TASKS
 
 MODES = ("realtime", "lockstep")
@@ -160,7 +160,7 @@ class TrialClient:
 
     def _on_trial(self, msg: Any) -> None:
         if msg.name == "result":
-            self.results.append(msg_to_trial_record(msg))
+            self.results.append(decode_trial_record(msg))
 
     def _on_diagnostics(self, msg: Any) -> None:
         for status in msg.status:

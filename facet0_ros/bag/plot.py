@@ -11,6 +11,7 @@ import numpy as np
 
 from facet0_ros.bag.errors import BagError
 from facet0_ros.bag.reader import BagReader
+from facet0_ros.wire import status_values
 
 WRENCH, POSE, TARGET = "/ft/wrench", "/arm/ee_pose", "/safety/target"
 GRIPPER_STATE, GRIPPER_COMMAND = "/gripper/state", "/gripper/command"
@@ -39,10 +40,6 @@ class TrialSeries:
     duration_s: float = 0.0
 
 
-def _values(status: Any) -> dict[str, str]:
-    return {kv.key: kv.value for kv in status.values}
-
-
 def _row(topic: str, t: float, msg: Any) -> tuple[str, Any] | None:
     """The series a decoded message feeds and its row (None: nothing to plot)."""
     if topic == WRENCH:
@@ -59,10 +56,10 @@ def _row(topic: str, t: float, msg: Any) -> tuple[str, Any] | None:
     if topic == GRIPPER_COMMAND:
         return "gripper_command", (t, msg.data)
     if topic == SUBGOAL:
-        values = _values(msg)
+        values = status_values(msg)
         return "subgoals", (t, f"{values.get('index', '?')}: {msg.name or values.get('verb', '?')}")
     if topic == JUDGE:
-        return "phases", (t, _values(msg).get("phase", ""))
+        return "phases", (t, status_values(msg).get("phase", ""))
     if topic == EVENTS and msg.status:
         return "events", (t, ", ".join(sorted({s.name for s in msg.status})))
     return None

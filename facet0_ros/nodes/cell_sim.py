@@ -24,22 +24,28 @@ from typing import Any, Mapping, Sequence
 
 from rclpy.node import Node
 
-from facet0_ros import expert_view, topics
+from facet0_ros import topics
 from facet0_ros.cell_loop import SubgoalTracker
 from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor
+from facet0_ros.expert_view import view_of_fixture
 from facet0_ros.lifecycle import REALTIME_PRIORITY, run_node
-from facet0_ros.nodes.task_supervisor import (
+from facet0_ros.messages import to_msg
+from facet0_ros.wire import (
+    EXPERT_VIEW,
     JUDGE,
     RESET_SERVICE,
     SUBGOAL,
     TASK_FRAMES,
     JudgeVerdict,
+    ResetReply,
     SubgoalStats,
     TaskFrames,
     TrialMetrics,
-    judge_to_msg,
-    msg_to_subgoal,
-    task_frames_to_msg,
+    decode_subgoal,
+    encode_expert_view,
+    encode_judge,
+    encode_reset_reply,
+    encode_task_frames,
 )
 from facet0_ros.params import LiveConfig, ParamSchema, ParamSpec, declare_parameters, overrides_to_parameters
 from facet0_sim.cell import Cell, CellConfig
@@ -48,7 +54,6 @@ from facet0_sim.tasks import TASKS, make_fixture
 
 NODE_NAME = "cell_sim"
 CLOCK = "/clock"
-EXPERT_VIEW = "/sim/expert_view"
 MODES = ("realtime", "lockstep")
 _MAX_SEED = 2**31 - 1
 
@@ -278,7 +283,7 @@ class CellSimNode(Node):
         self._rtf = _RealtimeFactor()
         self._diagnostics = DiagnosticsPublisher(self, self.monitor, extra=self._diagnostic_values)
         self.overruns = 0
-        self._frames.publish(task_frames_to_msg(self.core.task_frames()))
+        self._frames.publish(to_msg(encode_task_frames(self.core.task_frames())))
         self._timer = None
         if self.lockstep:
             self._publish_clock()
@@ -309,9 +314,10 @@ class CellSimNode(Node):
         self.monitor.tick(self._stamp_s())
         self._rtf.record(self.core.control_period, time.monotonic())
         if step.judge_due:
-            self._judge.publish(judge_to_msg(self.core.verdict(step.judge), self.core.spec.name))
+            self._judge.publish(to_msg(encode_judge(self.core.verdict(step.judge), self.core.spec.name)))
         if step.view_due:
-            self._view.publish(expert_view.encode_fixture(self.core.fixture, self.core.cell.data, self._stamp_s()))
+            view = view_of_fixture(self.core.fixture, self.core.cell.data, self._stamp_s())
+            self._view.publish(to_msg(encode_expert_view(view)))
         return step
 
     def _stamp_s(self) -> float:
@@ -329,15 +335,15 @@ class CellSimNode(Node):
     # -- inputs -----------------------------------------------------------------------------
     def _on_subgoal(self, msg: Any) -> None:
         try:
-            self.core.set_subgoal(msg_to_subgoal(msg).index)
+            self.core.set_subgoal(decode_subgoal(msg).index)
         except ValueError as error:
             self.get_logger().error(f"{SUBGOAL}: {error}")
 
     def _on_reset(self, request: Any, response: Any) -> Any:
         seed = self.core.reset()
-        self._frames.publish(task_frames_to_msg(self.core.task_frames()))
+        self._frames.publish(to_msg(encode_task_frames(self.core.task_frames())))
         response.success = True
-        response.message = f"reset_id={self.core.reset_id} seed={seed}"
+        response.message = encode_reset_reply(ResetReply(self.core.reset_id, seed))
         self.get_logger().info(f"reset {self.core.reset_id}: task {self.core.spec.name!r}, seed {seed}")
         return response
 

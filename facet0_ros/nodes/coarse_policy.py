@@ -24,10 +24,10 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from facet0_ros import topics
-from facet0_ros.chunk_codec import chunk_to_msg
 from facet0_ros.contract import load_contract
 from facet0_ros.diagnostics import now_seconds
 from facet0_ros.lifecycle import AUTOSTART, DriverNode, run_node
+from facet0_ros.messages import to_msg
 from facet0_ros.nodes.camera_driver import image_topic
 from facet0_ros.observation import (
     VIEWS,
@@ -47,6 +47,7 @@ from facet0_ros.policy_backend import (
     check_chunk,
     make_backend,
 )
+from facet0_ros.wire import encode_chunk
 from facet0_sim.tasks import TASKS
 
 NODE_NAME = "coarse_policy"
@@ -292,7 +293,7 @@ class PolicyNode(DriverNode):
             self.holds += 1
             self.get_logger().warning(f"holding: {decision.reason}", throttle_duration_sec=1.0)
             return
-        self._publisher.publish(chunk_to_msg(decision.chunk, stamp=time_msg(decision.stamp_s)))
+        self._publisher.publish(to_msg(encode_chunk(decision.chunk), stamp=time_msg(decision.stamp_s)))
         self.published += 1
 
     def _diagnostic_values(self) -> Mapping[str, Any]:

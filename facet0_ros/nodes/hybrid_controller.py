@@ -25,13 +25,12 @@ import numpy as np
 
 from facet0_ros import topics
 from facet0_ros.cell_loop import tcp_state
-from facet0_ros.chunk_codec import ChunkError, msg_to_target
 from facet0_ros.control.hybrid_controller import ControllerOutput, ControlMode, HybridController, HybridControllerConfig
 from facet0_ros.control.interpolation import InterpolatorConfig, SetpointInterpolator
 from facet0_ros.diagnostics import RateMonitor, now_seconds
 from facet0_ros.lifecycle import AUTOSTART, REALTIME_PRIORITY, DriverNode, run_node
-from facet0_ros.nodes.task_supervisor import SUBGOAL, TRIAL, msg_to_subgoal
 from facet0_ros.params import ParamSchema, ParamSpec
+from facet0_ros.wire import SUBGOAL, TRIAL, ChunkError, decode_subgoal, decode_target
 from facet0_sim.robot import GRIPPER_MAX_WIDTH, ArmKinematics
 
 NODE_NAME = "hybrid_controller"
@@ -343,7 +342,7 @@ class HybridControllerNode(DriverNode):
     def _on_target(self, msg: Any) -> None:
         now_s = now_seconds(self)
         try:
-            target = msg_to_target(msg)
+            target = decode_target(msg)
         except ChunkError as error:
             self.core.rejected_targets += 1
             self.get_logger().error(f"rejected {TARGET}: {error}; the last target holds", throttle_duration_sec=1.0)
@@ -370,7 +369,8 @@ class HybridControllerNode(DriverNode):
 
     def _on_subgoal(self, msg: Any) -> None:
         try:
-            self.core.mode = msg_to_subgoal(msg).mode()
+            command = decode_subgoal(msg)
+            self.core.mode = ControlMode.from_subgoal(command.subgoal, command.task_rotation)
         except ValueError as error:
             self.get_logger().error(f"{SUBGOAL}: {error}; keeping the current mode")
 

@@ -20,7 +20,6 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from facet0_ros.chunk_codec import msg_to_chunk
 from facet0_ros.contract import load_contract
 from facet0_ros.lifecycle import run_node
 from facet0_ros.nodes.coarse_policy import (
@@ -35,6 +34,7 @@ from facet0_ros.nodes.coarse_policy import (
 from facet0_ros.observation import ObservationConfig, PolicyObservation, stamp_seconds
 from facet0_ros.params import ParamSchema, ParamSpec
 from facet0_ros.policy_backend import PolicyBackend, advance_chunk, elapsed_rows
+from facet0_ros.wire import decode_chunk
 
 NODE_NAME = "refinement_expert"
 REFINED_CHUNK = "/policy/refined_chunk"
@@ -137,7 +137,7 @@ class RefinementExpertNode(PolicyNode):
         return {COARSE_CHUNK: config.coarse_max_age_s}
 
     def _on_coarse_chunk(self, msg: Any) -> float:
-        self._coarse = StampedChunk(stamp_seconds(msg.header.stamp), msg_to_chunk(msg))  # ChunkError: dropped
+        self._coarse = StampedChunk(stamp_seconds(msg.header.stamp), decode_chunk(msg))  # ChunkError: dropped
         return self._coarse.stamp_s
 
     def _decide(self, now_s: float) -> PolicyDecision:

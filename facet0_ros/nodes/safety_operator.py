@@ -20,13 +20,13 @@ import numpy as np
 import pinocchio as pin
 
 from facet0_ros import topics
-from facet0_ros.chunk_codec import ChunkError, msg_to_chunk, target_to_msg
 from facet0_ros.contract import load_contract
 from facet0_ros.diagnostics import now_seconds
 from facet0_ros.lifecycle import AUTOSTART, DriverNode, run_node
-from facet0_ros.nodes.task_supervisor import SUBGOAL, TRIAL, msg_to_subgoal
+from facet0_ros.messages import to_msg
 from facet0_ros.params import ParamSchema, ParamSpec
 from facet0_ros.safety.safety_operator import SafetyConfig, SafetyEvent, SafetyOperator, SafetyOutput
+from facet0_ros.wire import SUBGOAL, TRIAL, ChunkError, decode_chunk, decode_subgoal, encode_target
 from facet0_sim.robot import GRIPPER_MAX_WIDTH
 
 NODE_NAME = "safety_operator"
@@ -246,7 +246,7 @@ class SafetyOperatorNode(DriverNode):
         if not self.active:
             return
         try:
-            chunk = msg_to_chunk(msg)
+            chunk = decode_chunk(msg)
         except ChunkError as error:
             self.rejected_chunks += 1
             self.get_logger().error(f"rejected {CHUNK}: {error}; the previous safe target holds",
@@ -270,7 +270,7 @@ class SafetyOperatorNode(DriverNode):
         output = self.core.step(now_s, state, self._contact_critical)
         if output is None:
             return
-        self._target.publish(target_to_msg(output.target, stamp=self._chunk_stamp))
+        self._target.publish(to_msg(encode_target(output.target), stamp=self._chunk_stamp))
         if output.events:
             self._events.publish(events_to_msg(output.events, self.get_clock().now().to_msg()))
 
@@ -295,7 +295,7 @@ class SafetyOperatorNode(DriverNode):
 
     def _on_subgoal(self, msg: Any) -> None:
         try:
-            self._contact_critical = msg_to_subgoal(msg).subgoal.contact_critical
+            self._contact_critical = decode_subgoal(msg).subgoal.contact_critical
         except ValueError as error:
             self.get_logger().error(f"{SUBGOAL}: {error}")
 

@@ -317,12 +317,13 @@ def decode_trial_record(msg: Any) -> TrialRecord:
 
 
 def decode_trial_event(msg: Any) -> TrialEvent:
-    """Decode any ``/task/trial`` event (a result with its record)."""
+    """Decode any ``/task/trial`` event (a result with its record; its reason is the record's)."""
     if msg.name not in TRIAL_EVENTS:
         raise ValueError(f"{TRIAL}: event {msg.name!r} not one of {TRIAL_EVENTS}")
     r = _Reader(msg, TRIAL)
     record = decode_trial_record(msg) if msg.name == "result" else None
-    return TrialEvent(msg.name, r.text("task"), r.int("trial"), r.int("seed"), r.values.get("reason", ""), record)
+    reason = "" if msg.message == msg.name else msg.message  # the encoder's message: the reason, else the event
+    return TrialEvent(msg.name, r.text("task"), r.int("trial"), r.int("seed"), reason, record)
 
 
 # ----- /cell_sim/reset_trial response ----------------------------------------------------------------

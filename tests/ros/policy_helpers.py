@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from facet0_ros.expert_view import encode
+from facet0_ros.messages import to_msg
 from facet0_ros.nodes.camera_driver import image_topic
 from facet0_ros.observation import (
     VIEWS,
@@ -17,7 +17,7 @@ from facet0_ros.observation import (
     WrenchToArray,
     time_msg,
 )
-from facet0_ros.nodes.task_supervisor import SubgoalCommand
+from facet0_ros.wire import ExpertView, SubgoalCommand, encode_expert_view
 from facet0_sim.expert import ExpertObservation
 from facet0_sim.tasks import TASKS
 
@@ -51,9 +51,9 @@ class RamScene:
 
     def view_msg(self, stamp_s: float) -> Any:
         view = self.view(0, stamp_s)
-        return encode(part_pose=view.part_pose, part_held=view.part_held, part_goal_pose=view.part_goal_pose,
-                      slot_frame=view.slot_frame, press_points=view.press_points,
-                      latches_clicked=view.latches_clicked, stamp_s=stamp_s)
+        return to_msg(encode_expert_view(ExpertView(
+            stamp_s=stamp_s, part_pose=view.part_pose, part_held=view.part_held, part_goal_pose=view.part_goal_pose,
+            slot_frame=view.slot_frame, press_points=view.press_points, latches_clicked=view.latches_clicked)))
 
 
 class PolicyInputs:

@@ -6,11 +6,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from facet0_ros import expert_view
+from facet0_ros import expert_view, wire
 from facet0_ros.lockstep import spin_until_idle
 from facet0_ros.nodes.cell_sim import SCHEMA, CellSimConfig, CellSimCore, CellSimNode, PublishGrid
-from facet0_ros.nodes.task_supervisor import msg_to_judge, msg_to_task_frames
+from facet0_ros.messages import to_msg
 from facet0_ros.params import ParameterError
+from facet0_ros.wire import decode_judge, decode_reset_reply, decode_task_frames
 from facet0_sim.expert import observe
 
 
@@ -71,17 +72,18 @@ def test_publish_grid_keeps_the_mean_rate_exact_when_the_period_is_not_a_whole_n
 def test_expert_view_round_trip_equals_the_fixtures_read_outs(core):
     core.reset()
     data = core.cell.data
-    msg = expert_view.encode_fixture(core.fixture, data, 1.25)
+    msg = to_msg(wire.encode_expert_view(expert_view.view_of_fixture(core.fixture, data, 1.25)))
     tcp = core.cell.tcp_pose()
-    decoded = expert_view.decode(msg, 2, tcp, 3.0, gripper_opening=0.5)
+    view = wire.decode_expert_view(msg)
+    decoded = expert_view.expert_observation(view, 2, tcp, 3.0, gripper_opening=0.5)
     expected = observe(core.fixture, data, 2, tcp, 0.5, 3.0)
     for name in ("part_pose", "part_goal_pose", "slot_frame"):
         for got, want in zip(getattr(decoded, name), getattr(expected, name)):
             np.testing.assert_array_equal(got, want)
     assert decoded.part_held == expected.part_held and decoded.latches_clicked == expected.latches_clicked
     assert len(decoded.press_points) == len(expected.press_points) == 2
-    assert expert_view.stamp_of(msg) == 1.25 and decoded.time == 3.0 and decoded.gripper_opening == 0.5
-    assert [d.label for d in msg.layout.dim] == [label for label, _ in expert_view.FIELDS]
+    assert view.stamp_s == 1.25 and decoded.time == 3.0 and decoded.gripper_opening == 0.5
+    assert [d.label for d in msg.layout.dim] == [label for label, _ in wire.expert.FIELDS]
 
 
 @pytest.mark.parametrize("corrupt, message", [
@@ -91,11 +93,11 @@ def test_expert_view_round_trip_equals_the_fixtures_read_outs(core):
     (lambda m: m.data.__setitem__(4, 5.0), "rotation"),
 ])
 def test_expert_view_decode_rejects_a_malformed_message_naming_the_field(core, corrupt, message):
-    msg = expert_view.encode_fixture(core.fixture, core.cell.data, 0.0)
+    msg = to_msg(wire.encode_expert_view(expert_view.view_of_fixture(core.fixture, core.cell.data, 0.0)))
     msg.data = list(msg.data)
     corrupt(msg)
-    with pytest.raises(expert_view.ExpertViewError, match=message):
-        expert_view.decode(msg, 0, core.cell.tcp_pose(), 0.0)
+    with pytest.raises(wire.ExpertViewError, match=message):
+        wire.decode_expert_view(msg)
 
 
 def test_node_rejects_bad_parameters_naming_them(ros):
@@ -117,7 +119,7 @@ def test_lockstep_node_advances_clock_publishes_judge_view_and_resets(ros):
     client = topics.create_client(ros.probe, "/cell_sim/reset_trial")
     assert ros.spin_until(client.service_is_ready, 2.0)
     future = client.call_async(Trigger.Request())
-    assert ros.spin_until(future.done, 2.0) and future.result().message == "reset_id=1 seed=3"
+    assert ros.spin_until(future.done, 2.0) and decode_reset_reply(future.result().message) == wire.ResetReply(1, 3)
     for _ in range(200):
         node.advance()
         spin_until_idle(ros.executor)
@@ -126,6 +128,6 @@ def test_lockstep_node_advances_clock_publishes_judge_view_and_resets(ros):
     np.testing.assert_allclose(np.diff(stamps), 0.005, atol=1e-9)
     assert stamps[-1] == pytest.approx(1.0)
     assert ros.spin_until(lambda: len(views) >= 20 and len(judges) >= 15, 2.0)
-    verdict = msg_to_judge(judges[-1])
+    verdict = decode_judge(judges[-1])
     assert verdict.reset_id == 1 and verdict.subgoal_index == 0 and verdict.time_s == pytest.approx(1.0)
-    assert msg_to_task_frames(frames[-1]).seed == 3
+    assert decode_task_frames(frames[-1]).seed == 3

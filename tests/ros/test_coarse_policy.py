@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from policy_helpers import SIM_TIME, PolicyInputs, RamScene, latest_status, status_values
 
-from facet0_ros.chunk_codec import msg_to_chunk
+from facet0_ros.wire import decode_chunk
 from facet0_ros.nodes.coarse_policy import CoarsePolicyConfig, CoarsePolicyCore, CoarsePolicyNode
 from facet0_ros.observation import VIEWS, PolicyObservation, data_ticks
 from facet0_ros.params import ParameterError
@@ -56,7 +56,7 @@ def test_publishes_the_experts_chunks_at_its_rate(ros, rate_hz: float) -> None:
     stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in published])
     assert np.allclose(np.diff(stamps), 1.0 / rate_hz, atol=0.011)  # sim time, one clock step of slack
     expected = ScriptedExpert(make_fixture("ram")).act(RamScene().view(0, stamps[0]))  # the pre-grasp pose
-    chunk = msg_to_chunk(published[-1])
+    chunk = decode_chunk(published[-1])
     assert chunk.shape == (50, 13) and np.allclose(chunk[:, :7], expected)
     assert np.all(chunk[:, 7:] == 0.0)  # free space: no wrench expected
     assert node.active and node.holds == 0

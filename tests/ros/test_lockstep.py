@@ -57,8 +57,8 @@ def _expert_node(context):
     from rclpy.parameter import Parameter
 
     from facet0_ros import expert_view
-    from facet0_ros.chunk_codec import chunk_to_msg
-    from facet0_ros.nodes.task_supervisor import msg_to_subgoal
+    from facet0_ros.messages import to_msg
+    from facet0_ros.wire import decode_expert_view, decode_subgoal, encode_chunk
     from facet0_sim.expert import ScriptedExpert
     from facet0_sim.robot import GRIPPER_MAX_WIDTH
     from facet0_sim.tasks import make_fixture
@@ -77,11 +77,12 @@ def _expert_node(context):
         tcp = (np.array([pose.position.x, pose.position.y, pose.position.z]),
                pin.Quaternion(np.array([q.x, q.y, q.z, q.w])).toRotationMatrix())
         now = node.get_clock().now()
-        view = expert_view.decode(latest["/sim/expert_view"], msg_to_subgoal(latest["/task/subgoal"]).index, tcp,
-                                  now.nanoseconds * 1e-9, latest["/gripper/state"].position[0] / GRIPPER_MAX_WIDTH)
+        view = expert_view.expert_observation(decode_expert_view(latest["/sim/expert_view"]),
+                                              decode_subgoal(latest["/task/subgoal"]).index, tcp, now.nanoseconds * 1e-9,
+                                              latest["/gripper/state"].position[0] / GRIPPER_MAX_WIDTH)
         chunk = np.zeros((50, 13))
         chunk[:, :7] = expert.act(view)
-        chunks.publish(chunk_to_msg(chunk, stamp=now.to_msg()))
+        chunks.publish(to_msg(encode_chunk(chunk), now.to_msg()))
 
     node.create_timer(0.05, decide)
     return node
@@ -122,7 +123,7 @@ def test_the_timers_follow_the_clock_and_the_drivers_run_at_the_control_rate():
 
 @pytest.mark.slow
 def test_a_ram_trial_runs_through_the_whole_cell_and_the_chain_advances():
-    from facet0_ros.nodes.task_supervisor import msg_to_trial_record
+    from facet0_ros.wire import decode_trial_record
 
     holder: dict = {}
     with LockstepCell(LockstepConfig(task="ram", trial_timeout_s=40.0), extra_nodes=(_probe(holder),)) as cell:
@@ -131,7 +132,7 @@ def test_a_ram_trial_runs_through_the_whole_cell_and_the_chain_advances():
         topics.create_subscription(holder["node"], "/task/subgoal", subgoals.append)
         _start_trial(cell, holder["node"])
         assert cell.run_until(lambda: results, 45.0)
-        record = msg_to_trial_record(results[0])
+        record = decode_trial_record(results[0])
     # The whole chain completes through the real nodes (expert behind coarse_policy / refinement_expert).
     # Whether it succeeds also depends on the press staying below F_max = 70 N, which the expert's and
     # controller's tuning decides (seed 0 peaked at 73 N when this was written): not asserted here.

@@ -7,7 +7,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from facet0_ros.expert_view import encode
+from facet0_ros.messages import to_msg
+from facet0_ros.wire import ExpertView, encode_expert_view
 from policy_helpers import command
 
 from facet0_ros.observation import (
@@ -190,9 +191,9 @@ def test_assembled_observation_tracks_image_and_state_staleness() -> None:
 
 def _expert_view_msg(stamp_s: float) -> object:
     part = (np.array([0.45, 0.1, 0.02]), np.eye(3))
-    return encode(part_pose=part, part_held=False, part_goal_pose=(np.array([0.5, 0.07, 0.05]), FLIP),
-                  slot_frame=(np.array([0.5, 0.07, 0.06]), FLIP), press_points=(), latches_clicked=(),
-                  stamp_s=stamp_s)
+    return to_msg(encode_expert_view(ExpertView(
+        stamp_s=stamp_s, part_pose=part, part_held=False, part_goal_pose=(np.array([0.5, 0.07, 0.05]), FLIP),
+        slot_frame=(np.array([0.5, 0.07, 0.06]), FLIP), press_points=(), latches_clicked=())))
 
 
 def test_privileged_view_is_completed_with_subgoal_tcp_pose_and_time_and_ages_out() -> None:

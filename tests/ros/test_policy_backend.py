@@ -8,7 +8,8 @@ import pinocchio as pin
 import pytest
 from policy_helpers import command
 
-from facet0_ros.chunk_codec import chunk_to_msg, msg_to_chunk
+from facet0_ros.messages import to_msg
+from facet0_ros.wire import decode_chunk, encode_chunk
 from facet0_ros.contract import load_contract
 from facet0_ros.observation import VIEWS, PolicyObservation, data_ticks
 from facet0_ros.policy_backend import (
@@ -106,7 +107,7 @@ def test_scripted_chunk_has_the_contract_layout_and_row_0_is_the_experts_act(ind
         assert np.all(np.isfinite(chunk))
         assert np.array_equal(chunk[0, :7], expected)
         assert np.all(chunk[:, :7] == chunk[0, :7])  # the expert holds its waypoint: rows repeat it
-        assert np.array_equal(msg_to_chunk(chunk_to_msg(chunk)), chunk)  # encodes per the contract
+        assert np.array_equal(decode_chunk(to_msg(encode_chunk(chunk))), chunk)  # encodes per the contract
 
 
 def test_scripted_backend_holds_without_the_privileged_view_and_resets_its_script() -> None:

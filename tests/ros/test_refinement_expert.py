@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from policy_helpers import SIM_TIME, PolicyInputs, RamScene, command, latest_status, status_values
 
-from facet0_ros.chunk_codec import chunk_to_msg, msg_to_chunk
+from facet0_ros.messages import to_msg
+from facet0_ros.wire import decode_chunk, encode_chunk
 from facet0_ros.contract import load_contract
 from facet0_ros.nodes.refinement_expert import RefinementConfig, RefinementCore, RefinementExpertNode, StampedChunk
 from facet0_ros.observation import VIEWS, PolicyObservation, data_ticks, stamp_seconds, time_msg
@@ -75,14 +76,14 @@ def _start(ros, subgoal_index: int, scene: RamScene = RamScene()) -> tuple[Refin
 def test_node_passes_the_coarse_chunk_through_on_free_space_subgoals(ros) -> None:
     node, inputs, refined = _start(ros, subgoal_index=1)  # hold: free space
     coarse_stamp = inputs.now
-    inputs.publish("/policy/coarse_chunk", chunk_to_msg(coarse_chunk(), stamp=time_msg(coarse_stamp)))
+    inputs.publish("/policy/coarse_chunk", to_msg(encode_chunk(coarse_chunk()), time_msg(coarse_stamp)))
     inputs.advance(0.45)
     assert len(refined) >= 6
     shifts = set()
     for msg in refined:
         rows = round((stamp_seconds(msg.header.stamp) - coarse_stamp) / PERIOD)
         assert stamp_seconds(msg.header.stamp) == pytest.approx(coarse_stamp + rows * PERIOD, abs=1e-6)
-        assert np.array_equal(msg_to_chunk(msg), advance_chunk(coarse_chunk(), rows))
+        assert np.array_equal(decode_chunk(msg), advance_chunk(coarse_chunk(), rows))
         shifts.add(rows)
     assert shifts >= {0, 1, 2, 3, 4, 5}  # 20 Hz decisions step through the 15 Hz rows
     assert node.last_decision.mode == "pass_through"
@@ -93,12 +94,12 @@ def test_node_passes_the_coarse_chunk_through_on_free_space_subgoals(ros) -> Non
 def test_node_refines_contact_critical_subgoals(ros) -> None:
     node, inputs, refined = _start(ros, subgoal_index=2, scene=HELD)  # align: contact-critical
     diagnostics = ros.collect("/diagnostics")
-    inputs.publish("/policy/coarse_chunk", chunk_to_msg(coarse_chunk(), stamp=time_msg(inputs.now)))
+    inputs.publish("/policy/coarse_chunk", to_msg(encode_chunk(coarse_chunk()), time_msg(inputs.now)))
     inputs.advance(1.1)
     assert len(refined) >= 15  # 20 Hz for ~1 s
     expected = ScriptedExpert(make_fixture("ram")).act(HELD.view(2, inputs.now))
     for msg in refined[-5:]:
-        chunk = msg_to_chunk(msg)
+        chunk = decode_chunk(msg)
         assert np.allclose(chunk[0, :7], expected) and not np.allclose(chunk[0, :7], coarse_chunk()[0, :7])
     status = latest_status(diagnostics, NODE)
     assert status is not None and status_values(status)["mode"] == "refine"

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from facet0_ros.nodes.task_supervisor import SubgoalResult, SubgoalStats, TrialMetrics, TrialRecord
+from facet0_ros.wire import SubgoalResult, SubgoalStats, TrialMetrics, TrialRecord
 from facet0_ros.run import ControllerFigures, RunOptions, TrialOutcome, format_table, results_summary, run
 
 

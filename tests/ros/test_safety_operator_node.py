@@ -8,7 +8,8 @@ import pinocchio as pin
 import pytest
 
 from facet0_ros.cell_loop import safety_config_for
-from facet0_ros.chunk_codec import chunk_to_msg, msg_to_target
+from facet0_ros.messages import to_msg
+from facet0_ros.wire import decode_target, encode_chunk
 from facet0_ros.nodes.safety_operator import (
     ChunkExecutor,
     SafetyOperatorNode,
@@ -107,9 +108,9 @@ def test_node_publishes_the_rate_limited_target_and_an_event_per_intervention(ro
     publish_state(ros)
     ros.spin_for(0.05)
     stamp = node.get_clock().now().to_msg()
-    ros.publish("/policy/refined_chunk", chunk_to_msg(chunk_towards(np.tile(TCP + [0.05, 0.0, 0.0], (50, 1))), stamp))
+    ros.publish("/policy/refined_chunk", to_msg(encode_chunk(chunk_towards(np.tile(TCP + [0.05, 0.0, 0.0], (50, 1)))), stamp))
     assert ros.spin_until(lambda: targets and events, 2.0)
-    target = msg_to_target(targets[0])
+    target = decode_target(targets[0])
     assert target[0] == pytest.approx(TCP[0] + 0.005)  # one decision moves at most max_step_translation
     assert targets[0].header.stamp == stamp  # the observation time travels on
     assert events[0].status[0].name == "translation_limit"
@@ -117,7 +118,7 @@ def test_node_publishes_the_rate_limited_target_and_an_event_per_intervention(ro
         publish_state(ros)
         ros.spin_for(0.01)
     assert ros.spin_until(lambda: len(targets) >= 3, 2.0)
-    assert msg_to_target(targets[2])[0] == pytest.approx(TCP[0] + 0.015)
+    assert decode_target(targets[2])[0] == pytest.approx(TCP[0] + 0.015)
 
 
 def test_a_nan_chunk_is_rejected_and_the_previous_target_holds(ros, node):
@@ -126,7 +127,7 @@ def test_a_nan_chunk_is_rejected_and_the_previous_target_holds(ros, node):
         assert ros.wait_for_subscribers(topic)
     publish_state(ros)
     ros.spin_for(0.05)
-    msg = chunk_to_msg(chunk_towards(np.tile(TCP, (50, 1))), node.get_clock().now().to_msg())
+    msg = to_msg(encode_chunk(chunk_towards(np.tile(TCP, (50, 1)))), node.get_clock().now().to_msg())
     msg.points[0].positions = [math.nan] + list(msg.points[0].positions[1:])
     ros.publish("/policy/refined_chunk", msg)
     assert ros.spin_until(lambda: events, 2.0)

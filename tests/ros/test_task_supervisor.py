@@ -1,4 +1,4 @@
-"""task_supervisor: the trial state machine, the /task/* codecs, and the node with cell_sim on one executor."""
+"""task_supervisor: the trial state machine, and the node with cell_sim on one executor (codecs: test_wire.py)."""
 from __future__ import annotations
 
 import math
@@ -9,23 +9,23 @@ import pytest
 from facet0_ros.control.hybrid_controller import ControlMode
 from facet0_ros.lockstep import spin_until_idle
 from facet0_ros.nodes.cell_sim import CellSimNode
-from facet0_ros.nodes.task_supervisor import (
+from facet0_ros.messages import to_msg
+from facet0_ros.nodes.task_supervisor import TaskSupervisorConfig, TaskSupervisorCore, TaskSupervisorNode
+from facet0_ros.params import ParameterError
+from facet0_ros.wire import (
     JudgeVerdict,
     SubgoalCommand,
     SubgoalStats,
     TaskFrames,
-    TaskSupervisorConfig,
-    TaskSupervisorCore,
-    TaskSupervisorNode,
+    TrialEvent,
     TrialMetrics,
-    msg_to_judge,
-    msg_to_subgoal,
-    msg_to_trial_record,
-    judge_to_msg,
-    subgoal_to_msg,
-    trial_event_to_msg,
+    decode_judge,
+    decode_subgoal,
+    decode_trial_record,
+    encode_judge,
+    encode_subgoal,
+    encode_trial_event,
 )
-from facet0_ros.params import ParameterError
 from facet0_sim.tasks import TASKS
 
 YAW = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([1.0, -1.0, -1.0])
@@ -98,20 +98,20 @@ def test_verdicts_of_another_reset_are_ignored():
 
 def test_subgoal_message_round_trip_gives_the_controller_mode_of_the_subgoal():
     goal = TASKS.get("ram").subgoals[3]
-    msg = subgoal_to_msg(SubgoalCommand(2, 3, goal, YAW), "ram")
-    decoded = msg_to_subgoal(msg)
+    msg = to_msg(encode_subgoal(SubgoalCommand(2, 3, goal, YAW), "ram"))
+    decoded = decode_subgoal(msg)
     assert decoded.subgoal == goal and decoded.index == 3 and decoded.trial == 2
-    assert decoded.mode().same_as(ControlMode.from_subgoal(goal, YAW))
+    assert ControlMode.from_subgoal(decoded.subgoal, decoded.task_rotation).same_as(ControlMode.from_subgoal(goal, YAW))
     assert msg.name == "place" and msg.message == goal.instruction
 
 
 def test_judge_and_trial_messages_round_trip():
     v = verdict(2, True, success=True)
-    assert msg_to_judge(judge_to_msg(v, "ram")) == v
+    assert decode_judge(to_msg(encode_judge(v, "ram"))) == v
     core = started_core()
     core.on_judge(verdict(0, False), 1.0)
     record = core.abort(3.0).record
-    assert repr(msg_to_trial_record(trial_event_to_msg("result", "ram", 1, 5, record))) == repr(record)
+    assert repr(decode_trial_record(to_msg(encode_trial_event(TrialEvent("result", "ram", 1, 5, record=record))))) == repr(record)
 
 
 def test_rejects_an_unknown_task_naming_the_closest(ros):
@@ -136,7 +136,7 @@ def test_start_trial_resets_the_cell_and_publishes_instruction_subgoal_and_start
     assert future.result().success
     start = {kv.key: kv.value for kv in trial[0].values}
     assert trial[0].name == "start" and start["seed"] == "11" and start["task"] == "ram"
-    command = msg_to_subgoal(subgoal[-1])
+    command = decode_subgoal(subgoal[-1])
     assert command.index == 0 and command.subgoal.verb == "pick"
     assert instruction[-1].data == TASKS.get("ram").instruction
     assert sim.core.reset_id == 1
@@ -146,4 +146,4 @@ def test_start_trial_resets_the_cell_and_publishes_instruction_subgoal_and_start
     for _ in range(20):
         sim.advance()
         spin_until_idle(ros.executor)
-    assert judges and msg_to_judge(judges[-1]).reset_id == 1 and msg_to_judge(judges[-1]).subgoal_index == 0
+    assert judges and decode_judge(judges[-1]).reset_id == 1 and decode_judge(judges[-1]).subgoal_index == 0
