@@ -160,7 +160,7 @@ topics:
       hardware_id: task
       values: [trial, index, verb, contact_critical, force_axes, force_setpoint, f_max, task_frame, task_frame_rotation]
       encoding: "floats as Python repr (exact); force_axes comma-separated (empty: none); force_setpoint 6 numbers (N, N·m, the wrench the tool applies, task frame); task_frame_rotation the task frame's R (3, 3) in base_link, 9 numbers row-major, filled per trial from /sim/task_frames; bools true/false"
-    description: the sub-goal in force; hybrid_controller builds its ControlMode from it, cell_sim judges it (facet0_ros/nodes/task_supervisor.py codec)
+    description: the sub-goal in force; hybrid_controller builds its ControlMode from it, cell_sim judges it (codec SubgoalCommand in facet0_ros/wire/task.py)
   - name: /task/judge
     type: diagnostic_msgs/msg/DiagnosticStatus
     rate_hz: 15
@@ -194,7 +194,7 @@ topics:
     layout:
       encoding: "layout.dim[i] = one field in this order: label = field, size = item count, stride = float64 values per item; data_offset 0; a pose = p (3,) then R (3, 3) row-major"
       dim: [stamp (1 x 1), part_pose (1 x 12), part_held (1 x 1), part_goal_pose (1 x 12), slot_frame (1 x 12), press_points (N_press x 12), latches_clicked (N_latch x 1)]
-    description: privileged teleoperator view for the scripted expert behind the policy nodes (facet0_ros/expert_view.py encodes and decodes it); never read by a learned policy
+    description: privileged teleoperator view for the scripted expert behind the policy nodes (codec ExpertView in facet0_ros/wire/expert.py); never read by a learned policy
   - name: /sim/task_frames
     type: diagnostic_msgs/msg/DiagnosticStatus
     rate_hz: 0
@@ -217,4 +217,9 @@ services:
   - {name: /ft_driver/tare, type: std_srvs/srv/Trigger, server: ft_driver}
   - {name: /task_supervisor/start_trial, type: std_srvs/srv/Trigger, server: task_supervisor}
   - {name: /task_supervisor/abort_trial, type: std_srvs/srv/Trigger, server: task_supervisor}
-  - {name: /cell_sim/reset_trial, type: std_srvs/srv/Trigger, server: cell_sim}   # response message "reset_id=K seed=S"
+  - name: /cell_sim/reset_trial
+    type: std_srvs/srv/Trigger
+    server: cell_sim
+    layout:
+      response.message: "reset_id=K seed=S: K the cell's new reset counter (the reset_id of the /sim/task_frames it publishes), S the reset's seed; both integers"
+    description: resets the cell for a trial (codec ResetReply in facet0_ros/wire/task.py)
