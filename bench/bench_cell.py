@@ -183,7 +183,7 @@ class CellProbe:
             self.window.image_latency_s.append(time.time() - _stamp_s(msg.header.stamp))
 
     def _on_diagnostics(self, msg: Any, arrivals: list[float]) -> None:
-        from facet0_ros.nodes.task_supervisor import status_values
+        from facet0_ros.wire import status_values
 
         if self._arrived(arrivals):
             for status in msg.status:
@@ -442,8 +442,14 @@ def run_realtime_cell(config: CellBenchConfig) -> list[Figure]:
     """Launch the cell, measure one window, stop the cell; the realtime figures."""
     from facet0_ros.executors import make_executor
     from facet0_ros.launch.launcher import Launcher, load_cell_description
-    from facet0_ros.run import REPO_ROOT, RunOptions, TrialClient, realtime_description, spinner
-    from facet0_ros.topic_tools.session import ros_session
+    from facet0_ros.run import (
+        REPO_ROOT,
+        RunOptions,
+        TrialClient,
+        realtime_description,
+        spinner,
+    )
+    from facet0_ros.tooling import ros_session
     from facet0_sim.devices.shm.segment import new_session_name
 
     options = RunOptions(task=config.task, trials=1, mode="realtime", seed=config.seed, record=False,

@@ -7,7 +7,11 @@ import numpy as np
 import pinocchio as pin
 
 from bench.timing import time_us
-from facet0_ros.control.hybrid_controller import ControlMode, HybridController, HybridControllerConfig
+from facet0_ros.control.hybrid_controller import (
+    ControlMode,
+    HybridController,
+    HybridControllerConfig,
+)
 from facet0_ros.control.interpolation import SetpointInterpolator
 from facet0_ros.safety.safety_operator import SafetyConfig, SafetyOperator
 from facet0_sim.robot import HOME_POSTURE, ArmKinematics

@@ -21,7 +21,11 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 
 from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor, now_seconds
 from facet0_ros.params import ParameterError, ParamSchema, ParamSpec, check_node_args
-from facet0_ros.ros_params import LiveConfig, declare_parameters, overrides_to_parameters
+from facet0_ros.ros_params import (
+    LiveConfig,
+    declare_parameters,
+    overrides_to_parameters,
+)
 
 # Still used by the policy nodes' schemas until they declare their parameters as config fields.
 AUTOSTART = ParamSpec(

@@ -9,10 +9,22 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Callable, Generic, Iterable, Mapping, TypeVar
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.parameter import Parameter
 
-from facet0_ros.params import ROS_RESERVED_KEYS, ParameterError, ParamSchema, ParamSpec, config_from_values, plain_value
+from facet0_ros.params import (
+    ROS_RESERVED_KEYS,
+    ParameterError,
+    ParamSchema,
+    ParamSpec,
+    config_from_values,
+    plain_value,
+)
 
 ConfigT = TypeVar("ConfigT")
 

@@ -35,6 +35,7 @@ import numpy as np
 
 from facet0_sim.cameras import CameraRig
 from facet0_sim.devices.interfaces import FrameSet, WrenchSample
+from facet0_sim.fixtures.contract import FIXTURE_ON_ROBOT_SENSOR, FixtureMJCF, TaskFixture
 from facet0_sim.robot import (
     ARM_DOF,
     ARM_JOINT_NAMES,
@@ -55,7 +56,6 @@ from facet0_sim.robot import (
     robot_mjcf_path,
 )
 from facet0_sim.sensors import EncoderConfig, FTSensorConfig, FTSensorModel, JointEncoderModel
-from facet0_sim.fixtures.contract import FIXTURE_ON_ROBOT_SENSOR, FixtureMJCF, TaskFixture
 
 CAMERA_NAMES = ("scene_left", "scene_right", WRIST_CAMERA)
 CHASSIS_BODY = "chassis"

@@ -8,7 +8,6 @@ import threading
 from pathlib import Path
 
 import pytest
-
 from ros_harness import RosHarness, TeardownBlocked
 
 TESTS = Path(__file__).resolve().parent

@@ -3,7 +3,13 @@ from facet0_ros.bag.errors import BagError
 from facet0_ros.bag.metadata import BagMetadata, FileInfo, TopicInfo
 from facet0_ros.bag.player import PlaybackResult, Player, PlayerConfig
 from facet0_ros.bag.reader import BagMessage, BagReader
-from facet0_ros.bag.recorder import Recorder, RecorderConfig, RecordingCore, TopicSelection, TopicStats
+from facet0_ros.bag.recorder import (
+    Recorder,
+    RecorderConfig,
+    RecordingCore,
+    TopicSelection,
+    TopicStats,
+)
 from facet0_ros.bag.reindex import reindex
 from facet0_ros.bag.writer import BagWriter, WriterConfig
 

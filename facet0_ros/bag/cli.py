@@ -8,7 +8,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Sequence
 
-from facet0_ros.topic_tools.session import guarded, ros_session
+from facet0_ros.tooling import guarded, ros_session
 
 PROG = "facet0 bag"
 
@@ -55,7 +55,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _record(args: argparse.Namespace) -> int:
-    from facet0_ros.bag.recorder import Recorder, RecorderConfig, TopicSelection, format_stats
+    from facet0_ros.bag.recorder import (
+        Recorder,
+        RecorderConfig,
+        TopicSelection,
+        format_stats,
+    )
     from facet0_ros.bag.writer import WriterConfig
 
     output = args.output or Path(datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S"))

@@ -11,8 +11,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from facet0_ros.bag.errors import BagError
-from facet0_ros.bag.qos import replay_qos
 from facet0_ros.bag.reader import BagMessage, BagReader
+from facet0_ros.qos import replay_qos
 
 CLOCK_TOPIC = "/clock"
 

@@ -6,7 +6,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from facet0_sim.robot import ARM_DOF, ARM_TORQUE_LIMITS, FT_SITE, HOME_POSTURE, ArmKinematics
+from facet0_sim.robot import (
+    ARM_DOF,
+    ARM_TORQUE_LIMITS,
+    FT_SITE,
+    HOME_POSTURE,
+    ArmKinematics,
+)
 from facet0_sim.tasks.spec import SubGoal
 
 Vector6 = tuple[float, float, float, float, float, float]

@@ -5,7 +5,14 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
+from ruckig import (
+    InputParameter,
+    OutputParameter,
+    Result,
+    Ruckig,
+    RuckigError,
+    Synchronization,
+)
 
 POSE_DIM = 6  # [x y z rx ry rz]
 TARGET_DIM = 7  # [x y z rx ry rz gripper]

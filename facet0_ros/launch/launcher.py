@@ -289,7 +289,10 @@ def clean_exit(code: int) -> bool:
 
 def launch(path: Path | str) -> int:
     """Run the cell of ``path`` until Ctrl-C or a node dies, on a domain of its own; the process exit code."""
-    from facet0_ros.domain import DomainBusy, choose_domain  # rclpy, only once a cell is to start
+    from facet0_ros.domain import (  # rclpy, only once a cell is to start
+        DomainBusy,
+        choose_domain,
+    )
 
     description = load_cell_description(path)
     try:

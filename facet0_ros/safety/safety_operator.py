@@ -6,7 +6,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from facet0_ros.control.interpolation import TARGET_DIM, InterpolatorConfig, canonical_rotation_vector
+from facet0_ros.control.interpolation import (
+    TARGET_DIM,
+    InterpolatorConfig,
+    canonical_rotation_vector,
+)
 
 TARGET_COLUMNS = ("x", "y", "z", "rx", "ry", "rz", "gripper")
 EVENT_KINDS = (

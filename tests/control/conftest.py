@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import mujoco
 import pytest
-
 from control_plant import Plant, build_model
 
 

@@ -12,13 +12,25 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from facet0_ros.control.hybrid_controller import ControlMode, ControllerOutput, HybridController
+from facet0_ros.control.hybrid_controller import (
+    ControllerOutput,
+    ControlMode,
+    HybridController,
+)
 from facet0_ros.drivers.ft_processing import FTConfig, FTProcessor
 from facet0_sim.cell import CellConfig
 from facet0_sim.devices.interfaces import WrenchSample
+from facet0_sim.robot import (
+    ARM_DOF,
+    FT_FORCE_SENSOR,
+    FT_SITE,
+    FT_TORQUE_SENSOR,
+    HAND_BODY,
+    HOME_POSTURE,
+    TCP_SITE,
+    robot_mjcf_path,
+)
 from facet0_sim.sensors import FTSensorModel
-from facet0_sim.robot import (ARM_DOF, FT_FORCE_SENSOR, FT_SITE, FT_TORQUE_SENSOR, HAND_BODY, HOME_POSTURE,
-                              TCP_SITE, robot_mjcf_path)
 
 SURFACE_TOP = 0.30  # m, z of the surface box's top face
 SURFACE_CENTRE = (0.42, 0.0)  # m, xy of the box

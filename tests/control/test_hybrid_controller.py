@@ -6,13 +6,16 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 import pytest
+from control_plant import SURFACE_TOP, Plant
 
-from facet0_ros.control.hybrid_controller import ControlMode, HybridController, HybridControllerConfig
+from facet0_ros.control.hybrid_controller import (
+    ControlMode,
+    HybridController,
+    HybridControllerConfig,
+)
 from facet0_ros.control.interpolation import InterpolatorConfig, SetpointInterpolator
 from facet0_sim.robot import HOME_POSTURE, ArmKinematics
 from facet0_sim.tasks.spec import SubGoal
-
-from control_plant import SURFACE_TOP, Plant
 
 CONFIG = HybridControllerConfig()
 FREE = ControlMode()

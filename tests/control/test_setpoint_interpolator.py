@@ -5,7 +5,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from facet0_ros.control.interpolation import InterpolatorConfig, SetpointInterpolator, canonical_rotation_vector
+from facet0_ros.control.interpolation import (
+    InterpolatorConfig,
+    SetpointInterpolator,
+    canonical_rotation_vector,
+)
 
 CONFIG = InterpolatorConfig()
 DT = CONFIG.period

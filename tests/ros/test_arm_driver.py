@@ -11,7 +11,12 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from facet0_ros.contract import load_contract
 from facet0_ros.message_guard import rejection_log
-from facet0_ros.nodes.arm_driver import ArmDriverConfig, ArmDriverCore, ArmDriverNode, CommandRejected
+from facet0_ros.nodes.arm_driver import (
+    ArmDriverConfig,
+    ArmDriverCore,
+    ArmDriverNode,
+    CommandRejected,
+)
 from facet0_sim.devices.inprocess import in_process_devices
 from facet0_sim.devices.shm.clients import attach_cell_devices
 from facet0_sim.devices.shm.server import ShmCellServer

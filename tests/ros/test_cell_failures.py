@@ -15,7 +15,13 @@ import yaml
 
 from facet0_ros.bag.reader import BagReader
 from facet0_ros.lifecycle import attach_with_retry
-from facet0_ros.run import REPO_ROOT, CellFailure, RunOptions, realtime_description, run_realtime
+from facet0_ros.run import (
+    REPO_ROOT,
+    CellFailure,
+    RunOptions,
+    realtime_description,
+    run_realtime,
+)
 
 FACET0 = [sys.executable, "-m", "facet0_ros.cli"]
 

@@ -9,11 +9,16 @@ from std_srvs.srv import Trigger
 
 from facet0_ros import topics
 from facet0_ros.nodes.arm_driver import ArmDriverNode
-from facet0_ros.nodes.ft_driver import SCHEMA, FTDriverConfig, FTDriverCore, FTDriverNode
+from facet0_ros.nodes.ft_driver import (
+    SCHEMA,
+    FTDriverConfig,
+    FTDriverCore,
+    FTDriverNode,
+)
 from facet0_ros.params import config_from_values, load_params_file
 from facet0_sim.devices.inprocess import in_process_devices
 from facet0_sim.devices.interfaces import WrenchSample
-from facet0_sim.robot import ArmKinematics, HOME_POSTURE
+from facet0_sim.robot import HOME_POSTURE, ArmKinematics
 
 KINEMATICS = ArmKinematics.from_mjcf()
 PARAMS = load_params_file(Path(__file__).resolve().parents[2] / "params" / "ft_driver.yaml", "ft_driver")

@@ -5,8 +5,8 @@ import io
 import os
 import re
 import signal
-import sys
 import subprocess
+import sys
 import textwrap
 import time
 from pathlib import Path
@@ -14,7 +14,13 @@ from pathlib import Path
 import pytest
 import yaml
 
-from facet0_ros.launch.launcher import CellDescription, Launcher, NodeSpec, clean_exit, load_cell_description
+from facet0_ros.launch.launcher import (
+    CellDescription,
+    Launcher,
+    NodeSpec,
+    clean_exit,
+    load_cell_description,
+)
 
 # A tiny rclpy node: logs a tick at 20 Hz, spawns a child process (to prove the group is stopped),
 # writes that child's pid to a file, and exits with code 3 after `die_after_s` if it is set.

@@ -7,10 +7,15 @@ import numpy as np
 import pytest
 
 from facet0_ros.contract import load_contract
-from facet0_ros.message_guard import MessageRejected, check_message, guard, rejection_log
+from facet0_ros.diagnostics import DIAGNOSTICS_TOPIC
+from facet0_ros.message_guard import (
+    MessageRejected,
+    check_message,
+    guard,
+    rejection_log,
+)
 from facet0_ros.nodes.hybrid_controller import HybridControllerNode
 from facet0_ros.nodes.safety_operator import SafetyOperatorNode
-from facet0_ros.diagnostics import DIAGNOSTICS_TOPIC
 from facet0_sim.robot import HOME_POSTURE
 
 JOINTS = [f"joint{i}" for i in range(1, 8)]

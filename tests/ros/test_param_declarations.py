@@ -13,7 +13,14 @@ from facet0_ros.config.cell import CellParams
 from facet0_ros.config.cli import generate, rendered_files
 from facet0_ros.launch.launcher import load_cell_description
 from facet0_ros.lockstep import LockstepCell, LockstepConfig
-from facet0_ros.params import ParameterError, check_config, check_node_args, config_from_values, param, schema_of
+from facet0_ros.params import (
+    ParameterError,
+    check_config,
+    check_node_args,
+    config_from_values,
+    param,
+    schema_of,
+)
 from facet0_ros.share import params_dir
 from facet0_sim.cell import CHASSIS_PLATE_HALF_SIZE, Cell
 

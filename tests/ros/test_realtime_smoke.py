@@ -11,7 +11,13 @@ import pytest
 from facet0_ros import topics
 from facet0_ros.contract import load_contract
 from facet0_ros.launch.launcher import Launcher, load_cell_description
-from facet0_ros.run import REPO_ROOT, RunOptions, TrialClient, realtime_description, start_trial
+from facet0_ros.run import (
+    REPO_ROOT,
+    RunOptions,
+    TrialClient,
+    realtime_description,
+    start_trial,
+)
 
 # Topics that only appear with events (trial start, interventions) or only in lockstep.
 _EVENT_OR_LOCKSTEP = {"/clock", "/safety/events", "/task/trial", "/task/instruction", "/task/subgoal",

@@ -4,11 +4,24 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
-from sim_helpers import PEG_HALF_SIZE, PEG_MASS, PegFixture, joint_pd_torque, run_pd, tcp_ik
+from sim_helpers import (
+    PEG_HALF_SIZE,
+    PEG_MASS,
+    PegFixture,
+    joint_pd_torque,
+    run_pd,
+    tcp_ik,
+)
 
-from facet0_sim.cell import CHASSIS_BODY, FEEDER_POSITION, Cell, CellConfig, compose_cell_mjcf
-from facet0_sim.robot import ARM_DOF, ARM_TORQUE_LIMITS, HOME_POSTURE
+from facet0_sim.cell import (
+    CHASSIS_BODY,
+    FEEDER_POSITION,
+    Cell,
+    CellConfig,
+    compose_cell_mjcf,
+)
 from facet0_sim.fixtures.contract import FixtureMJCF
+from facet0_sim.robot import ARM_DOF, ARM_TORQUE_LIMITS, HOME_POSTURE
 
 GRAVITY = 9.81
 PRESS_FORCE = 70.0  # N, the RAM task's F_max

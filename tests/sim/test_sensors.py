@@ -4,7 +4,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from facet0_sim.sensors import EncoderConfig, FTSensorConfig, FTSensorModel, JointEncoderModel
+from facet0_sim.sensors import (
+    EncoderConfig,
+    FTSensorConfig,
+    FTSensorModel,
+    JointEncoderModel,
+)
 
 N_SAMPLES = 20000
 BIAS = (1.0, -2.0, 0.5, 0.01, -0.02, 0.03)

@@ -13,8 +13,18 @@ import pytest
 
 from facet0_sim.cell import Cell, CellConfig
 from facet0_sim.devices.layout import ARM_STATE_DTYPE, CellLayout
-from facet0_sim.devices.shm.clients import ShmArm, ShmCameras, ShmFTSensor, ShmGripper, attach_cell_devices
-from facet0_sim.devices.shm.segment import CellSegment, DeviceDisconnected, new_session_name
+from facet0_sim.devices.shm.clients import (
+    ShmArm,
+    ShmCameras,
+    ShmFTSensor,
+    ShmGripper,
+    attach_cell_devices,
+)
+from facet0_sim.devices.shm.segment import (
+    CellSegment,
+    DeviceDisconnected,
+    new_session_name,
+)
 from facet0_sim.devices.shm.seqlock import SeqlockRecord, SeqlockTimeout
 from facet0_sim.devices.shm.server import ShmCellServer, ShmServerConfig
 

@@ -1,20 +1,20 @@
 """The drivers' side: clients that attach to a server's segment by name and act as the cell's devices."""
 from __future__ import annotations
 
+import _posixshmem  # CPython's shm_open, as multiprocessing.shared_memory uses it; see _Attachment
 import dataclasses
 import mmap
 import os
 import time
 from typing import Any, Self
 
-import _posixshmem  # CPython's shm_open, as multiprocessing.shared_memory uses it; see _Attachment
 import numpy as np
 
 from facet0_sim.devices.inprocess import DeviceSet, checked_opening, checked_torque
 from facet0_sim.devices.interfaces import ArmState, FrameSet, GripperState, WrenchSample
 from facet0_sim.devices.layout import HEADER_DTYPE, CellLayout
-from facet0_sim.devices.shm.seqlock import SeqlockRecord
 from facet0_sim.devices.shm.segment import DeviceDisconnected, SegmentView, checked_name
+from facet0_sim.devices.shm.seqlock import SeqlockRecord
 from facet0_sim.devices.shm.signals import SampleSignal
 
 

@@ -1,4 +1,4 @@
-"""Action–wrench chunks (H, 13) and 7-D safety targets <-> trajectory_msgs/JointTrajectory, per the contract.
+"""Action–wrench chunks (H, 13) and 7-D safety targets <-> trajectory_msgs/JointTrajectory fields, per the contract.
 
 Chunk: ``joint_names`` = the contract's 13 columns, ``points[i].positions`` = row i,
 ``points[i].time_from_start`` = i * row_period_s. Safety target: ``joint_names`` = the 7 executable
@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from facet0_ros.contract import ChunkLayout, load_contract
+from facet0_ros.wire.fields import TrajectoryFields
 
 # Tolerance on time_from_start against i * row_period_s: Duration has 1 ns resolution.
 _TIME_TOLERANCE_S = 1e-6
@@ -23,13 +24,6 @@ class ChunkError(ValueError):
 
 def _layout(layout: ChunkLayout | None) -> ChunkLayout:
     return layout or load_contract().chunk_layout
-
-
-def _duration(seconds: float) -> Any:
-    from builtin_interfaces.msg import Duration
-
-    nanoseconds = int(round(seconds * 1e9))
-    return Duration(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
 
 
 def _seconds(duration: Any) -> float:
@@ -48,19 +42,9 @@ def _check_array(name: str, values: np.ndarray, shape: tuple[int | None, ...]) -
     return array
 
 
-def _message(names: tuple[str, ...], rows: np.ndarray, period_s: float, stamp: Any, frame_id: str) -> Any:
-    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-
-    msg = JointTrajectory()
-    msg.header.frame_id = frame_id
-    if stamp is not None:
-        msg.header.stamp = stamp
-    msg.joint_names = list(names)
-    msg.points = [
-        JointTrajectoryPoint(positions=row, time_from_start=_duration(i * period_s))
-        for i, row in enumerate(rows)
-    ]
-    return msg
+def _fields(names: tuple[str, ...], rows: np.ndarray, period_s: float, frame_id: str) -> TrajectoryFields:
+    times = tuple(int(round(i * period_s * 1e9)) for i in range(rows.shape[0]))
+    return TrajectoryFields(frame_id=frame_id, joint_names=names, positions=rows.copy(), time_from_start_ns=times)
 
 
 def _rows(msg: Any, names: tuple[str, ...], period_s: float, what: str) -> np.ndarray:
@@ -80,22 +64,21 @@ def _rows(msg: Any, names: tuple[str, ...], period_s: float, what: str) -> np.nd
     return _check_array(f"{what}.points[].positions", rows, (None, len(names)))
 
 
-def chunk_to_msg(chunk: np.ndarray, stamp: Any = None, layout: ChunkLayout | None = None) -> Any:
+def encode_chunk(chunk: np.ndarray, layout: ChunkLayout | None = None) -> TrajectoryFields:
     """Encode an action–wrench chunk.
 
     Args:
         chunk: (H, 13) rows [x y z m, rx ry rz rad, gripper [0,1] | fx fy fz N, tx ty tz N·m],
             H = the contract horizon.
-        stamp: ``builtin_interfaces/Time`` of row 0 (left zero when None).
         layout: the chunk layout (the contract's by default).
     """
     layout = _layout(layout)
     rows = _check_array("chunk", chunk, (layout.horizon, len(layout.columns)))
-    return _message(layout.columns, rows, layout.row_period_s, stamp, layout.frame)
+    return _fields(layout.columns, rows, layout.row_period_s, layout.frame)
 
 
-def msg_to_chunk(msg: Any, layout: ChunkLayout | None = None) -> np.ndarray:
-    """Decode a chunk message: (H, 13) float64, validated against the layout."""
+def decode_chunk(msg: Any, layout: ChunkLayout | None = None) -> np.ndarray:
+    """Decode a JointTrajectory-like chunk: (H, 13) float64, validated against the layout."""
     layout = _layout(layout)
     rows = _rows(msg, layout.columns, layout.row_period_s, "chunk")
     if rows.shape[0] != layout.horizon:
@@ -103,16 +86,16 @@ def msg_to_chunk(msg: Any, layout: ChunkLayout | None = None) -> np.ndarray:
     return rows
 
 
-def target_to_msg(target: np.ndarray, stamp: Any = None, layout: ChunkLayout | None = None) -> Any:
+def encode_target(target: np.ndarray, layout: ChunkLayout | None = None) -> TrajectoryFields:
     """Encode the 7-D safety target [x y z m, rx ry rz rad, gripper [0,1]] as a one-point trajectory."""
     layout = _layout(layout)
     names = layout.columns[: layout.executable_columns]
     row = _check_array("target", target, (len(names),))
-    return _message(names, row[None, :], layout.row_period_s, stamp, layout.frame)
+    return _fields(names, row[None, :], layout.row_period_s, layout.frame)
 
 
-def msg_to_target(msg: Any, layout: ChunkLayout | None = None) -> np.ndarray:
-    """Decode a safety target message: (7,) float64."""
+def decode_target(msg: Any, layout: ChunkLayout | None = None) -> np.ndarray:
+    """Decode a JointTrajectory-like safety target: (7,) float64."""
     layout = _layout(layout)
     rows = _rows(msg, layout.columns[: layout.executable_columns], layout.row_period_s, "target")
     if rows.shape[0] != 1:
