@@ -1,6 +1,7 @@
-"""The policy observation at one decision, and the small frozen transforms that build it from messages.
+"""The small frozen transforms that build the policy observation from messages, and the assembler that keeps them.
 
-What a policy sees (:class:`PolicyObservation`): the latest frame of each camera view (with its age
+What a policy sees (:class:`~facet0_policy.interface.PolicyObservation`, defined by the light policy
+interface, arrays only): the latest frame of each camera view (with its age
 and a validity mask), the instruction and the current sub-goal, the 7-D kinematic state
 ``[x y z rx ry rz gripper]`` (TCP position m and rotation vector rad in the base frame from
 ``/arm/ee_pose``, gripper opening fraction from ``/gripper/state``) and the causal wrench history:
@@ -11,29 +12,35 @@ N·m in the sensor frame, with a mask of the ticks that have a sample no older t
 
 Message -> numpy is a chain of small frozen transforms, one per message type (:class:`ImageToArray`,
 :class:`PoseToTcp`, :class:`GripperToOpening`, :class:`WrenchToArray`, :class:`StatusToSubgoal`); each one's ``to_msg`` is the mirror encoding
-(used by tests, benchmarks and any node that publishes the input). :class:`WrenchRing` holds
-the high-rate wrench stream in a buffer allocated once and resamples it on demand.
+(used by tests, benchmarks and any node that publishes the input). The interface's
+:class:`~facet0_policy.interface.WrenchRing` holds the high-rate wrench stream in a buffer allocated
+once and resamples it on demand (the dataset builder samples bags the same way).
 :class:`ObservationAssembler` keeps the latest converted input of each kind and builds the
-observation at a decision time. No rclpy here: messages are only read attribute by attribute.
+observation at a decision time; every array it hands out is a fresh, writable copy. No rclpy here:
+messages are only read attribute by attribute.
 """
 from __future__ import annotations
 
 import math
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
+from facet0_policy.interface import (
+    DATA_RATE_HZ,
+    VIEWS,
+    PolicyObservation,
+    WrenchRing,
+    data_ticks,
+)
 from facet0_ros.nodes.task_supervisor import SubgoalCommand, msg_to_subgoal, subgoal_to_msg
 from facet0_sim.expert import ExpertObservation
 from facet0_sim.robot import GRIPPER_MAX_WIDTH
 
 Pose = tuple[np.ndarray, np.ndarray]  # (p (3,) m, R (3, 3)) in the base frame
-VIEWS = ("scene_left", "scene_right", "wrist")  # the camera views, in the contract's order
-DATA_RATE_HZ = 15.0  # the data timeline (1 / chunk_layout.row_period_s)
-_TICK_EPS = 1e-9  # a decision exactly on a tick (up to float error) counts that tick
 
 
 class ObservationError(ValueError):
@@ -185,75 +192,6 @@ def kinematic_state(tcp_pose: Pose, opening: float) -> np.ndarray:
     return np.concatenate([tcp_pose[0], pin.log3(tcp_pose[1]), [opening]])
 
 
-# ----- the wrench stream -------------------------------------------------------------------------
-def data_ticks(decision_time_s: float, count: int, rate_hz: float = DATA_RATE_HZ) -> np.ndarray:
-    """(count,) s, the last ``count`` ticks of the data timeline at or before ``decision_time_s``, oldest first."""
-    last = math.floor(decision_time_s * rate_hz + _TICK_EPS)
-    return np.arange(last - count + 1, last + 1, dtype=np.float64) / rate_hz
-
-
-class WrenchRing:
-    """The latest ``capacity`` wrench samples in arrays allocated once, resampled on demand.
-
-    Each sample is written twice (at ``i`` and ``i + capacity``) so the retained samples are always
-    one contiguous, time-ordered slice: appends are O(1) and resampling is a ``searchsorted``.
-
-    Args:
-        capacity: samples kept (size it for the stream rate times the history span).
-    """
-
-    def __init__(self, capacity: int) -> None:
-        if capacity < 2:
-            raise ValueError(f"WrenchRing.capacity = {capacity}, expected >= 2")
-        self.capacity = capacity
-        self._stamps = np.full(2 * capacity, -np.inf)
-        self._wrenches = np.zeros((2 * capacity, 6))
-        self._written = 0
-        self.rejected = 0  # non-finite or not newer than the last sample
-
-    def clear(self) -> None:
-        self._written = 0
-
-    def append(self, stamp_s: float, wrench: np.ndarray) -> bool:
-        """Keep one sample; False (and not kept) if it is non-finite or not newer than the last one."""
-        last = self._stamps[(self._written - 1) % self.capacity] if self._written else -math.inf
-        if not (math.isfinite(stamp_s) and stamp_s > last and np.all(np.isfinite(wrench))):
-            self.rejected += 1
-            return False
-        slot = self._written % self.capacity
-        for index in (slot, slot + self.capacity):
-            self._stamps[index] = stamp_s
-            self._wrenches[index] = wrench
-        self._written += 1
-        return True
-
-    def __len__(self) -> int:
-        return min(self._written, self.capacity)
-
-    def _window(self) -> slice:
-        end = self._written % self.capacity + self.capacity
-        return slice(end - len(self), end)
-
-    def latest_stamp(self) -> float:
-        """s, the newest sample's stamp (-inf when empty)."""
-        return float(self._stamps[self._window()][-1]) if len(self) else -math.inf
-
-    def resample(self, ticks_s: np.ndarray, max_gap_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """The sample at or before each tick: ((K, 6) N, N·m, (K,) bool valid).
-
-        A tick is valid when a retained sample lies in [tick - max_gap_s, tick]; invalid rows are 0
-        (missing, to be masked, never read as zero force). Samples after a tick are never used.
-        """
-        window = self._window()
-        stamps, wrenches = self._stamps[window], self._wrenches[window]
-        index = np.searchsorted(stamps, ticks_s, side="right") - 1
-        found = index >= 0
-        chosen = np.where(found, index, 0)
-        valid = found & (ticks_s - stamps[chosen] <= max_gap_s) if stamps.size else np.zeros(ticks_s.shape, bool)
-        history = np.where(valid[:, None], wrenches[chosen], 0.0) if stamps.size else np.zeros((ticks_s.size, 6))
-        return history, valid
-
-
 # ----- the observation ------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ObservationConfig:
@@ -302,48 +240,6 @@ class ObservationConfig:
         """Samples the wrench ring keeps: twice the stream over the history span plus one tick."""
         span_s = (self.wrench_history_length + 1) / self.data_rate_hz
         return max(16, math.ceil(2.0 * self.wrench_stream_rate_hz * span_s))
-
-
-@dataclass(frozen=True)
-class PolicyObservation:
-    """What a policy sees at one decision (time ``time_s``, s on the node's clock).
-
-    Args:
-        time_s: the decision time, s.
-        images: view -> (H, W, 3) uint8 RGB, the latest frame (absent if none arrived yet).
-        image_age_s: view -> s since that frame's stamp (inf if none).
-        image_mask: (V,) bool in ``views`` order, the frame exists and is fresh.
-        instruction: the task instruction ("" before one arrives).
-        subgoal: the sub-goal in force (None before one arrives).
-        kinematic_state: (7,) [x y z m, rx ry rz rad, gripper fraction] (zeros when invalid).
-        tcp_pose: (p (3,) m, R (3, 3)) of the same reading (None when none arrived).
-        state_valid: pose and gripper state exist and are fresh.
-        wrench_ticks_s: (K,) s, the data-timeline ticks of the history, oldest first.
-        wrench_history: (K, 6) N, N·m, the /ft/wrench sample at or before each tick (0 where masked).
-        wrench_mask: (K,) bool, the ticks that have a sample.
-        privileged: the sim's privileged view for the scripted backend only (None otherwise).
-        coarse_chunk: (H, 13) the coarse chunk advanced to this decision (refinement input), or None.
-    """
-
-    time_s: float
-    images: Mapping[str, np.ndarray]
-    image_age_s: Mapping[str, float]
-    image_mask: np.ndarray
-    instruction: str
-    subgoal: SubgoalCommand | None
-    kinematic_state: np.ndarray
-    tcp_pose: Pose | None
-    state_valid: bool
-    wrench_ticks_s: np.ndarray
-    wrench_history: np.ndarray
-    wrench_mask: np.ndarray
-    privileged: ExpertObservation | None = None
-    coarse_chunk: np.ndarray | None = None
-    views: tuple[str, ...] = VIEWS
-
-    def stale_views(self) -> tuple[str, ...]:
-        """The views without a fresh frame."""
-        return tuple(v for v, ok in zip(self.views, self.image_mask) if not ok)
 
 
 _IDENTITY_POSE: Pose = (np.zeros(3), np.eye(3))
@@ -432,7 +328,15 @@ class ObservationAssembler:
 
     # ----- the observation ---------------------------------------------------------------------
     def build(self, now_s: float, coarse_chunk: np.ndarray | None = None) -> PolicyObservation:
-        """The observation at decision time ``now_s`` (s, the clock the input stamps are on)."""
+        """The observation at decision time ``now_s`` (s, the clock the input stamps are on).
+
+        Every array in it is new and writable (images are copied out of the message buffers), so
+        a policy may work on them in place without touching the next observation.
+
+        Args:
+            now_s: s, the decision time.
+            coarse_chunk: (H, 13) the coarse chunk advanced to ``now_s`` (refinement), copied; or None.
+        """
         cfg = self.config
         ages = {v: now_s - self._images[v][0] if v in self._images else math.inf for v in cfg.views}
         mask = np.array([ages[v] <= cfg.image_max_age_s for v in cfg.views])
@@ -442,13 +346,18 @@ class ObservationAssembler:
         state = kinematic_state(pose[1], opening[1]) if state_valid else np.zeros(7)
         ticks = data_ticks(now_s, cfg.wrench_history_length, cfg.data_rate_hz)
         history, wrench_mask = self.wrench.resample(ticks, cfg.wrench_max_gap_s)
+        command = self.subgoal
         return PolicyObservation(
-            time_s=now_s, images={v: image for v, (_, image) in self._images.items()}, image_age_s=ages,
-            image_mask=mask, instruction=self.instruction, subgoal=self.subgoal, kinematic_state=state,
-            tcp_pose=pose[1] if pose is not None else None, state_valid=state_valid, wrench_ticks_s=ticks,
+            time_s=now_s, images={v: np.array(image) for v, (_, image) in self._images.items()}, image_age_s=ages,
+            image_mask=mask, instruction=self.instruction,
+            subgoal=command.subgoal if command is not None else None,
+            subgoal_index=command.index if command is not None else -1,
+            task_rotation=np.array(command.task_rotation, dtype=np.float64) if command is not None else np.eye(3),
+            kinematic_state=state, state_valid=state_valid, wrench_ticks_s=ticks,
             wrench_history=history, wrench_mask=wrench_mask,
+            coarse_chunk=None if coarse_chunk is None else np.array(coarse_chunk, dtype=np.float64),
             privileged=self._privileged(now_s, (pose[1], opening[1]) if state_valid else None),
-            coarse_chunk=coarse_chunk, views=cfg.views)
+            views=cfg.views)
 
     def _privileged(self, now_s: float, state: tuple[Pose, float] | None) -> ExpertObservation | None:
         """The latest fresh view completed with the time, the sub-goal index and the measured TCP

@@ -1,116 +1,28 @@
-"""The policy interface (``infer(observation) -> chunk``, ``reset()``), the registry of backends by name, and the scripted backend.
+"""The scripted backend behind the policy interface, and :class:`TimedBackend`, a backend with its latency measured.
 
-A chunk is (H, 13) float64 rows ``[x y z rx ry rz gripper | fx fy fz tx ty tz]`` on the 15 Hz data
-timeline (the contract's ``chunk_layout``): a 7-D Cartesian target (TCP position m and rotation
-vector rad in the base frame, gripper opening fraction) and the wrench the F/T sensor is expected
-to measure one step after it (N, N·m, the environment on the tool, in the tool frame: ``ft_sensor``
-shares the TCP's axes). The nodes depend on :class:`PolicyBackend` only; a learned backend (torch)
-registers a factory in :data:`BACKENDS` and is chosen by name from the node's params file.
+The interface itself (the ``Policy`` protocol, ``BackendConfig``, the chunk layout and the registry
+of backends by name) is :mod:`facet0_policy.interface`, which loads no ROS and no MuJoCo; the
+scripted backend joins its registry through the ``facet0.policy_backends`` entry point
+``scripted = facet0_ros.policy_backend:SCRIPTED`` (setup.cfg), as a learned backend does.
 """
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
-from typing import Callable, Protocol
 
 import numpy as np
 
-from facet0_ros.observation import DATA_RATE_HZ, PolicyObservation
+from facet0_policy.interface import (
+    EXECUTABLE_COLUMNS,
+    BackendConfig,
+    BackendEntry,
+    MissingInput,
+    Policy,
+    PolicyObservation,
+)
+from facet0_policy.interface.chunk import CHUNK_WIDTH
 from facet0_sim.expert import ExpertConfig, ScriptedExpert
-from facet0_sim.registry import Registry
-from facet0_sim.tasks import TASKS, AssemblyFixture, make_fixture
-
-CHUNK_COLUMNS = 13
-EXECUTABLE_COLUMNS = 7
-HORIZON = 50
-
-
-class PolicyBackend(Protocol):
-    """A policy: one chunk per decision from the observation; ``reset()`` between trials."""
-
-    def infer(self, observation: PolicyObservation) -> np.ndarray:
-        """The (H, 13) action–wrench chunk for ``observation``; row 0 is due at its ``time_s``."""
-        ...
-
-    def reset(self) -> None:
-        """Forget the trial (recurrent state, scripts)."""
-        ...
-
-
-class MissingInput(LookupError):
-    """The observation lacks an input this backend needs; the node holds instead of faulting."""
-
-
-@dataclass(frozen=True)
-class BackendConfig:
-    """What every backend is built from.
-
-    Args:
-        task: the task (facet0_sim.tasks.TASKS) the policy runs.
-        horizon: H, rows per chunk, [1, 1000].
-        row_period_s: s between chunk rows (the data timeline), (0, 1].
-        contact_force_n: N, a measured force at or above this counts as contact, (0, 100].
-        checkpoint: path of a learned backend's weights ("" for backends that have none).
-    """
-
-    task: str = "ram"
-    horizon: int = HORIZON
-    row_period_s: float = 1.0 / DATA_RATE_HZ
-    contact_force_n: float = 1.0
-    checkpoint: str = ""
-
-    def __post_init__(self) -> None:
-        try:
-            TASKS.get(self.task)
-        except KeyError as error:
-            raise ValueError(f"BackendConfig.task: {error.args[0]}") from None
-        if not 1 <= self.horizon <= 1000:
-            raise ValueError(f"BackendConfig.horizon = {self.horizon}, allowed [1, 1000]")
-        if not (math.isfinite(self.row_period_s) and 0.0 < self.row_period_s <= 1.0):
-            raise ValueError(f"BackendConfig.row_period_s = {self.row_period_s} s, allowed (0, 1]")
-        if not (math.isfinite(self.contact_force_n) and 0.0 < self.contact_force_n <= 100.0):
-            raise ValueError(f"BackendConfig.contact_force_n = {self.contact_force_n} N, allowed (0, 100]")
-
-
-@dataclass(frozen=True)
-class BackendEntry:
-    """A registered backend.
-
-    Args:
-        factory: config -> backend.
-        privileged: the backend reads the sim's privileged ``/sim/expert_view`` (the node then
-            subscribes it); a learned backend never does.
-        description: one line for listings.
-    """
-
-    factory: Callable[[BackendConfig], PolicyBackend]
-    privileged: bool = False
-    description: str = ""
-
-
-def check_chunk(chunk: np.ndarray, horizon: int) -> np.ndarray:
-    """``chunk`` as (horizon, 13) float64 with finite values, else ValueError naming what is wrong."""
-    array = np.asarray(chunk, dtype=np.float64)
-    if array.shape != (horizon, CHUNK_COLUMNS):
-        raise ValueError(f"chunk: shape {array.shape}, expected ({horizon}, {CHUNK_COLUMNS})")
-    if not np.all(np.isfinite(array)):
-        row, column = (int(i) for i in np.argwhere(~np.isfinite(array))[0])
-        raise ValueError(f"chunk: non-finite value at row {row}, column {column}")
-    return array
-
-
-def advance_chunk(chunk: np.ndarray, rows: int) -> np.ndarray:
-    """The chunk with its first ``rows`` rows (already elapsed) dropped and the last row repeated to keep H rows."""
-    horizon = chunk.shape[0]
-    if not 0 <= rows < horizon:
-        raise ValueError(f"advance_chunk: rows = {rows}, allowed [0, {horizon - 1}]")
-    return np.concatenate([chunk[rows:], np.repeat(chunk[-1:], rows, axis=0)])
-
-
-def elapsed_rows(chunk_stamp_s: float, now_s: float, row_period_s: float) -> int:
-    """Rows of a chunk stamped ``chunk_stamp_s`` whose due time has passed at ``now_s`` (>= 0)."""
-    return max(0, math.floor((now_s - chunk_stamp_s) / row_period_s + 1e-6))
+from facet0_sim.tasks import AssemblyFixture, make_fixture
 
 
 class TimedBackend:
@@ -121,7 +33,7 @@ class TimedBackend:
         window: calls kept for the percentiles.
     """
 
-    def __init__(self, backend: PolicyBackend, window: int = 200) -> None:
+    def __init__(self, backend: Policy, window: int = 200) -> None:
         self.backend = backend
         self._latencies_us = np.zeros(window)
         self._calls = 0
@@ -171,10 +83,11 @@ class ScriptedBackend:
     the trial's task-frame rotation that ``/task/subgoal`` carries; the
     setpoint is what the tool applies to the environment; the sensor reads what the environment
     applies to the tool; the moment of the contact force about the sensor is not modelled);
-    zero in free space.
+    zero in free space. It has no weights (a non-empty ``config.checkpoint`` is refused) and runs
+    on the CPU whatever ``config.device`` says.
 
     Args:
-        config: task, horizon, contact threshold.
+        config: task (an unknown one raises KeyError naming the closest), horizon, contact threshold.
         fixture: the task's fixture (static info: spec, grasp geometry, latch groups); built from
             the task name when None (no sim needed).
         expert_config: waypoint geometry of the expert.
@@ -182,10 +95,13 @@ class ScriptedBackend:
 
     def __init__(self, config: BackendConfig, fixture: AssemblyFixture | None = None,
                  expert_config: ExpertConfig | None = None) -> None:
+        if config.checkpoint:
+            raise ValueError(f"BackendConfig.checkpoint = {config.checkpoint!r}: the scripted backend has no "
+                             "weights; leave checkpoint empty")
         self.config = config
         self.fixture = fixture or make_fixture(config.task)
         self.expert = ScriptedExpert(self.fixture, expert_config)
-        self._chunk = np.zeros((config.horizon, CHUNK_COLUMNS))
+        self._chunk = np.zeros((config.horizon, CHUNK_WIDTH))
 
     def reset(self) -> None:
         self.expert.reset()
@@ -203,27 +119,15 @@ class ScriptedBackend:
 
     def expected_wrench(self, observation: PolicyObservation) -> np.ndarray:
         """(6,) N, N·m in the tool frame: what the sensor should read one step later (see the class doc)."""
-        command = observation.subgoal
-        goal = command.subgoal
+        goal = observation.subgoal
         force = measured_force(observation)
         if not goal.force_axes or force is None or force < self.config.contact_force_n:
             return np.zeros(6)
-        to_tool = observation.privileged.tcp_pose[1].T @ command.task_rotation
+        to_tool = observation.privileged.tcp_pose[1].T @ observation.task_rotation
         applied = goal.selection * np.asarray(goal.force_setpoint)
         return -np.concatenate([to_tool @ applied[:3], to_tool @ applied[3:]])
 
 
-def _builtin_backends() -> Registry[BackendEntry]:
-    registry: Registry[BackendEntry] = Registry("policy backend")
-    registry.register("scripted", BackendEntry(
-        ScriptedBackend, privileged=True,
-        description="the force-aware scripted expert on the privileged /sim/expert_view"))
-    return registry
-
-
-BACKENDS: Registry[BackendEntry] = _builtin_backends()
-
-
-def make_backend(name: str, config: BackendConfig) -> PolicyBackend:
-    """The backend registered as ``name`` (a typo raises KeyError naming the closest name)."""
-    return BACKENDS.get(name).factory(config)
+# The entry point of the facet0.policy_backends group (setup.cfg).
+SCRIPTED = BackendEntry(ScriptedBackend, privileged=True,
+                        description="the force-aware scripted expert on the privileged /sim/expert_view")

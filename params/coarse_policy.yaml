@@ -2,7 +2,9 @@
 coarse_policy:
   ros__parameters:
     rate_hz: 10.0                 # Hz, decision rate (5-10)
-    backend: scripted             # facet0_ros.policy_backend.BACKENDS
+    backend: scripted             # registry name (entry-point group facet0.policy_backends)
+    checkpoint: ""                # checkpoint path of a learned backend; "" = none (scripted)
+    device: cpu                   # cpu | cuda: where a learned backend runs
     task: ram
     image_max_age_s: 0.2          # s, an older camera frame -> hold (3 frames at 15 Hz)
     state_max_age_s: 0.05         # s, an older TCP pose / gripper state -> hold

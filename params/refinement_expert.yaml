@@ -2,7 +2,9 @@
 refinement_expert:
   ros__parameters:
     rate_hz: 20.0                 # Hz, decision rate
-    backend: scripted             # facet0_ros.policy_backend.BACKENDS
+    backend: scripted             # registry name (entry-point group facet0.policy_backends)
+    checkpoint: ""                # checkpoint path of a learned backend; "" = none (scripted)
+    device: cpu                   # cpu | cuda: where a learned backend runs
     task: ram
     coarse_max_age_s: 0.5         # s, an older coarse chunk -> pass-through holds
     state_max_age_s: 0.05         # s, an older TCP pose / gripper state -> active mode holds

@@ -7,7 +7,9 @@ decision time. Node (:class:`CoarsePolicyNode`): subscribes the three camera vie
 ``/sim/expert_view`` for a privileged backend), publishes ``/policy/coarse_chunk``.
 
 Also the plumbing both policy nodes share: :class:`PolicyNode`, a lifecycle node around a
-:class:`~facet0_ros.policy_backend.PolicyBackend` (lifecycle so that a supervisor can deactivate
+:class:`~facet0_policy.interface.Policy` chosen by name from the backend registry (parameters
+``backend``, ``checkpoint``, ``device``, all passed into its ``BackendConfig``; lifecycle so that a
+supervisor can deactivate
 a policy between trials: deactivate resets the backend and forgets every input, so nothing stale
 is followed on re-activate; a backend exception deactivates the node with the fault in
 ``/diagnostics``, and the safety operator then holds on the stale chunk). ``main()`` runs it
@@ -23,6 +25,18 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from facet0_policy.interface import (
+    DEVICES,
+    BackendConfig,
+    BackendEntry,
+    BackendRegistry,
+    MissingInput,
+    Policy,
+    PolicyObservation,
+    check_chunk,
+    check_layout,
+    default_backends,
+)
 from facet0_ros import topics
 from facet0_ros.chunk_codec import chunk_to_msg
 from facet0_ros.contract import load_contract
@@ -34,19 +48,10 @@ from facet0_ros.observation import (
     ObservationAssembler,
     ObservationConfig,
     ObservationError,
-    PolicyObservation,
     time_msg,
 )
 from facet0_ros.params import ParamSchema, ParamSpec
-from facet0_ros.policy_backend import (
-    BACKENDS,
-    BackendConfig,
-    MissingInput,
-    PolicyBackend,
-    TimedBackend,
-    check_chunk,
-    make_backend,
-)
+from facet0_ros.policy_backend import TimedBackend
 from facet0_sim.tasks import TASKS
 
 NODE_NAME = "coarse_policy"
@@ -58,7 +63,11 @@ IMAGE_TOPICS = tuple(image_topic(view) for view in VIEWS)
 # The parameters both policy nodes have.
 POLICY_PARAMS = (
     ParamSpec("backend", str, "scripted",
-              description="policy backend by registry name (facet0_ros.policy_backend.BACKENDS)"),
+              description="policy backend by registry name (entry-point group facet0.policy_backends)"),
+    ParamSpec("checkpoint", str, "",
+              description="path of the backend's checkpoint; empty for a backend without weights "
+                          "(a non-empty path must exist)"),
+    ParamSpec("device", str, "cpu", choices=DEVICES, description="where a learned backend runs inference"),
     ParamSpec("task", str, "ram", choices=TASKS.names(), description="the task the policy runs"),
     ParamSpec("state_max_age_s", float, 0.05, "s", range=(0.005, 1.0),
               description="a TCP pose or gripper state older than this is stale: the node holds"),
@@ -93,6 +102,8 @@ class PolicyNodeConfig:
 
     rate_hz: float = 10.0
     backend: str = "scripted"
+    checkpoint: str = ""
+    device: str = "cpu"
     task: str = "ram"
     state_max_age_s: float = 0.05
     expert_view_max_age_s: float = 0.15
@@ -102,19 +113,21 @@ class PolicyNodeConfig:
     contact_force_n: float = 1.0
 
     def __post_init__(self) -> None:
-        try:
-            BACKENDS.get(self.backend)
-        except KeyError as error:
-            raise ValueError(f"{type(self).__name__}.backend: {error.args[0]}") from None
-        horizon = load_contract().chunk_layout.horizon
-        if self.horizon != horizon:
+        layout = load_contract().chunk_layout
+        check_layout(layout.columns, layout.executable_columns, layout.horizon, layout.row_period_s)
+        if self.horizon != layout.horizon:
             raise ValueError(f"{type(self).__name__}.horizon = {self.horizon}, the contract's chunk_layout "
-                             f"fixes it to {horizon}")
+                             f"fixes it to {layout.horizon}")
+        try:
+            self.backend_config()
+        except ValueError as error:  # e.g. a checkpoint that does not exist, named by its parameter
+            raise ValueError(f"{type(self).__name__}: {error}") from None
 
     def backend_config(self) -> BackendConfig:
-        layout = load_contract().chunk_layout
-        return BackendConfig(task=self.task, horizon=self.horizon, row_period_s=layout.row_period_s,
-                             contact_force_n=self.contact_force_n)
+        """What the backend is built from: these parameters and the contract's row period."""
+        return BackendConfig(task=self.task, horizon=self.horizon,
+                             row_period_s=load_contract().chunk_layout.row_period_s,
+                             contact_force_n=self.contact_force_n, checkpoint=self.checkpoint, device=self.device)
 
     def observation_config(self, image_max_age_s: float = 1.0) -> ObservationConfig:
         return ObservationConfig(wrench_history_length=self.wrench_history_length,
@@ -152,7 +165,7 @@ def hold(observation: PolicyObservation, reason: str) -> PolicyDecision:
     return PolicyDecision(None, observation.time_s, "hold", reason)
 
 
-def infer_or_hold(backend: PolicyBackend, observation: PolicyObservation, horizon: int, mode: str
+def infer_or_hold(backend: Policy, observation: PolicyObservation, horizon: int, mode: str
                   ) -> PolicyDecision:
     """The backend's chunk stamped at the decision time; a hold if the backend lacks an input."""
     try:
@@ -170,7 +183,7 @@ class CoarsePolicyCore:
         backend: the policy.
     """
 
-    def __init__(self, config: CoarsePolicyConfig, backend: PolicyBackend) -> None:
+    def __init__(self, config: CoarsePolicyConfig, backend: Policy) -> None:
         self.config = config
         self.backend = backend
 
@@ -201,11 +214,20 @@ class PolicyNode(DriverNode):
         output_topic: the chunk topic it publishes.
         context: the rclpy context (default: the global one).
         parameter_overrides: parameter values (checked against ``schema``).
+        backends: where the ``backend`` parameter is looked up (default: the installed packages'
+            registry, ``default_backends()``).
+
+    Raises:
+        KeyError: ``backend`` is not in ``backends`` (naming the closest name), at start-up: a
+            failed lifecycle transition would only be logged.
     """
 
     def __init__(self, node_name: str, schema: ParamSchema, config_type: type, output_topic: str, *,
-                 context: Any = None, parameter_overrides: Mapping[str, Any] | None = None) -> None:
+                 context: Any = None, parameter_overrides: Mapping[str, Any] | None = None,
+                 backends: BackendRegistry | None = None) -> None:
         self._output_topic = output_topic
+        self.backends = backends if backends is not None else default_backends()
+        self.backend_entry: BackendEntry | None = None
         self.backend: TimedBackend | None = None
         self.assembler: ObservationAssembler | None = None
         self.core: Any = None
@@ -215,12 +237,16 @@ class PolicyNode(DriverNode):
         self.rejected_messages = 0
         self._input_subscriptions: list[Any] = []
         self._monitored: frozenset[str] = frozenset()
-        super().__init__(node_name, schema, config_type, "rate_hz",
-                         context=context, parameter_overrides=parameter_overrides)
+        try:
+            super().__init__(node_name, schema, config_type, "rate_hz",
+                             context=context, parameter_overrides=parameter_overrides)
+        except KeyError:  # an unknown backend, raised by start() once the rclpy node exists
+            self.destroy_node()
+            raise
 
     # -- hooks -------------------------------------------------------------------------------------
     @abstractmethod
-    def _make_core(self, config: Any, backend: PolicyBackend) -> Any:
+    def _make_core(self, config: Any, backend: Policy) -> Any:
         """The node's core."""
 
     @abstractmethod
@@ -240,9 +266,15 @@ class PolicyNode(DriverNode):
         return {}
 
     # -- DriverNode hooks ----------------------------------------------------------------------------
+    def start(self) -> bool:
+        """Configure (if needed) and activate; an unknown ``backend`` raises KeyError here, loudly."""
+        self.backend_entry = self.backends.get(self.config.backend)
+        return super().start()
+
     def _configure(self, config: Any) -> None:
-        self.backend = TimedBackend(make_backend(config.backend, config.backend_config()))
-        privileged = BACKENDS.get(config.backend).privileged
+        entry = self.backend_entry = self.backends.get(config.backend)
+        self.backend = TimedBackend(self.backends.make(config.backend, config.backend_config()))
+        privileged = entry.privileged
         self.assembler = ObservationAssembler(self._observation_config(config), privileged=privileged)
         self.core = self._make_core(config, self.backend)
         self._monitored = frozenset(self._monitored_inputs(config))
@@ -281,7 +313,7 @@ class PolicyNode(DriverNode):
     def _monitored_inputs(self, config: Any) -> Mapping[str, float]:
         inputs = {EE_POSE: config.state_max_age_s, GRIPPER_STATE: config.state_max_age_s,
                   WRENCH: config.wrench_max_gap_s, **self._extra_inputs(config)}
-        if BACKENDS.get(config.backend).privileged:
+        if self.backends.get(config.backend).privileged:
             inputs[EXPERT_VIEW] = config.expert_view_max_age_s
         return inputs
 
@@ -300,7 +332,7 @@ class PolicyNode(DriverNode):
             return {}
         latency = self.backend.latency_us()
         decision = self.last_decision
-        return {"backend": self.config.backend, "chunks_published": self.published, "holds": self.holds,
+        return {"backend": self.config.backend, "device": self.config.device, "chunks_published": self.published, "holds": self.holds,
                 "mode": decision.mode if decision else "none", "hold_reason": decision.reason if decision else "",
                 "inference_latency_ms_last": latency["last"] / 1e3, "inference_latency_ms_p50": latency["p50"] / 1e3,
                 "inference_latency_ms_p99": latency["p99"] / 1e3, "rejected_messages": self.rejected_messages}
@@ -326,13 +358,15 @@ class CoarsePolicyNode(PolicyNode):
     Args:
         context: the rclpy context (default: the global one).
         parameter_overrides: parameter values (checked against SCHEMA).
+        backends: the backend registry (default: the installed packages').
     """
 
-    def __init__(self, *, context: Any = None, parameter_overrides: Mapping[str, Any] | None = None) -> None:
+    def __init__(self, *, context: Any = None, parameter_overrides: Mapping[str, Any] | None = None,
+                 backends: BackendRegistry | None = None) -> None:
         super().__init__(NODE_NAME, SCHEMA, CoarsePolicyConfig, COARSE_CHUNK,
-                         context=context, parameter_overrides=parameter_overrides)
+                         context=context, parameter_overrides=parameter_overrides, backends=backends)
 
-    def _make_core(self, config: CoarsePolicyConfig, backend: PolicyBackend) -> CoarsePolicyCore:
+    def _make_core(self, config: CoarsePolicyConfig, backend: Policy) -> CoarsePolicyCore:
         return CoarsePolicyCore(config, backend)
 
     def _observation_config(self, config: CoarsePolicyConfig) -> ObservationConfig:

@@ -20,6 +20,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from facet0_policy.interface import BackendRegistry, Policy, PolicyObservation, advance_chunk, elapsed_rows
 from facet0_ros.chunk_codec import msg_to_chunk
 from facet0_ros.contract import load_contract
 from facet0_ros.lifecycle import run_node
@@ -32,9 +33,8 @@ from facet0_ros.nodes.coarse_policy import (
     hold,
     infer_or_hold,
 )
-from facet0_ros.observation import ObservationConfig, PolicyObservation, stamp_seconds
+from facet0_ros.observation import ObservationConfig, stamp_seconds
 from facet0_ros.params import ParamSchema, ParamSpec
-from facet0_ros.policy_backend import PolicyBackend, advance_chunk, elapsed_rows
 
 NODE_NAME = "refinement_expert"
 REFINED_CHUNK = "/policy/refined_chunk"
@@ -75,7 +75,7 @@ class RefinementCore:
         row_period_s: s between chunk rows (the contract's).
     """
 
-    def __init__(self, config: RefinementConfig, backend: PolicyBackend,
+    def __init__(self, config: RefinementConfig, backend: Policy,
                  row_period_s: float | None = None) -> None:
         self.config = config
         self.backend = backend
@@ -95,7 +95,7 @@ class RefinementCore:
         if observation.subgoal is None:
             return hold(observation, "no sub-goal yet")
         current = self.advanced(coarse, observation.time_s)
-        if observation.subgoal.subgoal.contact_critical:
+        if observation.subgoal.contact_critical:
             return self._refine(observation, current)
         if current is None:
             return hold(observation, f"coarse chunk missing or older than {self.config.coarse_max_age_s} s")
@@ -117,14 +117,16 @@ class RefinementExpertNode(PolicyNode):
     Args:
         context: the rclpy context (default: the global one).
         parameter_overrides: parameter values (checked against SCHEMA).
+        backends: the backend registry (default: the installed packages').
     """
 
-    def __init__(self, *, context: Any = None, parameter_overrides: Mapping[str, Any] | None = None) -> None:
+    def __init__(self, *, context: Any = None, parameter_overrides: Mapping[str, Any] | None = None,
+                 backends: BackendRegistry | None = None) -> None:
         self._coarse: StampedChunk | None = None
         super().__init__(NODE_NAME, SCHEMA, RefinementConfig, REFINED_CHUNK,
-                         context=context, parameter_overrides=parameter_overrides)
+                         context=context, parameter_overrides=parameter_overrides, backends=backends)
 
-    def _make_core(self, config: RefinementConfig, backend: PolicyBackend) -> RefinementCore:
+    def _make_core(self, config: RefinementConfig, backend: Policy) -> RefinementCore:
         return RefinementCore(config, backend)
 
     def _observation_config(self, config: RefinementConfig) -> ObservationConfig:

@@ -1,0 +1,113 @@
+"""Per-field normalisation, ``(x - mean) / std`` over the last axis, applied identically in training and in the cell.
+
+A learned backend loads the :class:`Normalizer` saved with its checkpoint (``to_dict`` /
+``from_dict``: plain lists, for YAML or JSON beside the weights) and calls
+:meth:`Normalizer.observation` on every observation, as the training pipeline does on every
+sample, and :meth:`Normalizer.denormalize` on its ``"chunk"`` output, so what the model saw in
+training is what it sees in the cell. Fields without stats pass through unchanged.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+from facet0_policy.interface.chunk import CHUNK_WIDTH
+from facet0_policy.interface.observation import PolicyObservation
+
+# field -> width of its last axis. "chunk" covers the coarse chunk in an observation and a model's output.
+FIELD_WIDTHS: Mapping[str, int] = {"kinematic_state": 7, "wrench_history": 6, "chunk": CHUNK_WIDTH}
+
+
+@dataclass(frozen=True, eq=False)
+class FieldStats:
+    """Mean and standard deviation of one field, per element of its last axis.
+
+    Args:
+        mean: (D,) in the field's units.
+        std: (D,) same units, > 0 (a constant element gets ``std_floor`` from :meth:`from_samples`).
+    """
+
+    mean: np.ndarray
+    std: np.ndarray
+
+    def __post_init__(self) -> None:
+        mean, std = np.asarray(self.mean, dtype=np.float64), np.asarray(self.std, dtype=np.float64)
+        if mean.ndim != 1 or mean.shape != std.shape:
+            raise ValueError(f"FieldStats: mean {mean.shape}, std {std.shape}, expected the same (D,)")
+        if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(std)) and np.all(std > 0.0)):
+            raise ValueError(f"FieldStats: mean {mean.tolist()}, std {std.tolist()}: expected finite, std > 0")
+        mean.flags.writeable = std.flags.writeable = False
+        object.__setattr__(self, "mean", mean)
+        object.__setattr__(self, "std", std)
+
+    @classmethod
+    def from_samples(cls, samples: np.ndarray, std_floor: float = 1e-6) -> FieldStats:
+        """Stats over every sample of ``samples`` (..., D): all leading axes are pooled.
+
+        Args:
+            samples: (..., D) values, finite.
+            std_floor: the smallest std kept (an element constant in the data).
+        """
+        flat = np.asarray(samples, dtype=np.float64).reshape(-1, np.shape(samples)[-1])
+        if flat.shape[0] == 0:
+            raise ValueError("FieldStats.from_samples: no samples")
+        return cls(flat.mean(axis=0), np.maximum(flat.std(axis=0), std_floor))
+
+
+@dataclass(frozen=True)
+class Normalizer:
+    """Field name (of FIELD_WIDTHS) -> stats; ``normalize`` and ``denormalize`` are exact inverses.
+
+    Args:
+        stats: the normalised fields.
+    """
+
+    stats: Mapping[str, FieldStats] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name, field_stats in self.stats.items():
+            if name not in FIELD_WIDTHS:
+                raise ValueError(f"Normalizer: unknown field {name!r}, known: {sorted(FIELD_WIDTHS)}")
+            if field_stats.mean.shape != (FIELD_WIDTHS[name],):
+                raise ValueError(f"Normalizer.{name}: stats of width {field_stats.mean.shape[0]}, "
+                                 f"expected {FIELD_WIDTHS[name]}")
+        object.__setattr__(self, "stats", dict(self.stats))
+
+    def normalize(self, name: str, values: np.ndarray) -> np.ndarray:
+        """``(values - mean) / std`` along the last axis (a new array); unchanged copy if ``name`` has no stats."""
+        values = np.array(values, dtype=np.float64)
+        stats = self.stats.get(name)
+        return values if stats is None else (values - stats.mean) / stats.std
+
+    def denormalize(self, name: str, values: np.ndarray) -> np.ndarray:
+        """``values * std + mean`` along the last axis (a new array), the inverse of :meth:`normalize`."""
+        values = np.array(values, dtype=np.float64)
+        stats = self.stats.get(name)
+        return values if stats is None else values * stats.std + stats.mean
+
+    def observation(self, observation: PolicyObservation) -> PolicyObservation:
+        """The observation with its state, wrench history (masked ticks stay 0) and coarse chunk normalised."""
+        history = np.where(observation.wrench_mask[:, None],
+                           self.normalize("wrench_history", observation.wrench_history), 0.0)
+        coarse = observation.coarse_chunk
+        return dataclasses.replace(
+            observation, kinematic_state=self.normalize("kinematic_state", observation.kinematic_state),
+            wrench_history=history, coarse_chunk=None if coarse is None else self.normalize("chunk", coarse))
+
+    def to_dict(self) -> dict[str, dict[str, list[float]]]:
+        """{field: {"mean": [...], "std": [...]}}, plain lists."""
+        return {name: {"mean": s.mean.tolist(), "std": s.std.tolist()} for name, s in self.stats.items()}
+
+    @classmethod
+    def from_dict(cls, raw: Mapping[str, Mapping[str, Any]]) -> Normalizer:
+        """The inverse of :meth:`to_dict` (ValueError naming a bad field)."""
+        stats = {}
+        for name, values in raw.items():
+            if set(values) != {"mean", "std"}:
+                raise ValueError(f"Normalizer.{name}: keys {sorted(values)}, expected ['mean', 'std']")
+            stats[name] = FieldStats(np.asarray(values["mean"], dtype=np.float64),
+                                     np.asarray(values["std"], dtype=np.float64))
+        return cls(stats)
