@@ -7,6 +7,7 @@ from typing import Callable
 import numpy as np
 
 from bench.timing import time_us
+from facet0_policy.interface import BackendConfig
 from facet0_ros.chunk_codec import chunk_to_msg, msg_to_chunk
 from facet0_ros.nodes.refinement_expert import RefinementConfig, RefinementCore, StampedChunk
 from facet0_ros.observation import (
@@ -20,7 +21,7 @@ from facet0_ros.observation import (
     WrenchToArray,
 )
 from facet0_ros.nodes.task_supervisor import SubgoalCommand
-from facet0_ros.policy_backend import BackendConfig, ScriptedBackend
+from facet0_ros.policy_backend import ScriptedBackend
 from facet0_sim.expert import ExpertObservation
 from facet0_sim.tasks import TASKS
 
@@ -78,7 +79,7 @@ def run() -> list[tuple[str, float, str]]:
     msg = chunk_to_msg(chunk)
     decode = _time_us(lambda i: msg_to_chunk(msg))
     core = RefinementCore(RefinementConfig(), backend)
-    free = dataclasses.replace(observation, subgoal=_command(1))
+    free = dataclasses.replace(observation, subgoal=TASKS.get("ram").subgoals[1], subgoal_index=1)
     coarse = StampedChunk(now - 0.1, chunk)
     pass_through = _time_us(lambda i: core.step(free, coarse))
     return [

@@ -1,15 +1,27 @@
-"""coarse_policy: the core's hold rules, and the real node on sim time: chunks at its rate, holding on stale images."""
+"""coarse_policy: the core's hold rules, the real node on sim time (chunks at its rate, holding on stale images), and
+the backend, checkpoint and device parameters both policy nodes pass into the BackendConfig."""
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 from policy_helpers import SIM_TIME, PolicyInputs, RamScene, latest_status, status_values
 
+from facet0_policy.interface import (
+    VIEWS,
+    BackendConfig,
+    BackendEntry,
+    BackendRegistry,
+    PolicyObservation,
+    data_ticks,
+)
 from facet0_ros.chunk_codec import msg_to_chunk
+from facet0_ros.contract import load_contract
 from facet0_ros.nodes.coarse_policy import CoarsePolicyConfig, CoarsePolicyCore, CoarsePolicyNode
-from facet0_ros.observation import VIEWS, PolicyObservation, data_ticks
-from facet0_ros.params import ParameterError
-from facet0_ros.policy_backend import BackendConfig, ScriptedBackend
+from facet0_ros.nodes.refinement_expert import RefinementExpertNode
+from facet0_ros.params import ParameterError, check_node_args
+from facet0_ros.policy_backend import ScriptedBackend
 from facet0_sim.expert import ScriptedExpert
 from facet0_sim.tasks import make_fixture
 
@@ -19,8 +31,8 @@ NODE = "coarse_policy"
 def _observation(image_age_s: float, state_valid: bool = True) -> PolicyObservation:
     return PolicyObservation(
         time_s=2.0, images={}, image_age_s={v: image_age_s for v in VIEWS},
-        image_mask=np.full(3, image_age_s <= 0.2), instruction="", subgoal=None, kinematic_state=np.zeros(7),
-        tcp_pose=None, state_valid=state_valid, wrench_ticks_s=data_ticks(2.0, 10),
+        image_mask=np.full(3, image_age_s <= 0.2), instruction="", subgoal=None, subgoal_index=-1,
+        task_rotation=np.eye(3), kinematic_state=np.zeros(7), state_valid=state_valid, wrench_ticks_s=data_ticks(2.0, 10),
         wrench_history=np.zeros((10, 6)), wrench_mask=np.zeros(10, bool))
 
 
@@ -35,10 +47,12 @@ def test_core_holds_on_stale_images_then_stale_state_then_no_subgoal() -> None:
 def test_bad_parameters_are_refused_naming_the_key() -> None:
     with pytest.raises(ParameterError, match=r"'rate_hz' = 20.0 is out of range, expected double in \[5.0, 10.0\]"):
         CoarsePolicyNode(parameter_overrides={"rate_hz": 20.0})
-    with pytest.raises(ValueError, match="backend: unknown policy backend 'scriptd'.*did you mean 'scripted'"):
-        CoarsePolicyConfig(backend="scriptd")
     with pytest.raises(ValueError, match="horizon = 40, the contract's chunk_layout fixes it to 50"):
         CoarsePolicyConfig(horizon=40)
+    with pytest.raises(ParameterError, match=r"'device' = 'tpu' is not allowed, expected string one of \['cpu', 'cuda'\]"):
+        CoarsePolicyNode(parameter_overrides={"device": "tpu"})
+    with pytest.raises(ValueError, match="CoarsePolicyConfig: BackendConfig.checkpoint = '/nonexistent/w.pt': no such file"):
+        CoarsePolicyConfig(checkpoint="/nonexistent/w.pt")
 
 
 @pytest.mark.parametrize("rate_hz", [5.0, 10.0])
@@ -96,7 +110,7 @@ def test_deactivate_stops_chunks_and_forgets_inputs(ros) -> None:
     assert chunks and node.backend.calls > 0
     node.trigger_deactivate()
     observation = node.assembler.build(inputs.now)  # the last readings are forgotten, the sub-goal kept
-    assert not observation.state_valid and not observation.image_mask.any() and observation.subgoal.index == 0
+    assert not observation.state_valid and not observation.image_mask.any() and observation.subgoal_index == 0
     ros.spin_for(0.2)  # a chunk published just before the deactivation may still be in flight: let it land
     count = len(chunks)
     inputs.advance(0.5)
@@ -104,3 +118,53 @@ def test_deactivate_stops_chunks_and_forgets_inputs(ros) -> None:
     assert node.start()
     inputs.advance(0.3)
     assert len(chunks) > count  # fresh readings: chunks again
+
+
+class RecordingBackend:
+    """A learned backend's stand-in: keeps the config it was built from, returns a zero chunk."""
+
+    def __init__(self, config: BackendConfig) -> None:
+        self.config = config
+
+    def infer(self, observation: PolicyObservation) -> np.ndarray:
+        return np.zeros((self.config.horizon, 13))
+
+    def reset(self) -> None:
+        pass
+
+
+def _recording_registry() -> BackendRegistry:
+    registry = BackendRegistry(entry_points=())
+    registry.register("recording", BackendEntry(RecordingBackend, description="test: records its config"))
+    return registry
+
+
+@pytest.mark.parametrize("node_type", [CoarsePolicyNode, RefinementExpertNode])
+def test_backend_checkpoint_and_device_parameters_reach_the_backend_config(ros, tmp_path, node_type) -> None:
+    checkpoint = tmp_path / "checkpoint"
+    checkpoint.mkdir()
+    overrides = {**SIM_TIME, "backend": "recording", "checkpoint": str(checkpoint), "device": "cuda",
+                 "task": "gpu", "contact_force_n": 2.5}
+    node = ros.add(node_type(context=ros.context, parameter_overrides=overrides, backends=_recording_registry()))
+    assert node.active and isinstance(node.backend.backend, RecordingBackend)
+    assert node.backend.backend.config == BackendConfig(
+        task="gpu", horizon=50, row_period_s=load_contract().chunk_layout.row_period_s, contact_force_n=2.5,
+        checkpoint=str(checkpoint), device="cuda")
+    assert not node.backend_entry.privileged and node.assembler.privileged is False  # no /sim/expert_view
+
+
+def test_an_unknown_backend_fails_at_start_naming_the_closest(ros) -> None:
+    with pytest.raises(KeyError, match="unknown policy backend 'recordng'.*did you mean 'recording'"):
+        CoarsePolicyNode(context=ros.context, parameter_overrides={**SIM_TIME, "backend": "recordng"},
+                         backends=_recording_registry())
+
+
+@pytest.mark.parametrize("node_type", [CoarsePolicyNode, RefinementExpertNode])
+def test_policy_params_files_validate_and_set_backend_checkpoint_and_device(node_type) -> None:
+    import importlib
+
+    module = importlib.import_module(node_type.__module__)
+    path = Path(__file__).resolve().parents[2] / "params" / f"{module.NODE_NAME}.yaml"
+    values = check_node_args(["--ros-args", "--params-file", str(path)], module.SCHEMA)
+    assert set(values) == set(module.SCHEMA.names())
+    assert (values["backend"], values["checkpoint"], values["device"]) == ("scripted", "", "cpu")

@@ -182,7 +182,8 @@ def test_assembled_observation_tracks_image_and_state_staleness() -> None:
     assert np.array_equal(observation.images["scene_left"], image)
     assert observation.state_valid and np.allclose(observation.kinematic_state[:3], pose[0])
     assert observation.kinematic_state[6] == pytest.approx(1.0)
-    assert observation.subgoal.index == 2 and observation.subgoal.subgoal.contact_critical
+    assert observation.subgoal_index == 2 and observation.subgoal.contact_critical
+    assert np.array_equal(observation.task_rotation, FLIP)
     assert not observation.wrench_mask.any()  # no wrench yet: every tick masked
     stale = assembler.build(now_s=1.2)
     assert not stale.state_valid and np.all(stale.kinematic_state == 0.0)
@@ -217,4 +218,28 @@ def test_clear_forgets_streamed_inputs_and_keeps_the_latched_subgoal() -> None:
     assembler.clear()
     observation = assembler.build(now_s=1.0)
     assert not observation.state_valid and not observation.wrench_mask.any()
-    assert observation.subgoal.index == 3  # latched: it is not sent again, so it is kept
+    assert observation.subgoal_index == 3  # latched: it is not sent again, so it is kept
+
+
+def test_observation_arrays_are_writable_and_owned_by_each_observation() -> None:
+    """A policy may work in place: no array is read-only, and none is shared with the next observation."""
+    assembler = ObservationAssembler(ObservationConfig())
+    image = np.full((4, 6, 3), 7, np.uint8)
+    for view in ("scene_left", "scene_right", "wrist"):
+        assembler.on_image(view, ImageToArray().to_msg(image, 1.0))
+    _fill_state(assembler, 1.0)
+    assembler.on_wrench(WrenchToArray().to_msg(1.0, np.ones(6)))
+    assembler.on_subgoal(StatusToSubgoal("ram").to_msg(command("ram", 2)))
+    first = assembler.build(now_s=1.01, coarse_chunk=np.zeros((50, 13)))
+    arrays = {"image_mask": first.image_mask, "task_rotation": first.task_rotation,
+              "kinematic_state": first.kinematic_state, "wrench_ticks_s": first.wrench_ticks_s,
+              "wrench_history": first.wrench_history, "wrench_mask": first.wrench_mask,
+              "coarse_chunk": first.coarse_chunk, **{f"images[{v}]": a for v, a in first.images.items()}}
+    for name, array in arrays.items():
+        assert array.flags.writeable, name
+    assert first.images["wrist"].dtype == np.uint8 and first.images["wrist"].shape == (4, 6, 3)
+    for array in arrays.values():
+        array[...] = 0
+    second = assembler.build(now_s=1.01)
+    assert np.all(second.images["wrist"] == 7) and second.kinematic_state[6] == pytest.approx(1.0)
+    assert np.array_equal(second.task_rotation, FLIP)

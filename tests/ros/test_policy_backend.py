@@ -1,4 +1,4 @@
-"""Policy backends: the registry by name, chunk helpers, and the scripted backend's chunks and predicted wrench."""
+"""The scripted backend behind the policy interface: its entry point, its chunks and predicted wrench, and TimedBackend."""
 from __future__ import annotations
 
 import math
@@ -6,23 +6,19 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
-from policy_helpers import command
 
-from facet0_ros.chunk_codec import chunk_to_msg, msg_to_chunk
-from facet0_ros.contract import load_contract
-from facet0_ros.observation import VIEWS, PolicyObservation, data_ticks
-from facet0_ros.policy_backend import (
-    BACKENDS,
+from facet0_policy.interface import (
+    VIEWS,
     BackendConfig,
-    BackendEntry,
     MissingInput,
-    ScriptedBackend,
-    TimedBackend,
-    advance_chunk,
-    check_chunk,
-    elapsed_rows,
+    PolicyObservation,
+    data_ticks,
+    default_backends,
     make_backend,
 )
+from facet0_ros.chunk_codec import chunk_to_msg, msg_to_chunk
+from facet0_ros.contract import load_contract
+from facet0_ros.policy_backend import SCRIPTED, ScriptedBackend, TimedBackend
 from facet0_sim.expert import ExpertObservation, ScriptedExpert
 from facet0_sim.tasks import TASKS, make_fixture
 
@@ -49,48 +45,28 @@ def observation(view: ExpertObservation | None, subgoal_index: int, force_n: flo
     history[:, 2] = force_n
     return PolicyObservation(
         time_s=time, images={}, image_age_s={v: 0.0 for v in VIEWS}, image_mask=np.ones(3, bool), instruction="",
-        subgoal=command(task, subgoal_index, task_rotation),
-        kinematic_state=np.zeros(7), tcp_pose=view.tcp_pose if view else None, state_valid=True,
+        subgoal=TASKS.get(task).subgoals[subgoal_index], subgoal_index=subgoal_index, task_rotation=task_rotation,
+        kinematic_state=np.zeros(7), state_valid=True,
         wrench_ticks_s=data_ticks(time, 10), wrench_history=history, wrench_mask=np.ones(10, bool),
         privileged=view)
 
 
-def test_registry_suggests_the_closest_backend_and_refuses_duplicates() -> None:
-    assert "scripted" in BACKENDS and BACKENDS.get("scripted").privileged
+def test_the_scripted_backend_joins_the_registry_through_its_entry_point() -> None:
+    """The installed package's entry point (setup.cfg) names SCRIPTED; listing loads nothing, getting loads it."""
+    registry = default_backends()
+    assert "scripted" in registry.names()
+    assert registry.get("scripted") is SCRIPTED and SCRIPTED.privileged
     with pytest.raises(KeyError, match="did you mean 'scripted'"):
         make_backend("scriptd", BackendConfig())
-    with pytest.raises(ValueError, match="already registered"):
-        BACKENDS.register("scripted", BackendEntry(ScriptedBackend))
 
 
-def test_backend_config_names_the_bad_field() -> None:
-    with pytest.raises(ValueError, match="BackendConfig.task: unknown task 'rma'.*did you mean 'ram'"):
-        BackendConfig(task="rma")
-    with pytest.raises(ValueError, match=r"BackendConfig.contact_force_n = -1.0 N, allowed \(0, 100\]"):
-        BackendConfig(contact_force_n=-1.0)
-
-
-def test_advance_chunk_drops_elapsed_rows_and_repeats_the_last() -> None:
-    chunk = np.arange(50.0)[:, None] * np.ones((1, 13))
-    advanced = advance_chunk(chunk, 3)
-    assert advanced.shape == (50, 13)
-    assert np.array_equal(advanced[:47, 0], np.arange(3.0, 50.0)) and np.all(advanced[47:, 0] == 49.0)
-    assert np.array_equal(advance_chunk(chunk, 0), chunk)
-    with pytest.raises(ValueError, match="rows = 50"):
-        advance_chunk(chunk, 50)
-    period = 1.0 / 15.0
-    assert elapsed_rows(10.0, 10.0 + 3 * period, period) == 3  # a row exactly due counts as elapsed
-    assert elapsed_rows(10.0, 10.0 + 2.9 * period, period) == 2
-    assert elapsed_rows(10.0, 9.9, period) == 0  # a chunk from the (skewed) future: nothing elapsed
-
-
-def test_check_chunk_names_shape_and_non_finite_entries() -> None:
-    with pytest.raises(ValueError, match=r"shape \(49, 13\), expected \(50, 13\)"):
-        check_chunk(np.zeros((49, 13)), 50)
-    bad = np.zeros((50, 13))
-    bad[4, 9] = math.nan
-    with pytest.raises(ValueError, match="row 4, column 9"):
-        check_chunk(bad, 50)
+def test_scripted_backend_refuses_an_unknown_task_and_a_checkpoint(tmp_path) -> None:
+    with pytest.raises(KeyError, match="unknown task 'rma'.*did you mean 'ram'"):
+        ScriptedBackend(BackendConfig(task="rma"))
+    weights = tmp_path / "weights.safetensors"
+    weights.write_bytes(b"")
+    with pytest.raises(ValueError, match="scripted backend has no weights"):
+        ScriptedBackend(BackendConfig(checkpoint=str(weights)))
 
 
 @pytest.mark.parametrize("index", range(5))

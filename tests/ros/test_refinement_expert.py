@@ -3,15 +3,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from policy_helpers import SIM_TIME, PolicyInputs, RamScene, command, latest_status, status_values
+from policy_helpers import SIM_TIME, PolicyInputs, RamScene, latest_status, status_values
 
+from facet0_policy.interface import VIEWS, BackendConfig, PolicyObservation, advance_chunk, data_ticks
 from facet0_ros.chunk_codec import chunk_to_msg, msg_to_chunk
 from facet0_ros.contract import load_contract
 from facet0_ros.nodes.refinement_expert import RefinementConfig, RefinementCore, RefinementExpertNode, StampedChunk
-from facet0_ros.observation import VIEWS, PolicyObservation, data_ticks, stamp_seconds, time_msg
-from facet0_ros.policy_backend import BackendConfig, ScriptedBackend, advance_chunk
+from facet0_ros.observation import stamp_seconds, time_msg
+from facet0_ros.policy_backend import ScriptedBackend
 from facet0_sim.expert import ScriptedExpert
-from facet0_sim.tasks import make_fixture
+from facet0_sim.tasks import TASKS, make_fixture
 
 NODE = "refinement_expert"
 PERIOD = load_contract().chunk_layout.row_period_s
@@ -30,8 +31,8 @@ def coarse_chunk(offset: float = 0.0) -> np.ndarray:
 def _observation(now_s: float, subgoal_index: int, wrench_valid: bool = True) -> PolicyObservation:
     return PolicyObservation(
         time_s=now_s, images={}, image_age_s={v: 0.0 for v in VIEWS}, image_mask=np.ones(3, bool),
-        instruction="", subgoal=command("ram", subgoal_index),
-        kinematic_state=np.zeros(7), tcp_pose=HELD.tcp_pose, state_valid=True,
+        instruction="", subgoal=TASKS.get("ram").subgoals[subgoal_index], subgoal_index=subgoal_index,
+        task_rotation=np.diag([1.0, -1.0, -1.0]), kinematic_state=np.zeros(7), state_valid=True,
         wrench_ticks_s=data_ticks(now_s, 10), wrench_history=np.zeros((10, 6)),
         wrench_mask=np.full(10, wrench_valid), privileged=HELD.view(subgoal_index, now_s))
 
