@@ -7,13 +7,13 @@ decision time. Node (:class:`CoarsePolicyNode`): subscribes the three camera vie
 ``/sim/expert_view`` for a privileged backend), publishes ``/policy/coarse_chunk``.
 
 Also the plumbing both policy nodes share: :class:`PolicyNode`, a lifecycle node around a
-:class:`~facet0_policy.interface.Policy` chosen by name from the backend registry (parameters
-``backend``, ``checkpoint``, ``device``, all passed into its ``BackendConfig``; lifecycle so that a
-supervisor can deactivate
-a policy between trials: deactivate resets the backend and forgets every input, so nothing stale
-is followed on re-activate; a backend exception deactivates the node with the fault in
-``/diagnostics``, and the safety operator then holds on the stale chunk). ``main()`` runs it
-with ``facet0_ros.lifecycle.run_node`` (params checked, clean shutdown on Ctrl-C / SIGTERM).
+:class:`~facet0_policy.interface.Policy` chosen by name from the backend registry, built from a
+``BackendConfig`` that carries the ``backend``'s ``checkpoint`` and ``device`` parameters. Lifecycle
+so that a supervisor can deactivate a policy between trials (deactivate resets the backend and
+forgets every input, so nothing stale is followed on re-activate; a backend exception deactivates
+the node with the fault in ``/diagnostics``, and the safety operator then holds on the stale
+chunk). ``main()`` runs it with ``facet0_ros.lifecycle.run_node`` (params checked, clean shutdown
+on Ctrl-C / SIGTERM).
 """
 from __future__ import annotations
 
