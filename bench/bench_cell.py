@@ -23,6 +23,8 @@ from typing import Any, Callable, Iterator, Mapping
 
 import numpy as np
 
+from facet0_ros.share import params_dir
+
 SECONDS_ENV = "FACET0_BENCH_SECONDS"
 # Fast DDS's shared-memory transport leaves /dev/shm segments behind when a process is killed; UDP
 # keeps nothing on disk. Not LOCALHOST: with that range rmw_fastrtps sets its own transports, shared
@@ -443,7 +445,6 @@ def run_realtime_cell(config: CellBenchConfig) -> list[Figure]:
     from facet0_ros.executors import make_executor
     from facet0_ros.launch.launcher import Launcher, load_cell_description
     from facet0_ros.run import (
-        REPO_ROOT,
         RunOptions,
         TrialClient,
         realtime_description,
@@ -461,7 +462,7 @@ def run_realtime_cell(config: CellBenchConfig) -> list[Figure]:
     started = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="facet0_bench_cell_") as work:
         work_dir = Path(work)
-        description = load_cell_description(realtime_description(options, work_dir, REPO_ROOT / "params" / "cell.yaml",
+        description = load_cell_description(realtime_description(options, work_dir, params_dir() / "cell.yaml",
                                                                   segment))
         log_path = work_dir / "cell.log"
         # ros_session: Ctrl-C and SIGTERM raise KeyboardInterrupt here, so the finally stops the cell.

@@ -14,7 +14,7 @@ from typing import Any, Mapping
 
 import yaml
 
-CONTRACT_PATH = Path(__file__).resolve().parents[1] / "msg_schemas" / "topics.yaml"
+from facet0_ros.share import contract_path
 
 _RELIABILITY = ("reliable", "best_effort")
 _DURABILITY = ("volatile", "transient_local")
@@ -100,7 +100,7 @@ class Contract:
         for spec in self.topics:
             if spec.name == name:
                 return spec
-        raise KeyError(f"topic {name!r} is not in the contract {CONTRACT_PATH}")
+        raise KeyError(f"topic {name!r} is not in the contract {contract_path()}")
 
     def topic_names(self) -> tuple[str, ...]:
         return tuple(t.name for t in self.topics)
@@ -155,7 +155,7 @@ def parse_contract(raw: Mapping[str, Any]) -> Contract:
 
 
 @lru_cache(maxsize=4)
-def load_contract(path: Path = CONTRACT_PATH) -> Contract:
-    """Read and validate the contract file (cached per path)."""
-    with open(path, encoding="utf-8") as stream:
+def load_contract(path: Path | None = None) -> Contract:
+    """Read and validate the contract file (default: the shipped ``msg_schemas/topics.yaml``; cached per path)."""
+    with open(path or contract_path(), encoding="utf-8") as stream:
         return parse_contract(yaml.safe_load(stream))

@@ -20,18 +20,13 @@ from typing import Any, Callable, Mapping, Sequence
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor, now_seconds
-from facet0_ros.params import ParameterError, ParamSchema, ParamSpec, check_node_args
+from facet0_ros.params import ParameterError, ParamSchema, check_node_args
 from facet0_ros.ros_params import (
     LiveConfig,
     declare_parameters,
     overrides_to_parameters,
 )
 
-# Still used by the policy nodes' schemas until they declare their parameters as config fields.
-AUTOSTART = ParamSpec(
-    "autostart", bool, True,
-    description="configure and activate at start-up (no lifecycle manager needed)",
-)
 _ATTACH_RETRY_S = 0.25
 _ATTACH_LOG_PERIOD_S = 2.0
 _SAMPLE_WAIT_S = 0.1  # how often the sample thread looks at its stop flag

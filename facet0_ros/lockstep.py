@@ -21,8 +21,10 @@ from facet0_ros.config.cell import file_values
 from facet0_ros.nodes.arm_driver import ArmDriverNode
 from facet0_ros.nodes.camera_driver import CameraDriverNode
 from facet0_ros.nodes.cell_sim import CellSimNode, CellStep
+from facet0_ros.nodes.coarse_policy import CoarsePolicyNode
 from facet0_ros.nodes.ft_driver import FTDriverNode
 from facet0_ros.nodes.hybrid_controller import HybridControllerNode
+from facet0_ros.nodes.refinement_expert import RefinementExpertNode
 from facet0_ros.nodes.safety_operator import SafetyOperatorNode
 from facet0_ros.nodes.task_supervisor import TaskSupervisorNode
 from facet0_sim.devices.inprocess import in_process_devices
@@ -41,7 +43,7 @@ class LockstepConfig:
         task: a task of facet0_sim.tasks.TASKS.
         base_seed: trial k resets with base_seed + k.
         trial_timeout_s: s of sim time after which the supervisor ends a trial as failed.
-        policy_backend: the policy nodes' backend (facet0_ros.policy_backend.BACKENDS).
+        policy_backend: the policy nodes' backend, by name (entry-point group facet0.policy_backends).
         cameras: run the camera driver (three views at 15 Hz); coarse_policy holds without them, whatever
             its backend.
         policy_nodes: run coarse_policy and refinement_expert (off: another node, e.g. a test's, publishes
@@ -203,12 +205,12 @@ class LockstepCell:
             self._add(node.get_name(), node)
 
     def _add_policy_nodes(self) -> None:
-        from facet0_ros.nodes.coarse_policy import CoarsePolicyNode
-        from facet0_ros.nodes.refinement_expert import RefinementExpertNode
-
-        policy = {**SIM_TIME, "task": self.config.task, "backend": self.config.policy_backend}
-        self._add("coarse_policy", CoarsePolicyNode(context=self.context, parameter_overrides=policy))
-        self._add("refinement_expert", RefinementExpertNode(context=self.context, parameter_overrides=policy))
+        run = {"task": self.config.task, "backend": self.config.policy_backend}
+        self._add("coarse_policy", CoarsePolicyNode(
+            context=self.context, parameter_overrides=node_parameters("coarse_policy", self.config.params_dir, **run)))
+        self._add("refinement_expert", RefinementExpertNode(
+            context=self.context,
+            parameter_overrides=node_parameters("refinement_expert", self.config.params_dir, **run)))
 
     def _add(self, name: str, node: Any) -> Any:
         if name in self.nodes:

@@ -30,6 +30,7 @@ from facet0_ros import topics
 from facet0_ros.contract import load_contract
 from facet0_ros.domain import DomainBusy, choose_domain
 from facet0_ros.launch.launcher import NodeDeath
+from facet0_ros.share import params_dir
 from facet0_ros.wire import (
     START_SERVICE,
     TRIAL,
@@ -41,7 +42,6 @@ from facet0_sim.tasks import TASKS
 
 MODES = ("realtime", "lockstep")
 DIAGNOSTICS = "/diagnostics"
-REPO_ROOT = Path(__file__).resolve().parents[1]
 _CONTROLLER = "hybrid_controller"
 # Nodes whose topics flow before any trial starts (the chunks and sub-goals flow only during a trial).
 _PRE_TRIAL_PUBLISHERS = ("arm_driver", "ft_driver", "camera_driver")
@@ -367,7 +367,7 @@ def _raise_on_death(launcher: Any) -> Callable[[], None]:
     return check
 
 
-def run_realtime(options: RunOptions, run_dir: Path, description: Path = REPO_ROOT / "params" / "cell.yaml",
+def run_realtime(options: RunOptions, run_dir: Path, description: Path | None = None,
                  log: Any = None, say: Callable[[str], None] = lambda line: None) -> list[TrialOutcome]:
     """The trials on the launched cell (one process per node), paced to the wall clock.
 
@@ -381,7 +381,8 @@ def run_realtime(options: RunOptions, run_dir: Path, description: Path = REPO_RO
     from facet0_ros.launch.launcher import Launcher, load_cell_description
     from facet0_sim.devices.shm.segment import new_session_name
 
-    cell_yaml = realtime_description(options, run_dir, description, new_session_name("facet0_run"))
+    cell_yaml = realtime_description(options, run_dir, description or params_dir() / "cell.yaml",
+                                     new_session_name("facet0_run"))
     log_file = open(run_dir / "cell.log", "w", encoding="utf-8") if log is None else None
     cell = load_cell_description(cell_yaml)
     launcher = Launcher(cell, output=log or log_file)

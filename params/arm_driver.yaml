@@ -4,8 +4,8 @@ arm_driver:
   ros__parameters:
     rate_hz: 200.0  # [Hz] the expected sample rate; the loop rate when sample_trigger is timer
     command_timeout_s: 0.05  # [s] an effort command older than this is stale: the driver then commands zero torque and the arm holds under its own gravity compensation (live)
-    stamp_source: ros_clock  # header stamps from the node's clock (sim time under use_sim_time) or the device's sample time (live)
-    sample_trigger: device  # device: run the loop when the device signals a new sample (shared-memory devices), falling back to the rate_hz timer for a device that cannot signal; timer: always the timer
+    stamp_source: ros_clock  # header stamps from the node's clock (sim time under use_sim_time) or the device's sample time {ros_clock, device} (live)
+    sample_trigger: device  # device: run the loop when the device signals a new sample (shared-memory devices), falling back to the rate_hz timer for a device that cannot signal; timer: always the timer {device, timer}
     autostart: true  # configure and activate at start-up (no lifecycle manager needed)
     device_segment: facet0  # shared-memory segment of the cell's devices, used when run as its own process
     device_attach_timeout_s: 60.0  # [s] when run as its own process: how long to keep trying to attach to the device segment (cell_sim creates it; on a cold machine that takes seconds) before failing start-up

@@ -2,8 +2,8 @@
 # run `facet0 params generate` after changing a declaration (a test checks this file equals them).
 cell_sim:
   ros__parameters:
-    task: ram  # the task fixture on the chassis
-    mode: realtime  # realtime: shared-memory devices, paced to the wall clock; lockstep: stepped per /clock tick
+    task: ram  # the task fixture on the chassis {ram, cpu, disk, gpu, lever}
+    mode: realtime  # realtime: shared-memory devices, paced to the wall clock; lockstep: stepped per /clock tick {realtime, lockstep}
     base_seed: 0  # trial k (k = 0, 1, ...) resets with seed base_seed + k unless 'seed' is set
     seed: -1  # seed of the next reset; -1 uses base_seed + the reset count (live)
     fixture_params_file: ''  # YAML of fixture overrides (an unseen module variant); empty for the task's defaults

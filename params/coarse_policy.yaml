@@ -1,16 +1,17 @@
-# coarse_policy: units, ranges and meaning of every key are in facet0_ros/nodes/coarse_policy.py (SCHEMA).
+# coarse_policy: generated from the declarations in facet0_ros/config/coarse_policy.py; do not edit by hand,
+# run `facet0 params generate` after changing a declaration (a test checks this file equals them).
 coarse_policy:
   ros__parameters:
-    rate_hz: 10.0                 # Hz, decision rate (5-10)
-    backend: scripted             # registry name (entry-point group facet0.policy_backends)
-    checkpoint: ""                # checkpoint path of a learned backend; "" = none (scripted)
-    device: cpu                   # cpu | cuda: where a learned backend runs
-    task: ram
-    image_max_age_s: 0.2          # s, an older camera frame -> hold (3 frames at 15 Hz)
-    state_max_age_s: 0.05         # s, an older TCP pose / gripper state -> hold
-    expert_view_max_age_s: 0.15   # s, since arrival (scripted backend)
-    wrench_history_length: 10     # K ticks of 1/15 s
-    wrench_max_gap_s: 0.02        # s, a tick without a sample this fresh is masked
-    horizon: 50                   # H rows, fixed by msg_schemas/topics.yaml chunk_layout
-    contact_force_n: 1.0          # N, scripted backend's contact threshold for the predicted wrench
-    autostart: true
+    rate_hz: 10.0  # [Hz] decision rate
+    backend: scripted  # policy backend by registry name (entry-point group facet0.policy_backends)
+    checkpoint: ''  # path of the backend's checkpoint; empty for a backend without weights (a non-empty path must exist)
+    device: cpu  # where a learned backend runs inference {cpu, cuda}
+    task: ram  # the task the policy runs {ram, cpu, disk, gpu, lever}
+    state_max_age_s: 0.05  # [s] a TCP pose or gripper state older than this is stale: the node holds
+    expert_view_max_age_s: 0.15  # [s] a privileged /sim/expert_view older than this (since arrival) is not used
+    wrench_history_length: 10  # K, ticks of /ft/wrench history on the 15 Hz data timeline
+    wrench_max_gap_s: 0.02  # [s] a history tick whose latest wrench sample is older than this is masked
+    horizon: 50  # H, rows per chunk; must equal the contract's chunk_layout.horizon
+    contact_force_n: 1.0  # [N] scripted backend: a measured force at or above this is contact (the predicted wrench is then the reaction to the sub-goal's setpoint)
+    autostart: true  # configure and activate at start-up (no lifecycle manager needed)
+    image_max_age_s: 0.2  # [s] a camera view whose latest frame is older than this is stale: the node holds

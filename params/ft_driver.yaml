@@ -6,15 +6,15 @@ ft_driver:
     tool_mass: 0.86  # [kg] mass distal of the sensor (hand, fingers), removed as m R^T g
     tool_com: [-0.00849, 0.0, 0.04726]  # [m] tool centre of mass in the sensor frame
     gravity: [0.0, 0.0, -9.81]  # [m/s²] gravity in the base frame
-    raw_convention: load  # sign of the raw reading: 'load' (tool on sensor: a free tool reads its weight, as this cell's sensor does) or 'support' (sensor on tool)
+    raw_convention: load  # sign of the raw reading: 'load' (tool on sensor: a free tool reads its weight, as this cell's sensor does) or 'support' (sensor on tool) {support, load}
     tare_samples: 20  # [samples] valid samples a tare averages into the bias (0.1 s at 200 Hz)
-    filter_kind: butterworth  # low-pass filter
+    filter_kind: butterworth  # low-pass filter {first_order, butterworth, none}
     cutoff_hz: 30.0  # [Hz] low-pass cutoff, below sample_rate_hz / 2
     stale_timeout_s: 0.0125  # [s] a raw sample older than this (device clock) is invalid: 2.5 periods at 200 Hz
     joint_state_timeout_s: 0.05  # [s] sensor orientation from /joint_states older than this is not used (live)
     tare_on_activate: true  # start a tare on activation (hold the tool free of contact)
-    stamp_source: ros_clock  # header stamps from the node's clock (sim time under use_sim_time) or the device's sample time (live)
-    sample_trigger: device  # device: run the loop when the device signals a new sample (shared-memory devices), falling back to the rate_hz timer for a device that cannot signal; timer: always the timer
+    stamp_source: ros_clock  # header stamps from the node's clock (sim time under use_sim_time) or the device's sample time {ros_clock, device} (live)
+    sample_trigger: device  # device: run the loop when the device signals a new sample (shared-memory devices), falling back to the rate_hz timer for a device that cannot signal; timer: always the timer {device, timer}
     autostart: true  # configure and activate at start-up (no lifecycle manager needed)
     device_segment: facet0  # shared-memory segment of the cell's devices, used when run as its own process
     device_attach_timeout_s: 60.0  # [s] when run as its own process: how long to keep trying to attach to the device segment (cell_sim creates it; on a cold machine that takes seconds) before failing start-up

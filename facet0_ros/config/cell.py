@@ -14,8 +14,10 @@ from typing import Any
 from facet0_ros.config.arm_driver import ArmDriverConfig
 from facet0_ros.config.camera_driver import CameraDriverConfig
 from facet0_ros.config.cell_sim import CellSimConfig
+from facet0_ros.config.coarse_policy import CoarsePolicyConfig
 from facet0_ros.config.ft_driver import FTDriverConfig
 from facet0_ros.config.hybrid_controller import HybridControllerNodeConfig
+from facet0_ros.config.refinement_expert import RefinementConfig
 from facet0_ros.config.safety_operator import SafetyOperatorNodeConfig
 from facet0_ros.config.task_supervisor import TaskSupervisorConfig
 from facet0_ros.params import ParamSchema, load_config, load_params_file, schema_of
@@ -30,6 +32,8 @@ class CellParams:
     arm_driver: ArmDriverConfig
     ft_driver: FTDriverConfig
     camera_driver: CameraDriverConfig
+    coarse_policy: CoarsePolicyConfig
+    refinement_expert: RefinementConfig
     safety_operator: SafetyOperatorNodeConfig
     hybrid_controller: HybridControllerNodeConfig
     task_supervisor: TaskSupervisorConfig
@@ -57,7 +61,8 @@ class CellParams:
 
 _TYPES: dict[str, type] = {
     "cell_sim": CellSimConfig, "arm_driver": ArmDriverConfig, "ft_driver": FTDriverConfig,
-    "camera_driver": CameraDriverConfig, "safety_operator": SafetyOperatorNodeConfig,
+    "camera_driver": CameraDriverConfig, "coarse_policy": CoarsePolicyConfig,
+    "refinement_expert": RefinementConfig, "safety_operator": SafetyOperatorNodeConfig,
     "hybrid_controller": HybridControllerNodeConfig, "task_supervisor": TaskSupervisorConfig,
 }
 

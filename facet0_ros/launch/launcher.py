@@ -11,7 +11,6 @@ its environment through, so a child started from an already bootstrapped launche
 """
 from __future__ import annotations
 
-import argparse
 import collections
 import ctypes
 import os
@@ -23,9 +22,11 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence, TextIO
+from typing import Any, Callable, Mapping, TextIO
 
 import yaml
+
+from facet0_ros.share import params_dir
 
 # A node stopped by the very signal the launcher sent it has shut down as asked.
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -307,18 +308,8 @@ def launch(path: Path | str) -> int:
 
 
 def add_parser(subparsers: Any) -> None:
-    """The ``facet0 launch CELL_YAML`` command."""
+    """The ``facet0 launch [CELL_YAML]`` command."""
     parser = subparsers.add_parser("launch", help="start every node of a cell description as its own process")
-    parser.add_argument("description", nargs="?", default="params/cell.yaml", help="cell description YAML")
-    parser.set_defaults(func=lambda args: launch(args.description))
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``facet0-launch [params/cell.yaml]``."""
-    parser = argparse.ArgumentParser(prog="facet0-launch", description=__doc__.splitlines()[0])
-    parser.add_argument("description", nargs="?", default="params/cell.yaml")
-    return launch(parser.parse_args(argv).description)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    parser.add_argument("description", nargs="?", default=None,
+                        help="cell description YAML (default: the shipped params/cell.yaml)")
+    parser.set_defaults(func=lambda args: launch(args.description or params_dir() / "cell.yaml"))

@@ -26,21 +26,20 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from facet0_policy.interface import (
-    DEVICES,
-    BackendConfig,
     BackendEntry,
     BackendRegistry,
     MissingInput,
     Policy,
     PolicyObservation,
     check_chunk,
-    check_layout,
     default_backends,
 )
 from facet0_ros import topics
+from facet0_ros.config.coarse_policy import CoarsePolicyConfig
+from facet0_ros.config.policy import PolicyNodeConfig
 from facet0_ros.contract import load_contract
 from facet0_ros.diagnostics import now_seconds
-from facet0_ros.lifecycle import AUTOSTART, DriverNode, run_node
+from facet0_ros.lifecycle import DriverNode, run_node
 from facet0_ros.messages import to_msg
 from facet0_ros.nodes.camera_driver import image_topic
 from facet0_ros.observation import (
@@ -50,10 +49,9 @@ from facet0_ros.observation import (
     ObservationError,
     time_msg,
 )
-from facet0_ros.params import ParamSchema, ParamSpec
+from facet0_ros.params import ParamSchema, schema_of
 from facet0_ros.policy_backend import TimedBackend
 from facet0_ros.wire import encode_chunk
-from facet0_sim.tasks import TASKS
 
 NODE_NAME = "coarse_policy"
 COARSE_CHUNK = "/policy/coarse_chunk"
@@ -61,88 +59,16 @@ EE_POSE, GRIPPER_STATE, WRENCH = "/arm/ee_pose", "/gripper/state", "/ft/wrench"
 SUBGOAL, INSTRUCTION, EXPERT_VIEW = "/task/subgoal", "/task/instruction", "/sim/expert_view"
 IMAGE_TOPICS = tuple(image_topic(view) for view in VIEWS)
 
-# The parameters both policy nodes have.
-POLICY_PARAMS = (
-    ParamSpec("backend", str, "scripted",
-              description="policy backend by registry name (entry-point group facet0.policy_backends)"),
-    ParamSpec("checkpoint", str, "",
-              description="path of the backend's checkpoint; empty for a backend without weights "
-                          "(a non-empty path must exist)"),
-    ParamSpec("device", str, "cpu", choices=DEVICES, description="where a learned backend runs inference"),
-    ParamSpec("task", str, "ram", choices=TASKS.names(), description="the task the policy runs"),
-    ParamSpec("state_max_age_s", float, 0.05, "s", range=(0.005, 1.0),
-              description="a TCP pose or gripper state older than this is stale: the node holds"),
-    ParamSpec("expert_view_max_age_s", float, 0.15, "s", range=(0.01, 2.0),
-              description="a privileged /sim/expert_view older than this (since arrival) is not used"),
-    ParamSpec("wrench_history_length", int, 10, range=(1, 100),
-              description="K, ticks of /ft/wrench history on the 15 Hz data timeline"),
-    ParamSpec("wrench_max_gap_s", float, 0.02, "s", range=(0.001, 0.5),
-              description="a history tick whose latest wrench sample is older than this is masked"),
-    ParamSpec("horizon", int, 50, range=(1, 1000),
-              description="H, rows per chunk; must equal the contract's chunk_layout.horizon"),
-    ParamSpec("contact_force_n", float, 1.0, "N", range=(0.01, 100.0),
-              description="scripted backend: a measured force at or above this is contact "
-                          "(the predicted wrench is then the reaction to the sub-goal's setpoint)"),
-    AUTOSTART,
-)
-
-SCHEMA = ParamSchema(
-    NODE_NAME,
-    (
-        ParamSpec("rate_hz", float, 10.0, "Hz", range=(5.0, 10.0), description="decision rate"),
-        ParamSpec("image_max_age_s", float, 0.2, "s", range=(0.02, 5.0),
-                  description="a camera view whose latest frame is older than this is stale: the node holds"),
-        *POLICY_PARAMS,
-    ),
-)
+SCHEMA = schema_of(NODE_NAME, CoarsePolicyConfig)
 
 
-@dataclass(frozen=True)
-class PolicyNodeConfig:
-    """Settings both policy nodes share (see POLICY_PARAMS for units and ranges)."""
-
-    rate_hz: float = 10.0
-    backend: str = "scripted"
-    checkpoint: str = ""
-    device: str = "cpu"
-    task: str = "ram"
-    state_max_age_s: float = 0.05
-    expert_view_max_age_s: float = 0.15
-    wrench_history_length: int = 10
-    wrench_max_gap_s: float = 0.02
-    horizon: int = 50
-    contact_force_n: float = 1.0
-
-    def __post_init__(self) -> None:
-        layout = load_contract().chunk_layout
-        check_layout(layout.columns, layout.executable_columns, layout.horizon, layout.row_period_s)
-        if self.horizon != layout.horizon:
-            raise ValueError(f"{type(self).__name__}.horizon = {self.horizon}, the contract's chunk_layout "
-                             f"fixes it to {layout.horizon}")
-        try:
-            self.backend_config()
-        except ValueError as error:  # e.g. a checkpoint that does not exist, named by its parameter
-            raise ValueError(f"{type(self).__name__}: {error}") from None
-
-    def backend_config(self) -> BackendConfig:
-        """What the backend is built from: these parameters and the contract's row period."""
-        return BackendConfig(task=self.task, horizon=self.horizon,
-                             row_period_s=load_contract().chunk_layout.row_period_s,
-                             contact_force_n=self.contact_force_n, checkpoint=self.checkpoint, device=self.device)
-
-    def observation_config(self, image_max_age_s: float = 1.0) -> ObservationConfig:
-        return ObservationConfig(wrench_history_length=self.wrench_history_length,
-                                 wrench_max_gap_s=self.wrench_max_gap_s, image_max_age_s=image_max_age_s,
-                                 state_max_age_s=self.state_max_age_s,
-                                 expert_view_max_age_s=self.expert_view_max_age_s,
-                                 data_rate_hz=1.0 / load_contract().chunk_layout.row_period_s)
-
-
-@dataclass(frozen=True)
-class CoarsePolicyConfig(PolicyNodeConfig):
-    """coarse_policy settings (see SCHEMA for units and ranges)."""
-
-    image_max_age_s: float = 0.2
+def observation_config(config: PolicyNodeConfig, image_max_age_s: float = 1.0) -> ObservationConfig:
+    """How a policy node assembles its observation from ``config``."""
+    return ObservationConfig(wrench_history_length=config.wrench_history_length,
+                             wrench_max_gap_s=config.wrench_max_gap_s, image_max_age_s=image_max_age_s,
+                             state_max_age_s=config.state_max_age_s,
+                             expert_view_max_age_s=config.expert_view_max_age_s,
+                             data_rate_hz=1.0 / load_contract().chunk_layout.row_period_s)
 
 
 @dataclass(frozen=True)
@@ -371,7 +297,7 @@ class CoarsePolicyNode(PolicyNode):
         return CoarsePolicyCore(config, backend)
 
     def _observation_config(self, config: CoarsePolicyConfig) -> ObservationConfig:
-        return config.observation_config(image_max_age_s=config.image_max_age_s)
+        return observation_config(config, image_max_age_s=config.image_max_age_s)
 
     def _subscribe_extra(self, config: CoarsePolicyConfig) -> list[Any]:
         images = [self._input(topic, lambda msg, view=view: self.assembler.on_image(view, msg),

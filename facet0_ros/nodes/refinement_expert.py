@@ -21,41 +21,25 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from facet0_policy.interface import BackendRegistry, Policy, PolicyObservation, advance_chunk, elapsed_rows
+from facet0_ros.config.refinement_expert import RefinementConfig
 from facet0_ros.contract import load_contract
 from facet0_ros.lifecycle import run_node
 from facet0_ros.nodes.coarse_policy import (
     COARSE_CHUNK,
-    POLICY_PARAMS,
     PolicyDecision,
     PolicyNode,
-    PolicyNodeConfig,
     hold,
     infer_or_hold,
+    observation_config,
 )
 from facet0_ros.observation import ObservationConfig, stamp_seconds
-from facet0_ros.params import ParamSchema, ParamSpec
+from facet0_ros.params import schema_of
 from facet0_ros.wire import decode_chunk
 
 NODE_NAME = "refinement_expert"
 REFINED_CHUNK = "/policy/refined_chunk"
 
-SCHEMA = ParamSchema(
-    NODE_NAME,
-    (
-        ParamSpec("rate_hz", float, 20.0, "Hz", range=(10.0, 50.0), description="decision rate"),
-        ParamSpec("coarse_max_age_s", float, 0.5, "s", range=(0.05, 3.0),
-                  description="a coarse chunk stamped longer ago than this is stale: pass-through holds"),
-        *POLICY_PARAMS,
-    ),
-)
-
-
-@dataclass(frozen=True)
-class RefinementConfig(PolicyNodeConfig):
-    """refinement_expert settings (see SCHEMA for units and ranges)."""
-
-    rate_hz: float = 20.0
-    coarse_max_age_s: float = 0.5
+SCHEMA = schema_of(NODE_NAME, RefinementConfig)
 
 
 @dataclass(frozen=True)
@@ -130,7 +114,7 @@ class RefinementExpertNode(PolicyNode):
         return RefinementCore(config, backend)
 
     def _observation_config(self, config: RefinementConfig) -> ObservationConfig:
-        return config.observation_config()
+        return observation_config(config)
 
     def _subscribe_extra(self, config: RefinementConfig) -> list[Any]:
         return [self._input(COARSE_CHUNK, self._on_coarse_chunk, config.coarse_max_age_s)]

@@ -24,7 +24,8 @@ from facet0_ros.params import (
 from facet0_ros.share import params_dir
 from facet0_sim.cell import CHASSIS_PLATE_HALF_SIZE, Cell
 
-RUN_OPTIONS = {"cell_sim": ("task", "mode", "base_seed"), "task_supervisor": ("task", "trial_timeout_s")}
+RUN_OPTIONS = {"cell_sim": ("task", "mode", "base_seed"), "task_supervisor": ("task", "trial_timeout_s"),
+               "coarse_policy": ("task", "backend"), "refinement_expert": ("task", "backend")}
 KEEP_OUT_HEIGHT = 0.03  # m above the chassis top that free-space targets over the chassis stay above
 
 
@@ -95,7 +96,7 @@ def _without_run_options(node: str, config: object) -> object:
 def test_realtime_lockstep_and_the_plain_loop_build_the_same_config_for_every_node() -> None:
     realtime = _realtime_configs()
     assert set(realtime) == set(CellParams.node_names())
-    with LockstepCell(LockstepConfig(task="ram", cameras=True, policy_nodes=False)) as cell:
+    with LockstepCell(LockstepConfig(task="ram", cameras=True, policy_nodes=True)) as cell:
         lockstep = {name: node.live.config for name, node in cell.nodes.items()}
     loop = CellLoop("ram")
     try:
@@ -109,6 +110,7 @@ def test_realtime_lockstep_and_the_plain_loop_build_the_same_config_for_every_no
         loop.close()
     for node in CellParams.node_names():
         assert _without_run_options(node, lockstep[node]) == realtime[node] == plain[node], node
+    # the plain loop does not run the policy nodes yet (it calls the expert at the decision rate)
 
 
 def test_the_declared_tool_and_boxes_are_this_cells() -> None:

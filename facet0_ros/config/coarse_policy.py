@@ -1,0 +1,15 @@
+"""coarse_policy parameters: the shared policy parameters, its 5–10 Hz rate and the camera frame age."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from facet0_ros.config.policy import PolicyNodeConfig
+from facet0_ros.params import param
+
+
+@dataclass(frozen=True)
+class CoarsePolicyConfig(PolicyNodeConfig):
+    """coarse_policy settings."""
+
+    image_max_age_s: float = param(0.2, "a camera view whose latest frame is older than this is stale: the node "
+                                        "holds", unit="s", range=(0.02, 5.0))
