@@ -21,11 +21,8 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 
 from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor, now_seconds
 from facet0_ros.params import ParameterError, ParamSchema, check_node_args
-from facet0_ros.ros_params import (
-    LiveConfig,
-    declare_parameters,
-    overrides_to_parameters,
-)
+from facet0_ros.ros_params import LiveConfig, declare_parameters, overrides_to_parameters
+from facet0_sim.devices.backends import default_device_backends
 
 _ATTACH_RETRY_S = 0.25
 _ATTACH_LOG_PERIOD_S = 2.0
@@ -283,8 +280,8 @@ def attach_with_retry(attach_devices: Callable[[str], Any], segment: str, timeou
 def run_node(
     schema: ParamSchema,
     build: Callable[..., Any],
-    attach_devices: Callable[[str], Any] | None = None,
     args: Sequence[str] | None = None,
+    needs_devices: bool = False,
 ) -> int:
     """The body of every node's ``main()``: check params, attach devices, spin until Ctrl-C or SIGTERM.
 
@@ -292,9 +289,9 @@ def run_node(
         schema: the node's parameter schema (checked against ``--params-file`` and ``-p`` first).
         build: devices -> the node, or () -> the node for a node without devices (parameters come
             from the command line through rclpy).
-        attach_devices: segment name -> a DeviceSet (``facet0_sim.devices.shm.clients.attach_cell_devices``),
-            or None for a node without devices.
         args: the command line (default ``sys.argv``).
+        needs_devices: attach the devices through the backend the ``device_backend`` parameter
+            names (``facet0_sim.devices.backends``), at the ``device_segment`` address.
 
     Returns:
         the process exit code: 0 on a clean shutdown, 2 on bad parameters.
@@ -310,10 +307,15 @@ def run_node(
     except ParameterError as error:
         print(f"{schema.node_name}: {error}", file=sys.stderr)
         return 2
+    try:
+        attach = default_device_backends().get(values["device_backend"]) if needs_devices else None
+    except (KeyError, TypeError) as error:
+        print(f"{schema.node_name}: parameter 'device_backend': {error.args[0]}", file=sys.stderr)
+        return 2
     apply_realtime_priority(values.get("realtime_priority", 0), schema.node_name)
     rclpy.init(args=args)
-    devices = None if attach_devices is None else attach_with_retry(
-        attach_devices, values["device_segment"], values["device_attach_timeout_s"], schema.node_name)
+    devices = None if attach is None else attach_with_retry(
+        attach, values["device_segment"], values["device_attach_timeout_s"], schema.node_name)
     try:
         node = build() if devices is None else build(devices)
     except BaseException:

@@ -27,7 +27,6 @@ from facet0_ros.nodes.hybrid_controller import HybridControllerNode
 from facet0_ros.nodes.refinement_expert import RefinementExpertNode
 from facet0_ros.nodes.safety_operator import SafetyOperatorNode
 from facet0_ros.nodes.task_supervisor import TaskSupervisorNode
-from facet0_sim.devices.inprocess import in_process_devices
 from facet0_sim.robot import ArmKinematics
 from facet0_sim.tasks import TASKS
 
@@ -184,7 +183,7 @@ class LockstepCell:
         self.sim = self._add("cell_sim", CellSimNode(
             context=context, cell_config=config.loop.cell,
             parameter_overrides=params("cell_sim", task=config.task, mode="lockstep", base_seed=config.base_seed)))
-        devices = in_process_devices(self.sim.core.cell)
+        devices = self.sim.in_process_devices()
         kinematics = ArmKinematics.from_mjcf  # each node gets its own model (nodes must not share state)
         self._add("arm_driver", ArmDriverNode(devices.arm, devices.gripper, kinematics(), context=context,
                                               parameter_overrides=params("arm_driver")))

@@ -16,6 +16,7 @@ ft_driver:
     stamp_source: ros_clock  # header stamps from the node's clock (sim time under use_sim_time) or the device's sample time {ros_clock, device} (live)
     sample_trigger: device  # device: run the loop when the device signals a new sample (shared-memory devices), falling back to the rate_hz timer for a device that cannot signal; timer: always the timer {device, timer}
     autostart: true  # configure and activate at start-up (no lifecycle manager needed)
-    device_segment: facet0  # shared-memory segment of the cell's devices, used when run as its own process
+    device_backend: shm  # when run as its own process: the device backend, by name (entry-point group facet0.device_backends; shm: the MuJoCo cell's shared memory). A real robot is one more registered backend and this parameter
+    device_segment: facet0  # when run as its own process: the address the device backend attaches to (for shm, the shared-memory segment cell_sim serves)
     device_attach_timeout_s: 60.0  # [s] when run as its own process: how long to keep trying to attach to the device segment (cell_sim creates it; on a cold machine that takes seconds) before failing start-up
     realtime_priority: 70  # when run as its own process: 1-99 runs it (and the middleware threads it starts) under SCHED_FIFO at this priority, ahead of every ordinary process; 0 keeps the normal scheduler

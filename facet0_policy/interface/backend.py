@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from importlib import metadata
 from pathlib import Path
 from typing import Any, Callable, Iterable, Protocol, runtime_checkable
 
@@ -23,7 +22,7 @@ import numpy as np
 
 from facet0_policy.interface.chunk import HORIZON, ROW_PERIOD_S
 from facet0_policy.interface.observation import PolicyObservation
-from facet0_sim.registry import Registry
+from facet0_sim.registry import PluginRegistry
 
 ENTRY_POINT_GROUP = "facet0.policy_backends"
 DEVICES = ("cpu", "cuda")  # what BackendConfig.device and the nodes' `device` parameter accept
@@ -106,28 +105,16 @@ class BackendEntry:
     description: str = ""
 
 
-class _Slot:
-    """One registry name: the entry point it comes from (loaded on first use) or a direct entry."""
-
-    def __init__(self, source: str, entry_point: Any = None, entry: BackendEntry | None = None) -> None:
-        self.source = source
-        self.entry_point = entry_point
-        self.entry = entry
-
-    def load(self, name: str) -> BackendEntry:
-        if self.entry is None:
-            loaded = self.entry_point.load()
-            if isinstance(loaded, BackendEntry):
-                self.entry = loaded
-            elif callable(loaded):
-                self.entry = BackendEntry(loaded)
-            else:
-                raise TypeError(f"policy backend {name!r}: entry point {self.source} is a {type(loaded).__name__}, "
-                                "expected a BackendEntry or a factory BackendConfig -> Policy")
-        return self.entry
+def _backend_entry(loaded: Any) -> BackendEntry:
+    """What an entry point of the group may hold: a BackendEntry, or a bare factory."""
+    if isinstance(loaded, BackendEntry):
+        return loaded
+    if callable(loaded):
+        return BackendEntry(loaded)
+    raise TypeError(f"is a {type(loaded).__name__}, expected a BackendEntry or a factory BackendConfig -> Policy")
 
 
-class BackendRegistry:
+class BackendRegistry(PluginRegistry[BackendEntry]):
     """Backends by name: refuses duplicates, suggests the closest name on a typo, loads entry points lazily.
 
     Args:
@@ -136,32 +123,7 @@ class BackendRegistry:
     """
 
     def __init__(self, entry_points: Iterable[Any] | None = None) -> None:
-        self._slots: Registry[_Slot] = Registry("policy backend")
-        found = metadata.entry_points(group=ENTRY_POINT_GROUP) if entry_points is None else entry_points
-        for entry_point in found:
-            self._add(entry_point.name, _Slot(f"{entry_point.name} = {entry_point.value}", entry_point=entry_point))
-
-    def _add(self, name: str, slot: _Slot) -> None:
-        if name in self._slots:
-            raise ValueError(f"policy backend {name!r} is already registered ({self._slots.get(name).source}); "
-                             f"refusing {slot.source}")
-        self._slots.register(name, slot)
-
-    def register(self, name: str, entry: BackendEntry) -> BackendEntry:
-        """Add a backend in-process (tests, notebooks); a taken name raises ValueError."""
-        self._add(name, _Slot(f"{entry.factory!r} (registered in-process)", entry=entry))
-        return entry
-
-    def get(self, name: str) -> BackendEntry:
-        """The entry registered as ``name``, loading its entry point on first use.
-
-        Raises:
-            KeyError: an unknown name (naming the closest known one), or no backends at all.
-        """
-        if not len(self._slots):
-            raise KeyError(f"unknown policy backend {name!r}: no backends are registered (entry-point group "
-                           f"{ENTRY_POINT_GROUP!r} is empty: is the package installed? pip install -e .)")
-        return self._slots.get(name).load(name)
+        super().__init__("policy backend", ENTRY_POINT_GROUP, _backend_entry, entry_points)
 
     def make(self, name: str, config: BackendConfig) -> Policy:
         """A new backend ``name`` built from ``config`` (TypeError if the factory's product is not a Policy)."""
@@ -169,16 +131,6 @@ class BackendRegistry:
         if not isinstance(policy, Policy):
             raise TypeError(f"policy backend {name!r} built a {type(policy).__name__}, which lacks infer() or reset()")
         return policy
-
-    def names(self) -> tuple[str, ...]:
-        """The registered names (loads nothing)."""
-        return self._slots.names()
-
-    def __contains__(self, name: object) -> bool:
-        return name in self._slots
-
-    def __len__(self) -> int:
-        return len(self._slots)
 
 
 @lru_cache(maxsize=1)

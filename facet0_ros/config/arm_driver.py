@@ -19,6 +19,7 @@ class ArmDriverConfig:
     stamp_source: str = common.stamp_source()
     sample_trigger: str = common.sample_trigger()
     autostart: bool = common.autostart()
+    device_backend: str = common.device_backend()
     device_segment: str = common.device_segment()
     device_attach_timeout_s: float = common.device_attach_timeout()
     realtime_priority: int = common.realtime_priority(70)

@@ -11,7 +11,8 @@ def autostart() -> Any:
 
 
 def device_segment() -> Any:
-    return param("facet0", "shared-memory segment of the cell's devices, used when run as its own process")
+    return param("facet0", "when run as its own process: the address the device backend attaches to (for shm, "
+                           "the shared-memory segment cell_sim serves)")
 
 
 def device_attach_timeout() -> Any:
@@ -35,3 +36,9 @@ def realtime_priority(default: int) -> Any:
     return param(default, "when run as its own process: 1-99 runs it (and the middleware threads it starts) under "
                           "SCHED_FIFO at this priority, ahead of every ordinary process; 0 keeps the normal scheduler",
                  range=(0, 99))
+
+
+def device_backend() -> Any:
+    return param("shm", "when run as its own process: the device backend, by name (entry-point group "
+                        "facet0.device_backends; shm: the MuJoCo cell's shared memory). A real robot is one "
+                        "more registered backend and this parameter")

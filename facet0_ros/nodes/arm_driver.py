@@ -271,7 +271,5 @@ class ArmDriverNode(DriverNode):
 
 def main(args: Sequence[str] | None = None) -> int:
     """``arm_driver --ros-args --params-file params/arm_driver.yaml``: attach the cell's devices and spin."""
-    from facet0_sim.devices.shm.clients import attach_cell_devices
-
-    return run_node(SCHEMA, lambda devices: ArmDriverNode(devices.arm, devices.gripper),
-                    attach_cell_devices, args)
+    return run_node(SCHEMA, lambda devices: ArmDriverNode(devices.arm, devices.gripper), args,
+                    needs_devices=True)

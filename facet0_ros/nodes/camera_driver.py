@@ -179,6 +179,4 @@ class CameraDriverNode(DriverNode):
 
 def main(args: Sequence[str] | None = None) -> int:
     """``camera_driver --ros-args --params-file params/camera_driver.yaml``: attach the cell's cameras and spin."""
-    from facet0_sim.devices.shm.clients import attach_cell_devices
-
-    return run_node(SCHEMA, lambda devices: CameraDriverNode(devices.cameras), attach_cell_devices, args)
+    return run_node(SCHEMA, lambda devices: CameraDriverNode(devices.cameras), args, needs_devices=True)

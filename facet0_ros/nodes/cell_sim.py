@@ -54,6 +54,7 @@ from facet0_ros.wire import (
     encode_task_frames,
 )
 from facet0_sim.cell import Cell, CellConfig
+from facet0_sim.devices.inprocess import DeviceSet, in_process_devices
 from facet0_sim.fixtures import make_fixture
 from facet0_sim.judge import Judge, JudgeStep
 from facet0_sim.tasks import TASKS
@@ -247,6 +248,10 @@ class CellSimNode(Node):
             self._timer = self.create_timer(period, self._on_realtime_timer)
 
     # -- stepping ---------------------------------------------------------------------------
+    def in_process_devices(self) -> DeviceSet:
+        """Devices on this node's own cell, for drivers in the same process (lockstep)."""
+        return in_process_devices(self.core.cell)
+
     def advance(self) -> CellStep:
         """Lockstep: step one control period, publish what is due, then the new /clock."""
         step = self._step_once()

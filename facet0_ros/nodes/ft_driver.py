@@ -181,6 +181,4 @@ class FTDriverNode(DriverNode):
 
 def main(args: Sequence[str] | None = None) -> int:
     """``ft_driver --ros-args --params-file params/ft_driver.yaml``: attach the cell's F/T sensor and spin."""
-    from facet0_sim.devices.shm.clients import attach_cell_devices
-
-    return run_node(SCHEMA, lambda devices: FTDriverNode(devices.ft_sensor), attach_cell_devices, args)
+    return run_node(SCHEMA, lambda devices: FTDriverNode(devices.ft_sensor), args, needs_devices=True)

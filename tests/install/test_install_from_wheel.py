@@ -15,8 +15,9 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def _copy_sources(destination: Path) -> Path:
-    """The tracked files only (no .venv, no build output), so the wheel is built as a fresh clone would."""
-    files = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, check=True, capture_output=True).stdout
+    """The working tree without what git ignores (no .venv, no build output): what a fresh clone would hold."""
+    files = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=REPO,
+                           check=True, capture_output=True).stdout
     for name in filter(None, files.decode().split("\0")):
         source = REPO / name
         if source.is_file():
@@ -55,7 +56,9 @@ def test_a_wheel_installed_into_a_fresh_venv_runs_a_lockstep_trial_from_another_
     shutil.rmtree(sources)  # nothing may come from a source tree
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "ROS_DOMAIN_ID")}
+    # The message definitions (share/*/msg) are this environment's, as the dependencies are.
+    env = {**{k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "ROS_DOMAIN_ID")},
+           "AMENT_PREFIX_PATH": sys.prefix}
     where = subprocess.run([str(python), "-c", "import facet0_ros, facet0_ros.share as s; "
                             "print(facet0_ros.__file__); print(s.params_dir()); print(s.contract_path())"],
                            cwd=elsewhere, env=env, check=True, capture_output=True, text=True).stdout.split()

@@ -85,7 +85,7 @@ def test_registry_refuses_duplicates_and_suggests_the_closest_name() -> None:
         registry.register("flow", BackendEntry(ZeroPolicy))
     with pytest.raises(KeyError, match=r"unknown policy backend 'flwo' \(known: flow\); did you mean 'flow'\?"):
         registry.get("flwo")
-    with pytest.raises(KeyError, match="no backends are registered.*facet0.policy_backends"):
+    with pytest.raises(KeyError, match="none are registered.*facet0.policy_backends"):
         BackendRegistry(entry_points=()).get("scripted")
 
 

@@ -16,12 +16,12 @@ import yaml
 from facet0_ros.bag.reader import BagReader
 from facet0_ros.lifecycle import attach_with_retry
 from facet0_ros.run import (
-    REPO_ROOT,
     CellFailure,
     RunOptions,
     realtime_description,
     run_realtime,
 )
+from facet0_ros.share import params_dir
 
 FACET0 = [sys.executable, "-m", "facet0_ros.cli"]
 
@@ -94,9 +94,9 @@ def test_attaching_retries_with_a_log_line_until_the_segment_appears_and_names_i
 
 @pytest.mark.slow
 def test_a_node_that_cannot_attach_ends_the_run_at_once_naming_it(tmp_path):
-    description = yaml.safe_load((REPO_ROOT / "params" / "cell.yaml").read_text())
+    description = yaml.safe_load((params_dir() / "cell.yaml").read_text())
     for entry in description["cell"]["nodes"]:
-        entry["params_file"] = str(REPO_ROOT / entry["params_file"])
+        entry["params_file"] = str(params_dir().parent / entry["params_file"])
         if entry["name"] == "arm_driver":  # -p overrides win over the run's params file
             entry["args"] = ["--ros-args", "-p", f"device_segment:=facet0_absent_{os.getpid()}",
                              "-p", "device_attach_timeout_s:=1.0"]
@@ -147,7 +147,7 @@ def test_a_node_killed_mid_trial_ends_the_run_non_zero_naming_it_and_the_bag_ope
 def test_sigkill_of_the_launcher_leaves_no_node_and_no_segment(tmp_path, command):
     segment = f"facet0_kill_{os.getpid()}_{command}"
     if command == "launch":
-        cell = realtime_description(RunOptions(mode="realtime"), tmp_path, REPO_ROOT / "params" / "cell.yaml", segment)
+        cell = realtime_description(RunOptions(mode="realtime"), tmp_path, params_dir() / "cell.yaml", segment)
         launcher = _start(tmp_path, [*FACET0, "launch", str(cell)])
         ready = lambda: os.path.exists(f"/dev/shm/{segment}") and len(_children(launcher.pid)) == 9  # noqa: E731
     else:

@@ -12,12 +12,12 @@ from facet0_ros import topics
 from facet0_ros.contract import load_contract
 from facet0_ros.launch.launcher import Launcher, load_cell_description
 from facet0_ros.run import (
-    REPO_ROOT,
     RunOptions,
     TrialClient,
     realtime_description,
     start_trial,
 )
+from facet0_ros.share import params_dir
 
 # Topics that only appear with events (trial start, interventions) or only in lockstep.
 _EVENT_OR_LOCKSTEP = {"/clock", "/safety/events", "/task/trial", "/task/instruction", "/task/subgoal",
@@ -30,7 +30,7 @@ SIM_STATE_RATE_HZ = 200.0  # the sim serves a new device state once per control 
 def test_every_contract_topic_at_its_rate_and_a_clean_shutdown(tmp_path, ros):
     segment = f"facet0_smoke_{os.getpid()}"
     description = load_cell_description(realtime_description(
-        RunOptions(task="ram", mode="realtime", trial_timeout_s=30.0), tmp_path, REPO_ROOT / "params" / "cell.yaml",
+        RunOptions(task="ram", mode="realtime", trial_timeout_s=30.0), tmp_path, params_dir() / "cell.yaml",
         segment))
     log = open(tmp_path / "cell.log", "w", encoding="utf-8")
     launcher = Launcher(description, output=log)

@@ -19,6 +19,7 @@ from facet0_ros.run import (
     results_summary,
     run,
 )
+from facet0_ros.share import params_dir
 from facet0_ros.wire import SubgoalResult, SubgoalStats, TrialMetrics, TrialRecord
 
 
@@ -73,12 +74,12 @@ def test_a_lockstep_run_writes_results_next_to_its_log_and_prints_json(tmp_path)
 
 def test_the_realtime_description_of_a_relative_run_dir_loads_from_any_directory(tmp_path, monkeypatch):
     from facet0_ros.launch.launcher import load_cell_description
-    from facet0_ros.run import REPO_ROOT, realtime_description
+    from facet0_ros.run import realtime_description
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "runs" / "now").mkdir(parents=True)
     options = RunOptions(task="disk", trials=1, mode="realtime", seed=7)
-    path = realtime_description(options, Path("runs/now"), REPO_ROOT / "params" / "cell.yaml", "facet0_test_seg")
+    path = realtime_description(options, Path("runs/now"), params_dir() / "cell.yaml", "facet0_test_seg")
     cell = load_cell_description(path)  # raises if a params file path does not exist
     files = {node.name: Path(node.params_file) for node in cell.nodes}
     assert all(f.is_absolute() and f.exists() for f in files.values())
