@@ -9,7 +9,7 @@ import numpy as np
 from bench.timing import time_us
 from facet0_policy.interface import BackendConfig
 from facet0_ros.messages import to_msg
-from facet0_ros.nodes.refinement_expert import RefinementConfig, RefinementCore, StampedChunk
+from facet0_ros.nodes.refinement_expert_node import RefinementConfig, RefinementCore, StampedChunk
 from facet0_ros.observation import (
     VIEWS,
     GripperToOpening,

@@ -18,15 +18,15 @@ from typing import Any, Callable
 
 from facet0_ros.cell_loop import LoopConfig
 from facet0_ros.config.cell import file_values
-from facet0_ros.nodes.arm_driver import ArmDriverNode
-from facet0_ros.nodes.camera_driver import CameraDriverNode
-from facet0_ros.nodes.cell_sim import CellSimNode, CellStep
-from facet0_ros.nodes.coarse_policy import CoarsePolicyNode
-from facet0_ros.nodes.ft_driver import FTDriverNode
-from facet0_ros.nodes.hybrid_controller import HybridControllerNode
-from facet0_ros.nodes.refinement_expert import RefinementExpertNode
-from facet0_ros.nodes.safety_operator import SafetyOperatorNode
-from facet0_ros.nodes.task_supervisor import TaskSupervisorNode
+from facet0_ros.nodes.arm_driver_node import ArmDriverNode
+from facet0_ros.nodes.camera_driver_node import CameraDriverNode
+from facet0_ros.nodes.cell_sim_node import CellSimNode, CellStep
+from facet0_ros.nodes.coarse_policy_node import CoarsePolicyNode
+from facet0_ros.nodes.ft_driver_node import FTDriverNode
+from facet0_ros.nodes.hybrid_controller_node import HybridControllerNode
+from facet0_ros.nodes.refinement_expert_node import RefinementExpertNode
+from facet0_ros.nodes.safety_operator_node import SafetyOperatorNode
+from facet0_ros.nodes.task_supervisor_node import TaskSupervisorNode
 from facet0_sim.robot import ArmKinematics
 from facet0_sim.tasks import TASKS
 

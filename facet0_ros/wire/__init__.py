@@ -5,6 +5,8 @@ Light: loads numpy, yaml and the contract, never rclpy, ROS message packages, mu
 :mod:`facet0_ros.messages` turns the encoders' fields into rclpy messages.
 """
 from facet0_ros.wire.chunk import (
+    COARSE_CHUNK,
+    REFINED_CHUNK,
     ChunkError,
     decode_chunk,
     decode_target,
@@ -59,7 +61,7 @@ from facet0_ros.wire.task import (
 )
 
 __all__ = [
-    "ABORT_SERVICE", "EXPERT_VIEW", "INSTRUCTION", "JUDGE", "RESET_SERVICE", "START_SERVICE", "SUBGOAL",
+    "ABORT_SERVICE", "COARSE_CHUNK", "REFINED_CHUNK", "EXPERT_VIEW", "INSTRUCTION", "JUDGE", "RESET_SERVICE", "START_SERVICE", "SUBGOAL",
     "TARE_SERVICE", "TASK_FRAMES", "TRIAL", "TRIAL_EVENTS",
     "ArrayDim", "ChunkError", "ExpertView", "ExpertViewError", "Float64ArrayFields", "JudgeVerdict", "ResetReply",
     "StatusFields", "SubgoalCommand", "SubgoalResult", "SubgoalStats", "TaskFrames", "TrajectoryFields",

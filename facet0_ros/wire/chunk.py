@@ -15,6 +15,8 @@ from facet0_ros.contract import ChunkLayout, load_contract
 from facet0_ros.wire.fields import TrajectoryFields
 
 # Tolerance on time_from_start against i * row_period_s: Duration has 1 ns resolution.
+COARSE_CHUNK = "/policy/coarse_chunk"  # coarse_policy -> refinement_expert
+REFINED_CHUNK = "/policy/refined_chunk"  # refinement_expert -> safety_operator
 _TIME_TOLERANCE_S = 1e-6
 
 

@@ -7,7 +7,6 @@ from typing import Any
 import numpy as np
 
 from facet0_ros.messages import to_msg
-from facet0_ros.nodes.camera_driver import image_topic
 from facet0_ros.observation import (
     VIEWS,
     GripperToOpening,
@@ -18,6 +17,7 @@ from facet0_ros.observation import (
     time_msg,
 )
 from facet0_ros.wire import ExpertView, SubgoalCommand, encode_expert_view
+from facet0_ros.wire.camera import image_topic
 from facet0_sim.expert import ExpertObservation
 from facet0_sim.tasks import TASKS
 

@@ -11,7 +11,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from facet0_ros.contract import load_contract
 from facet0_ros.message_guard import rejection_log
-from facet0_ros.nodes.arm_driver import (
+from facet0_ros.nodes.arm_driver_node import (
     ArmDriverConfig,
     ArmDriverCore,
     ArmDriverNode,

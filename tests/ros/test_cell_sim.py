@@ -9,7 +9,7 @@ import pytest
 from facet0_ros import expert_view, wire
 from facet0_ros.lockstep import spin_until_idle
 from facet0_ros.messages import to_msg
-from facet0_ros.nodes.cell_sim import (
+from facet0_ros.nodes.cell_sim_node import (
     SCHEMA,
     CellSimConfig,
     CellSimCore,

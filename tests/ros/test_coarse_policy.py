@@ -23,8 +23,8 @@ from facet0_policy.interface import (
     data_ticks,
 )
 from facet0_ros.contract import load_contract
-from facet0_ros.nodes.coarse_policy import CoarsePolicyConfig, CoarsePolicyCore, CoarsePolicyNode
-from facet0_ros.nodes.refinement_expert import RefinementExpertNode
+from facet0_ros.nodes.coarse_policy_node import CoarsePolicyConfig, CoarsePolicyCore, CoarsePolicyNode
+from facet0_ros.nodes.refinement_expert_node import RefinementExpertNode
 from facet0_ros.params import ParameterError, check_node_args
 from facet0_ros.policy_backend import ScriptedBackend
 from facet0_ros.wire import decode_chunk

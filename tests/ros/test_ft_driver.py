@@ -8,8 +8,8 @@ import pytest
 from std_srvs.srv import Trigger
 
 from facet0_ros import topics
-from facet0_ros.nodes.arm_driver import ArmDriverNode
-from facet0_ros.nodes.ft_driver import (
+from facet0_ros.nodes.arm_driver_node import ArmDriverNode
+from facet0_ros.nodes.ft_driver_node import (
     SCHEMA,
     FTDriverConfig,
     FTDriverCore,

@@ -9,7 +9,7 @@ import pytest
 from facet0_ros.cell_loop import tcp_state
 from facet0_ros.control.hybrid_controller import ControlMode, HybridController
 from facet0_ros.control.interpolation import SetpointInterpolator
-from facet0_ros.nodes.hybrid_controller import (
+from facet0_ros.nodes.hybrid_controller_node import (
     ControllerLoop,
     HybridControllerNode,
     HybridControllerNodeConfig,

@@ -14,8 +14,8 @@ from facet0_ros.message_guard import (
     guard,
     rejection_log,
 )
-from facet0_ros.nodes.hybrid_controller import HybridControllerNode
-from facet0_ros.nodes.safety_operator import SafetyOperatorNode
+from facet0_ros.nodes.hybrid_controller_node import HybridControllerNode
+from facet0_ros.nodes.safety_operator_node import SafetyOperatorNode
 from facet0_sim.robot import HOME_POSTURE
 
 JOINTS = [f"joint{i}" for i in range(1, 8)]

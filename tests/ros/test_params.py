@@ -209,14 +209,14 @@ def test_array_parameter_live_change_reaches_the_config(ros) -> None:
 def test_driver_params_files_validate_against_their_schema(node: str) -> None:
     import importlib
 
-    schema = importlib.import_module(f"facet0_ros.nodes.{node}").SCHEMA
+    schema = importlib.import_module(f"facet0_ros.nodes.{node}_node").SCHEMA
     path = Path(__file__).resolve().parents[2] / "params" / f"{node}.yaml"
     values = check_node_args(["--ros-args", "--params-file", str(path)], schema)
     assert set(values) == set(schema.names())
 
 
 def test_driver_main_refuses_a_bad_params_file(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    from facet0_ros.nodes import arm_driver
+    from facet0_ros.nodes import arm_driver_node as arm_driver
 
     path = write_params(tmp_path, "command_timeout_s: 5.0", node="arm_driver")
     assert arm_driver.main(["arm_driver", "--ros-args", "--params-file", str(path)]) == 2

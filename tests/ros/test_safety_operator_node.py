@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 from facet0_ros.messages import to_msg
-from facet0_ros.nodes.safety_operator import (
+from facet0_ros.nodes.safety_operator_node import (
     ChunkExecutor,
     SafetyOperatorNode,
     SafetyOperatorNodeConfig,

@@ -9,8 +9,8 @@ import pytest
 from facet0_ros.control.hybrid_controller import ControlMode
 from facet0_ros.lockstep import spin_until_idle
 from facet0_ros.messages import to_msg
-from facet0_ros.nodes.cell_sim import CellSimNode
-from facet0_ros.nodes.task_supervisor import (
+from facet0_ros.nodes.cell_sim_node import CellSimNode
+from facet0_ros.nodes.task_supervisor_node import (
     TaskSupervisorConfig,
     TaskSupervisorCore,
     TaskSupervisorNode,

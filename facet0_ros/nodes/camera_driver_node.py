@@ -20,6 +20,7 @@ from facet0_ros.lifecycle import (
     stamp_msg,
 )
 from facet0_ros.params import schema_of
+from facet0_ros.wire.camera import image_topic, info_topic
 from facet0_sim.cameras import intrinsics_from_fovy
 from facet0_sim.devices.interfaces import CameraDevice, FrameSet
 
@@ -28,14 +29,6 @@ NODE_NAME = "camera_driver"
 
 
 SCHEMA = schema_of(NODE_NAME, CameraDriverConfig)
-
-
-def image_topic(view: str) -> str:
-    return f"/camera/{view}/image_raw"
-
-
-def info_topic(view: str) -> str:
-    return f"/camera/{view}/camera_info"
 
 
 class CameraDriverCore:

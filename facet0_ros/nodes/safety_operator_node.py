@@ -27,6 +27,7 @@ from facet0_ros.messages import to_msg
 from facet0_ros.params import schema_of
 from facet0_ros.safety.safety_operator import SafetyEvent, SafetyOperator, SafetyOutput
 from facet0_ros.wire import (
+    REFINED_CHUNK,
     SUBGOAL,
     TRIAL,
     ChunkError,
@@ -37,7 +38,7 @@ from facet0_ros.wire import (
 from facet0_sim.robot import GRIPPER_MAX_WIDTH
 
 NODE_NAME = "safety_operator"
-CHUNK = "/policy/refined_chunk"
+CHUNK = REFINED_CHUNK
 EE_POSE = "/arm/ee_pose"
 GRIPPER_STATE = "/gripper/state"
 TARGET = "/safety/target"

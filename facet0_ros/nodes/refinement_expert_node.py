@@ -24,20 +24,18 @@ from facet0_policy.interface import BackendRegistry, Policy, PolicyObservation, 
 from facet0_ros.config.refinement_expert import RefinementConfig
 from facet0_ros.contract import load_contract
 from facet0_ros.lifecycle import run_node
-from facet0_ros.nodes.coarse_policy import (
-    COARSE_CHUNK,
+from facet0_ros.observation import ObservationConfig, stamp_seconds
+from facet0_ros.params import schema_of
+from facet0_ros.policy_node import (
     PolicyDecision,
     PolicyNode,
     hold,
     infer_or_hold,
     observation_config,
 )
-from facet0_ros.observation import ObservationConfig, stamp_seconds
-from facet0_ros.params import schema_of
-from facet0_ros.wire import decode_chunk
+from facet0_ros.wire import COARSE_CHUNK, REFINED_CHUNK, decode_chunk
 
 NODE_NAME = "refinement_expert"
-REFINED_CHUNK = "/policy/refined_chunk"
 
 SCHEMA = schema_of(NODE_NAME, RefinementConfig)
 
