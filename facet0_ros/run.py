@@ -27,6 +27,7 @@ from typing import Any, Callable, Mapping, Sequence
 import yaml
 
 from facet0_ros import topics
+from facet0_ros.bag.errors import BagError
 from facet0_ros.contract import load_contract
 from facet0_ros.domain import DomainBusy, choose_domain
 from facet0_ros.launch.launcher import NodeDeath
@@ -232,6 +233,14 @@ def wait_until_ready(client: TrialClient, watch: TopicWatch, nodes: Sequence[str
     return waited
 
 
+def _stop_recording(bag: Any, trial: int) -> None:
+    """Close a trial's bag; a recording that failed (disk full) is reported, and the trials go on."""
+    try:
+        bag.stop()
+    except BagError as error:
+        print(f"facet0 run: trial {trial}: {error}", file=sys.stderr, flush=True)
+
+
 def _run_trials(client: TrialClient, trials: int, spin_until: Callable[[Callable[[], bool], float], bool],
                 timeout_s: float, recorder: Callable[[int], Any] | None,
                 wait_ready: Callable[[Callable[[], bool], float], bool] | None = None) -> list[TrialOutcome]:
@@ -253,7 +262,7 @@ def _run_trials(client: TrialClient, trials: int, spin_until: Callable[[Callable
                 spin_until(lambda: False, 1.0)  # let the controller's next diagnostics arrive (published at 1 Hz)
             finally:
                 if bag is not None:
-                    bag.stop()  # a trial cut short by a failure still leaves a bag that opens
+                    _stop_recording(bag, trial)  # a trial cut short by a failure still leaves a bag that opens
             outcomes.append(TrialOutcome(client.results[-1], client.figures()))
     except CellFailure as failure:
         failure.outcomes, failure.trial = outcomes, trial

@@ -86,8 +86,11 @@ class RecordingCore:
 
     _STOP = object()
 
-    def __init__(self, bag_dir: Path, config: RecorderConfig = RecorderConfig(), custom_data: Mapping[str, str] | None = None):
+    def __init__(self, bag_dir: Path, config: RecorderConfig = RecorderConfig(), custom_data: Mapping[str, str] | None = None,
+                 on_storage_error: Callable[[str], None] = lambda message: None):
         self.config = config
+        self._on_storage_error = on_storage_error
+        self.storage_error: OSError | None = None
         self._writer = BagWriter(bag_dir, config.writer, custom_data)
         self.bag_dir = self._writer.bag_dir
         self._queue: queue.Queue = queue.Queue(maxsize=config.queue_capacity)
@@ -105,10 +108,13 @@ class RecordingCore:
         self._queue.put(info)
 
     def on_message(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int) -> bool:
-        """Queue one serialized message; False (and counted as dropped) when the queue is full."""
+        """Queue one serialized message; False (and counted as dropped) when the queue is full or storage failed."""
         stats = self._stats[topic]
         stats.received += 1
         stats.bytes += len(data)
+        if self.storage_error is not None:
+            stats.dropped += 1
+            return False
         try:
             self._queue.put_nowait((topic, data, log_time_ns, publish_time_ns))
         except queue.Full:
@@ -121,34 +127,72 @@ class RecordingCore:
         self._stats[topic].dropped += count
 
     def _drain(self) -> None:
-        writer, stats, get = self._writer, self._stats, self._queue.get
+        writer, get = self._writer, self._queue.get
         idle_wait_s = self.config.writer.flush_interval_s / 2
         try:
             while True:
                 try:
                     item = get(timeout=idle_wait_s)
                 except queue.Empty:  # a quiet spell: the last messages must still reach the disk
-                    writer.maybe_flush()
+                    self._store(writer.maybe_flush)
                     continue
                 if item is self._STOP:
                     return
                 if isinstance(item, TopicInfo):
-                    writer.add_topic(item)
-                    continue
-                writer.write(*item)
-                stats[item[0]].written += 1
+                    self._store(writer.add_topic, item)
+                elif self._store(writer.write, *item):
+                    self._stats[item[0]].written += 1
+                else:
+                    self._stats[item[0]].dropped += 1
         except BaseException as exc:  # surfaced by stop(); the thread must not die silently
             self._error = exc
 
+    def _store(self, write: Callable[..., Any], *args: Any) -> bool:
+        """``write(*args)`` unless storage already failed; False if nothing was stored.
+
+        A storage error (disk full, I/O error) ends the recording, not the process: the file is
+        closed as it stands (readable up to its last complete chunk; ``facet0 bag reindex`` adds the
+        summary once there is room), what follows is counted as dropped, and ``on_storage_error``
+        says so at once.
+        """
+        if self.storage_error is not None:
+            return False
+        try:
+            write(*args)
+        except OSError as exc:
+            self.storage_error = exc
+            self._writer.abandon()
+            self._on_storage_error(self.storage_failure())
+            return False
+        return True
+
+    def storage_failure(self) -> str:
+        """What happened to storage, in words ('' while it is fine)."""
+        exc = self.storage_error
+        if exc is None:
+            return ""
+        written = sum(s.written for s in self._stats.values())
+        return (f"recording stopped: {exc.strerror or exc} writing {self.bag_dir}; {written} messages are in "
+                f"the bag (it opens as it stands; free space and run `facet0 bag reindex {self.bag_dir}` to "
+                "restore its index); later messages are counted as dropped")
+
     def stop(self) -> dict[str, TopicStats]:
-        """Write everything queued, close the bag, return the per-topic counters."""
+        """Write everything queued, close the bag, return the per-topic counters.
+
+        Raises:
+            BagError: the writer failed, or storage failed during the recording (disk full): the
+                message says what is in the bag.
+        """
         if not self._stopped:
             self._stopped = True
             self._queue.put(self._STOP)
             self._thread.join()
-            self._writer.close()
+            if self.storage_error is None:
+                self._store(self._writer.close)
         if self._error is not None:
             raise BagError(f"bag writer failed: {self._error!r}")
+        if self.storage_error is not None:
+            raise BagError(self.storage_failure())
         return {name: TopicStats(**vars(s)) for name, s in self._stats.items()}
 
     @property
@@ -251,7 +295,8 @@ class Recorder:
         if self._own_node:
             self._node = rclpy.create_node("recorder", context=self._context, start_parameter_services=False)
         self._core = RecordingCore(
-            self.output_dir, self.config, {CONTRACT_VERSION_KEY: str(self._contract.version)}
+            self.output_dir, self.config, {CONTRACT_VERSION_KEY: str(self._contract.version)},
+            on_storage_error=self._node.get_logger().error,
         )
         self._core.start()
         for name in self.selection.names:

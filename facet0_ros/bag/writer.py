@@ -180,6 +180,17 @@ class BagWriter:
             custom_data=custom,
         )
 
+    def abandon(self) -> None:
+        """Close the file as it stands, without summary or metadata.yaml (storage failed: nothing more can be
+        written). Readers scan such a file up to its last complete chunk; ``reindex`` repairs it."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._stream.close()  # flushing the buffered tail may fail once more: what is on disk stays
+        except OSError:
+            pass
+
     def close(self) -> BagMetadata:
         """Write the summary and index, close the file and write the final metadata.yaml."""
         if self._closed:

@@ -118,13 +118,14 @@ def _start(tmp_path: Path, command: list[str]) -> subprocess.Popen:
 
 
 @pytest.mark.slow
-def test_a_node_killed_mid_trial_ends_the_run_non_zero_naming_it_and_the_bag_opens(tmp_path):
+@pytest.mark.parametrize("victim", ["arm_driver", "refinement_expert"])  # a driver, and the policy the safety operator follows
+def test_a_node_killed_mid_trial_ends_the_run_non_zero_naming_it_and_the_bag_opens(tmp_path, victim):
     run = _start(tmp_path, [*FACET0, "run", "--task", "ram", "--mode", "realtime", "--runs-dir", str(tmp_path)])
     try:
         _wait_for_line(run, "cell ready", 120.0)
         time.sleep(3.0)  # the trial is under way
         nodes = _children(run.pid)
-        os.kill(_node_pid(run.pid, "arm_driver"), signal.SIGKILL)
+        os.kill(_node_pid(run.pid, victim), signal.SIGKILL)
         killed = time.monotonic()
         _, err = run.communicate(timeout=60.0)
         ended_after = time.monotonic() - killed
@@ -132,11 +133,11 @@ def test_a_node_killed_mid_trial_ends_the_run_non_zero_naming_it_and_the_bag_ope
         if run.poll() is None:
             os.killpg(run.pid, signal.SIGKILL)
     assert run.returncode == 1, err[-3000:]
-    assert "node arm_driver died (signal SIGKILL)" in err and "during trial 1" in err
+    assert f"node {victim} died (signal SIGKILL)" in err and "during trial 1" in err
     assert ended_after < 20.0  # it went on for 35 s and exited 0 before
     run_dir = next(tmp_path.glob("2*"))
     error = json.loads((run_dir / "results.json").read_text())["error"]
-    assert error["node"] == "arm_driver" and error["exit_code"] == -signal.SIGKILL and error["trial"] == 1
+    assert error["node"] == victim and error["exit_code"] == -signal.SIGKILL and error["trial"] == 1
     bag = BagReader(run_dir / "bag_trial1")
     assert bag.indexed and bag.topics()["/joint_states"].message_count > 0
     assert not _alive(nodes)
