@@ -10,23 +10,31 @@ import tempfile
 import time
 from pathlib import Path
 
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.serialization import serialize_message
+from rclpy.signals import SignalHandlerOptions
+from trajectory_msgs.msg import JointTrajectoryPoint
+
+from facet0_ros.bag.metadata import TopicInfo
+from facet0_ros.bag.player import Player
+from facet0_ros.bag.reader import BagReader
+from facet0_ros.bag.recorder import RecordingCore
+from facet0_ros.bag.writer import BagWriter
+from facet0_ros.contract import import_message_type, load_contract
+from facet0_ros.qos import profile
+
 BENCH_DOMAIN_ID = 97
 IMAGE_SIDE = 96
 
 
 def cell_mix() -> dict[str, tuple[str, float]]:
     """The cell's recorded streams: topic -> (type, rate Hz), from the contract (event topics omitted)."""
-    from facet0_ros.contract import load_contract
-
     return {t.name: (t.type, t.rate_hz) for t in load_contract().topics if t.rate_hz > 0}
 
 
 def _payload(type_name: str) -> bytes:
     """A serialized message of realistic size (images 96x96 rgb8, 7-joint states, 50x13 chunks)."""
-    from rclpy.serialization import serialize_message
-
-    from facet0_ros.contract import import_message_type
-
     msg = import_message_type(type_name)()
     if type_name == "sensor_msgs/msg/Image":
         msg.height = msg.width = IMAGE_SIDE
@@ -36,8 +44,6 @@ def _payload(type_name: str) -> bytes:
         msg.name = [f"joint{i}" for i in range(1, 8)]
         msg.position = msg.velocity = msg.effort = [0.1] * 7
     elif type_name == "trajectory_msgs/msg/JointTrajectory":
-        from trajectory_msgs.msg import JointTrajectoryPoint
-
         msg.joint_names = list("xyz") + ["rx", "ry", "rz", "gripper", "fx", "fy", "fz", "tx", "ty", "tz"]
         msg.points = [JointTrajectoryPoint(positions=[0.1] * 13) for _ in range(50)]
     return serialize_message(msg)
@@ -47,9 +53,6 @@ class PacedPublisher:
     """Publishes pre-serialized messages on several topics, each at its own rate, from one thread."""
 
     def __init__(self, node, streams: dict[str, tuple[str, float]]):
-        from facet0_ros.contract import import_message_type, load_contract
-        from facet0_ros.qos import profile
-
         contract = load_contract()
         self.streams = streams
         self.publishers = {}
@@ -75,16 +78,6 @@ class PacedPublisher:
 
 def naive_record_main(bag_dir: str, topics: list[str]) -> None:
     """A naive recorder for comparison: typed subscriptions, then serialize_message in each callback."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.serialization import serialize_message
-    from rclpy.signals import SignalHandlerOptions
-
-    from facet0_ros.bag.metadata import TopicInfo
-    from facet0_ros.bag.recorder import RecordingCore
-    from facet0_ros.contract import load_contract
-    from facet0_ros.qos import profile
-
     contract = load_contract()
     rclpy.init(domain_id=BENCH_DOMAIN_ID, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("naive_recorder")
@@ -121,10 +114,6 @@ def measure_recorder(kind: str, streams: dict[str, tuple[str, float]], seconds: 
 
 
 def _measure_recorder(kind: str, streams: dict[str, tuple[str, float]], seconds: float, bag_dir: Path) -> dict[str, float]:
-    import rclpy
-
-    from facet0_ros.bag.reader import BagReader
-
     child = subprocess.Popen(_recorder_command(kind, bag_dir, list(streams)), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                              env={**os.environ, "ROS_DOMAIN_ID": str(BENCH_DOMAIN_ID)})
     context = rclpy.Context()
@@ -166,12 +155,6 @@ def replay_timing_error(seconds: float = 4.0) -> tuple[float, float]:
 
 
 def _replay_timing_error(bag_dir: Path, seconds: float) -> tuple[float, float]:
-    import rclpy
-
-    from facet0_ros.bag.metadata import TopicInfo
-    from facet0_ros.bag.player import Player
-    from facet0_ros.bag.writer import BagWriter
-
     start = time.time_ns()
     with BagWriter(bag_dir) as writer:
         rows = []

@@ -22,8 +22,21 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping
 
 import numpy as np
+import rclpy
+from rclpy.logging import LoggingSeverity
+from rclpy.parameter import Parameter
 
+from facet0_ros.contract import load_contract
+from facet0_ros.diagnostics import RateMonitor
+from facet0_ros.executors import make_executor
+from facet0_ros.launch.launcher import Launcher, load_cell_description
+from facet0_ros.lockstep import LockstepCell, LockstepConfig
+from facet0_ros.run import RunOptions, TrialClient, realtime_description, spinner, start_trial
 from facet0_ros.share import params_dir
+from facet0_ros.tooling import ros_session
+from facet0_ros.topic_tools.graph import subscription_qos
+from facet0_ros.wire import status_values
+from facet0_sim.devices.shm.segment import new_session_name
 
 SECONDS_ENV = "FACET0_BENCH_SECONDS"
 # Fast DDS's shared-memory transport leaves /dev/shm segments behind when a process is killed; UDP
@@ -157,9 +170,6 @@ class CellProbe:
     """
 
     def __init__(self, node: Any, window: Window) -> None:
-        from facet0_ros.contract import load_contract
-        from facet0_ros.topic_tools.graph import subscription_qos
-
         self.window = window
         self.rates: dict[str, float] = {}
         for spec in load_contract().topics:
@@ -185,8 +195,6 @@ class CellProbe:
             self.window.image_latency_s.append(time.time() - _stamp_s(msg.header.stamp))
 
     def _on_diagnostics(self, msg: Any, arrivals: list[float]) -> None:
-        from facet0_ros.wire import status_values
-
         if self._arrived(arrivals):
             for status in msg.status:
                 sample = StatusSample(_stamp_s(msg.header.stamp), status_values(status))
@@ -246,8 +254,6 @@ def misses_near_resets(controller: list[StatusSample], resets: list[float],
 
 def controller_figures(samples: list[StatusSample], arrivals: list[float]) -> list[Figure]:
     """The controller's period and latency figures; the max period from /arm/effort_command arrivals."""
-    from facet0_ros.diagnostics import RateMonitor
-
     rate = _median(samples, "expected_rate_hz")
     deadline_ms = 1e3 * RateMonitor(rate).deadline_s if math.isfinite(rate) else math.nan
     target = f"ms (target {1e3 / rate:g} ± 0.5 ms)" if math.isfinite(rate) else "ms"
@@ -378,8 +384,6 @@ class CpuMeter:
 def _measure(client: Any, window: Window, cpu: CpuMeter, spin_until: Callable[[Callable[[], bool], float], bool],
              config: CellBenchConfig, log_path: Path) -> int:
     """Start a trial, settle, then hold the window open for ``realtime_s``; the number of trials started."""
-    from facet0_ros.run import start_trial
-
     if not spin_until(client.ready, config.ready_timeout_s):
         tail = log_path.read_text(encoding="utf-8")[-3000:]
         raise RuntimeError(f"start_trial not served within {config.ready_timeout_s:g} s; cell log tail:\n{tail}")
@@ -442,17 +446,6 @@ def _leftovers(pids: Mapping[str, int], segment: str, domain_id: int, grace_s: f
 
 def run_realtime_cell(config: CellBenchConfig) -> list[Figure]:
     """Launch the cell, measure one window, stop the cell; the realtime figures."""
-    from facet0_ros.executors import make_executor
-    from facet0_ros.launch.launcher import Launcher, load_cell_description
-    from facet0_ros.run import (
-        RunOptions,
-        TrialClient,
-        realtime_description,
-        spinner,
-    )
-    from facet0_ros.tooling import ros_session
-    from facet0_sim.devices.shm.segment import new_session_name
-
     options = RunOptions(task=config.task, trials=1, mode="realtime", seed=config.seed, record=False,
                          trial_timeout_s=config.trial_timeout_s)
     segment = new_session_name("facet0_bench")
@@ -498,8 +491,6 @@ def run_realtime_cell(config: CellBenchConfig) -> list[Figure]:
 @contextmanager
 def quiet_loggers(nodes: list[Any]) -> Iterator[None]:
     """The nodes' loggers at ERROR inside the block (their trial progress is not a figure)."""
-    from rclpy.logging import LoggingSeverity
-
     loggers = [node.get_logger() for node in nodes]
     previous = [logger.get_effective_level() for logger in loggers]
     for logger in loggers:
@@ -513,12 +504,6 @@ def quiet_loggers(nodes: list[Any]) -> Iterator[None]:
 
 def run_lockstep_cell(config: CellBenchConfig) -> list[Figure]:
     """Sim seconds per wall second of the in-process cell over ``lockstep_span_s`` from a trial's start."""
-    import rclpy
-    from rclpy.parameter import Parameter
-
-    from facet0_ros.lockstep import LockstepCell, LockstepConfig
-    from facet0_ros.run import TrialClient, start_trial
-
     holder: dict[str, Any] = {}
 
     def client_node(context: Any) -> Any:

@@ -17,7 +17,7 @@ PD_DAMPING = np.array([40.0, 40.0, 40.0, 40.0, 12.0, 12.0, 12.0])  # N·m·s/rad
 
 def _pressing_target(cell, kinematics) -> np.ndarray:
     """(7,) rad placing the TCP PRESS_DEPTH below the chassis top, tool pointing down."""
-    from facet0_sim.robot import HOME_POSTURE
+    from facet0_sim.robot import HOME_POSTURE  # noqa: PLC0415 (mujoco picks its GL backend at import: after run() makes EGL the default)
 
     chassis, _ = cell.body_pose("chassis")
     position = chassis + [0.0, 0.05, -PRESS_DEPTH]
@@ -26,8 +26,8 @@ def _pressing_target(cell, kinematics) -> np.ndarray:
 
 
 def _physics_figures(sim_seconds: float = 3.0) -> list[tuple[str, float, str]]:
-    from facet0_sim.cell import Cell, CellConfig
-    from facet0_sim.robot import ArmKinematics
+    from facet0_sim.cell import Cell, CellConfig  # noqa: PLC0415 (mujoco picks its GL backend at import: after run() makes EGL the default)
+    from facet0_sim.robot import ArmKinematics  # noqa: PLC0415 (mujoco picks its GL backend at import: after run() makes EGL the default)
 
     cell, kinematics = Cell(CellConfig()), ArmKinematics.from_mjcf()
     target = _pressing_target(cell, kinematics)
@@ -51,7 +51,7 @@ def _physics_figures(sim_seconds: float = 3.0) -> list[tuple[str, float, str]]:
 
 
 def _render_figures(repeats: int = 200) -> list[tuple[str, float, str]]:
-    from facet0_sim.cell import Cell, CellConfig
+    from facet0_sim.cell import Cell, CellConfig  # noqa: PLC0415 (mujoco picks its GL backend at import: after run() makes EGL the default)
 
     cell = Cell(CellConfig())
     try:
@@ -71,7 +71,7 @@ def _render_figures(repeats: int = 200) -> list[tuple[str, float, str]]:
 
 
 def _kinematics_figures(repeats: int = 2000) -> list[tuple[str, float, str]]:
-    from facet0_sim.robot import HOME_POSTURE, ArmKinematics
+    from facet0_sim.robot import HOME_POSTURE, ArmKinematics  # noqa: PLC0415 (mujoco picks its GL backend at import: after run() makes EGL the default)
 
     kinematics = ArmKinematics.from_mjcf()
     q, dq = HOME_POSTURE + 0.1, np.full(7, 0.2)

@@ -80,7 +80,7 @@ def _tasks(name: str) -> tuple[str, ...]:
 
 def _run_trials(job: tuple[str, tuple[int, ...]]) -> list[dict]:
     """Worker: one task's seeds through a fresh loop; plain dicts cross the process boundary."""
-    from facet0_ros.cell_loop import CellLoop
+    from facet0_ros.cell_loop import CellLoop  # noqa: PLC0415 (the loop loads the sim, mujoco: only when a check runs, not for facet0 --help)
 
     task, seeds = job
     loop = CellLoop(task)

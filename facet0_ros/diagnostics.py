@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from facet0_ros.message_guard import rejection_log
 from facet0_ros.topics import create_publisher
@@ -106,8 +107,6 @@ def diagnostic_status(
     extra: Mapping[str, Any] | None = None,
 ) -> Any:
     """One ``diagnostic_msgs/DiagnosticStatus`` for a node: OK, WARN (slow or stale input), ERROR (fault)."""
-    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-
     values = {
         "rate_hz": stats.rate_hz,
         "expected_rate_hz": monitor.expected_rate_hz,
@@ -164,8 +163,6 @@ class DiagnosticsPublisher:
         self._timer = node.create_timer(period_s, self.publish)
 
     def publish(self) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray
-
         stats = self._monitor.stats(now_seconds(self._node))
         msg = DiagnosticArray()
         msg.header.stamp = self._node.get_clock().now().to_msg()

@@ -19,6 +19,10 @@ import os
 import threading
 from typing import Any, Mapping
 
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+
 EXECUTOR_ENV = "FACET0_EXECUTOR"
 EXECUTOR_KINDS = ("events", "single")
 _SPIN_TIMEOUT_S = 0.1
@@ -40,10 +44,7 @@ def make_executor(context: Any = None, kind: str | None = None) -> Any:
     """A new executor of ``kind`` (default: :func:`executor_kind`) on ``context`` (default: the global one)."""
     kind = kind or executor_kind()
     if kind == "events":
-        from rclpy.experimental import EventsExecutor
-
         return EventsExecutor(context=context)
-    from rclpy.executors import SingleThreadedExecutor
 
     return SingleThreadedExecutor(context=context)
 
@@ -54,7 +55,5 @@ def spin(executor: Any, context: Any = None, stop: threading.Event | None = None
     Raises:
         KeyboardInterrupt, rclpy.executors.ExternalShutdownException: as the executor raises them.
     """
-    import rclpy
-
     while rclpy.ok(context=context) and not (stop is not None and stop.is_set()):
         executor.spin_once(timeout_sec=_SPIN_TIMEOUT_S)

@@ -17,9 +17,13 @@ import time
 from abc import ABCMeta, abstractmethod
 from typing import Any, Callable, Mapping, Sequence
 
+import rclpy
+from builtin_interfaces.msg import Time
+from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor, now_seconds
+from facet0_ros.executors import make_executor, spin
 from facet0_ros.params import ParameterError, ParamSchema, check_node_args
 from facet0_ros.ros_params import LiveConfig, declare_parameters, overrides_to_parameters
 from facet0_sim.devices.backends import default_device_backends
@@ -31,8 +35,6 @@ _SAMPLE_WAIT_S = 0.1  # how often the sample thread looks at its stop flag
 
 def stamp_msg(node: Any, stamp_source: str, device_stamp_s: float) -> Any:
     """The ``builtin_interfaces/Time`` for a sample: the node's clock now, or the device stamp (s)."""
-    from builtin_interfaces.msg import Time
-
     if stamp_source == "device":
         nanoseconds = int(round(device_stamp_s * 1e9))
         return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
@@ -296,11 +298,6 @@ def run_node(
     Returns:
         the process exit code: 0 on a clean shutdown, 2 on bad parameters.
     """
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-
-    from facet0_ros.executors import make_executor, spin
-
     args = list(sys.argv if args is None else args)
     try:
         values = check_node_args(args, schema)

@@ -13,8 +13,13 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor, TimeoutException
 
 from facet0_ros.cell_loop import LoopConfig
 from facet0_ros.config.cell import file_values
@@ -75,9 +80,6 @@ def isolated_context(domain_id: int | None = None) -> Any:
     Args:
         domain_id: the ROS domain (default: ROS_DOMAIN_ID or 0); irrelevant to isolation, kept for tools.
     """
-    import rclpy
-    from rclpy.context import Context
-
     previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"  # read once, when the participant is created
     try:
@@ -98,8 +100,6 @@ def ordered_executor(context: Any) -> Any:
     rclpy keeps an executor's nodes in a ``set``, so the order in which the ready callbacks of one
     wait run follows the nodes' object ids, which differ from run to run; lockstep needs one order.
     """
-    from rclpy.executors import SingleThreadedExecutor
-
     class OrderedExecutor(SingleThreadedExecutor):
         def __init__(self) -> None:
             super().__init__(context=context)
@@ -128,8 +128,6 @@ def spin_until_idle(executor: Any, max_callbacks: int = _MAX_CALLBACKS_PER_TICK)
     Raises:
         RuntimeError: more than ``max_callbacks`` in one tick (a callback loop that never settles).
     """
-    from rclpy.executors import TimeoutException
-
     ran, idle_waits = 0, 0
     while idle_waits < 2:
         try:
@@ -243,8 +241,6 @@ class LockstepCell:
         For what depends on the ROS graph (a service becoming ready): graph discovery runs on its own
         thread, so waiting for it in sim time would make the tick it completes at vary between runs.
         """
-        import time
-
         deadline = time.monotonic() + wall_timeout_s
         while not predicate():
             if time.monotonic() > deadline:

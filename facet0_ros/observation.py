@@ -54,7 +54,7 @@ def stamp_seconds(stamp: Any) -> float:
 
 def time_msg(seconds: float) -> Any:
     """s -> ``builtin_interfaces/Time`` (the inverse of :func:`stamp_seconds`, 1 ns resolution)."""
-    from builtin_interfaces.msg import Time
+    from builtin_interfaces.msg import Time  # noqa: PLC0415 (only to_msg builds a ROS message; reading one needs no message package)
 
     nanoseconds = int(round(seconds * 1e9))
     return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
@@ -86,7 +86,7 @@ class ImageToArray:
 
     def to_msg(self, image: np.ndarray, stamp_s: float, frame_id: str = "") -> Any:
         """(H, W, 3) uint8 -> the message this transform reads back as ``image``."""
-        from sensor_msgs.msg import Image
+        from sensor_msgs.msg import Image  # noqa: PLC0415 (only to_msg builds a ROS message; reading one needs no message package)
 
         height, width, _ = image.shape
         msg = Image(height=height, width=width, encoding=self.encoding, is_bigendian=0, step=3 * width,
@@ -112,7 +112,7 @@ class PoseToTcp:
 
     def to_msg(self, pose: Pose, stamp_s: float, frame_id: str = "base_link") -> Any:
         """(p, R) -> the ``PoseStamped`` this transform reads back as ``pose``."""
-        from geometry_msgs.msg import PoseStamped
+        from geometry_msgs.msg import PoseStamped  # noqa: PLC0415 (only to_msg builds a ROS message; reading one needs no message package)
 
         msg = PoseStamped()
         msg.header.stamp, msg.header.frame_id = time_msg(stamp_s), frame_id
@@ -139,7 +139,7 @@ class GripperToOpening:
 
     def to_msg(self, opening: float, stamp_s: float, grasping: bool = False) -> Any:
         """An opening fraction -> the ``/gripper/state`` message this transform reads back as it."""
-        from sensor_msgs.msg import JointState
+        from sensor_msgs.msg import JointState  # noqa: PLC0415 (only to_msg builds a ROS message; reading one needs no message package)
 
         msg = JointState(name=["gripper_width"], position=[opening * self.max_width], velocity=[0.0],
                          effort=[1.0 if grasping else 0.0])
@@ -157,7 +157,7 @@ class WrenchToArray:
 
     def to_msg(self, stamp_s: float, wrench: np.ndarray, frame_id: str = "ft_sensor") -> Any:
         """(stamp s, (6,) wrench) -> the ``WrenchStamped`` this transform reads back as them."""
-        from geometry_msgs.msg import WrenchStamped
+        from geometry_msgs.msg import WrenchStamped  # noqa: PLC0415 (only to_msg builds a ROS message; reading one needs no message package)
 
         msg = WrenchStamped()
         msg.header.stamp, msg.header.frame_id = time_msg(stamp_s), frame_id
@@ -184,7 +184,7 @@ class StatusToSubgoal:
 
     def to_msg(self, command: SubgoalCommand) -> Any:
         """The ``/task/subgoal`` message this transform reads back as ``command``."""
-        from facet0_ros import messages
+        from facet0_ros import messages  # noqa: PLC0415 (only to_msg builds a ROS message; reading one needs no message package)
 
         return messages.to_msg(encode_subgoal(command, self.task))
 
@@ -250,7 +250,7 @@ _IDENTITY_POSE: Pose = (np.zeros(3), np.eye(3))
 def decode_expert_view(msg: Any) -> ExpertObservation:
     """The static part of a ``/sim/expert_view`` message (validated); the per-decision fields
     (time, sub-goal index, TCP pose, gripper opening) are placeholders the assembler fills in."""
-    from facet0_ros import expert_view, wire
+    from facet0_ros import expert_view, wire  # noqa: PLC0415 (facet0_sim.expert, only for decode_expert_view)
 
     return expert_view.expert_observation(wire.decode_expert_view(msg), 0, _IDENTITY_POSE, 0.0)
 

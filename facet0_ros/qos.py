@@ -15,7 +15,7 @@ INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}
 
 def profile(spec: QosSpec) -> Any:
     """The ``rclpy.qos.QoSProfile`` of a contract profile."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415 (the light bag reader uses the dict helpers without rclpy)
 
     return QoSProfile(
         reliability=ReliabilityPolicy[spec.reliability.upper()],
@@ -63,7 +63,7 @@ def replay_qos(profiles: Iterable[Mapping[str, Any]], default_depth: int = 10) -
     best-effort-only audience otherwise, and vice versa); transient-local only if all were; keep-last
     with the recorded depth, or ``default_depth`` where the graph reported none.
     """
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: PLC0415 (the light bag reader uses the dict helpers without rclpy)
 
     profiles = list(profiles)
     if not profiles:

@@ -24,12 +24,16 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
+import rclpy
 import yaml
+from rclpy.context import Context
+from std_srvs.srv import Trigger
 
 from facet0_ros import topics
+from facet0_ros.bag.recorder import Recorder
 from facet0_ros.contract import load_contract
 from facet0_ros.domain import DomainBusy, choose_domain
-from facet0_ros.launch.launcher import NodeDeath
+from facet0_ros.launch.launcher import Launcher, NodeDeath, load_cell_description
 from facet0_ros.share import params_dir
 from facet0_ros.wire import (
     START_SERVICE,
@@ -38,6 +42,7 @@ from facet0_ros.wire import (
     decode_trial_record,
     status_values,
 )
+from facet0_sim.devices.shm.segment import new_session_name
 from facet0_sim.tasks import TASKS
 
 MODES = ("realtime", "lockstep")
@@ -145,8 +150,6 @@ class TrialClient:
         return self._client.service_is_ready()
 
     def start(self) -> None:
-        from std_srvs.srv import Trigger
-
         self._misses_at_start = self.controller.control_deadline_misses
         self._future = self._client.call_async(Trigger.Request())
 
@@ -281,7 +284,6 @@ def start_trial(client: TrialClient, spin_until: Callable[[Callable[[], bool], f
 def _bag_factory(context_or_node: Any, run_dir: Path, enabled: bool) -> Callable[[int], Any] | None:
     if not enabled:
         return None
-    from facet0_ros.bag.recorder import Recorder
 
     def start(trial: int) -> Any:
         recorder = Recorder(context_or_node, None, run_dir / f"bag_trial{trial}")
@@ -293,9 +295,7 @@ def _bag_factory(context_or_node: Any, run_dir: Path, enabled: bool) -> Callable
 
 def run_lockstep(options: RunOptions, run_dir: Path) -> list[TrialOutcome]:
     """The trials in one process, lockstep."""
-    import rclpy
-
-    from facet0_ros.lockstep import SIM_TIME, LockstepCell, LockstepConfig
+    from facet0_ros.lockstep import SIM_TIME, LockstepCell, LockstepConfig  # noqa: PLC0415 (lockstep loads the sim, mujoco: not for facet0 --help)
 
     holder: dict[str, Any] = {}
 
@@ -374,12 +374,7 @@ def run_realtime(options: RunOptions, run_dir: Path, description: Path | None = 
     Raises:
         CellFailure: a node died, or the cell was not ready within STARTUP_TIMEOUT_S.
     """
-    import rclpy
-    from rclpy.context import Context
-
-    from facet0_ros.executors import make_executor
-    from facet0_ros.launch.launcher import Launcher, load_cell_description
-    from facet0_sim.devices.shm.segment import new_session_name
+    from facet0_ros.executors import make_executor  # noqa: PLC0415 (rclpy executors, ~25 ms: realtime only, not --help)
 
     cell_yaml = realtime_description(options, run_dir, description or params_dir() / "cell.yaml",
                                      new_session_name("facet0_run"))

@@ -46,9 +46,9 @@ def message_class(type_name: str) -> type:
 def ros_session(node_name: str) -> Iterator[tuple[Any, Any]]:
     """``(context, node)`` on ROS_DOMAIN_ID; Ctrl-C and SIGTERM raise KeyboardInterrupt in the
     main thread (not a context shutdown), so a tool can stop cleanly and print its summary."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.signals import SignalHandlerOptions
+    import rclpy  # noqa: PLC0415 (the bag and topic tools load without rclpy until a tool runs)
+    from rclpy.context import Context  # noqa: PLC0415 (the bag and topic tools load without rclpy until a tool runs)
+    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415 (the bag and topic tools load without rclpy until a tool runs)
 
     context = Context()
     rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")), signal_handler_options=SignalHandlerOptions.NO)
@@ -68,7 +68,7 @@ def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
 
 def spin_for(node: Any, seconds: float, until: Callable[[], bool] | None = None) -> None:
     """Spin ``node`` alone for ``seconds`` of wall time, or until ``until()`` is true."""
-    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415 (the bag and topic tools load without rclpy until a tool runs)
 
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)

@@ -8,6 +8,12 @@ from datetime import datetime
 from pathlib import Path
 from typing import Sequence
 
+from facet0_ros.bag.info import format_bag_info
+from facet0_ros.bag.player import Player, PlayerConfig
+from facet0_ros.bag.plot import plot_trial
+from facet0_ros.bag.recorder import Recorder, RecorderConfig, TopicSelection, format_stats
+from facet0_ros.bag.reindex import reindex
+from facet0_ros.bag.writer import WriterConfig
 from facet0_ros.tooling import guarded, ros_session
 
 PROG = "facet0 bag"
@@ -55,14 +61,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _record(args: argparse.Namespace) -> int:
-    from facet0_ros.bag.recorder import (
-        Recorder,
-        RecorderConfig,
-        TopicSelection,
-        format_stats,
-    )
-    from facet0_ros.bag.writer import WriterConfig
-
     output = args.output or Path(datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S"))
     selection = TopicSelection(names=tuple(args.topics), regex=args.regex, all_topics=args.all)
     if not (args.topics or args.regex or args.all):
@@ -96,8 +94,6 @@ def _parse_remaps(pairs: Sequence[str]) -> dict[str, str]:
 
 
 def _play(args: argparse.Namespace) -> int:
-    from facet0_ros.bag.player import Player, PlayerConfig
-
     config = PlayerConfig(
         rate=args.rate,
         loop=args.loop,
@@ -123,23 +119,17 @@ def _play(args: argparse.Namespace) -> int:
 
 
 def _info(args: argparse.Namespace) -> int:
-    from facet0_ros.bag.info import format_bag_info
-
     print(format_bag_info(args.bag))
     return 0
 
 
 def _reindex(args: argparse.Namespace) -> int:
-    from facet0_ros.bag.reindex import reindex
-
     metadata = reindex(args.bag)
     print(f"reindexed {args.bag}: {metadata.message_count} messages on {len(metadata.topics)} topics")
     return 0
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from facet0_ros.bag.plot import plot_trial
-
     for note in plot_trial(args.bag, args.output):
         print(f"note: {note}")
     print(f"wrote {args.output}")

@@ -11,7 +11,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from facet0_ros.bag.errors import BagError
-from facet0_ros.bag.reader import BagMessage, BagReader
+from facet0_ros.bag.reader import BagMessage, BagReader, message_class
+from facet0_ros.contract import load_contract
 from facet0_ros.qos import replay_qos
 
 CLOCK_TOPIC = "/clock"
@@ -76,10 +77,8 @@ class Player:
     """
 
     def __init__(self, node_or_context: Any, bag: Path, config: PlayerConfig = PlayerConfig()):
-        import rclpy
-        from rclpy.context import Context
-
-        from facet0_ros.contract import load_contract
+        import rclpy  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
+        from rclpy.context import Context  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
         self.config = config
         self.reader = BagReader(Path(bag))
@@ -100,9 +99,7 @@ class Player:
         self._open(topics)
 
     def _open(self, topics: Mapping[str, Any]) -> None:
-        from rosgraph_msgs.msg import Clock
-
-        from facet0_ros.bag.reader import message_class
+        from rosgraph_msgs.msg import Clock  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
         for name in self.topics:
             info = topics[name]
@@ -179,7 +176,7 @@ class Player:
         return next_clock
 
     def _publish_clock(self, bag_time_ns: int) -> None:
-        from rosgraph_msgs.msg import Clock
+        from rosgraph_msgs.msg import Clock  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(bag_time_ns, 1_000_000_000)

@@ -107,10 +107,10 @@ def _hold(samples: np.ndarray, times: np.ndarray) -> np.ndarray:
 
 def plot_trial(bag: Path, output: Path) -> list[str]:
     """Render a trial's bag to a PNG; returns notes on what was skipped."""
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 (matplotlib, ~100 ms: only when a plot is drawn)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (after matplotlib.use("Agg"))
 
     series, notes = load_trial(bag)
     panels = [
@@ -204,7 +204,7 @@ def _draw_events(ax: Any, events: list[tuple[float, str]]) -> None:
 
 
 def _draw_timeline(ax: Any, s: TrialSeries) -> None:
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (matplotlib, only when a plot is drawn)
 
     colours = plt.get_cmap("Set3").colors
     rows = (("sub-goal", s.subgoals, 2.0), ("phase", s.phases, 1.0))

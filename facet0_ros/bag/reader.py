@@ -11,6 +11,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
+import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Message, Metadata, Schema
@@ -27,13 +28,12 @@ from facet0_ros.bag.metadata import (
     read_metadata,
 )
 from facet0_ros.bag.qos import parse_qos_list
+from facet0_ros.contract import import_message_type
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 # What a torn tail of an MCAP file raises when parsed: short reads, bad lengths, bad compression.
 _TRUNCATION_ERRORS: tuple[type[BaseException], ...] = (McapError, EOFError, ValueError, struct.error, UnicodeDecodeError)
 try:
-    import zstandard
-
     _TRUNCATION_ERRORS += (zstandard.ZstdError,)
 except ImportError:  # the mcap reader then cannot read zstd chunks either
     pass
@@ -282,7 +282,7 @@ class BagReader:
 
     def decoded(self, topics: Iterable[str] | None = None) -> Iterator[tuple[BagMessage, Any]]:
         """``(BagMessage, ROS message)`` pairs, deserialised with rclpy."""
-        from rclpy.serialization import deserialize_message
+        from rclpy.serialization import deserialize_message  # noqa: PLC0415 (reading a bag needs no rclpy, only decoding to rclpy messages does)
 
         classes: dict[str, type] = {}
         for message in self.messages(topics):
@@ -294,8 +294,6 @@ class BagReader:
 
 def message_class(type_name: str) -> type:
     """The Python class of ``pkg/msg/Type``; BagError if it is not installed."""
-    from facet0_ros.contract import import_message_type
-
     try:
         return import_message_type(type_name)
     except (ImportError, ValueError) as exc:

@@ -18,6 +18,7 @@ from typing import Any, Callable, Mapping, Sequence
 from facet0_ros.bag.errors import BagError
 from facet0_ros.bag.metadata import CONTRACT_VERSION_KEY, TopicInfo
 from facet0_ros.bag.writer import BagWriter, WriterConfig
+from facet0_ros.contract import import_message_type, load_contract
 from facet0_ros.qos import profile, qos_to_dict, subscription_qos_for_publishers
 
 # Graph topics never recorded by -a / -e: the recorder's own noise is not cell data.
@@ -211,9 +212,7 @@ class Recorder:
         output_dir: Path,
         config: RecorderConfig = RecorderConfig(),
     ):
-        from rclpy.context import Context
-
-        from facet0_ros.contract import load_contract
+        from rclpy.context import Context  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
         self._contract = load_contract()
         if topics is None:
@@ -242,9 +241,9 @@ class Recorder:
 
     def start(self) -> None:
         """Create the bag and subscribe."""
-        import rclpy
+        import rclpy  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
-        from facet0_ros.executors import make_executor
+        from facet0_ros.executors import make_executor  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
         if self._core is not None:
             raise RuntimeError("recorder already started")
@@ -268,9 +267,9 @@ class Recorder:
             self._spin_thread.start()
 
     def _spin(self) -> None:
-        from rclpy.executors import ExternalShutdownException
+        from rclpy.executors import ExternalShutdownException  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
-        from facet0_ros.executors import spin
+        from facet0_ros.executors import spin  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
         try:
             spin(self._executor, self._context, self._stop_spinning)
@@ -299,9 +298,7 @@ class Recorder:
             self._subscribe(name, types[0], qos, [qos_to_dict(p.qos_profile) for p in publishers])
 
     def _subscribe(self, name: str, type_name: str, qos: Any, offered: list[dict[str, Any]]) -> None:
-        from rclpy.event_handler import SubscriptionEventCallbacks
-
-        from facet0_ros.contract import import_message_type
+        from rclpy.event_handler import SubscriptionEventCallbacks  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
         try:
             msg_type = import_message_type(type_name)
@@ -323,7 +320,7 @@ class Recorder:
     def _receive_clock(self) -> Callable[[], int]:
         """Receive-time stamps in ns: the node's clock (sim time under use_sim_time, as rosbag2
         stamps), or the cheaper ``time.time_ns`` when that clock is the system clock anyway."""
-        from rclpy.clock_type import ClockType
+        from rclpy.clock_type import ClockType  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
         clock = self._node.get_clock()
         if clock.clock_type == ClockType.ROS_TIME and clock.ros_time_is_active:

@@ -290,7 +290,7 @@ def clean_exit(code: int) -> bool:
 
 def launch(path: Path | str) -> int:
     """Run the cell of ``path`` until Ctrl-C or a node dies, on a domain of its own; the process exit code."""
-    from facet0_ros.domain import (  # rclpy, only once a cell is to start
+    from facet0_ros.domain import (  # noqa: PLC0415 (rclpy, only once a cell is to start)
         DomainBusy,
         choose_domain,
     )

@@ -14,6 +14,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pinocchio as pin
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import JointState
 
 from facet0_ros import topics
 from facet0_ros.config.arm_driver import ArmDriverConfig
@@ -215,9 +217,6 @@ class ArmDriverNode(DriverNode):
             self._publish(reading)
 
     def _publish(self, reading: ArmReading) -> None:
-        from geometry_msgs.msg import PoseStamped
-        from sensor_msgs.msg import JointState
-
         arm, gripper = reading.arm, reading.gripper
         stamp = stamp_msg(self, self.config.stamp_source, arm.stamp)
         joints = JointState(name=list(ARM_JOINT_NAMES), position=arm.position, velocity=arm.velocity,

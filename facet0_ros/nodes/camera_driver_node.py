@@ -11,6 +11,7 @@ import math
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
+from sensor_msgs.msg import CameraInfo, Image
 
 from facet0_ros import topics
 from facet0_ros.config.camera_driver import CameraDriverConfig
@@ -79,8 +80,6 @@ class CameraDriverCore:
 
 def image_msg(image: np.ndarray, stamp: Any, frame_id: str) -> Any:
     """A (H, W, 3) uint8 RGB image as sensor_msgs/Image, rgb8."""
-    from sensor_msgs.msg import Image
-
     height, width, _ = image.shape
     msg = Image(height=height, width=width, encoding="rgb8", is_bigendian=0, step=3 * width,
                 data=np.ascontiguousarray(image).tobytes())
@@ -90,8 +89,6 @@ def image_msg(image: np.ndarray, stamp: Any, frame_id: str) -> Any:
 
 def camera_info_msg(intrinsics: np.ndarray, width: int, height: int, stamp: Any, frame_id: str) -> Any:
     """sensor_msgs/CameraInfo of an undistorted pinhole camera with K = ``intrinsics`` (3, 3)."""
-    from sensor_msgs.msg import CameraInfo
-
     projection = np.hstack([intrinsics, np.zeros((3, 1))])
     msg = CameraInfo(height=height, width=width, distortion_model="plumb_bob", d=[0.0] * 5,
                      k=intrinsics.reshape(-1).tolist(), r=np.eye(3).reshape(-1).tolist(),

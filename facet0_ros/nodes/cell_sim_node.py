@@ -16,12 +16,15 @@ at ``expert_view_rate_hz`` and ``/sim/task_frames`` (latched) at each reset; ``/
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections import deque
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
+from builtin_interfaces.msg import Time
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
 
 from facet0_ros import topics
 from facet0_ros.cell_loop import SubgoalTracker
@@ -55,6 +58,7 @@ from facet0_ros.wire import (
 )
 from facet0_sim.cell import Cell, CellConfig
 from facet0_sim.devices.inprocess import DeviceSet, in_process_devices
+from facet0_sim.devices.shm.server import ShmCellServer, ShmServerConfig
 from facet0_sim.fixtures import make_fixture
 from facet0_sim.judge import Judge, JudgeStep
 from facet0_sim.tasks import TASKS
@@ -114,8 +118,6 @@ class CellSimCore:
         self.judge = Judge(self.spec, self.fixture)
         self.server = None
         if serve_devices:
-            from facet0_sim.devices.shm.server import ShmCellServer, ShmServerConfig
-
             self.server = ShmCellServer(self.cell, config.device_segment, ShmServerConfig(
                 frame_period=1.0 / config.frame_rate_hz, torque_timeout=config.torque_timeout_s))
         self.reset_id = 0
@@ -285,9 +287,6 @@ class CellSimNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _publish_clock(self) -> None:
-        from builtin_interfaces.msg import Time
-        from rosgraph_msgs.msg import Clock
-
         nanoseconds = self.core.steps * round(self.core.control_period * 1e9)
         self._clock_pub.publish(Clock(clock=Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)))
 
@@ -356,6 +355,4 @@ def main(args: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    import sys
-
     sys.exit(main())

@@ -12,6 +12,7 @@ import math
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from geometry_msgs.msg import WrenchStamped
 
 from facet0_ros import topics
 from facet0_ros.config.ft_driver import FTDriverConfig
@@ -159,8 +160,6 @@ class FTDriverNode(DriverNode):
             self._publish(result)
 
     def _publish(self, result: ProcessedWrench) -> None:
-        from geometry_msgs.msg import WrenchStamped
-
         msg = WrenchStamped()
         msg.header.stamp = stamp_msg(self, self.config.stamp_source, result.stamp)
         msg.header.frame_id = topics.topic_spec(WRENCH).frame

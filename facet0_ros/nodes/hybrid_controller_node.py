@@ -17,11 +17,13 @@ Scalar gains change live through ``set_parameters``.
 from __future__ import annotations
 
 import math
+import sys
 from collections import deque
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from std_msgs.msg import Float64, Float64MultiArray
 
 from facet0_ros import topics
 from facet0_ros.cell_loop import tcp_state
@@ -213,8 +215,6 @@ class HybridControllerNode(DriverNode):
             self.watchdog_misses += 1
 
     def _control(self, now_s: float) -> None:
-        from std_msgs.msg import Float64, Float64MultiArray
-
         self.control_monitor.tick(now_s)
         command = self.core.step(now_s)
         self.last_command = command
@@ -280,6 +280,4 @@ def main(args: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    import sys
-
     sys.exit(main())

@@ -13,10 +13,12 @@ NaN) is rejected and logged, and reported on ``/safety/events`` as ``rejected_ch
 from __future__ import annotations
 
 import math
+import sys
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pinocchio as pin
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from facet0_ros import topics
 from facet0_ros.config.safety_operator import SafetyOperatorNodeConfig
@@ -130,8 +132,6 @@ def measured_state(position: Sequence[float], quaternion_xyzw: Sequence[float], 
 
 def events_to_msg(events: Sequence[SafetyEvent], stamp: Any) -> Any:
     """``/safety/events``: one DiagnosticStatus per intervention (name = kind; values field, requested, applied)."""
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-
     msg = DiagnosticArray()
     msg.header.stamp = stamp
     for event in events:
@@ -266,6 +266,4 @@ def main(args: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    import sys
-
     sys.exit(main())

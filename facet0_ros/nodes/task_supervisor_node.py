@@ -12,10 +12,13 @@ The ``/task/*`` and ``/sim/task_frames`` payloads and their codecs are in :mod:`
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 from facet0_ros import topics
 from facet0_ros.config.task_supervisor import TaskSupervisorConfig
@@ -249,7 +252,6 @@ class TaskSupervisorNode(DriverNode):
         if error is not None:
             response.success, response.message = False, error
             return response
-        from std_srvs.srv import Trigger
 
         self._reset_client.call_async(Trigger.Request()).add_done_callback(self._on_reset_response)
         response.success, response.message = True, f"trial {self.core.trial} starting"
@@ -295,9 +297,6 @@ class TaskSupervisorNode(DriverNode):
         self._apply(self.core.on_judge(verdict, now_seconds(self)))
 
     def _apply(self, actions: SupervisorActions) -> None:
-        from std_msgs.msg import String
-        from std_srvs.srv import Trigger
-
         core, task = self.core, self.core.spec.name
         if actions.tare:
             if self._tare_client.service_is_ready():
@@ -339,6 +338,4 @@ def main(args: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    import sys
-
     sys.exit(main())

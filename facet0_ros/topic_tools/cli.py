@@ -9,7 +9,12 @@ from typing import Any, Callable, Sequence
 
 import yaml
 
+from facet0_ros.contract import load_contract
+from facet0_ros.qos import profile
 from facet0_ros.tooling import guarded, message_class, ros_session, spin_for
+from facet0_ros.topic_tools.graph import check_against_contract, resolve_type, subscription_qos, wait_for_type
+from facet0_ros.topic_tools.message_fields import fill_message, get_field, message_to_csv, message_to_yaml, to_plain
+from facet0_ros.topic_tools.monitors import TopicMonitor
 
 PROG = "facet0 topic"
 FOREVER_S = 1e9
@@ -90,21 +95,11 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _subscribe_raw(node: Any, topic: str, type_name: str, callback: Callable[[bytes], None]) -> Any:
-    from facet0_ros.topic_tools.graph import subscription_qos
-
     return node.create_subscription(message_class(type_name), topic, callback, subscription_qos(node, topic), raw=True)
 
 
 def _echo(args: argparse.Namespace) -> int:
-    from rclpy.serialization import deserialize_message
-
-    from facet0_ros.topic_tools.graph import resolve_type
-    from facet0_ros.topic_tools.message_fields import (
-        get_field,
-        message_to_csv,
-        message_to_yaml,
-        to_plain,
-    )
+    from rclpy.serialization import deserialize_message  # noqa: PLC0415 (the topic group's parser loads without rclpy)
 
     limit = 1 if args.once else args.count
     with ros_session("topic_echo") as (_, node):
@@ -142,9 +137,6 @@ def _spin_quietly(node: Any, seconds: float, until: Callable[[], bool] | None = 
 
 
 def _monitor(args: argparse.Namespace, report: Callable[[Any], Any]) -> int:
-    from facet0_ros.topic_tools.graph import resolve_type
-    from facet0_ros.topic_tools.monitors import TopicMonitor
-
     monitor = TopicMonitor(args.window)
     with ros_session("topic_monitor") as (_, node):
         type_name = resolve_type(node, args.topic, None, args.spin_time)
@@ -169,8 +161,6 @@ def _bw(args: argparse.Namespace) -> int:
 
 
 def _info(args: argparse.Namespace) -> int:
-    from facet0_ros.topic_tools.graph import wait_for_type
-
     with ros_session("topic_info") as (_, node):
         if wait_for_type(node, args.topic, args.spin_time) is None:
             raise KeyError(f"unknown topic {args.topic}: not on the graph after {args.spin_time:g} s")
@@ -188,8 +178,6 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _pub(args: argparse.Namespace) -> int:
-    from facet0_ros.topic_tools.message_fields import fill_message
-
     if not args.rate > 0:
         raise ValueError(f"rate = {args.rate}, must be > 0 Hz")
     times = 1 if args.once else args.times
@@ -199,7 +187,7 @@ def _pub(args: argparse.Namespace) -> int:
         raise ValueError(f"values are not valid YAML: {str(exc).splitlines()[0]}") from None
     cls = message_class(args.type)
     msg = fill_message(cls(), values)
-    from rclpy.duration import Duration
+    from rclpy.duration import Duration  # noqa: PLC0415 (the topic group's parser loads without rclpy)
 
     with ros_session("topic_pub") as (_, node):
         publisher = node.create_publisher(cls, args.topic, _publisher_qos(args.topic))
@@ -225,20 +213,13 @@ def _pub(args: argparse.Namespace) -> int:
 
 
 def _publisher_qos(topic: str) -> Any:
-    from rclpy.qos import QoSProfile
-
-    from facet0_ros.contract import load_contract
-    from facet0_ros.qos import profile
+    from rclpy.qos import QoSProfile  # noqa: PLC0415 (the topic group's parser loads without rclpy)
 
     contract = load_contract()
     return profile(contract.topic(topic).qos) if topic in contract.topic_names() else QoSProfile(depth=10)
 
 
 def _check(args: argparse.Namespace) -> int:
-    from facet0_ros.contract import load_contract
-    from facet0_ros.topic_tools.graph import check_against_contract
-    from facet0_ros.topic_tools.monitors import TopicMonitor
-
     contract = load_contract()
     unknown = [t for t in [*args.topics, *args.exclude] if t not in contract.topic_names()]
     if unknown:
