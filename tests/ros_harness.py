@@ -53,7 +53,7 @@ class RosHarness:
     def probe(self) -> Any:
         """A plain helper node that publishes test inputs and collects outputs."""
         if self._probe is None:
-            import rclpy
+            import rclpy  # noqa: PLC0415 (conftest loads this for every test: ROS only for the tests that use a harness)
 
             self._probe = self.add(rclpy.create_node("test_probe", context=self.context))
         return self._probe
@@ -127,14 +127,14 @@ class RosHarness:
 
 
 def _make_harness(executor_type: str) -> RosHarness:
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+    import rclpy  # noqa: PLC0415 (conftest loads this for every test: ROS only for the tests that use a harness)
+    from rclpy.context import Context  # noqa: PLC0415 (conftest loads this for every test: ROS only for the tests that use a harness)
+    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor  # noqa: PLC0415 (conftest loads this for every test: ROS only for the tests that use a harness)
 
     context = Context()
     rclpy.init(context=context, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
     if executor_type == "events":  # what the node processes spin (facet0_ros.executors)
-        from rclpy.experimental import EventsExecutor
+        from rclpy.experimental import EventsExecutor  # noqa: PLC0415 (conftest loads this for every test: ROS only for the tests that use a harness)
 
         return RosHarness(context, EventsExecutor(context=context))
     executor_cls = MultiThreadedExecutor if executor_type == "multi" else SingleThreadedExecutor
@@ -182,7 +182,7 @@ def ros_events() -> Iterator[RosHarness]:
 @pytest.fixture
 def cell() -> Iterator[Any]:
     """A real MuJoCo cell (no task fixture) reset with seed 0; closed afterwards."""
-    from facet0_sim.cell import Cell, CellConfig
+    from facet0_sim.cell import Cell, CellConfig  # noqa: PLC0415 (conftest loads this for every test: mujoco only for the cell fixture)
 
     sim = Cell(CellConfig())
     sim.reset(seed=0)

@@ -147,7 +147,7 @@ def _draw_wrench(ax: Any, s: TrialSeries) -> None:
     twin.plot(t, np.linalg.norm(s.wrench[:, 4:7], axis=1), color="0.4", lw=0.9, ls="--", label="|torque|")
     twin.set_ylabel("|torque| [N·m]", color="0.4")
     lines = ax.get_lines() + twin.get_lines()
-    ax.legend(lines, [l.get_label() for l in lines], loc="upper left", ncol=4, fontsize=8)
+    ax.legend(lines, [line.get_label() for line in lines], loc="upper left", ncol=4, fontsize=8)
     ax.set_title("wrist wrench (/ft/wrench, tool frame)", fontsize=9, loc="left")
 
 
@@ -188,7 +188,7 @@ def _draw_gripper(ax: Any, s: TrialSeries) -> None:
         twin.set_ylim(-0.05, 1.05)
         twin.set_ylabel("opening fraction", color="tab:orange")
         lines = lines + twin.get_lines()
-    ax.legend(lines, [l.get_label() for l in lines], loc="upper left", fontsize=8)
+    ax.legend(lines, [line.get_label() for line in lines], loc="upper left", fontsize=8)
     ax.set_title("gripper", fontsize=9, loc="left")
 
 

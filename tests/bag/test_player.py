@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+from geometry_msgs.msg import WrenchStamped
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from samples import sample_message
@@ -41,8 +42,6 @@ def write_timed_bag(bag_dir: Path) -> tuple[list[bytes], list[int]]:
 
 def replay(ros, bag_dir: Path, config: PlayerConfig, topic: str = "/ft/wrench", msg_type: type | None = None):
     """Play the bag into a raw subscription; (bytes, receive times s, /clock ns list, result)."""
-    from geometry_msgs.msg import WrenchStamped
-
     received, times, clock = [], [], []
 
     def on_message(data: bytes) -> None:

@@ -5,10 +5,12 @@ from pathlib import Path
 
 import rclpy
 import yaml
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 from rosbags.typesys import Stores, get_typestore
 from samples import sample_message
+from std_msgs.msg import String
 
 from facet0_ros.bag.definitions import DEFINITION_DELIMITER
 from facet0_ros.bag.reader import BagReader
@@ -88,9 +90,6 @@ def test_recorder_bag_is_read_by_rosbags_with_definitions_from_the_bag(ros, tmp_
 
 
 def test_regex_selection_discovers_graph_topics_with_their_publishers_qos(ros, tmp_path: Path) -> None:
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from std_msgs.msg import String
-
     best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
     matched = ros.probe.create_publisher(String, "/extra/status", best_effort)
     ignored = ros.probe.create_publisher(String, "/other/status", 10)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from facet0_ros.cell_loop import CellLoop, LoopConfig
+from facet0_sim.expert import ExpertConfig
 from facet0_sim.tasks import TASKS
 
 SEEDS = (0, 7)
@@ -63,7 +64,5 @@ def test_loop_config_rejects_a_decision_period_off_the_control_grid() -> None:
 
 
 def test_expert_config_rejects_out_of_range_values_naming_the_field() -> None:
-    from facet0_sim.expert import ExpertConfig
-
     with pytest.raises(ValueError, match=r"ExpertConfig.guarded_speed = 0.5 out of range \[0.0001, 0.1\]"):
         ExpertConfig(guarded_speed=0.5)

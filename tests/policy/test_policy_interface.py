@@ -31,6 +31,8 @@ from facet0_policy.interface import (
     data_ticks,
     elapsed_rows,
 )
+from facet0_ros.contract import load_contract
+from facet0_ros.policy_backend import SCRIPTED
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -102,7 +104,6 @@ def test_setup_cfg_declares_the_group_with_the_scripted_backend() -> None:
     parser.read(REPO / "setup.cfg")
     lines = [line.strip() for line in parser["options.entry_points"][ENTRY_POINT_GROUP].strip().splitlines()]
     assert "scripted = facet0_ros.policy_backend:SCRIPTED" in lines
-    from facet0_ros.policy_backend import SCRIPTED
 
     for line in lines:  # every declared target resolves to a backend
         name, value = (part.strip() for part in line.split("="))
@@ -112,8 +113,6 @@ def test_setup_cfg_declares_the_group_with_the_scripted_backend() -> None:
 
 
 def test_chunk_layout_is_the_contracts() -> None:
-    from facet0_ros.contract import load_contract
-
     layout = load_contract().chunk_layout
     check_layout(layout.columns, layout.executable_columns, layout.horizon, layout.row_period_s)
     assert (len(CHUNK_COLUMNS), EXECUTABLE_COLUMNS, HORIZON) == (13, 7, 50) and ROW_PERIOD_S == pytest.approx(1 / 15)

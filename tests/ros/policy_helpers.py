@@ -5,6 +5,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from rosgraph_msgs.msg import Clock
 
 from facet0_ros.messages import to_msg
 from facet0_ros.observation import (
@@ -91,8 +92,6 @@ class PolicyInputs:
 
     def advance(self, seconds: float) -> None:
         """Advance sim time by ``seconds``, publishing the inputs at their rates and spinning in between."""
-        from rosgraph_msgs.msg import Clock
-
         for _ in range(int(round(seconds / self.step_s))):
             self.now = round(self.now + self.step_s, 9)
             self.ros.publish("/clock", Clock(clock=time_msg(self.now)))

@@ -5,8 +5,9 @@ import dataclasses
 
 import numpy as np
 import pytest
+from std_srvs.srv import Trigger
 
-from facet0_ros import expert_view, wire
+from facet0_ros import expert_view, topics, wire
 from facet0_ros.lockstep import spin_until_idle
 from facet0_ros.messages import to_msg
 from facet0_ros.nodes.cell_sim_node import (
@@ -114,10 +115,6 @@ def test_node_rejects_bad_parameters_naming_them(ros):
 
 
 def test_lockstep_node_advances_clock_publishes_judge_view_and_resets(ros):
-    from std_srvs.srv import Trigger
-
-    from facet0_ros import topics
-
     node = ros.add(CellSimNode(context=ros.context, parameter_overrides={"mode": "lockstep", "base_seed": 3}))
     clocks, judges, views, frames = (ros.collect(t) for t in ("/clock", "/task/judge", "/sim/expert_view",
                                                               "/sim/task_frames"))

@@ -2,6 +2,7 @@
 the backend, checkpoint and device parameters both policy nodes pass into the BackendConfig."""
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 
 import numpy as np
@@ -167,8 +168,6 @@ def test_an_unknown_backend_fails_at_start_naming_the_closest(ros) -> None:
 
 @pytest.mark.parametrize("node_type", [CoarsePolicyNode, RefinementExpertNode])
 def test_policy_params_files_validate_and_set_backend_checkpoint_and_device(node_type) -> None:
-    import importlib
-
     module = importlib.import_module(node_type.__module__)
     path = Path(__file__).resolve().parents[2] / "params" / f"{module.NODE_NAME}.yaml"
     values = check_node_args(["--ros-args", "--params-file", str(path)], module.SCHEMA)

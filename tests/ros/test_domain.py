@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import pytest
+import rclpy
 
 from facet0_ros.domain import DomainBusy, choose_domain
 
@@ -33,8 +34,6 @@ def test_with_no_domain_set_the_run_picks_a_free_one_and_says_which():
 
 
 def test_a_second_run_on_the_domain_of_a_running_cell_refuses_to_start(ros, tmp_path):
-    import rclpy
-
     ros.add(rclpy.create_node("cell_sim", context=ros.context))
     result = subprocess.run([sys.executable, "-m", "facet0_ros.cli", "run", "--task", "ram", "--mode", "lockstep",
                              "--runs-dir", str(tmp_path)], capture_output=True, text=True, timeout=60,

@@ -7,6 +7,7 @@ import sys
 import threading
 
 import pytest
+import rclpy
 from std_msgs.msg import Float64
 
 from facet0_ros.executors import executor_kind, make_executor, spin
@@ -22,8 +23,6 @@ def test_the_executor_kind_comes_from_the_environment_and_a_bad_one_is_named() -
 
 @pytest.mark.parametrize("kind", ["events", "single"])
 def test_spin_dispatches_until_stopped(ros, kind) -> None:
-    import rclpy
-
     executor = make_executor(ros.context, kind)
     node = rclpy.create_node("spin_probe", context=ros.context)
     received: list[float] = []

@@ -5,6 +5,8 @@ import math
 
 import numpy as np
 import pytest
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
 
 from facet0_ros.cell_loop import tcp_state
 from facet0_ros.control.hybrid_controller import ControlMode, HybridController
@@ -120,9 +122,6 @@ def test_bad_parameters_are_refused_naming_them(ros):
 
 
 def test_node_commands_torque_per_joint_state_and_changes_scalar_gains_live(ros):
-    from rclpy.parameter import Parameter
-    from sensor_msgs.msg import JointState
-
     node = ros.add(HybridControllerNode(context=ros.context))
     efforts, grippers = ros.collect("/arm/effort_command"), ros.collect("/gripper/command")
     assert ros.wait_for_subscribers("/joint_states")

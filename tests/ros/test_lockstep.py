@@ -2,21 +2,28 @@
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
+import rclpy
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import Trigger
 
-from facet0_ros import topics
+from facet0_ros import expert_view, topics
 from facet0_ros.lockstep import LockstepCell, LockstepConfig, spin_until_idle
+from facet0_ros.messages import to_msg
+from facet0_ros.wire import decode_expert_view, decode_subgoal, decode_trial_record, encode_chunk
+from facet0_sim.expert import ScriptedExpert
+from facet0_sim.fixtures import make_fixture
+from facet0_sim.robot import GRIPPER_MAX_WIDTH
 
 
 def test_spin_until_idle_runs_a_whole_chain_of_callbacks(ros):
-    from std_msgs.msg import Float64
-
     relay = ros.add(__import__("rclpy").create_node("relay", context=ros.context))
     out = topics.create_publisher(relay, "/gripper/command", managed=False)
     received = ros.collect("/gripper/command")
     topics.create_subscription(relay, "/arm/effort_command", lambda msg: out.publish(Float64(data=msg.data[0])))
     assert ros.wait_for_subscribers("/arm/effort_command")
-    from std_msgs.msg import Float64MultiArray
 
     ros.publish("/arm/effort_command", Float64MultiArray(data=[2.5] * 7))
     ran = spin_until_idle(ros.executor)
@@ -32,8 +39,6 @@ def test_config_is_validated_naming_the_field():
 
 
 def _start_trial(cell: LockstepCell, probe) -> None:
-    from std_srvs.srv import Trigger
-
     client = topics.create_client(probe, "/task_supervisor/start_trial")
     assert cell.settle(client.service_is_ready)
     future = client.call_async(Trigger.Request())
@@ -42,8 +47,6 @@ def _start_trial(cell: LockstepCell, probe) -> None:
 
 def _probe(holder: dict):
     def factory(context):
-        import rclpy
-
         node = rclpy.create_node("probe", context=context)
         holder["node"] = node
         return node
@@ -52,17 +55,6 @@ def _probe(holder: dict):
 
 def _expert_node(context):
     """A deterministic decider: the scripted expert on /sim/expert_view, one chunk (its target on every row) per 50 ms."""
-    import pinocchio as pin
-    import rclpy
-    from rclpy.parameter import Parameter
-
-    from facet0_ros import expert_view
-    from facet0_ros.messages import to_msg
-    from facet0_ros.wire import decode_expert_view, decode_subgoal, encode_chunk
-    from facet0_sim.expert import ScriptedExpert
-    from facet0_sim.fixtures import make_fixture
-    from facet0_sim.robot import GRIPPER_MAX_WIDTH
-
     node = rclpy.create_node("expert", context=context, parameter_overrides=[Parameter("use_sim_time", value=True)])
     expert, latest = ScriptedExpert(make_fixture("ram")), {}
     for name in ("/sim/expert_view", "/arm/ee_pose", "/gripper/state", "/task/subgoal"):
@@ -122,8 +114,6 @@ def test_the_timers_follow_the_clock_and_the_drivers_run_at_the_control_rate():
 
 @pytest.mark.slow
 def test_a_ram_trial_runs_through_the_whole_cell_and_the_chain_advances():
-    from facet0_ros.wire import decode_trial_record
-
     holder: dict = {}
     with LockstepCell(LockstepConfig(task="ram", trial_timeout_s=40.0), extra_nodes=(_probe(holder),)) as cell:
         results, subgoals = [], []

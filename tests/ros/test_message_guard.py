@@ -5,6 +5,9 @@ import math
 
 import numpy as np
 import pytest
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from sensor_msgs.msg import Image, JointState
+from std_msgs.msg import Float64, Float64MultiArray
 
 from facet0_ros.contract import load_contract
 from facet0_ros.diagnostics import DIAGNOSTICS_TOPIC
@@ -26,15 +29,11 @@ def spec(name: str):
 
 
 def joint_state(**fields):
-    from sensor_msgs.msg import JointState
-
     values = {"name": JOINTS, "position": HOME_POSTURE.tolist(), "velocity": [0.0] * 7, "effort": [0.0] * 7}
     return JointState(**{**values, **fields})
 
 
 def wrench(fz: float = 0.0, frame: str = "ft_sensor"):
-    from geometry_msgs.msg import WrenchStamped
-
     msg = WrenchStamped()
     msg.header.frame_id = frame
     msg.wrench.force.z = fz
@@ -42,9 +41,6 @@ def wrench(fz: float = 0.0, frame: str = "ft_sensor"):
 
 
 def test_good_messages_pass_the_contract_check():
-    from geometry_msgs.msg import PoseStamped
-    from std_msgs.msg import Float64, Float64MultiArray
-
     pose = PoseStamped()
     pose.header.frame_id = "base_link"
     pose.pose.orientation.w = 1.0
@@ -71,10 +67,6 @@ def test_a_malformed_message_is_rejected_naming_the_field(topic, make, reason):
 
 
 def test_effort_commands_images_and_poses_are_checked_for_shape_and_meaning():
-    from geometry_msgs.msg import PoseStamped
-    from sensor_msgs.msg import Image
-    from std_msgs.msg import Float64, Float64MultiArray
-
     with pytest.raises(MessageRejected, match="data has 0 values, expected 7"):
         check_message(spec("/arm/effort_command"), Float64MultiArray())
     with pytest.raises(MessageRejected, match="is not finite"):
@@ -102,8 +94,6 @@ def _status(diagnostics: list, node_name: str) -> dict[str, str]:
 
 
 def test_the_controller_survives_every_malformed_input_counts_them_and_keeps_commanding(ros):
-    from std_msgs.msg import Float64MultiArray
-
     node = ros.add(HybridControllerNode(context=ros.context))
     efforts, diagnostics = ros.collect("/arm/effort_command"), ros.collect(DIAGNOSTICS_TOPIC)
     assert ros.wait_for_subscribers("/joint_states") and ros.wait_for_subscribers("/ft/wrench")
@@ -159,8 +149,6 @@ class _Node:
 
 
 def test_a_callback_that_raises_is_counted_and_logged_once_a_second_and_the_next_message_is_handled():
-    from std_msgs.msg import Float64
-
     node, handled = _Node(), []
 
     def callback(msg) -> None:

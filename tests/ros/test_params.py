@@ -1,6 +1,7 @@
 """Parameter schemas: start-up validation of params files, descriptors, and live changes through set_parameters."""
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,6 +12,7 @@ from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 
+from facet0_ros.nodes import arm_driver_node as arm_driver
 from facet0_ros.params import (
     ParameterError,
     ParamSchema,
@@ -207,8 +209,6 @@ def test_array_parameter_live_change_reaches_the_config(ros) -> None:
 
 @pytest.mark.parametrize("node", ["arm_driver", "ft_driver", "camera_driver"])
 def test_driver_params_files_validate_against_their_schema(node: str) -> None:
-    import importlib
-
     schema = importlib.import_module(f"facet0_ros.nodes.{node}_node").SCHEMA
     path = Path(__file__).resolve().parents[2] / "params" / f"{node}.yaml"
     values = check_node_args(["--ros-args", "--params-file", str(path)], schema)
@@ -216,8 +216,6 @@ def test_driver_params_files_validate_against_their_schema(node: str) -> None:
 
 
 def test_driver_main_refuses_a_bad_params_file(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    from facet0_ros.nodes import arm_driver_node as arm_driver
-
     path = write_params(tmp_path, "command_timeout_s: 5.0", node="arm_driver")
     assert arm_driver.main(["arm_driver", "--ros-args", "--params-file", str(path)]) == 2
     message = capsys.readouterr().err

@@ -11,11 +11,13 @@ from pathlib import Path
 import pytest
 import yaml
 
+from facet0_ros.launch.launcher import load_cell_description
 from facet0_ros.run import (
     ControllerFigures,
     RunOptions,
     TrialOutcome,
     format_table,
+    realtime_description,
     results_summary,
     run,
 )
@@ -73,9 +75,6 @@ def test_a_lockstep_run_writes_results_next_to_its_log_and_prints_json(tmp_path)
 
 
 def test_the_realtime_description_of_a_relative_run_dir_loads_from_any_directory(tmp_path, monkeypatch):
-    from facet0_ros.launch.launcher import load_cell_description
-    from facet0_ros.run import realtime_description
-
     monkeypatch.chdir(tmp_path)
     (tmp_path / "runs" / "now").mkdir(parents=True)
     options = RunOptions(task="disk", trials=1, mode="realtime", seed=7)

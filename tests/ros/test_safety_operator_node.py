@@ -6,6 +6,8 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import JointState
 
 from facet0_ros.messages import to_msg
 from facet0_ros.nodes.safety_operator_node import (
@@ -72,9 +74,6 @@ def node(ros):
 
 
 def publish_state(ros) -> None:
-    from geometry_msgs.msg import PoseStamped
-    from sensor_msgs.msg import JointState
-
     pose = PoseStamped()
     pose.header.frame_id = "base_link"
     pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = TCP.tolist()

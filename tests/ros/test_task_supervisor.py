@@ -5,7 +5,9 @@ import math
 
 import numpy as np
 import pytest
+from std_srvs.srv import Trigger
 
+from facet0_ros import topics
 from facet0_ros.control.hybrid_controller import ControlMode
 from facet0_ros.lockstep import spin_until_idle
 from facet0_ros.messages import to_msg
@@ -126,10 +128,6 @@ def test_rejects_an_unknown_task_naming_the_closest(ros):
 
 
 def test_start_trial_resets_the_cell_and_publishes_instruction_subgoal_and_start(ros):
-    from std_srvs.srv import Trigger
-
-    from facet0_ros import topics
-
     sim = ros.add(CellSimNode(context=ros.context, parameter_overrides={"mode": "lockstep", "base_seed": 11}))
     ros.add(TaskSupervisorNode(context=ros.context))
     trial, subgoal, instruction = (ros.collect(t) for t in ("/task/trial", "/task/subgoal", "/task/instruction"))

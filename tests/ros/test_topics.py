@@ -5,6 +5,7 @@ import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
+from rclpy.lifecycle import LifecycleNode, LifecyclePublisher
 from rclpy.qos import DurabilityPolicy
 from std_msgs.msg import String
 
@@ -28,8 +29,6 @@ def test_every_contract_topic_builds_a_publisher_and_subscription(ros, name: str
 
 
 def test_lifecycle_node_gets_managed_publishers(ros) -> None:
-    from rclpy.lifecycle import LifecycleNode, LifecyclePublisher
-
     node = ros.add(LifecycleNode("managed_check", context=ros.context))
     assert isinstance(topics.create_publisher(node, "/ft/wrench"), LifecyclePublisher)
     assert not isinstance(topics.create_publisher(node, "/diagnostics", managed=False), LifecyclePublisher)

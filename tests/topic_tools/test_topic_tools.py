@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import threading
+import time
 from contextlib import contextmanager
 from typing import Iterator
 
@@ -82,8 +83,6 @@ def test_pub_once_reaches_a_subscriber_with_the_yaml_fields(ros, capsys) -> None
 
 
 def _wait(predicate, timeout_s: float = 5.0) -> bool:
-    import time
-
     deadline = time.monotonic() + timeout_s
     while not predicate() and time.monotonic() < deadline:
         time.sleep(0.01)
