@@ -89,7 +89,10 @@ def naive_record_main(bag_dir: str, topics: list[str]) -> None:
         qos = profile(spec.qos)
         qos.depth = 1000
         node.create_subscription(
-            spec.msg_class(), name, lambda msg, n=name: core.on_message(n, serialize_message(msg), time.time_ns(), 0), qos
+            spec.msg_class(),
+            name,
+            lambda msg, n=name: core.on_message(n, serialize_message(msg), time.time_ns(), 0),
+            qos,
         )
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -104,7 +107,11 @@ def naive_record_main(bag_dir: str, topics: list[str]) -> None:
 def _recorder_command(kind: str, bag_dir: Path, topics: list[str]) -> list[str]:
     if kind == "raw":
         return [sys.executable, "-m", "facet0_ros.bag.cli", "record", "-o", str(bag_dir), *topics]
-    return [sys.executable, "-c", f"from bench.bench_bag import naive_record_main; naive_record_main({str(bag_dir)!r}, {topics!r})"]
+    return [
+        sys.executable,
+        "-c",
+        f"from bench.bench_bag import naive_record_main; naive_record_main({str(bag_dir)!r}, {topics!r})",
+    ]
 
 
 def measure_recorder(kind: str, streams: dict[str, tuple[str, float]], seconds: float) -> dict[str, float]:
@@ -113,16 +120,24 @@ def measure_recorder(kind: str, streams: dict[str, tuple[str, float]], seconds: 
         return _measure_recorder(kind, streams, seconds, Path(scratch) / kind)
 
 
-def _measure_recorder(kind: str, streams: dict[str, tuple[str, float]], seconds: float, bag_dir: Path) -> dict[str, float]:
-    child = subprocess.Popen(_recorder_command(kind, bag_dir, list(streams)), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                             env={**os.environ, "ROS_DOMAIN_ID": str(BENCH_DOMAIN_ID)})
+def _measure_recorder(
+    kind: str, streams: dict[str, tuple[str, float]], seconds: float, bag_dir: Path
+) -> dict[str, float]:
+    child = subprocess.Popen(
+        _recorder_command(kind, bag_dir, list(streams)),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env={**os.environ, "ROS_DOMAIN_ID": str(BENCH_DOMAIN_ID)},
+    )
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=BENCH_DOMAIN_ID)
     node = rclpy.create_node("bench_publisher", context=context)
     try:
         publisher = PacedPublisher(node, streams)
         deadline = time.monotonic() + 30.0
-        while any(p.get_subscription_count() == 0 for p in publisher.publishers.values()) and time.monotonic() < deadline:
+        while (
+            any(p.get_subscription_count() == 0 for p in publisher.publishers.values()) and time.monotonic() < deadline
+        ):
             time.sleep(0.05)
         time.sleep(1.0)  # the recorder's readers match our writers too
         cpu_before = _child_cpu_s(child.pid)

@@ -47,7 +47,9 @@ def _controller_times(rng: np.random.Generator) -> np.ndarray:
 def _safety_times(rng: np.random.Generator) -> np.ndarray:
     operator = SafetyOperator(SafetyConfig(keep_out_min=(0.4, -0.1, 0.0), keep_out_max=(0.6, 0.1, 0.15)))
     state = np.array([0.5, 0.0, 0.3, np.pi, 0.0, 0.0, 1.0])
-    targets = state + np.hstack([rng.normal(0.0, 0.02, size=(STEPS + WARMUP, 6)), rng.uniform(-0.2, 0.2, (STEPS + WARMUP, 1))])
+    targets = state + np.hstack(
+        [rng.normal(0.0, 0.02, size=(STEPS + WARMUP, 6)), rng.uniform(-0.2, 0.2, (STEPS + WARMUP, 1))]
+    )
     return _time_us(lambda i: operator.step(targets[i], state))
 
 

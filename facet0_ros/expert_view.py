@@ -15,10 +15,15 @@ from facet0_sim.expert import ExpertObservation
 
 def view_of_fixture(fixture: Any, data: Any, stamp_s: float) -> ExpertView:
     """The view from a fixture's privileged read-outs of ``data`` (a ``mujoco.MjData``) at ``stamp_s`` s of sim time."""
-    return ExpertView(stamp_s=float(stamp_s), part_pose=fixture.part_pose(data), part_held=bool(fixture.part_held(data)),
-                      part_goal_pose=fixture.part_goal_pose(data), slot_frame=fixture.slot_frame(data),
-                      press_points=tuple(fixture.press_points(data)),
-                      latches_clicked=tuple(bool(c) for c in fixture.latches_clicked(data)))
+    return ExpertView(
+        stamp_s=float(stamp_s),
+        part_pose=fixture.part_pose(data),
+        part_held=bool(fixture.part_held(data)),
+        part_goal_pose=fixture.part_goal_pose(data),
+        slot_frame=fixture.slot_frame(data),
+        press_points=tuple(fixture.press_points(data)),
+        latches_clicked=tuple(bool(c) for c in fixture.latches_clicked(data)),
+    )
 
 
 def expert_observation(view: ExpertView, subgoal_index: int, tcp_pose: Pose, now: float,

@@ -1,13 +1,12 @@
 """Lockstep mode: every node of the cell in one process on one executor, /clock advanced only when all is idle.
 
-Each tick: spin the executor (one that serves its nodes in the order they were added) until no callback is ready (two consecutive zero-timeout waits find
-nothing: the first may only finish the previous wait's batch, the second is a fresh wait), then
-step the cell one control period and publish ``/clock``. Every node runs with ``use_sim_time``, so
-its timers follow ``/clock``; the drivers use in-process devices on the sim's own ``Cell`` (no
-shared memory); publish-to-subscription delivery inside one context is synchronous, so the order
-of callbacks, and with it a seeded run, is the same bit for bit on every run. The context uses
-``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` semantics only for its own participant: nothing from other
-processes on the machine reaches it (see :func:`isolated_context`).
+Each tick: spin the executor (one that serves its nodes in the order they were added) until no callback is ready
+(two consecutive zero-timeout waits find nothing: the first may only finish the previous wait's batch, the second is
+a fresh wait), then step the cell one control period and publish ``/clock``. Every node runs with ``use_sim_time``,
+so its timers follow ``/clock``; the drivers use in-process devices on the sim's own ``Cell`` (no shared memory);
+publish-to-subscription delivery inside one context is synchronous, so the order of callbacks, and with it a seeded
+run, is the same bit for bit on every run. The context uses ``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` semantics only for
+its own participant: nothing from other processes on the machine reaches it (see :func:`isolated_context`).
 """
 from __future__ import annotations
 

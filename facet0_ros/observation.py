@@ -11,7 +11,8 @@ N·m in the sensor frame, with a mask of the ticks that have a sample no older t
 ``wrench_max_gap_s``.
 
 Message -> numpy is a chain of small frozen transforms, one per message type (:class:`ImageToArray`,
-:class:`PoseToTcp`, :class:`GripperToOpening`, :class:`WrenchToArray`, :class:`StatusToSubgoal`); each one's ``to_msg`` is the mirror encoding
+:class:`PoseToTcp`, :class:`GripperToOpening`, :class:`WrenchToArray`, :class:`StatusToSubgoal`); each one's
+``to_msg`` is the mirror encoding
 (used by tests, benchmarks and any node that publishes the input). The interface's
 :class:`~facet0_policy.interface.WrenchRing` holds the high-rate wrench stream in a buffer allocated
 once and resamples it on demand (the dataset builder samples bags the same way).

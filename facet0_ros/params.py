@@ -318,7 +318,9 @@ def render_params_file(schema: ParamSchema, declared_in: str) -> str:
         text = yaml.safe_dump({spec.name: value}, default_flow_style=True, width=1000).strip()[1:-1]
         unit = f"[{spec.unit}] " if spec.unit else ""
         live = " (live)" if spec.live else ""
-        choices = f" {{{', '.join(map(str, spec.choices))}}}" if spec.choices is not None and len(spec.choices) <= 8 else ""
+        choices = (
+            f" {{{', '.join(map(str, spec.choices))}}}" if spec.choices is not None and len(spec.choices) <= 8 else ""
+        )
         lines.append(f"    {text}  # {unit}{spec.description}{choices}{live}")
     return "\n".join(lines) + "\n"
 

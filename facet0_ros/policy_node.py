@@ -215,10 +215,18 @@ class PolicyNode(DriverNode):
             return {}
         latency = self.backend.latency_us()
         decision = self.last_decision
-        return {"backend": self.config.backend, "device": self.config.device, "chunks_published": self.published, "holds": self.holds,
-                "mode": decision.mode if decision else "none", "hold_reason": decision.reason if decision else "",
-                "inference_latency_ms_last": latency["last"] / 1e3, "inference_latency_ms_p50": latency["p50"] / 1e3,
-                "inference_latency_ms_p99": latency["p99"] / 1e3, "rejected_messages": self.rejected_messages}
+        return {
+            "backend": self.config.backend,
+            "device": self.config.device,
+            "chunks_published": self.published,
+            "holds": self.holds,
+            "mode": decision.mode if decision else "none",
+            "hold_reason": decision.reason if decision else "",
+            "inference_latency_ms_last": latency["last"] / 1e3,
+            "inference_latency_ms_p50": latency["p50"] / 1e3,
+            "inference_latency_ms_p99": latency["p99"] / 1e3,
+            "rejected_messages": self.rejected_messages,
+        }
 
     def _safe_stop(self) -> None:
         """Forget the trial: the backend's state and every input (nothing stale on re-activate)."""

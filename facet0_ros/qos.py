@@ -74,8 +74,12 @@ def replay_qos(profiles: Iterable[Mapping[str, Any]], default_depth: int = 10) -
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliabilities == {ReliabilityPolicy.RELIABLE} else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if durabilities == {DurabilityPolicy.TRANSIENT_LOCAL} else DurabilityPolicy.VOLATILE,
+        reliability=ReliabilityPolicy.RELIABLE
+        if reliabilities == {ReliabilityPolicy.RELIABLE}
+        else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL
+        if durabilities == {DurabilityPolicy.TRANSIENT_LOCAL}
+        else DurabilityPolicy.VOLATILE,
     )
 
 

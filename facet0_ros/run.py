@@ -449,11 +449,14 @@ def format_table(summary: Mapping[str, Any]) -> str:
     for s in summary["subgoals"]:
         lines.append(f"{s['index']:>2} {s['verb']:<8} {s['success_rate']:>8.0%} {s['violations']:>10d} "
                      f"{s['peak_off_axis_force_n']:>16.2f} {s['mean_duration_s']:>12.2f}")
-    lines += ["", f"{'success':>8} {'violations':>10} {'peak off-axis N':>16} {'placement mm':>13} {'cycle s':>8} "
-                  f"{'latency p50 ms':>15} {'ctrl p50/p99 ms':>16} {'misses':>7}",
-              f"{t['success_rate']:>8.0%} {t['violations']:>10d} {t['peak_off_axis_force_n']:>16.2f} "
-              f"{t['placement_error_mm']:>13.3f} {t['cycle_time_s']:>8.2f} {t['command_latency_p50_ms']:>15.1f} "
-              f"{t['control_period_p50_ms']:>7.2f}/{t['control_period_p99_ms']:<8.2f} {t['control_deadline_misses']:>7d}"]
+    lines += [
+        "",
+        f"{'success':>8} {'violations':>10} {'peak off-axis N':>16} {'placement mm':>13} {'cycle s':>8} "
+        f"{'latency p50 ms':>15} {'ctrl p50/p99 ms':>16} {'misses':>7}",
+        f"{t['success_rate']:>8.0%} {t['violations']:>10d} {t['peak_off_axis_force_n']:>16.2f} "
+        f"{t['placement_error_mm']:>13.3f} {t['cycle_time_s']:>8.2f} {t['command_latency_p50_ms']:>15.1f} "
+        f"{t['control_period_p50_ms']:>7.2f}/{t['control_period_p99_ms']:<8.2f} {t['control_deadline_misses']:>7d}",
+    ]
     return "\n".join(lines)
 
 

@@ -51,7 +51,11 @@ def ros_session(node_name: str) -> Iterator[tuple[Any, Any]]:
     from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415 (the bag and topic tools load without rclpy until a tool runs)
 
     context = Context()
-    rclpy.init(context=context, domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")), signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(
+        context=context,
+        domain_id=int(os.environ.get("ROS_DOMAIN_ID", "0")),
+        signal_handler_options=SignalHandlerOptions.NO,
+    )
     previous = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     node = rclpy.create_node(node_name, context=context, start_parameter_services=False)
     try:

@@ -1,4 +1,5 @@
-"""The policy protocol, what every backend is built from, and the registry of backends by name (entry-point group ``facet0.policy_backends``).
+"""The policy protocol, what every backend is built from, and the registry of backends by name (entry-point group
+``facet0.policy_backends``).
 
 A backend joins by declaring an entry point in its package's metadata (``setup.cfg``)::
 

@@ -33,8 +33,11 @@ def check_layout(columns: Sequence[str], executable_columns: int, horizon: int, 
         horizon: rows per chunk.
         row_period_s: s between rows.
     """
-    expected = (("columns", tuple(columns), CHUNK_COLUMNS), ("executable_columns", executable_columns, EXECUTABLE_COLUMNS),
-                ("horizon", horizon, HORIZON))
+    expected = (
+        ("columns", tuple(columns), CHUNK_COLUMNS),
+        ("executable_columns", executable_columns, EXECUTABLE_COLUMNS),
+        ("horizon", horizon, HORIZON),
+    )
     for name, got, want in expected:
         if got != want:
             raise ValueError(f"chunk_layout.{name} = {got!r}, the policy interface fixes it to {want!r}")
@@ -73,7 +76,8 @@ def advance_chunk(chunk: np.ndarray, rows: int) -> np.ndarray:
 
 
 def elapsed_rows(chunk_stamp_s: float, now_s: float, row_period_s: float = ROW_PERIOD_S) -> int:
-    """Rows of a chunk stamped ``chunk_stamp_s`` whose due time has passed at ``now_s`` (>= 0; a row due exactly now counts).
+    """Rows of a chunk stamped ``chunk_stamp_s`` whose due time has passed at ``now_s`` (>= 0; a row due exactly now
+    counts).
 
     Args:
         chunk_stamp_s: s, the due time of row 0.

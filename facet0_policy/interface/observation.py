@@ -1,4 +1,5 @@
-"""What a policy sees at one decision (:class:`PolicyObservation`, arrays only) and the data timeline its wrench history is sampled on.
+"""What a policy sees at one decision (:class:`PolicyObservation`, arrays only) and the data timeline its wrench
+history is sampled on.
 
 The observation owns every array it carries (all writable, none shared with another observation
 or with a message buffer), so a policy may transform them in place. The wrench history is the
@@ -71,8 +72,10 @@ class PolicyObservation:
     def __post_init__(self) -> None:
         k = self.wrench_mask.shape
         if self.wrench_history.shape != (*k, 6) or self.wrench_ticks_s.shape != k or len(k) != 1:
-            raise ValueError(f"PolicyObservation: wrench_history {self.wrench_history.shape}, wrench_mask "
-                             f"{self.wrench_mask.shape}, wrench_ticks_s {self.wrench_ticks_s.shape}: expected (K, 6), (K,), (K,)")
+            raise ValueError(
+                f"PolicyObservation: wrench_history {self.wrench_history.shape}, wrench_mask "
+                f"{self.wrench_mask.shape}, wrench_ticks_s {self.wrench_ticks_s.shape}: expected (K, 6), (K,), (K,)"
+            )
         if self.kinematic_state.shape != (7,) or self.task_rotation.shape != (3, 3):
             raise ValueError(f"PolicyObservation: kinematic_state {self.kinematic_state.shape}, task_rotation "
                              f"{self.task_rotation.shape}: expected (7,), (3, 3)")

@@ -31,7 +31,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     record.add_argument("-a", "--all", action="store_true", help="record every topic on the graph")
     record.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd", help="MCAP chunk compression")
     record.add_argument("--chunk-size", type=int, default=256 * 1024, help="MCAP chunk size, bytes")
-    record.add_argument("--flush-interval", type=float, default=0.25, help="close the open chunk at least this often, s")
+    record.add_argument(
+        "--flush-interval", type=float, default=0.25, help="close the open chunk at least this often, s"
+    )
     record.add_argument("--duration", type=float, help="stop after this many seconds (default: at Ctrl-C)")
     record.set_defaults(func=guarded(f"{PROG} record", _record))
 
@@ -42,7 +44,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     play.add_argument("--topics", nargs="+", default=(), help="replay only these topics")
     play.add_argument("-m", "--remap", nargs="+", default=(), metavar="FROM:=TO", help="rename topics")
     play.add_argument("--start-offset", type=float, default=0.0, help="skip this many seconds of the bag's start")
-    play.add_argument("--clock", type=float, nargs="?", const=40.0, default=0.0, metavar="HZ", help="publish /clock (default 40 Hz)")
+    play.add_argument(
+        "--clock", type=float, nargs="?", const=40.0, default=0.0, metavar="HZ", help="publish /clock (default 40 Hz)"
+    )
     play.add_argument("-d", "--delay", type=float, default=0.0, help="wait this long after creating publishers, s")
     play.set_defaults(func=guarded(f"{PROG} play", _play))
 
@@ -66,7 +70,9 @@ def _record(args: argparse.Namespace) -> int:
     if not (args.topics or args.regex or args.all):
         selection = None
     config = RecorderConfig(
-        writer=WriterConfig(chunk_size_bytes=args.chunk_size, compression=args.compression, flush_interval_s=args.flush_interval)
+        writer=WriterConfig(
+            chunk_size_bytes=args.chunk_size, compression=args.compression, flush_interval_s=args.flush_interval
+        )
     )
     with ros_session("recorder_cli") as (context, _):
         recorder = Recorder(context, selection, output, config)
@@ -114,7 +120,10 @@ def _play(args: argparse.Namespace) -> int:
             player.close()
     if result is not None:
         p50, p99 = result.lateness_percentiles(50, 99)
-        print(f"published {sum(result.published.values())} messages; timing error p50 {p50 * 1e3:.2f} ms, p99 {p99 * 1e3:.2f} ms")
+        print(
+            f"published {sum(result.published.values())} messages; timing error p50 {p50 * 1e3:.2f} ms, p99 "
+            f"{p99 * 1e3:.2f} ms"
+        )
     return 0
 
 

@@ -51,7 +51,8 @@ def format_bag_info(bag: Path) -> str:
         frequency = (topic.message_count - 1) / duration_s if duration_s > 0 and topic.message_count > 1 else 0.0
         label = "Topic information: " if index == 0 else " " * 19
         lines.append(
-            f"{label}Topic: {topic.name:<{width}} | Type: {topic.type:<{type_width}} | Count: {topic.message_count:>7d} | "
+            f"{label}Topic: {topic.name:<{width}} | Type: {topic.type:<{type_width}} | Count: "
+            f"{topic.message_count:>7d} | "
             f"Frequency: {frequency:8.2f} Hz | Serialization Format: {topic.serialization_format}"
         )
     if not meta.topics:

@@ -86,7 +86,9 @@ class Player:
         selected = list(config.topics) or list(topics)
         unknown = [t for t in selected if t not in topics]
         if unknown:
-            raise BagError(f"topic(s) {', '.join(unknown)} not in bag {self.reader.bag_dir}; it has {', '.join(sorted(topics))}")
+            raise BagError(
+                f"topic(s) {', '.join(unknown)} not in bag {self.reader.bag_dir}; it has {', '.join(sorted(topics))}"
+            )
         if config.clock_hz > 0:
             selected = [t for t in selected if t != CLOCK_TOPIC]
         self.reader.check_compatible(selected, load_contract().version)

@@ -125,13 +125,18 @@ def plot_trial(bag: Path, output: Path) -> list[str]:
         if has
     ]
     heights = [1.0 if name != "timeline" else 0.7 for name, _ in panels]
-    fig, axes = plt.subplots(len(panels), 1, sharex=True, figsize=(13, 2.3 * len(panels) + 1), height_ratios=heights, squeeze=False)
+    fig, axes = plt.subplots(
+        len(panels), 1, sharex=True, figsize=(13, 2.3 * len(panels) + 1), height_ratios=heights, squeeze=False
+    )
     for ax, (_, draw) in zip(axes[:, 0], panels):
         draw(ax, series)
         ax.grid(True, alpha=0.3)
     axes[-1, 0].set_xlabel("time since bag start [s]")
     axes[-1, 0].set_xlim(0.0, max(series.duration_s, 1e-3))
-    fig.suptitle(f"trial {Path(bag).name}" + (f"   (skipped: {', '.join(n.split()[0] for n in notes)})" if notes else ""), fontsize=11)
+    fig.suptitle(
+        f"trial {Path(bag).name}" + (f"   (skipped: {', '.join(n.split()[0] for n in notes)})" if notes else ""),
+        fontsize=11,
+    )
     fig.tight_layout()
     fig.savefig(output, dpi=110)
     plt.close(fig)
@@ -164,7 +169,11 @@ def _draw_position(ax: Any, s: TrialSeries) -> None:
                     lw=1.0, ls="--", alpha=0.7, label=f"{axis} target")
     ax.set_ylabel("Δ position [mm]")
     ax.legend(loc="lower left", ncol=6, fontsize=8)
-    ax.set_title("end-effector position (/arm/ee_pose, solid) vs safety target (/safety/target, dashed), base frame", fontsize=9, loc="left")
+    ax.set_title(
+        "end-effector position (/arm/ee_pose, solid) vs safety target (/safety/target, dashed), base frame",
+        fontsize=9,
+        loc="left",
+    )
 
 
 def _draw_error(ax: Any, s: TrialSeries) -> None:
@@ -179,12 +188,26 @@ def _draw_error(ax: Any, s: TrialSeries) -> None:
 
 def _draw_gripper(ax: Any, s: TrialSeries) -> None:
     if len(s.gripper_width):
-        ax.plot(s.gripper_width[:, 0], s.gripper_width[:, 1] * 1e3, color="tab:purple", lw=1.1, label="width (/gripper/state)")
+        ax.plot(
+            s.gripper_width[:, 0],
+            s.gripper_width[:, 1] * 1e3,
+            color="tab:purple",
+            lw=1.1,
+            label="width (/gripper/state)",
+        )
     ax.set_ylabel("width [mm]", color="tab:purple")
     lines = ax.get_lines()
     if len(s.gripper_command):
         twin = ax.twinx()
-        twin.step(s.gripper_command[:, 0], s.gripper_command[:, 1], where="post", color="tab:orange", lw=1.0, ls="--", label="command (/gripper/command)")
+        twin.step(
+            s.gripper_command[:, 0],
+            s.gripper_command[:, 1],
+            where="post",
+            color="tab:orange",
+            lw=1.0,
+            ls="--",
+            label="command (/gripper/command)",
+        )
         twin.set_ylim(-0.05, 1.05)
         twin.set_ylabel("opening fraction", color="tab:orange")
         lines = lines + twin.get_lines()
@@ -216,4 +239,6 @@ def _draw_timeline(ax: Any, s: TrialSeries) -> None:
     ax.set_yticks([2.0, 1.0, 0.0], ["sub-goal", "phase", "safety events"])
     ax.set_ylim(-0.6, 2.6)
     ax.grid(False)
-    ax.set_title("sub-goals (/task/subgoal), contact phase (/task/judge), safety events (/safety/events)", fontsize=9, loc="left")
+    ax.set_title(
+        "sub-goals (/task/subgoal), contact phase (/task/judge), safety events (/safety/events)", fontsize=9, loc="left"
+    )

@@ -32,7 +32,13 @@ from facet0_ros.contract import import_message_type
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 # What a torn tail of an MCAP file raises when parsed: short reads, bad lengths, bad compression.
-_TRUNCATION_ERRORS: tuple[type[BaseException], ...] = (McapError, EOFError, ValueError, struct.error, UnicodeDecodeError)
+_TRUNCATION_ERRORS: tuple[type[BaseException], ...] = (
+    McapError,
+    EOFError,
+    ValueError,
+    struct.error,
+    UnicodeDecodeError,
+)
 try:
     _TRUNCATION_ERRORS += (zstandard.ZstdError,)
 except ImportError:  # the mcap reader then cannot read zstd chunks either
@@ -224,21 +230,31 @@ class BagReader:
         if wanted is not None:
             unknown = sorted(wanted - set(self.topics()))
             if unknown:
-                raise BagError(f"topic(s) {', '.join(unknown)} not in bag {self.bag_dir}; it has {', '.join(sorted(self.topics()))}")
+                raise BagError(
+                    f"topic(s) {', '.join(unknown)} not in bag {self.bag_dir}; it has "
+                    f"{', '.join(sorted(self.topics()))}"
+                )
         if self.indexed:
             yield from self._indexed_messages(wanted, start_ns, end_ns)
         else:
             yield from self._streamed_messages(wanted, start_ns, end_ns)
 
-    def _indexed_messages(self, wanted: set[str] | None, start_ns: int | None, end_ns: int | None) -> Iterator[BagMessage]:
+    def _indexed_messages(
+        self, wanted: set[str] | None, start_ns: int | None, end_ns: int | None
+    ) -> Iterator[BagMessage]:
         with open(self.mcap_path, "rb") as stream:
             reader = SeekingReader(stream)
             for schema, channel, message in reader.iter_messages(
-                topics=None if wanted is None else sorted(wanted), starting_at=start_ns, ending_before=end_ns, log_time_order=True
+                topics=None if wanted is None else sorted(wanted),
+                starting_at=start_ns,
+                ending_before=end_ns,
+                log_time_order=True,
             ):
                 yield BagMessage(channel.topic, schema.name, message.log_time, message.publish_time, message.data)
 
-    def _streamed_messages(self, wanted: set[str] | None, start_ns: int | None, end_ns: int | None) -> Iterator[BagMessage]:
+    def _streamed_messages(
+        self, wanted: set[str] | None, start_ns: int | None, end_ns: int | None
+    ) -> Iterator[BagMessage]:
         schemas: dict[int, Schema] = {}
         channels: dict[int, Channel] = {}
         for record in self._stream_records():
@@ -250,7 +266,9 @@ class BagReader:
                 channel = channels[record.channel_id]
                 if wanted is not None and channel.topic not in wanted:
                     continue
-                if (start_ns is not None and record.log_time < start_ns) or (end_ns is not None and record.log_time >= end_ns):
+                if (start_ns is not None and record.log_time < start_ns) or (
+                    end_ns is not None and record.log_time >= end_ns
+                ):
                     continue
                 yield BagMessage(
                     channel.topic, schemas[channel.schema_id].name, record.log_time, record.publish_time, record.data

@@ -71,7 +71,9 @@ def format_stats(stats: Mapping[str, TopicStats]) -> str:
     lines = [f"{'topic':<{width}}  {'received':>9} {'written':>9} {'dropped':>8} {'bytes':>12}"]
     for name, s in sorted(stats.items()):
         lines.append(f"{name:<{width}}  {s.received:>9d} {s.written:>9d} {s.dropped:>8d} {s.bytes:>12d}")
-    total = TopicStats(*(sum(getattr(s, f) for s in stats.values()) for f in ("received", "written", "dropped", "bytes")))
+    total = TopicStats(
+        *(sum(getattr(s, f) for s in stats.values()) for f in ("received", "written", "dropped", "bytes"))
+    )
     lines.append(f"{'total':<{width}}  {total.received:>9d} {total.written:>9d} {total.dropped:>8d} {total.bytes:>12d}")
     return "\n".join(lines)
 
@@ -87,7 +89,9 @@ class RecordingCore:
 
     _STOP = object()
 
-    def __init__(self, bag_dir: Path, config: RecorderConfig = RecorderConfig(), custom_data: Mapping[str, str] | None = None):
+    def __init__(
+        self, bag_dir: Path, config: RecorderConfig = RecorderConfig(), custom_data: Mapping[str, str] | None = None
+    ):
         self.config = config
         self._writer = BagWriter(bag_dir, config.writer, custom_data)
         self.bag_dir = self._writer.bag_dir
@@ -311,7 +315,12 @@ class Recorder:
             self._core.add_topic(TopicInfo(name=name, type=type_name, offered_qos_profiles=tuple(offered)))
             events = SubscriptionEventCallbacks(message_lost=partial(self._on_lost, name))
             self._subscriptions[name] = self._node.create_subscription(
-                msg_type, name, partial(self._on_message, name, self._receive_clock()), qos, raw=True, event_callbacks=events
+                msg_type,
+                name,
+                partial(self._on_message, name, self._receive_clock()),
+                qos,
+                raw=True,
+                event_callbacks=events,
             )
 
     def _on_message(self, topic: str, now_ns: Callable[[], int], data: bytes, info: Mapping[str, Any]) -> None:

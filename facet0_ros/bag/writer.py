@@ -97,7 +97,9 @@ class BagWriter:
         self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
         self.file_name = file_name or mcap_file_name(self.bag_dir)
         self._stream = open(self.bag_dir / self.file_name, "wb")
-        self._mcap = Writer(self._stream, chunk_size=config.chunk_size_bytes, compression=_COMPRESSION[config.compression])
+        self._mcap = Writer(
+            self._stream, chunk_size=config.chunk_size_bytes, compression=_COMPRESSION[config.compression]
+        )
         self._mcap.start(profile="ros2", library=LIBRARY)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, _Channel] = {}

@@ -25,7 +25,9 @@ def _check_range(name: str, value: float, low: float, high: float, low_open: boo
         raise ValueError(f"HybridControllerConfig.{name} = {value!r} out of range {bracket}{low}, {high}]")
 
 
-def _check_vector(name: str, values: tuple[float, ...], size: int, low: float, high: float, low_open: bool = False) -> None:
+def _check_vector(
+    name: str, values: tuple[float, ...], size: int, low: float, high: float, low_open: bool = False
+) -> None:
     if len(values) != size:
         raise ValueError(f"HybridControllerConfig.{name} must have {size} entries, got {values!r}")
     for v in values:
@@ -393,8 +395,12 @@ class HybridController:
         orientation_error = _clip_norm(pin.log3(target_rotation @ rotation.T), config.max_orientation_error)
         hold_error = None
         if self._hold is not None:
-            hold_error = np.concatenate([_clip_norm(self._hold[0] - position, config.max_position_error),
-                                         _clip_norm(pin.log3(self._hold[1] @ rotation.T), config.max_orientation_error)])
+            hold_error = np.concatenate(
+                [
+                    _clip_norm(self._hold[0] - position, config.max_position_error),
+                    _clip_norm(pin.log3(self._hold[1] @ rotation.T), config.max_orientation_error),
+                ]
+            )
         twist = np.array(kin.tcp_velocity())
         desired = np.zeros(6) if target_twist is None else np.asarray(target_twist, dtype=float)
         if desired.shape != (6,) or not np.all(np.isfinite(desired)):
@@ -402,8 +408,17 @@ class HybridController:
         jacobian = kin.tcp_jacobian()
         mass_inv_jt = np.linalg.solve(kin.mass_matrix(), jacobian.T)
         inertia = np.linalg.inv(jacobian @ mass_inv_jt)
-        return _CycleInputs(position_error, target_position - position, orientation_error, hold_error, desired - twist, twist,
-                            inertia, mass_inv_jt, measured)
+        return _CycleInputs(
+            position_error,
+            target_position - position,
+            orientation_error,
+            hold_error,
+            desired - twist,
+            twist,
+            inertia,
+            mass_inv_jt,
+            measured,
+        )
 
     def _mode_wrench(self, state: _ModeState, inputs: _CycleInputs,
                      integrate: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

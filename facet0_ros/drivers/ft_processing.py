@@ -113,7 +113,9 @@ class LowPassFilter:
         k = np.tan(np.pi * cutoff_hz / sample_rate_hz)  # pre-warped bilinear transform, Q = 1/sqrt(2)
         norm = 1.0 / (1.0 + np.sqrt(2.0) * k + k * k)
         b0 = k * k * norm
-        return np.array([b0, 2.0 * b0, b0]), np.array([2.0 * (k * k - 1.0) * norm, (1.0 - np.sqrt(2.0) * k + k * k) * norm])
+        return np.array([b0, 2.0 * b0, b0]), np.array(
+            [2.0 * (k * k - 1.0) * norm, (1.0 - np.sqrt(2.0) * k + k * k) * norm]
+        )
 
     def reset(self) -> None:
         """Forget the history: the next input initialises the filter at rest on that value."""

@@ -288,7 +288,9 @@ class CellSimNode(Node):
 
     def _publish_clock(self) -> None:
         nanoseconds = self.core.steps * round(self.core.control_period * 1e9)
-        self._clock_pub.publish(Clock(clock=Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)))
+        self._clock_pub.publish(
+            Clock(clock=Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000))
+        )
 
     # -- inputs -----------------------------------------------------------------------------
     def _on_subgoal(self, msg: Any) -> None:

@@ -1,4 +1,5 @@
-"""coarse_policy: the coarse action–wrench chunk (H=50 x 13) at 5–10 Hz from images, instruction, state and wrench history.
+"""coarse_policy: the coarse action–wrench chunk (H=50 x 13) at 5–10 Hz from images, instruction, state and wrench
+history.
 
 Core (:class:`CoarsePolicyCore`, no rclpy): holds (no chunk) while a camera view is stale, the
 kinematic state is stale or no sub-goal is known, else asks the backend for a chunk stamped at the

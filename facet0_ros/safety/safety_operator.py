@@ -166,7 +166,9 @@ class SafetyOperator:
         bad = np.flatnonzero(~np.isfinite(requested))
         if bad.size:
             i = int(bad[0])
-            events.append(SafetyEvent("rejected_nonfinite", TARGET_COLUMNS[i], float(requested[i]), float(self._previous[i])))
+            events.append(
+                SafetyEvent("rejected_nonfinite", TARGET_COLUMNS[i], float(requested[i]), float(self._previous[i]))
+            )
             return SafetyOutput(self._previous.copy(), tuple(events))
         applied = self._make_safe(requested, contact_critical, events)
         self._previous = applied

@@ -63,7 +63,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     pub.add_argument("-r", "--rate", type=float, default=1.0, help="publishing rate, Hz")
     pub.add_argument("-1", "--once", action="store_true", help="publish once and exit")
     pub.add_argument("-t", "--times", type=int, default=0, help="publish this many times and exit (0: forever)")
-    pub.add_argument("-w", "--wait-matching-subscriptions", type=int, default=None, help="wait for N subscriptions first (default: 1 with --once/--times)")
+    pub.add_argument(
+        "-w",
+        "--wait-matching-subscriptions",
+        type=int,
+        default=None,
+        help="wait for N subscriptions first (default: 1 with --once/--times)",
+    )
     pub.add_argument("--max-wait-time", type=float, default=10.0, help="give up waiting for subscriptions after S s")
     pub.set_defaults(func=guarded(f"{PROG} pub", _pub))
 
@@ -119,7 +125,9 @@ def _echo(args: argparse.Namespace) -> int:
                 text = message_to_yaml(value, args.truncate_length) + "---"
             else:
                 plain = to_plain(value)
-                text = (yaml.safe_dump(plain, sort_keys=False).strip() if isinstance(plain, (dict, list)) else str(plain)) + "\n---"
+                text = (
+                    yaml.safe_dump(plain, sort_keys=False).strip() if isinstance(plain, (dict, list)) else str(plain)
+                ) + "\n---"
             print(text, flush=True)
             printed.append(1)
 
@@ -144,7 +152,11 @@ def _monitor(args: argparse.Namespace, report: Callable[[Any], Any]) -> int:
         deadline = time.monotonic() + args.duration
         try:
             while time.monotonic() < deadline and not (args.count and monitor.total >= args.count):
-                spin_for(node, min(1.0, deadline - time.monotonic()), lambda: bool(args.count) and monitor.total >= args.count)
+                spin_for(
+                    node,
+                    min(1.0, deadline - time.monotonic()),
+                    lambda: bool(args.count) and monitor.total >= args.count,
+                )
                 stats = report(monitor)
                 print(stats.format() if stats else "waiting for messages ...", flush=True)
         except KeyboardInterrupt:
@@ -191,7 +203,9 @@ def _pub(args: argparse.Namespace) -> int:
 
     with ros_session("topic_pub") as (_, node):
         publisher = node.create_publisher(cls, args.topic, _publisher_qos(args.topic))
-        wanted = args.wait_matching_subscriptions if args.wait_matching_subscriptions is not None else (1 if times else 0)
+        wanted = (
+            args.wait_matching_subscriptions if args.wait_matching_subscriptions is not None else (1 if times else 0)
+        )
         deadline = time.monotonic() + args.max_wait_time
         while publisher.get_subscription_count() < wanted and time.monotonic() < deadline:
             time.sleep(0.02)
@@ -229,7 +243,9 @@ def _check(args: argparse.Namespace) -> int:
         time.sleep(args.spin_time)
         monitors = {name: TopicMonitor() for name in names if contract.topic(name).rate_hz > 0}
         for name, monitor in monitors.items():
-            _subscribe_raw(node, name, contract.topic(name).type, lambda data, m=monitor: m.add(time.monotonic(), len(data)))
+            _subscribe_raw(
+                node, name, contract.topic(name).type, lambda data, m=monitor: m.add(time.monotonic(), len(data))
+            )
         spin_for(node, args.duration)
         publisher_types = {name: [e.topic_type for e in node.get_publishers_info_by_topic(name)] for name in names}
     rates = {name: (m.rate().rate_hz if m.rate() else 0.0) for name, m in monitors.items()}

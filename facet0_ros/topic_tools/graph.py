@@ -31,7 +31,9 @@ def resolve_type(node: Any, topic: str, given: str | None, timeout_s: float) -> 
         return contract.topic(topic).type
     found = wait_for_type(node, topic, timeout_s)
     if found is None:
-        raise ToolError(f"topic {topic} is not in the contract and has no publisher after {timeout_s:g} s; pass its TYPE")
+        raise ToolError(
+            f"topic {topic} is not in the contract and has no publisher after {timeout_s:g} s; pass its TYPE"
+        )
     return found
 
 
@@ -85,5 +87,7 @@ def check_against_contract(
         if spec.rate_hz > 0:
             rate = measured_hz.get(name, 0.0)
             if abs(rate - spec.rate_hz) > tolerance * spec.rate_hz:
-                mismatches.append(Mismatch(name, "rate", f"{rate:.1f} Hz measured, contract {spec.rate_hz:g} Hz ±{tolerance:.0%}"))
+                mismatches.append(
+                    Mismatch(name, "rate", f"{rate:.1f} Hz measured, contract {spec.rate_hz:g} Hz ±{tolerance:.0%}")
+                )
     return mismatches

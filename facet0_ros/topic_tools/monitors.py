@@ -73,7 +73,13 @@ class TopicMonitor:
             return None
         intervals = np.diff(np.asarray(self._times))
         mean = float(intervals.mean())
-        return RateStats(1.0 / mean if mean > 0 else float("inf"), float(intervals.min()), float(intervals.max()), float(intervals.std()), len(intervals) + 1)
+        return RateStats(
+            1.0 / mean if mean > 0 else float("inf"),
+            float(intervals.min()),
+            float(intervals.max()),
+            float(intervals.std()),
+            len(intervals) + 1,
+        )
 
     def bandwidth(self) -> BandwidthStats | None:
         """None until two messages arrived."""

@@ -148,4 +148,6 @@ class FixtureLayout:
     def __post_init__(self) -> None:
         flat = sorted(i for group in self.latch_groups for i in group)
         if flat != list(range(self.n_stages)):
-            raise ValueError(f"FixtureLayout.latch_groups {self.latch_groups} must cover stages 0..{self.n_stages - 1} once")
+            raise ValueError(
+                f"FixtureLayout.latch_groups {self.latch_groups} must cover stages 0..{self.n_stages - 1} once"
+            )

@@ -37,18 +37,39 @@ def forged_hash(bag: Path) -> Path:
 
 CASES = {
     "missing bag": (lambda d: ["info", str(d / "nope")], "no such bag"),
-    "not mcap": (lambda d: ["info", str(_write(d / "x.mcap", b"not an mcap file at all"))], "not an MCAP file (bad magic)"),
+    "not mcap": (
+        lambda d: ["info", str(_write(d / "x.mcap", b"not an mcap file at all"))],
+        "not an MCAP file (bad magic)",
+    ),
     "empty dir": (lambda d: ["info", str(_mkdir(d / "empty"))], "no metadata.yaml and 0 .mcap files"),
-    "bad yaml": (lambda d: ["info", str(_write_yaml(small_bag(d / "b"), "rosbag2_bagfile_information: [unclosed"))], "not valid YAML"),
-    "future version": (lambda d: ["info", str(edit_metadata(small_bag(d / "b"), version=12))], "rosbag2 metadata version 12"),
-    "sqlite bag": (lambda d: ["info", str(edit_metadata(small_bag(d / "b"), storage_identifier="sqlite3"))], "only 'mcap' bags"),
+    "bad yaml": (
+        lambda d: ["info", str(_write_yaml(small_bag(d / "b"), "rosbag2_bagfile_information: [unclosed"))],
+        "not valid YAML",
+    ),
+    "future version": (
+        lambda d: ["info", str(edit_metadata(small_bag(d / "b"), version=12))],
+        "rosbag2 metadata version 12",
+    ),
+    "sqlite bag": (
+        lambda d: ["info", str(edit_metadata(small_bag(d / "b"), storage_identifier="sqlite3"))],
+        "only 'mcap' bags",
+    ),
     "unknown topic": (lambda d: ["play", str(small_bag(d / "b")), "--topics", "/nope"], "/nope not in bag"),
-    "other contract": (lambda d: ["play", str(small_bag(d / "b", facet0_contract_version="99"))], "contract version 99"),
-    "other definitions": (lambda d: ["play", str(forged_hash(small_bag(d / "b")))], "another definition of std_msgs/msg/String"),
+    "other contract": (
+        lambda d: ["play", str(small_bag(d / "b", facet0_contract_version="99"))],
+        "contract version 99",
+    ),
+    "other definitions": (
+        lambda d: ["play", str(forged_hash(small_bag(d / "b")))],
+        "another definition of std_msgs/msg/String",
+    ),
     "bad remap": (lambda d: ["play", str(small_bag(d / "b")), "--remap", "/a=/b"], "not of the form FROM:=TO"),
     "bad rate": (lambda d: ["play", str(small_bag(d / "b")), "--rate", "0"], "rate = 0.0, allowed range"),
     "bad regex": (lambda d: ["record", "-o", str(d / "r"), "-e", "(unclosed"], "is not a valid regular expression"),
-    "output exists": (lambda d: ["record", "-o", str(small_bag(d / "b")), "/ft/wrench", "--duration", "0.1"], "already exists and is not empty"),
+    "output exists": (
+        lambda d: ["record", "-o", str(small_bag(d / "b")), "/ft/wrench", "--duration", "0.1"],
+        "already exists and is not empty",
+    ),
     "reindex non-bag": (lambda d: ["reindex", str(d / "nope")], "no such bag"),
 }
 

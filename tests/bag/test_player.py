@@ -69,7 +69,9 @@ def replay(ros, bag_dir: Path, config: PlayerConfig, topic: str = "/ft/wrench", 
 @pytest.mark.parametrize("rate", [1.0, 2.0])
 def test_replay_reproduces_bytes_and_scaled_intervals(ros, tmp_path: Path, rate: float) -> None:
     payloads, _ = write_timed_bag(tmp_path / "bag")
-    received, times, clock, result = replay(ros, tmp_path / "bag", PlayerConfig(rate=rate, clock_hz=100.0, topics=("/ft/wrench",)))
+    received, times, clock, result = replay(
+        ros, tmp_path / "bag", PlayerConfig(rate=rate, clock_hz=100.0, topics=("/ft/wrench",))
+    )
     assert received == payloads
     intervals = np.diff(times)
     expected = np.array(GAPS_S) / rate
@@ -84,7 +86,9 @@ def test_replay_reproduces_bytes_and_scaled_intervals(ros, tmp_path: Path, rate:
 def test_start_offset_filter_and_remap(ros, tmp_path: Path) -> None:
     payloads, _ = write_timed_bag(tmp_path / "bag")
     offset = sum(GAPS_S[:4])  # the first five samples lie before it (the fifth exactly at it)
-    config = PlayerConfig(rate=4.0, topics=("/ft/wrench",), remap={"/ft/wrench": "/replayed/wrench"}, start_offset_s=offset - 1e-3)
+    config = PlayerConfig(
+        rate=4.0, topics=("/ft/wrench",), remap={"/ft/wrench": "/replayed/wrench"}, start_offset_s=offset - 1e-3
+    )
     received, _, _, result = replay(ros, tmp_path / "bag", config, topic="/replayed/wrench")
     assert received == payloads[4:]
     assert result.published == {"/replayed/wrench": len(payloads) - 4}

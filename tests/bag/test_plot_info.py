@@ -50,7 +50,11 @@ def write_jammed_trial(bag_dir: Path, topics: tuple[str, ...]) -> None:
             put("/ft/wrench", t, wrench)
             if round(t * 100) % 7 == 0:
                 put("/task/judge", t, status("judge", phase="insert" if t < JAM_S else "press"))
-        put("/safety/events", JAM_S + 0.5, DiagnosticArray(status=[status("force_limit", field="fz", requested=-25, applied=-20)]))
+        put(
+            "/safety/events",
+            JAM_S + 0.5,
+            DiagnosticArray(status=[status("force_limit", field="fz", requested=-25, applied=-20)]),
+        )
 
 
 def test_plot_of_a_jammed_insertion_shows_every_panel(tmp_path: Path) -> None:

@@ -28,7 +28,10 @@ def record_contract_topics(ros, bag_dir: Path) -> dict[str, list]:
     try:
         for spec in contract.topics:
             assert ros.wait_for_subscribers(spec.name), f"recorder never matched {spec.name}"
-        sent = {spec.name: [sample_message(spec.type, seed) for seed in range(MESSAGES_PER_TOPIC)] for spec in contract.topics}
+        sent = {
+            spec.name: [sample_message(spec.type, seed) for seed in range(MESSAGES_PER_TOPIC)]
+            for spec in contract.topics
+        }
         for name, messages in sent.items():
             for msg in messages:
                 ros.publish(name, msg)
@@ -93,7 +96,9 @@ def test_regex_selection_discovers_graph_topics_with_their_publishers_qos(ros, t
     best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
     matched = ros.probe.create_publisher(String, "/extra/status", best_effort)
     ignored = ros.probe.create_publisher(String, "/other/status", 10)
-    recorder = Recorder(ros.add(rclpy.create_node("recorder", context=ros.context)), TopicSelection(regex="^/extra/"), tmp_path / "bag")
+    recorder = Recorder(
+        ros.add(rclpy.create_node("recorder", context=ros.context)), TopicSelection(regex="^/extra/"), tmp_path / "bag"
+    )
     recorder.start()
     try:
         assert ros.spin_until(lambda: matched.get_subscription_count() == 1, 10.0)

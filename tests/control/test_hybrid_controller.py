@@ -19,7 +19,9 @@ from facet0_sim.tasks.spec import SubGoal
 
 CONFIG = HybridControllerConfig()
 FREE = ControlMode()
-PRESS_Z = ControlMode(selection=np.array([0, 0, 1.0, 0, 0, 0]), force_setpoint=np.array([0, 0, -10.0, 0, 0, 0]), f_max=30.0)
+PRESS_Z = ControlMode(
+    selection=np.array([0, 0, 1.0, 0, 0, 0]), force_setpoint=np.array([0, 0, -10.0, 0, 0, 0]), f_max=30.0
+)
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +85,9 @@ def test_config_rejects_bad_values_naming_the_field(field, value):
 
 
 def test_control_mode_from_subgoal_and_validation():
-    subgoal = SubGoal("press", "press down the RAM", force_axes=("z",), force_setpoint=(0, 0, -30.0, 0, 0, 0), f_max=70.0)
+    subgoal = SubGoal(
+        "press", "press down the RAM", force_axes=("z",), force_setpoint=(0, 0, -30.0, 0, 0, 0), f_max=70.0
+    )
     mode = ControlMode.from_subgoal(subgoal)
     np.testing.assert_array_equal(mode.selection, [0, 0, 1, 0, 0, 0])
     assert mode.f_max == 70.0 and mode.same_as(ControlMode.from_subgoal(subgoal)) and not mode.same_as(FREE)

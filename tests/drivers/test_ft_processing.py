@@ -154,7 +154,9 @@ def test_a_restarted_device_clock_restarts_the_stream_and_keeps_a_tare_in_progre
 
 def test_saturation_is_flagged_and_makes_the_wrench_unusable():
     processor, stamp = tared(FTConfig(**TOOL), np.eye(3))
-    out = processor.process(sample(stamp + DT, free_tool_reading(processor.config, np.eye(3)), saturated=True), np.eye(3))
+    out = processor.process(
+        sample(stamp + DT, free_tool_reading(processor.config, np.eye(3)), saturated=True), np.eye(3)
+    )
     assert out.valid and out.saturated and not out.usable
 
 
@@ -172,7 +174,9 @@ def test_filter_restarts_after_a_gap_instead_of_following_stale_state():
 def test_free_tool_in_the_cell_reads_zero_in_every_posture():
     cell = Cell(CellConfig(ft_sensor=FTSensorConfig(noise_std=(0.0,) * 6)))  # the cell's bias, no noise
     try:
-        config = FTConfig(tool_mass=cell.tool_mass(), tool_com=tuple(cell.tool_com()), filter_kind="none", tare_samples=1)
+        config = FTConfig(
+            tool_mass=cell.tool_mass(), tool_com=tuple(cell.tool_com()), filter_kind="none", tare_samples=1
+        )
         processor = FTProcessor(config)
         processor.request_tare()
         processor.process(cell.ft_sample(), cell.site_pose(FT_SITE)[1])

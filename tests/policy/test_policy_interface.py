@@ -1,4 +1,6 @@
-"""The light policy interface: it imports no ROS, MuJoCo or torch; its registry, chunk layout, config and normalisation."""
+"""The light policy interface: it imports no ROS, MuJoCo or torch; its registry, chunk layout, config and
+normalisation."""
+
 from __future__ import annotations
 
 import configparser
@@ -81,7 +83,9 @@ def test_registry_discovers_injected_entry_points_and_loads_each_on_first_use() 
 
 def test_registry_refuses_duplicates_and_suggests_the_closest_name() -> None:
     with pytest.raises(ValueError, match=r"'flow' is already registered \(flow = a:A\); refusing flow = b:B"):
-        BackendRegistry(entry_points=[FakeEntryPoint("flow", ZeroPolicy, "a:A"), FakeEntryPoint("flow", ZeroPolicy, "b:B")])
+        BackendRegistry(
+            entry_points=[FakeEntryPoint("flow", ZeroPolicy, "a:A"), FakeEntryPoint("flow", ZeroPolicy, "b:B")]
+        )
     registry = BackendRegistry(entry_points=[FakeEntryPoint("flow", ZeroPolicy)])
     with pytest.raises(ValueError, match="already registered"):
         registry.register("flow", BackendEntry(ZeroPolicy))
@@ -176,7 +180,9 @@ def test_normalizer_round_trips_and_keeps_masked_ticks_missing() -> None:
         "chunk": FieldStats.from_samples(np.ones((20, 50, 13))),  # constant: std floored, not zero
     })
     values = rng.normal(size=(4, 7))
-    assert np.allclose(normalizer.denormalize("kinematic_state", normalizer.normalize("kinematic_state", values)), values)
+    assert np.allclose(
+        normalizer.denormalize("kinematic_state", normalizer.normalize("kinematic_state", values)), values
+    )
     mask = np.array([False, True, True])
     observation = _observation(np.array([[0.0] * 6, [1.0] * 6, [-5.0] * 6]), mask, coarse=np.ones((50, 13)))
     normalized = normalizer.observation(observation)

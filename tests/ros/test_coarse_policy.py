@@ -37,16 +37,31 @@ NODE = "coarse_policy"
 
 def _observation(image_age_s: float, state_valid: bool = True) -> PolicyObservation:
     return PolicyObservation(
-        time_s=2.0, images={}, image_age_s={v: image_age_s for v in VIEWS},
-        image_mask=np.full(3, image_age_s <= 0.2), instruction="", subgoal=None, subgoal_index=-1,
-        task_rotation=np.eye(3), kinematic_state=np.zeros(7), state_valid=state_valid, wrench_ticks_s=data_ticks(2.0, 10),
-        wrench_history=np.zeros((10, 6)), wrench_mask=np.zeros(10, bool))
+        time_s=2.0,
+        images={},
+        image_age_s={v: image_age_s for v in VIEWS},
+        image_mask=np.full(3, image_age_s <= 0.2),
+        instruction="",
+        subgoal=None,
+        subgoal_index=-1,
+        task_rotation=np.eye(3),
+        kinematic_state=np.zeros(7),
+        state_valid=state_valid,
+        wrench_ticks_s=data_ticks(2.0, 10),
+        wrench_history=np.zeros((10, 6)),
+        wrench_mask=np.zeros(10, bool),
+    )
 
 
 def test_core_holds_on_stale_images_then_stale_state_then_no_subgoal() -> None:
     core = CoarsePolicyCore(CoarsePolicyConfig(), ScriptedBackend(BackendConfig()))
     stale = core.step(_observation(0.5))
-    assert stale.chunk is None and stale.mode == "hold" and "images stale" in stale.reason and "wrist 0.5 s" in stale.reason
+    assert (
+        stale.chunk is None
+        and stale.mode == "hold"
+        and "images stale" in stale.reason
+        and "wrist 0.5 s" in stale.reason
+    )
     assert "kinematic state stale" in core.step(_observation(0.05, state_valid=False)).reason
     assert core.step(_observation(0.05)).reason == "no sub-goal yet"
 
@@ -56,9 +71,13 @@ def test_bad_parameters_are_refused_naming_the_key() -> None:
         CoarsePolicyNode(parameter_overrides={"rate_hz": 20.0})
     with pytest.raises(ValueError, match="horizon = 40, the contract's chunk_layout fixes it to 50"):
         CoarsePolicyConfig(horizon=40)
-    with pytest.raises(ParameterError, match=r"'device' = 'tpu' is not allowed, expected string one of \['cpu', 'cuda'\]"):
+    with pytest.raises(
+        ParameterError, match=r"'device' = 'tpu' is not allowed, expected string one of \['cpu', 'cuda'\]"
+    ):
         CoarsePolicyNode(parameter_overrides={"device": "tpu"})
-    with pytest.raises(ValueError, match="CoarsePolicyConfig: BackendConfig.checkpoint = '/nonexistent/w.pt': no such file"):
+    with pytest.raises(
+        ValueError, match="CoarsePolicyConfig: BackendConfig.checkpoint = '/nonexistent/w.pt': no such file"
+    ):
         CoarsePolicyConfig(checkpoint="/nonexistent/w.pt")
 
 

@@ -1,4 +1,6 @@
-"""ft_driver: core gating with plain numbers; the node with arm_driver on a real Cell: tare, gravity compensation, contact."""
+"""ft_driver: core gating with plain numbers; the node with arm_driver on a real Cell: tare, gravity compensation,
+contact."""
+
 from __future__ import annotations
 
 from pathlib import Path

@@ -54,7 +54,8 @@ def _probe(holder: dict):
 
 
 def _expert_node(context):
-    """A deterministic decider: the scripted expert on /sim/expert_view, one chunk (its target on every row) per 50 ms."""
+    """A deterministic decider: the scripted expert on /sim/expert_view, one chunk (its target on every row)
+    per 50 ms."""
     node = rclpy.create_node("expert", context=context, parameter_overrides=[Parameter("use_sim_time", value=True)])
     expert, latest = ScriptedExpert(make_fixture("ram")), {}
     for name in ("/sim/expert_view", "/arm/ee_pose", "/gripper/state", "/task/subgoal"):
@@ -69,9 +70,13 @@ def _expert_node(context):
         tcp = (np.array([pose.position.x, pose.position.y, pose.position.z]),
                pin.Quaternion(np.array([q.x, q.y, q.z, q.w])).toRotationMatrix())
         now = node.get_clock().now()
-        view = expert_view.expert_observation(decode_expert_view(latest["/sim/expert_view"]),
-                                              decode_subgoal(latest["/task/subgoal"]).index, tcp, now.nanoseconds * 1e-9,
-                                              latest["/gripper/state"].position[0] / GRIPPER_MAX_WIDTH)
+        view = expert_view.expert_observation(
+            decode_expert_view(latest["/sim/expert_view"]),
+            decode_subgoal(latest["/task/subgoal"]).index,
+            tcp,
+            now.nanoseconds * 1e-9,
+            latest["/gripper/state"].position[0] / GRIPPER_MAX_WIDTH,
+        )
         chunk = np.zeros((50, 13))
         chunk[:, :7] = expert.act(view)
         chunks.publish(to_msg(encode_chunk(chunk), now.to_msg()))

@@ -1,4 +1,6 @@
-"""The scripted backend behind the policy interface: its entry point, its chunks and predicted wrench, and TimedBackend."""
+"""The scripted backend behind the policy interface: its entry point, its chunks and predicted wrench, and
+TimedBackend."""
+
 from __future__ import annotations
 
 import math
@@ -33,10 +35,18 @@ def ram_view(subgoal_index: int, tcp_rotation: np.ndarray = FLIP, held: bool = F
     """A RAM cell seen by the teleoperator: part on the feeder (or held), tool above it."""
     part = (np.array([0.45, -0.1, 0.02]), np.eye(3))
     press = tuple((SLOT[0] + np.array([x, 0.0, 0.0]), FLIP) for x in (-0.04, 0.04))
-    return ExpertObservation(time=time, subgoal_index=subgoal_index, tcp_pose=(np.array([0.45, -0.1, 0.15]), tcp_rotation),
-                             gripper_opening=1.0, part_pose=part, part_held=held,
-                             part_goal_pose=(SLOT[0] + [0.0, 0.0, -0.02], np.eye(3)), slot_frame=SLOT,
-                             press_points=press, latches_clicked=(False, False))
+    return ExpertObservation(
+        time=time,
+        subgoal_index=subgoal_index,
+        tcp_pose=(np.array([0.45, -0.1, 0.15]), tcp_rotation),
+        gripper_opening=1.0,
+        part_pose=part,
+        part_held=held,
+        part_goal_pose=(SLOT[0] + [0.0, 0.0, -0.02], np.eye(3)),
+        slot_frame=SLOT,
+        press_points=press,
+        latches_clicked=(False, False),
+    )
 
 
 def observation(view: ExpertObservation | None, subgoal_index: int, force_n: float = 0.0,

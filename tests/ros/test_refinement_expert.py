@@ -1,4 +1,6 @@
-"""refinement_expert: pass-through shifts the coarse chunk by the elapsed rows; contact-critical sub-goals are refined."""
+"""refinement_expert: pass-through shifts the coarse chunk by the elapsed rows; contact-critical sub-goals are
+refined."""
+
 from __future__ import annotations
 
 import numpy as np

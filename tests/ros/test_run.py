@@ -48,7 +48,9 @@ def _outcome(success: bool, peak: float, cycle: float) -> TrialOutcome:
 
 
 def test_results_summary_aggregates_per_subgoal_and_per_task():
-    summary = results_summary(RunOptions(task="ram", trials=2), [_outcome(True, 4.0, 12.0), _outcome(False, 9.0, math.nan)])
+    summary = results_summary(
+        RunOptions(task="ram", trials=2), [_outcome(True, 4.0, 12.0), _outcome(False, 9.0, math.nan)]
+    )
     task, subgoals = summary["task"], summary["subgoals"]
     assert task["success_rate"] == 0.5 and task["peak_off_axis_force_n"] == 9.0 and task["cycle_time_s"] == 12.0
     assert task["command_latency_p50_ms"] == pytest.approx(12.0) and task["control_deadline_misses"] == 6

@@ -78,7 +78,12 @@ def publish_state(ros) -> None:
     pose.header.frame_id = "base_link"
     pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = TCP.tolist()
     q = pin.Quaternion(DOWN)
-    pose.pose.orientation.x, pose.pose.orientation.y, pose.pose.orientation.z, pose.pose.orientation.w = q.x, q.y, q.z, q.w
+    pose.pose.orientation.x, pose.pose.orientation.y, pose.pose.orientation.z, pose.pose.orientation.w = (
+        q.x,
+        q.y,
+        q.z,
+        q.w,
+    )
     ros.publish("/arm/ee_pose", pose)
     ros.publish("/gripper/state", JointState(name=["gripper_width"], position=[0.08], velocity=[0.0], effort=[0.0]))
 
@@ -90,7 +95,9 @@ def test_node_publishes_the_rate_limited_target_and_an_event_per_intervention(ro
     publish_state(ros)
     ros.spin_for(0.05)
     stamp = node.get_clock().now().to_msg()
-    ros.publish("/policy/refined_chunk", to_msg(encode_chunk(chunk_towards(np.tile(TCP + [0.05, 0.0, 0.0], (50, 1)))), stamp))
+    ros.publish(
+        "/policy/refined_chunk", to_msg(encode_chunk(chunk_towards(np.tile(TCP + [0.05, 0.0, 0.0], (50, 1)))), stamp)
+    )
     assert ros.spin_until(lambda: targets and events, 2.0)
     target = decode_target(targets[0])
     assert target[0] == pytest.approx(TCP[0] + 0.005)  # one decision moves at most max_step_translation

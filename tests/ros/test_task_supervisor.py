@@ -117,7 +117,9 @@ def test_judge_and_trial_messages_round_trip():
     core = started_core()
     core.on_judge(verdict(0, False), 1.0)
     record = core.abort(3.0).record
-    assert repr(decode_trial_record(to_msg(encode_trial_event(TrialEvent("result", "ram", 1, 5, record=record))))) == repr(record)
+    assert repr(
+        decode_trial_record(to_msg(encode_trial_event(TrialEvent("result", "ram", 1, 5, record=record))))
+    ) == repr(record)
 
 
 def test_rejects_an_unknown_task_naming_the_closest(ros):

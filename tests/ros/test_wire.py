@@ -57,29 +57,60 @@ def through_dds(msg: Any) -> Any:
 
 def _view(press_points: int = 2) -> wire.ExpertView:
     pose = (np.array([0.45, 0.1, 0.02]), YAW)
-    return wire.ExpertView(stamp_s=1.25, part_pose=pose, part_held=True, part_goal_pose=(np.array([0.5, 0.07, 0.05]), FLIP),
-                           slot_frame=(np.array([0.5, 0.07, 0.06]), FLIP),
-                           press_points=tuple((np.array([0.5, 0.07 + 0.01 * i, 0.07]), FLIP) for i in range(press_points)),
-                           latches_clicked=tuple(i % 2 == 0 for i in range(press_points)))
+    return wire.ExpertView(
+        stamp_s=1.25,
+        part_pose=pose,
+        part_held=True,
+        part_goal_pose=(np.array([0.5, 0.07, 0.05]), FLIP),
+        slot_frame=(np.array([0.5, 0.07, 0.06]), FLIP),
+        press_points=tuple((np.array([0.5, 0.07 + 0.01 * i, 0.07]), FLIP) for i in range(press_points)),
+        latches_clicked=tuple(i % 2 == 0 for i in range(press_points)),
+    )
 
 
 CHUNK = np.random.default_rng(0).normal(size=(50, 13))
 CODECS = {  # name -> (value, encode(value) -> fields, decode(msg) -> value)
     "chunk": (CHUNK, wire.encode_chunk, wire.decode_chunk),
     "target": (CHUNK[0, :7], wire.encode_target, wire.decode_target),
-    "subgoal": (wire.SubgoalCommand(2, 3, TASKS.get("ram").subgoals[3], YAW),
-                lambda v: wire.encode_subgoal(v, "ram"), wire.decode_subgoal),
-    "task_frames": (wire.TaskFrames("ram", 4, 9, {"world": (np.zeros(3), np.eye(3)), "ram_slot": (np.ones(3), YAW)}),
-                    wire.encode_task_frames, wire.decode_task_frames),
-    "judge": (wire.JudgeVerdict(1, 2.5, 2, True, "insert", True, 12.5, 0.25, False, STATS,
-                                dataclasses.replace(METRICS, placement_error_mm=math.nan)),
-              lambda v: wire.encode_judge(v, "ram"), wire.decode_judge),
-    "trial_record": (RECORD, lambda v: wire.encode_trial_event(wire.TrialEvent("result", v.task, v.trial, v.seed, record=v)),
-                     wire.decode_trial_record),
+    "subgoal": (
+        wire.SubgoalCommand(2, 3, TASKS.get("ram").subgoals[3], YAW),
+        lambda v: wire.encode_subgoal(v, "ram"),
+        wire.decode_subgoal,
+    ),
+    "task_frames": (
+        wire.TaskFrames("ram", 4, 9, {"world": (np.zeros(3), np.eye(3)), "ram_slot": (np.ones(3), YAW)}),
+        wire.encode_task_frames,
+        wire.decode_task_frames,
+    ),
+    "judge": (
+        wire.JudgeVerdict(
+            1,
+            2.5,
+            2,
+            True,
+            "insert",
+            True,
+            12.5,
+            0.25,
+            False,
+            STATS,
+            dataclasses.replace(METRICS, placement_error_mm=math.nan),
+        ),
+        lambda v: wire.encode_judge(v, "ram"),
+        wire.decode_judge,
+    ),
+    "trial_record": (
+        RECORD,
+        lambda v: wire.encode_trial_event(wire.TrialEvent("result", v.task, v.trial, v.seed, record=v)),
+        wire.decode_trial_record,
+    ),
     "trial_start": (wire.TrialEvent("start", "ram", 3, 7), wire.encode_trial_event, wire.decode_trial_event),
     "trial_stop": (wire.TrialEvent("stop", "ram", 3, 7, "timeout"), wire.encode_trial_event, wire.decode_trial_event),
-    "trial_result": (wire.TrialEvent("result", "ram", 3, 7, record=RECORD), wire.encode_trial_event,
-                     wire.decode_trial_event),
+    "trial_result": (
+        wire.TrialEvent("result", "ram", 3, 7, record=RECORD),
+        wire.encode_trial_event,
+        wire.decode_trial_event,
+    ),
     "expert_view": (_view(), wire.encode_expert_view, wire.decode_expert_view),
     "expert_view_no_latches": (_view(0), wire.encode_expert_view, wire.decode_expert_view),
 }
@@ -151,7 +182,9 @@ print(json.dumps({"before": before, "after": heavy()}))
 
 
 def test_importing_the_wire_layer_and_the_contract_loads_no_ros_mujoco_or_torch():
-    out = subprocess.run([sys.executable, "-c", _PROBE % (_HEAVY,)], capture_output=True, text=True, timeout=60, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", _PROBE % (_HEAVY,)], capture_output=True, text=True, timeout=60, check=True
+    )
     loaded = json.loads(out.stdout.strip().splitlines()[-1])
     added = sorted(set(loaded["after"]) - set(loaded["before"]))
     assert added == [], f"facet0_ros.wire / facet0_ros.contract load {added}"

@@ -150,7 +150,9 @@ def test_every_event_kind_is_declared_and_each_intervention_reports_one():
     request = np.array([0.95, 0.0, 0.05, 0.0, 0.0, 3.5, 1.4])  # x clip, rotation wrap, gripper clip
     out = operator.step(request, HOME)
     assert set(kinds(out)) <= set(EVENT_KINDS)
-    assert {"workspace_clip", "rotation_canonicalised", "translation_limit", "rotation_limit", "gripper_clip"} <= set(kinds(out))
+    assert {"workspace_clip", "rotation_canonicalised", "translation_limit", "rotation_limit", "gripper_clip"} <= set(
+        kinds(out)
+    )
 
 
 def test_reset_clears_the_reference():

@@ -107,7 +107,9 @@ def _press_lever(fixture, model, data, force: float, steps: int = 500) -> None:
     lever = model.body(f"{fixture.layout.name}_lever").id
     for k in range(steps):
         fixture.apply_passive_forces(model, data)
-        point = fixture.chassis_pose(data)[0] + lever_point_on_chassis(fixture.layout.lever, fixture.latch_positions(data)[-1])
+        point = fixture.chassis_pose(data)[0] + lever_point_on_chassis(
+            fixture.layout.lever, fixture.latch_positions(data)[-1]
+        )
         f = np.array([0.0, 0.0, -force * min(1.0, k / 200)])
         data.xfrc_applied[lever, :3] = f
         data.xfrc_applied[lever, 3:] = np.cross(point - data.xipos[lever], f)

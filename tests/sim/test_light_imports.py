@@ -1,4 +1,6 @@
-"""The task specs are light: importing facet0_sim.tasks in a fresh interpreter loads no mujoco, pinocchio, rclpy or torch."""
+"""The task specs are light: importing facet0_sim.tasks in a fresh interpreter loads no mujoco, pinocchio, rclpy or
+torch."""
+
 from __future__ import annotations
 
 import json

@@ -20,7 +20,9 @@ JUDGE_HZ = 15.0
 def spinning(ros) -> Iterator[None]:
     """Spin the test's executor on a thread while a CLI command runs in the main thread."""
     stop = threading.Event()
-    thread = threading.Thread(target=lambda: [ros.executor.spin_once(timeout_sec=0.01) for _ in iter(stop.is_set, True)])
+    thread = threading.Thread(
+        target=lambda: [ros.executor.spin_once(timeout_sec=0.01) for _ in iter(stop.is_set, True)]
+    )
     thread.start()
     try:
         yield
@@ -32,7 +34,9 @@ def spinning(ros) -> Iterator[None]:
 def publish_judge(ros, rate_hz: float = JUDGE_HZ) -> None:
     """The probe publishes /task/judge verdicts at ``rate_hz`` from a timer."""
     publisher = topics.create_publisher(ros.probe, "/task/judge", managed=False)
-    msg = DiagnosticStatus(name="judge", values=[KeyValue(key="phase", value="insert"), KeyValue(key="contact", value="1")])
+    msg = DiagnosticStatus(
+        name="judge", values=[KeyValue(key="phase", value="insert"), KeyValue(key="contact", value="1")]
+    )
     ros.probe.create_timer(1.0 / rate_hz, lambda: publisher.publish(msg))
 
 
@@ -52,7 +56,9 @@ def test_list_echo_and_info_see_the_running_publisher(ros, capsys) -> None:
         assert code == 0 and out.count("---") == 1
         assert "name: judge" in out and "- key: phase\n  value: insert" in out
 
-        code, out, _ = run(capsys, "echo", "/task/judge", "--field", "values.0.value", "--count", "2", "--duration", "10")
+        code, out, _ = run(
+            capsys, "echo", "/task/judge", "--field", "values.0.value", "--count", "2", "--duration", "10"
+        )
         assert code == 0 and out.split() == ["insert", "---", "insert", "---"]
 
         code, out, _ = run(capsys, "echo", "/task/judge", "--csv", "--once", "--duration", "10")
@@ -76,7 +82,9 @@ def test_hz_and_bw_measure_the_publishing_rate(ros, capsys) -> None:
 def test_pub_once_reaches_a_subscriber_with_the_yaml_fields(ros, capsys) -> None:
     received = ros.collect("/task/instruction")
     with spinning(ros):
-        code, out, _ = run(capsys, "pub", "/task/instruction", "std_msgs/msg/String", "{data: press the RAM until it clicks}", "--once")
+        code, out, _ = run(
+            capsys, "pub", "/task/instruction", "std_msgs/msg/String", "{data: press the RAM until it clicks}", "--once"
+        )
         assert code == 0 and "publishing #1" in out
         assert _wait(lambda: len(received) == 1)
     assert received == [String(data="press the RAM until it clicks")]
@@ -93,14 +101,25 @@ def test_check_passes_on_a_matching_graph_and_fails_on_rate_type_and_missing(ros
     publish_judge(ros)
     topics.create_publisher(ros.probe, "/task/instruction", managed=False).publish(String(data="x"))
     with spinning(ros):
-        code, out, _ = run(capsys, "check", "/task/judge", "/task/instruction", "--duration", "2.0", "--spin-time", "0.5")
+        code, out, _ = run(
+            capsys, "check", "/task/judge", "/task/instruction", "--duration", "2.0", "--spin-time", "0.5"
+        )
         assert code == 0 and "graph matches the contract" in out
 
         slow = topics.create_publisher(ros.probe, "/camera/wrist/image_raw", managed=False)
         ros.probe.create_timer(0.2, lambda: slow.publish(topics.topic_spec("/camera/wrist/image_raw").msg_class()()))
         ros.probe.create_publisher(String, "/gripper/command", 1)  # the wrong type on a contract name
         code, out, _ = run(
-            capsys, "check", "/task/judge", "/camera/wrist/image_raw", "/gripper/command", "/safety/target", "--duration", "2.0", "--spin-time", "0.5"
+            capsys,
+            "check",
+            "/task/judge",
+            "/camera/wrist/image_raw",
+            "/gripper/command",
+            "/safety/target",
+            "--duration",
+            "2.0",
+            "--spin-time",
+            "0.5",
         )
     assert code == 1
     lines = {line.split()[0]: line for line in out.splitlines() if line.startswith("/")}
