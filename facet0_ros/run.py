@@ -42,7 +42,6 @@ from facet0_ros.wire import (
     decode_trial_record,
     status_values,
 )
-from facet0_sim.devices.shm.segment import new_session_name
 from facet0_sim.tasks import TASKS
 
 MODES = ("realtime", "lockstep")
@@ -375,6 +374,7 @@ def run_realtime(options: RunOptions, run_dir: Path, description: Path | None = 
         CellFailure: a node died, or the cell was not ready within STARTUP_TIMEOUT_S.
     """
     from facet0_ros.executors import make_executor  # noqa: PLC0415 (rclpy executors, ~25 ms: realtime only, not --help)
+    from facet0_sim.devices.shm.segment import new_session_name  # noqa: PLC0415 (shared memory, ~10 ms: realtime only)
 
     cell_yaml = realtime_description(options, run_dir, description or params_dir() / "cell.yaml",
                                      new_session_name("facet0_run"))
