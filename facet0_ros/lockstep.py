@@ -1,20 +1,24 @@
 """Lockstep mode: every node of the cell in one process on one executor, /clock advanced only when all is idle.
 
-Each tick: spin the executor (one that serves its nodes in the order they were added) until no callback is ready (two consecutive zero-timeout waits find
-nothing: the first may only finish the previous wait's batch, the second is a fresh wait), then
-step the cell one control period and publish ``/clock``. Every node runs with ``use_sim_time``, so
-its timers follow ``/clock``; the drivers use in-process devices on the sim's own ``Cell`` (no
-shared memory); publish-to-subscription delivery inside one context is synchronous, so the order
-of callbacks, and with it a seeded run, is the same bit for bit on every run. The context uses
-``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` semantics only for its own participant: nothing from other
-processes on the machine reaches it (see :func:`isolated_context`).
+Each tick: spin the executor (one that serves its nodes in the order they were added) until no callback is ready
+(two consecutive zero-timeout waits find nothing: the first may only finish the previous wait's batch, the second is
+a fresh wait), then step the cell one control period and publish ``/clock``. Every node runs with ``use_sim_time``,
+so its timers follow ``/clock``; the drivers use in-process devices on the sim's own ``Cell`` (no shared memory);
+publish-to-subscription delivery inside one context is synchronous, so the order of callbacks, and with it a seeded
+run, is the same bit for bit on every run. The context uses ``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` semantics only for
+its own participant: nothing from other processes on the machine reaches it (see :func:`isolated_context`).
 """
 from __future__ import annotations
 
 import math
 import os
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor, TimeoutException
 
 from facet0_ros.cell_loop import LoopConfig
 from facet0_ros.config.cell import file_values
@@ -75,9 +79,6 @@ def isolated_context(domain_id: int | None = None) -> Any:
     Args:
         domain_id: the ROS domain (default: ROS_DOMAIN_ID or 0); irrelevant to isolation, kept for tools.
     """
-    import rclpy
-    from rclpy.context import Context
-
     previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"  # read once, when the participant is created
     try:
@@ -98,8 +99,6 @@ def ordered_executor(context: Any) -> Any:
     rclpy keeps an executor's nodes in a ``set``, so the order in which the ready callbacks of one
     wait run follows the nodes' object ids, which differ from run to run; lockstep needs one order.
     """
-    from rclpy.executors import SingleThreadedExecutor
-
     class OrderedExecutor(SingleThreadedExecutor):
         def __init__(self) -> None:
             super().__init__(context=context)
@@ -128,8 +127,6 @@ def spin_until_idle(executor: Any, max_callbacks: int = _MAX_CALLBACKS_PER_TICK)
     Raises:
         RuntimeError: more than ``max_callbacks`` in one tick (a callback loop that never settles).
     """
-    from rclpy.executors import TimeoutException
-
     ran, idle_waits = 0, 0
     while idle_waits < 2:
         try:
@@ -243,8 +240,6 @@ class LockstepCell:
         For what depends on the ROS graph (a service becoming ready): graph discovery runs on its own
         thread, so waiting for it in sim time would make the tick it completes at vary between runs.
         """
-        import time
-
         deadline = time.monotonic() + wall_timeout_s
         while not predicate():
             if time.monotonic() > deadline:

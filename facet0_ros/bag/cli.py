@@ -8,6 +8,12 @@ from datetime import datetime
 from pathlib import Path
 from typing import Sequence
 
+from facet0_ros.bag.info import format_bag_info
+from facet0_ros.bag.player import Player, PlayerConfig
+from facet0_ros.bag.plot import plot_trial
+from facet0_ros.bag.recorder import Recorder, RecorderConfig, TopicSelection, format_stats
+from facet0_ros.bag.reindex import reindex
+from facet0_ros.bag.writer import WriterConfig
 from facet0_ros.tooling import guarded, ros_session
 
 PROG = "facet0 bag"
@@ -25,7 +31,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     record.add_argument("-a", "--all", action="store_true", help="record every topic on the graph")
     record.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd", help="MCAP chunk compression")
     record.add_argument("--chunk-size", type=int, default=256 * 1024, help="MCAP chunk size, bytes")
-    record.add_argument("--flush-interval", type=float, default=0.25, help="close the open chunk at least this often, s")
+    record.add_argument(
+        "--flush-interval", type=float, default=0.25, help="close the open chunk at least this often, s"
+    )
     record.add_argument("--duration", type=float, help="stop after this many seconds (default: at Ctrl-C)")
     record.set_defaults(func=guarded(f"{PROG} record", _record))
 
@@ -36,7 +44,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     play.add_argument("--topics", nargs="+", default=(), help="replay only these topics")
     play.add_argument("-m", "--remap", nargs="+", default=(), metavar="FROM:=TO", help="rename topics")
     play.add_argument("--start-offset", type=float, default=0.0, help="skip this many seconds of the bag's start")
-    play.add_argument("--clock", type=float, nargs="?", const=40.0, default=0.0, metavar="HZ", help="publish /clock (default 40 Hz)")
+    play.add_argument(
+        "--clock", type=float, nargs="?", const=40.0, default=0.0, metavar="HZ", help="publish /clock (default 40 Hz)"
+    )
     play.add_argument("-d", "--delay", type=float, default=0.0, help="wait this long after creating publishers, s")
     play.set_defaults(func=guarded(f"{PROG} play", _play))
 
@@ -55,20 +65,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _record(args: argparse.Namespace) -> int:
-    from facet0_ros.bag.recorder import (
-        Recorder,
-        RecorderConfig,
-        TopicSelection,
-        format_stats,
-    )
-    from facet0_ros.bag.writer import WriterConfig
-
     output = args.output or Path(datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S"))
     selection = TopicSelection(names=tuple(args.topics), regex=args.regex, all_topics=args.all)
     if not (args.topics or args.regex or args.all):
         selection = None
     config = RecorderConfig(
-        writer=WriterConfig(chunk_size_bytes=args.chunk_size, compression=args.compression, flush_interval_s=args.flush_interval)
+        writer=WriterConfig(
+            chunk_size_bytes=args.chunk_size, compression=args.compression, flush_interval_s=args.flush_interval
+        )
     )
     with ros_session("recorder_cli") as (context, _):
         recorder = Recorder(context, selection, output, config)
@@ -96,8 +100,6 @@ def _parse_remaps(pairs: Sequence[str]) -> dict[str, str]:
 
 
 def _play(args: argparse.Namespace) -> int:
-    from facet0_ros.bag.player import Player, PlayerConfig
-
     config = PlayerConfig(
         rate=args.rate,
         loop=args.loop,
@@ -118,28 +120,25 @@ def _play(args: argparse.Namespace) -> int:
             player.close()
     if result is not None:
         p50, p99 = result.lateness_percentiles(50, 99)
-        print(f"published {sum(result.published.values())} messages; timing error p50 {p50 * 1e3:.2f} ms, p99 {p99 * 1e3:.2f} ms")
+        print(
+            f"published {sum(result.published.values())} messages; timing error p50 {p50 * 1e3:.2f} ms, p99 "
+            f"{p99 * 1e3:.2f} ms"
+        )
     return 0
 
 
 def _info(args: argparse.Namespace) -> int:
-    from facet0_ros.bag.info import format_bag_info
-
     print(format_bag_info(args.bag))
     return 0
 
 
 def _reindex(args: argparse.Namespace) -> int:
-    from facet0_ros.bag.reindex import reindex
-
     metadata = reindex(args.bag)
     print(f"reindexed {args.bag}: {metadata.message_count} messages on {len(metadata.topics)} topics")
     return 0
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from facet0_ros.bag.plot import plot_trial
-
     for note in plot_trial(args.bag, args.output):
         print(f"note: {note}")
     print(f"wrote {args.output}")

@@ -107,10 +107,10 @@ def _hold(samples: np.ndarray, times: np.ndarray) -> np.ndarray:
 
 def plot_trial(bag: Path, output: Path) -> list[str]:
     """Render a trial's bag to a PNG; returns notes on what was skipped."""
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 (matplotlib, ~100 ms: only when a plot is drawn)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (after matplotlib.use("Agg"))
 
     series, notes = load_trial(bag)
     panels = [
@@ -125,13 +125,18 @@ def plot_trial(bag: Path, output: Path) -> list[str]:
         if has
     ]
     heights = [1.0 if name != "timeline" else 0.7 for name, _ in panels]
-    fig, axes = plt.subplots(len(panels), 1, sharex=True, figsize=(13, 2.3 * len(panels) + 1), height_ratios=heights, squeeze=False)
+    fig, axes = plt.subplots(
+        len(panels), 1, sharex=True, figsize=(13, 2.3 * len(panels) + 1), height_ratios=heights, squeeze=False
+    )
     for ax, (_, draw) in zip(axes[:, 0], panels):
         draw(ax, series)
         ax.grid(True, alpha=0.3)
     axes[-1, 0].set_xlabel("time since bag start [s]")
     axes[-1, 0].set_xlim(0.0, max(series.duration_s, 1e-3))
-    fig.suptitle(f"trial {Path(bag).name}" + (f"   (skipped: {', '.join(n.split()[0] for n in notes)})" if notes else ""), fontsize=11)
+    fig.suptitle(
+        f"trial {Path(bag).name}" + (f"   (skipped: {', '.join(n.split()[0] for n in notes)})" if notes else ""),
+        fontsize=11,
+    )
     fig.tight_layout()
     fig.savefig(output, dpi=110)
     plt.close(fig)
@@ -147,7 +152,7 @@ def _draw_wrench(ax: Any, s: TrialSeries) -> None:
     twin.plot(t, np.linalg.norm(s.wrench[:, 4:7], axis=1), color="0.4", lw=0.9, ls="--", label="|torque|")
     twin.set_ylabel("|torque| [N·m]", color="0.4")
     lines = ax.get_lines() + twin.get_lines()
-    ax.legend(lines, [l.get_label() for l in lines], loc="upper left", ncol=4, fontsize=8)
+    ax.legend(lines, [line.get_label() for line in lines], loc="upper left", ncol=4, fontsize=8)
     ax.set_title("wrist wrench (/ft/wrench, tool frame)", fontsize=9, loc="left")
 
 
@@ -164,7 +169,11 @@ def _draw_position(ax: Any, s: TrialSeries) -> None:
                     lw=1.0, ls="--", alpha=0.7, label=f"{axis} target")
     ax.set_ylabel("Δ position [mm]")
     ax.legend(loc="lower left", ncol=6, fontsize=8)
-    ax.set_title("end-effector position (/arm/ee_pose, solid) vs safety target (/safety/target, dashed), base frame", fontsize=9, loc="left")
+    ax.set_title(
+        "end-effector position (/arm/ee_pose, solid) vs safety target (/safety/target, dashed), base frame",
+        fontsize=9,
+        loc="left",
+    )
 
 
 def _draw_error(ax: Any, s: TrialSeries) -> None:
@@ -179,16 +188,30 @@ def _draw_error(ax: Any, s: TrialSeries) -> None:
 
 def _draw_gripper(ax: Any, s: TrialSeries) -> None:
     if len(s.gripper_width):
-        ax.plot(s.gripper_width[:, 0], s.gripper_width[:, 1] * 1e3, color="tab:purple", lw=1.1, label="width (/gripper/state)")
+        ax.plot(
+            s.gripper_width[:, 0],
+            s.gripper_width[:, 1] * 1e3,
+            color="tab:purple",
+            lw=1.1,
+            label="width (/gripper/state)",
+        )
     ax.set_ylabel("width [mm]", color="tab:purple")
     lines = ax.get_lines()
     if len(s.gripper_command):
         twin = ax.twinx()
-        twin.step(s.gripper_command[:, 0], s.gripper_command[:, 1], where="post", color="tab:orange", lw=1.0, ls="--", label="command (/gripper/command)")
+        twin.step(
+            s.gripper_command[:, 0],
+            s.gripper_command[:, 1],
+            where="post",
+            color="tab:orange",
+            lw=1.0,
+            ls="--",
+            label="command (/gripper/command)",
+        )
         twin.set_ylim(-0.05, 1.05)
         twin.set_ylabel("opening fraction", color="tab:orange")
         lines = lines + twin.get_lines()
-    ax.legend(lines, [l.get_label() for l in lines], loc="upper left", fontsize=8)
+    ax.legend(lines, [line.get_label() for line in lines], loc="upper left", fontsize=8)
     ax.set_title("gripper", fontsize=9, loc="left")
 
 
@@ -204,7 +227,7 @@ def _draw_events(ax: Any, events: list[tuple[float, str]]) -> None:
 
 
 def _draw_timeline(ax: Any, s: TrialSeries) -> None:
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (matplotlib, only when a plot is drawn)
 
     colours = plt.get_cmap("Set3").colors
     rows = (("sub-goal", s.subgoals, 2.0), ("phase", s.phases, 1.0))
@@ -216,4 +239,6 @@ def _draw_timeline(ax: Any, s: TrialSeries) -> None:
     ax.set_yticks([2.0, 1.0, 0.0], ["sub-goal", "phase", "safety events"])
     ax.set_ylim(-0.6, 2.6)
     ax.grid(False)
-    ax.set_title("sub-goals (/task/subgoal), contact phase (/task/judge), safety events (/safety/events)", fontsize=9, loc="left")
+    ax.set_title(
+        "sub-goals (/task/subgoal), contact phase (/task/judge), safety events (/safety/events)", fontsize=9, loc="left"
+    )

@@ -18,6 +18,7 @@ from typing import Any, Callable, Mapping, Sequence
 from facet0_ros.bag.errors import BagError
 from facet0_ros.bag.metadata import CONTRACT_VERSION_KEY, TopicInfo
 from facet0_ros.bag.writer import BagWriter, WriterConfig
+from facet0_ros.contract import import_message_type, load_contract
 from facet0_ros.qos import profile, qos_to_dict, subscription_qos_for_publishers
 
 # Graph topics never recorded by -a / -e: the recorder's own noise is not cell data.
@@ -70,7 +71,9 @@ def format_stats(stats: Mapping[str, TopicStats]) -> str:
     lines = [f"{'topic':<{width}}  {'received':>9} {'written':>9} {'dropped':>8} {'bytes':>12}"]
     for name, s in sorted(stats.items()):
         lines.append(f"{name:<{width}}  {s.received:>9d} {s.written:>9d} {s.dropped:>8d} {s.bytes:>12d}")
-    total = TopicStats(*(sum(getattr(s, f) for s in stats.values()) for f in ("received", "written", "dropped", "bytes")))
+    total = TopicStats(
+        *(sum(getattr(s, f) for s in stats.values()) for f in ("received", "written", "dropped", "bytes"))
+    )
     lines.append(f"{'total':<{width}}  {total.received:>9d} {total.written:>9d} {total.dropped:>8d} {total.bytes:>12d}")
     return "\n".join(lines)
 
@@ -86,8 +89,10 @@ class RecordingCore:
 
     _STOP = object()
 
-    def __init__(self, bag_dir: Path, config: RecorderConfig = RecorderConfig(), custom_data: Mapping[str, str] | None = None,
-                 on_storage_error: Callable[[str], None] = lambda message: None):
+    def __init__(
+        self, bag_dir: Path, config: RecorderConfig = RecorderConfig(), custom_data: Mapping[str, str] | None = None,
+        on_storage_error: Callable[[str], None] = lambda message: None,
+    ):
         self.config = config
         self._on_storage_error = on_storage_error
         self.storage_error: OSError | None = None
@@ -255,9 +260,7 @@ class Recorder:
         output_dir: Path,
         config: RecorderConfig = RecorderConfig(),
     ):
-        from rclpy.context import Context
-
-        from facet0_ros.contract import load_contract
+        from rclpy.context import Context  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
         self._contract = load_contract()
         if topics is None:
@@ -286,9 +289,9 @@ class Recorder:
 
     def start(self) -> None:
         """Create the bag and subscribe."""
-        import rclpy
+        import rclpy  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
-        from facet0_ros.executors import make_executor
+        from facet0_ros.executors import make_executor  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
         if self._core is not None:
             raise RuntimeError("recorder already started")
@@ -313,9 +316,9 @@ class Recorder:
             self._spin_thread.start()
 
     def _spin(self) -> None:
-        from rclpy.executors import ExternalShutdownException
+        from rclpy.executors import ExternalShutdownException  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
-        from facet0_ros.executors import spin
+        from facet0_ros.executors import spin  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
         try:
             spin(self._executor, self._context, self._stop_spinning)
@@ -344,9 +347,7 @@ class Recorder:
             self._subscribe(name, types[0], qos, [qos_to_dict(p.qos_profile) for p in publishers])
 
     def _subscribe(self, name: str, type_name: str, qos: Any, offered: list[dict[str, Any]]) -> None:
-        from rclpy.event_handler import SubscriptionEventCallbacks
-
-        from facet0_ros.contract import import_message_type
+        from rclpy.event_handler import SubscriptionEventCallbacks  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
         try:
             msg_type = import_message_type(type_name)
@@ -359,7 +360,12 @@ class Recorder:
             self._core.add_topic(TopicInfo(name=name, type=type_name, offered_qos_profiles=tuple(offered)))
             events = SubscriptionEventCallbacks(message_lost=partial(self._on_lost, name))
             self._subscriptions[name] = self._node.create_subscription(
-                msg_type, name, partial(self._on_message, name, self._receive_clock()), qos, raw=True, event_callbacks=events
+                msg_type,
+                name,
+                partial(self._on_message, name, self._receive_clock()),
+                qos,
+                raw=True,
+                event_callbacks=events,
             )
 
     def _on_message(self, topic: str, now_ns: Callable[[], int], data: bytes, info: Mapping[str, Any]) -> None:
@@ -368,7 +374,7 @@ class Recorder:
     def _receive_clock(self) -> Callable[[], int]:
         """Receive-time stamps in ns: the node's clock (sim time under use_sim_time, as rosbag2
         stamps), or the cheaper ``time.time_ns`` when that clock is the system clock anyway."""
-        from rclpy.clock_type import ClockType
+        from rclpy.clock_type import ClockType  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
         clock = self._node.get_clock()
         if clock.clock_type == ClockType.ROS_TIME and clock.ros_time_is_active:

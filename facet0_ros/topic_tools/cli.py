@@ -9,7 +9,12 @@ from typing import Any, Callable, Sequence
 
 import yaml
 
+from facet0_ros.contract import load_contract
+from facet0_ros.qos import profile
 from facet0_ros.tooling import guarded, message_class, ros_session, spin_for
+from facet0_ros.topic_tools.graph import check_against_contract, resolve_type, subscription_qos, wait_for_type
+from facet0_ros.topic_tools.message_fields import fill_message, get_field, message_to_csv, message_to_yaml, to_plain
+from facet0_ros.topic_tools.monitors import TopicMonitor
 
 PROG = "facet0 topic"
 FOREVER_S = 1e9
@@ -58,7 +63,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     pub.add_argument("-r", "--rate", type=float, default=1.0, help="publishing rate, Hz")
     pub.add_argument("-1", "--once", action="store_true", help="publish once and exit")
     pub.add_argument("-t", "--times", type=int, default=0, help="publish this many times and exit (0: forever)")
-    pub.add_argument("-w", "--wait-matching-subscriptions", type=int, default=None, help="wait for N subscriptions first (default: 1 with --once/--times)")
+    pub.add_argument(
+        "-w",
+        "--wait-matching-subscriptions",
+        type=int,
+        default=None,
+        help="wait for N subscriptions first (default: 1 with --once/--times)",
+    )
     pub.add_argument("--max-wait-time", type=float, default=10.0, help="give up waiting for subscriptions after S s")
     pub.set_defaults(func=guarded(f"{PROG} pub", _pub))
 
@@ -90,21 +101,11 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _subscribe_raw(node: Any, topic: str, type_name: str, callback: Callable[[bytes], None]) -> Any:
-    from facet0_ros.topic_tools.graph import subscription_qos
-
     return node.create_subscription(message_class(type_name), topic, callback, subscription_qos(node, topic), raw=True)
 
 
 def _echo(args: argparse.Namespace) -> int:
-    from rclpy.serialization import deserialize_message
-
-    from facet0_ros.topic_tools.graph import resolve_type
-    from facet0_ros.topic_tools.message_fields import (
-        get_field,
-        message_to_csv,
-        message_to_yaml,
-        to_plain,
-    )
+    from rclpy.serialization import deserialize_message  # noqa: PLC0415 (the topic group's parser loads without rclpy)
 
     limit = 1 if args.once else args.count
     with ros_session("topic_echo") as (_, node):
@@ -124,7 +125,9 @@ def _echo(args: argparse.Namespace) -> int:
                 text = message_to_yaml(value, args.truncate_length) + "---"
             else:
                 plain = to_plain(value)
-                text = (yaml.safe_dump(plain, sort_keys=False).strip() if isinstance(plain, (dict, list)) else str(plain)) + "\n---"
+                text = (
+                    yaml.safe_dump(plain, sort_keys=False).strip() if isinstance(plain, (dict, list)) else str(plain)
+                ) + "\n---"
             print(text, flush=True)
             printed.append(1)
 
@@ -142,9 +145,6 @@ def _spin_quietly(node: Any, seconds: float, until: Callable[[], bool] | None = 
 
 
 def _monitor(args: argparse.Namespace, report: Callable[[Any], Any]) -> int:
-    from facet0_ros.topic_tools.graph import resolve_type
-    from facet0_ros.topic_tools.monitors import TopicMonitor
-
     monitor = TopicMonitor(args.window)
     with ros_session("topic_monitor") as (_, node):
         type_name = resolve_type(node, args.topic, None, args.spin_time)
@@ -152,7 +152,11 @@ def _monitor(args: argparse.Namespace, report: Callable[[Any], Any]) -> int:
         deadline = time.monotonic() + args.duration
         try:
             while time.monotonic() < deadline and not (args.count and monitor.total >= args.count):
-                spin_for(node, min(1.0, deadline - time.monotonic()), lambda: bool(args.count) and monitor.total >= args.count)
+                spin_for(
+                    node,
+                    min(1.0, deadline - time.monotonic()),
+                    lambda: bool(args.count) and monitor.total >= args.count,
+                )
                 stats = report(monitor)
                 print(stats.format() if stats else "waiting for messages ...", flush=True)
         except KeyboardInterrupt:
@@ -169,8 +173,6 @@ def _bw(args: argparse.Namespace) -> int:
 
 
 def _info(args: argparse.Namespace) -> int:
-    from facet0_ros.topic_tools.graph import wait_for_type
-
     with ros_session("topic_info") as (_, node):
         if wait_for_type(node, args.topic, args.spin_time) is None:
             raise KeyError(f"unknown topic {args.topic}: not on the graph after {args.spin_time:g} s")
@@ -188,8 +190,6 @@ def _info(args: argparse.Namespace) -> int:
 
 
 def _pub(args: argparse.Namespace) -> int:
-    from facet0_ros.topic_tools.message_fields import fill_message
-
     if not args.rate > 0:
         raise ValueError(f"rate = {args.rate}, must be > 0 Hz")
     times = 1 if args.once else args.times
@@ -199,11 +199,13 @@ def _pub(args: argparse.Namespace) -> int:
         raise ValueError(f"values are not valid YAML: {str(exc).splitlines()[0]}") from None
     cls = message_class(args.type)
     msg = fill_message(cls(), values)
-    from rclpy.duration import Duration
+    from rclpy.duration import Duration  # noqa: PLC0415 (the topic group's parser loads without rclpy)
 
     with ros_session("topic_pub") as (_, node):
         publisher = node.create_publisher(cls, args.topic, _publisher_qos(args.topic))
-        wanted = args.wait_matching_subscriptions if args.wait_matching_subscriptions is not None else (1 if times else 0)
+        wanted = (
+            args.wait_matching_subscriptions if args.wait_matching_subscriptions is not None else (1 if times else 0)
+        )
         deadline = time.monotonic() + args.max_wait_time
         while publisher.get_subscription_count() < wanted and time.monotonic() < deadline:
             time.sleep(0.02)
@@ -225,20 +227,13 @@ def _pub(args: argparse.Namespace) -> int:
 
 
 def _publisher_qos(topic: str) -> Any:
-    from rclpy.qos import QoSProfile
-
-    from facet0_ros.contract import load_contract
-    from facet0_ros.qos import profile
+    from rclpy.qos import QoSProfile  # noqa: PLC0415 (the topic group's parser loads without rclpy)
 
     contract = load_contract()
     return profile(contract.topic(topic).qos) if topic in contract.topic_names() else QoSProfile(depth=10)
 
 
 def _check(args: argparse.Namespace) -> int:
-    from facet0_ros.contract import load_contract
-    from facet0_ros.topic_tools.graph import check_against_contract
-    from facet0_ros.topic_tools.monitors import TopicMonitor
-
     contract = load_contract()
     unknown = [t for t in [*args.topics, *args.exclude] if t not in contract.topic_names()]
     if unknown:
@@ -248,7 +243,9 @@ def _check(args: argparse.Namespace) -> int:
         time.sleep(args.spin_time)
         monitors = {name: TopicMonitor() for name in names if contract.topic(name).rate_hz > 0}
         for name, monitor in monitors.items():
-            _subscribe_raw(node, name, contract.topic(name).type, lambda data, m=monitor: m.add(time.monotonic(), len(data)))
+            _subscribe_raw(
+                node, name, contract.topic(name).type, lambda data, m=monitor: m.add(time.monotonic(), len(data))
+            )
         spin_for(node, args.duration)
         publisher_types = {name: [e.topic_type for e in node.get_publishers_info_by_topic(name)] for name in names}
     rates = {name: (m.rate().rate_hz if m.rate() else 0.0) for name, m in monitors.items()}

@@ -1,4 +1,6 @@
-"""The light policy interface: it imports no ROS, MuJoCo or torch; its registry, chunk layout, config and normalisation."""
+"""The light policy interface: it imports no ROS, MuJoCo or torch; its registry, chunk layout, config and
+normalisation."""
+
 from __future__ import annotations
 
 import configparser
@@ -31,6 +33,8 @@ from facet0_policy.interface import (
     data_ticks,
     elapsed_rows,
 )
+from facet0_ros.contract import load_contract
+from facet0_ros.policy_backend import SCRIPTED
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -79,7 +83,9 @@ def test_registry_discovers_injected_entry_points_and_loads_each_on_first_use() 
 
 def test_registry_refuses_duplicates_and_suggests_the_closest_name() -> None:
     with pytest.raises(ValueError, match=r"'flow' is already registered \(flow = a:A\); refusing flow = b:B"):
-        BackendRegistry(entry_points=[FakeEntryPoint("flow", ZeroPolicy, "a:A"), FakeEntryPoint("flow", ZeroPolicy, "b:B")])
+        BackendRegistry(
+            entry_points=[FakeEntryPoint("flow", ZeroPolicy, "a:A"), FakeEntryPoint("flow", ZeroPolicy, "b:B")]
+        )
     registry = BackendRegistry(entry_points=[FakeEntryPoint("flow", ZeroPolicy)])
     with pytest.raises(ValueError, match="already registered"):
         registry.register("flow", BackendEntry(ZeroPolicy))
@@ -102,7 +108,6 @@ def test_setup_cfg_declares_the_group_with_the_scripted_backend() -> None:
     parser.read(REPO / "setup.cfg")
     lines = [line.strip() for line in parser["options.entry_points"][ENTRY_POINT_GROUP].strip().splitlines()]
     assert "scripted = facet0_ros.policy_backend:SCRIPTED" in lines
-    from facet0_ros.policy_backend import SCRIPTED
 
     for line in lines:  # every declared target resolves to a backend
         name, value = (part.strip() for part in line.split("="))
@@ -112,8 +117,6 @@ def test_setup_cfg_declares_the_group_with_the_scripted_backend() -> None:
 
 
 def test_chunk_layout_is_the_contracts() -> None:
-    from facet0_ros.contract import load_contract
-
     layout = load_contract().chunk_layout
     check_layout(layout.columns, layout.executable_columns, layout.horizon, layout.row_period_s)
     assert (len(CHUNK_COLUMNS), EXECUTABLE_COLUMNS, HORIZON) == (13, 7, 50) and ROW_PERIOD_S == pytest.approx(1 / 15)
@@ -177,7 +180,9 @@ def test_normalizer_round_trips_and_keeps_masked_ticks_missing() -> None:
         "chunk": FieldStats.from_samples(np.ones((20, 50, 13))),  # constant: std floored, not zero
     })
     values = rng.normal(size=(4, 7))
-    assert np.allclose(normalizer.denormalize("kinematic_state", normalizer.normalize("kinematic_state", values)), values)
+    assert np.allclose(
+        normalizer.denormalize("kinematic_state", normalizer.normalize("kinematic_state", values)), values
+    )
     mask = np.array([False, True, True])
     observation = _observation(np.array([[0.0] * 6, [1.0] * 6, [-5.0] * 6]), mask, coarse=np.ones((50, 13)))
     normalized = normalizer.observation(observation)

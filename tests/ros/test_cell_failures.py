@@ -118,7 +118,8 @@ def _start(tmp_path: Path, command: list[str]) -> subprocess.Popen:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("victim", ["arm_driver", "refinement_expert"])  # a driver, and the policy the safety operator follows
+# a driver, and the policy whose chunks the safety operator follows
+@pytest.mark.parametrize("victim", ["arm_driver", "refinement_expert"])
 def test_a_node_killed_mid_trial_ends_the_run_non_zero_naming_it_and_the_bag_opens(tmp_path, victim):
     run = _start(tmp_path, [*FACET0, "run", "--task", "ram", "--mode", "realtime", "--runs-dir", str(tmp_path)])
     try:

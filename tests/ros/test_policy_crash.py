@@ -1,4 +1,4 @@
-"""A policy node crashes mid-trial: the safety operator runs out the held chunk, then the arm holds its last safe target."""
+"""A policy node crashes mid-trial: the safety operator runs out the held chunk, then the arm holds its last target."""
 from __future__ import annotations
 
 import numpy as np
@@ -33,7 +33,8 @@ def test_after_a_policy_crash_the_held_chunk_runs_out_and_the_arm_holds_its_last
     with LockstepCell(LockstepConfig(task="ram", trial_timeout_s=30.0), extra_nodes=(probe,)) as cell:
         node = holder["node"]
         chunks, targets, poses = [], [], []
-        topics.create_subscription(node, "/policy/refined_chunk", lambda m: chunks.append(stamp_seconds(m.header.stamp)))
+        topics.create_subscription(node, "/policy/refined_chunk",
+                                   lambda m: chunks.append(stamp_seconds(m.header.stamp)))
         topics.create_subscription(node, "/safety/target",
                                    lambda m: targets.append((cell.time_s, decode_target(m))))
         topics.create_subscription(node, "/arm/ee_pose", lambda m: poses.append(

@@ -11,11 +11,13 @@ from pathlib import Path
 import pytest
 import yaml
 
+from facet0_ros.launch.launcher import load_cell_description
 from facet0_ros.run import (
     ControllerFigures,
     RunOptions,
     TrialOutcome,
     format_table,
+    realtime_description,
     results_summary,
     run,
 )
@@ -46,7 +48,9 @@ def _outcome(success: bool, peak: float, cycle: float) -> TrialOutcome:
 
 
 def test_results_summary_aggregates_per_subgoal_and_per_task():
-    summary = results_summary(RunOptions(task="ram", trials=2), [_outcome(True, 4.0, 12.0), _outcome(False, 9.0, math.nan)])
+    summary = results_summary(
+        RunOptions(task="ram", trials=2), [_outcome(True, 4.0, 12.0), _outcome(False, 9.0, math.nan)]
+    )
     task, subgoals = summary["task"], summary["subgoals"]
     assert task["success_rate"] == 0.5 and task["peak_off_axis_force_n"] == 9.0 and task["cycle_time_s"] == 12.0
     assert task["command_latency_p50_ms"] == pytest.approx(12.0) and task["control_deadline_misses"] == 6
@@ -73,9 +77,6 @@ def test_a_lockstep_run_writes_results_next_to_its_log_and_prints_json(tmp_path)
 
 
 def test_the_realtime_description_of_a_relative_run_dir_loads_from_any_directory(tmp_path, monkeypatch):
-    from facet0_ros.launch.launcher import load_cell_description
-    from facet0_ros.run import realtime_description
-
     monkeypatch.chdir(tmp_path)
     (tmp_path / "runs" / "now").mkdir(parents=True)
     options = RunOptions(task="disk", trials=1, mode="realtime", seed=7)

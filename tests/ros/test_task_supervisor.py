@@ -5,7 +5,9 @@ import math
 
 import numpy as np
 import pytest
+from std_srvs.srv import Trigger
 
+from facet0_ros import topics
 from facet0_ros.control.hybrid_controller import ControlMode
 from facet0_ros.lockstep import spin_until_idle
 from facet0_ros.messages import to_msg
@@ -115,7 +117,9 @@ def test_judge_and_trial_messages_round_trip():
     core = started_core()
     core.on_judge(verdict(0, False), 1.0)
     record = core.abort(3.0).record
-    assert repr(decode_trial_record(to_msg(encode_trial_event(TrialEvent("result", "ram", 1, 5, record=record))))) == repr(record)
+    assert repr(
+        decode_trial_record(to_msg(encode_trial_event(TrialEvent("result", "ram", 1, 5, record=record))))
+    ) == repr(record)
 
 
 def test_rejects_an_unknown_task_naming_the_closest(ros):
@@ -126,10 +130,6 @@ def test_rejects_an_unknown_task_naming_the_closest(ros):
 
 
 def test_start_trial_resets_the_cell_and_publishes_instruction_subgoal_and_start(ros):
-    from std_srvs.srv import Trigger
-
-    from facet0_ros import topics
-
     sim = ros.add(CellSimNode(context=ros.context, parameter_overrides={"mode": "lockstep", "base_seed": 11}))
     ros.add(TaskSupervisorNode(context=ros.context))
     trial, subgoal, instruction = (ros.collect(t) for t in ("/task/trial", "/task/subgoal", "/task/instruction"))
