@@ -144,6 +144,19 @@ topics:
     qos: event
     publisher: safety_operator
     layout: {status: "one DiagnosticStatus per intervention: name = event kind, values = field, requested, applied"}
+  - name: /safety/stop_state
+    type: diagnostic_msgs/msg/DiagnosticStatus
+    rate_hz: 0   # on each change, and once when safety_operator is configured
+    qos: latched
+    publisher: safety_operator
+    layout:
+      name: protective_stop
+      level: "ERROR (2) while stopped, OK (0) while released"
+      message: "reason of the last change: requested on /safety/stop | reset on /safety/reset | configured"
+      hardware_id: safety_operator
+      values: [stopped, since_s, stops]
+      encoding: "stopped true/false; since_s the safety operator's clock (s, sim time under use_sim_time) at the last change, float repr; stops the count of stops requested since configure"
+    description: the protective stop in force (codec StopState in facet0_ros/wire/safety.py); hybrid_controller holds the measured pose while stopped is true and ignores /safety/target until it turns false
   - name: /task/instruction
     type: std_msgs/msg/String
     rate_hz: 0
@@ -217,6 +230,18 @@ services:
   - {name: /ft_driver/tare, type: std_srvs/srv/Trigger, server: ft_driver}
   - {name: /task_supervisor/start_trial, type: std_srvs/srv/Trigger, server: task_supervisor}
   - {name: /task_supervisor/abort_trial, type: std_srvs/srv/Trigger, server: task_supervisor}
+  - name: /safety/stop
+    type: std_srvs/srv/Trigger
+    server: safety_operator
+    layout:
+      response.message: "stopped (stop N): N the stop's count; a stop while stopped succeeds and says already stopped"
+    description: protective stop, latched until /safety/reset; served whether or not safety_operator is active, once configured
+  - name: /safety/reset
+    type: std_srvs/srv/Trigger
+    server: safety_operator
+    layout:
+      response.message: "released | not stopped (success true either way)"
+    description: clears the protective stop; the next chunk is stepped from the measured state
   - name: /cell_sim/reset_trial
     type: std_srvs/srv/Trigger
     server: cell_sim

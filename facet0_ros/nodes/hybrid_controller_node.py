@@ -13,6 +13,12 @@ loop; the arm driver publishes at the control rate), publishing ``/arm/effort_co
 ``/gripper/command``; the lifecycle timer at ``rate_hz`` is the watchdog that counts periods without
 a fresh joint state. The control step's own period statistics are the ``control_*`` diagnostics.
 Scalar gains change live through ``set_parameters``.
+
+Protective stop (the latched ``/safety/stop_state``): on the first step after the stop the setpoint
+is reset to the measured TCP at rest (zero velocity) and held there in position on every axis (force
+axes stop pressing; the mode blends over ``blend_time``); ``/safety/target`` is ignored (counted)
+until the state turns released, after which the next target is followed from the hold. A stop state
+that cannot be decoded is taken as a stop.
 """
 from __future__ import annotations
 
@@ -35,7 +41,15 @@ from facet0_ros.control.interpolation import SetpointInterpolator
 from facet0_ros.diagnostics import RateMonitor, now_seconds
 from facet0_ros.lifecycle import DriverNode, run_node
 from facet0_ros.params import schema_of
-from facet0_ros.wire import SUBGOAL, TRIAL, ChunkError, decode_subgoal, decode_target
+from facet0_ros.wire import (
+    STOP_STATE,
+    SUBGOAL,
+    TRIAL,
+    ChunkError,
+    decode_stop_state,
+    decode_subgoal,
+    decode_target,
+)
 from facet0_sim.robot import GRIPPER_MAX_WIDTH, ArmKinematics
 
 NODE_NAME = "hybrid_controller"
@@ -46,17 +60,21 @@ GRIPPER_STATE = "/gripper/state"
 EFFORT = "/arm/effort_command"
 GRIPPER_COMMAND = "/gripper/command"
 SCHEMA = schema_of(NODE_NAME, HybridControllerNodeConfig)
+HOLD = ControlMode()  # a protective stop holds in position on every axis
 
 
 @dataclass(frozen=True)
 class ControlCommand:
-    """One period's output: (7,) N·m on top of gravity compensation, the gripper opening, the core's status."""
+    """One period's output: (7,) N·m on top of gravity compensation, the gripper opening, the core's status,
+    the (7,) setpoint the controller tracked this period and whether a protective stop held it."""
 
     torque: np.ndarray
     gripper: float
     output: ControllerOutput
     wrench_fresh: bool
     target_stale: bool
+    setpoint: np.ndarray
+    stopped: bool
 
 
 class ControllerLoop:
@@ -77,6 +95,9 @@ class ControllerLoop:
         self.latencies: deque[float] = deque(maxlen=latency_window)
         self.stale_wrench_steps = 0
         self.rejected_targets = 0
+        self.ignored_targets = 0  # targets received while a protective stop was in force
+        self.stopped = False  # survives reset(): only a release clears a stop
+        self._hold_pending = False
         self.reset()
 
     def reset(self) -> None:
@@ -106,9 +127,25 @@ class ControllerLoop:
         self._wrench = (np.asarray(wrench, dtype=float), stamp_s, now_s)
 
     def on_target(self, target: np.ndarray, stamp_s: float, now_s: float) -> None:
-        """A safe target (7,) [x y z rx ry rz gripper] from the observation at ``stamp_s``; applied next step."""
+        """A safe target (7,) [x y z rx ry rz gripper] from the observation at ``stamp_s``; applied next step.
+        Ignored (counted) while a protective stop is in force."""
+        if self.stopped:
+            self.ignored_targets += 1
+            return
         self._pending = (np.asarray(target, dtype=float), stamp_s)
         self._target_received = now_s
+
+    def stop(self) -> None:
+        """Protective stop: the next step holds the measured TCP at rest; targets are ignored until release()."""
+        if not self.stopped:
+            self.stopped = True
+            self._hold_pending = True
+        self._pending = None
+
+    def release(self) -> None:
+        """Clear the stop: the setpoint stays at the hold until the next target arrives."""
+        self.stopped = False
+        self._hold_pending = False
 
     def step_due_without_joints(self, now_s: float) -> bool:
         """No joint state within the last ``joint_state_timeout_s``: the loop is not running."""
@@ -122,9 +159,10 @@ class ControllerLoop:
         if self.step_due_without_joints(now_s):
             return None
         q, dq, _ = self._joints
-        if not self.interpolator.active:
+        if not self.interpolator.active or self._hold_pending:
             self.kinematics.update(q)
             self.interpolator.reset(tcp_state(*self.kinematics.tcp_pose(), self._opening))
+            self._hold_pending = False
         if self._pending is not None:
             target, stamp_s = self._pending
             self._pending = None
@@ -132,10 +170,12 @@ class ControllerLoop:
             self.latencies.append(now_s - stamp_s)
         setpoint = self.interpolator.step()
         wrench, stamp, fresh = self._wrench_input(now_s)
-        output = self.controller.step(q, dq, setpoint[:6], wrench, stamp, self.mode, now_s,
+        mode = HOLD if self.stopped else self.mode
+        output = self.controller.step(q, dq, setpoint[:6], wrench, stamp, mode, now_s,
                                       wrench_valid=fresh, target_twist=self.interpolator.twist,
                                       commanded_pose=self.interpolator.target[:6])
-        return ControlCommand(output.torque, float(setpoint[6]), output, fresh, self.target_stale(now_s))
+        return ControlCommand(output.torque, float(setpoint[6]), output, fresh, self.target_stale(now_s),
+                              setpoint, self.stopped)
 
     def _wrench_input(self, now_s: float) -> tuple[np.ndarray, float, bool]:
         if self._wrench is None or now_s - self._wrench[2] > self.config.wrench_timeout_s:
@@ -185,6 +225,7 @@ class HybridControllerNode(DriverNode):
             topics.create_subscription(self, GRIPPER_STATE, self._on_gripper_state),
             topics.create_subscription(self, SUBGOAL, self._on_subgoal),
             topics.create_subscription(self, TRIAL, self._on_trial),
+            topics.create_subscription(self, STOP_STATE, self._on_stop_state),
         ]
 
     def _on_config_change(self, config: HybridControllerNodeConfig) -> None:
@@ -205,7 +246,8 @@ class HybridControllerNode(DriverNode):
                 "control_rate_hz": control.rate_hz, "control_period_p50_s": control.period_p50_s,
                 "control_period_p99_s": control.period_p99_s, "control_deadline_misses": control.deadline_misses,
                 "control_steps": control.ticks, "watchdog_misses": self.watchdog_misses,
-                "stale_wrench_steps": core.stale_wrench_steps, "rejected_targets": core.rejected_targets}
+                "stale_wrench_steps": core.stale_wrench_steps, "rejected_targets": core.rejected_targets,
+                "protective_stop": core.stopped, "ignored_targets": core.ignored_targets}
 
     def _step(self, now_s: float) -> None:
         """Watchdog: a period without a fresh joint state commands nothing (the arm driver then holds)."""
@@ -261,6 +303,20 @@ class HybridControllerNode(DriverNode):
     def _on_trial(self, msg: Any) -> None:
         if msg.name == "start" and self.core is not None:
             self.core.reset()
+
+    def _on_stop_state(self, msg: Any) -> None:
+        try:
+            stopped = decode_stop_state(msg).stopped
+        except ValueError as error:
+            self.get_logger().error(f"{STOP_STATE}: {error}; taken as a protective stop", throttle_duration_sec=1.0)
+            stopped = True
+        if stopped and not self.core.stopped:
+            self.get_logger().warning("protective stop: holding the measured pose")
+        if stopped:
+            self.core.stop()
+        elif self.core.stopped:
+            self.core.release()
+            self.get_logger().info("protective stop cleared")
 
     def _safe_stop(self) -> None:
         if self.core is not None:

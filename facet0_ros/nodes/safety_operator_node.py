@@ -9,6 +9,12 @@ controller keeps the last safe target. Node (:class:`SafetyOperatorNode`): subsc
 publishes ``/safety/target`` (header stamp = the chunk's stamp, the observation time) and
 ``/safety/events`` (one DiagnosticStatus per intervention). A malformed chunk (names, shape, timing,
 NaN) is rejected and logged, and reported on ``/safety/events`` as ``rejected_chunk``.
+
+Protective stop: ``/safety/stop`` (Trigger) latches a stop, ``/safety/reset`` clears it; each change is
+published on the latched ``/safety/stop_state`` (also once at configure, released). Both are served
+once configured, active or not. While stopped no target is issued: every chunk is withheld (a
+``protective_stop`` event each), and the controller holds the measured pose on the stop state alone.
+The reset forgets the chunk and the safe reference, so the next chunk resumes from the measured state.
 """
 from __future__ import annotations
 
@@ -28,11 +34,16 @@ from facet0_ros.params import schema_of
 from facet0_ros.safety.safety_operator import SafetyEvent, SafetyOperator, SafetyOutput
 from facet0_ros.wire import (
     REFINED_CHUNK,
+    STOP_RESET_SERVICE,
+    STOP_SERVICE,
+    STOP_STATE,
     SUBGOAL,
     TRIAL,
     ChunkError,
+    StopState,
     decode_chunk,
     decode_subgoal,
+    encode_stop_state,
     encode_target,
 )
 from facet0_sim.robot import GRIPPER_MAX_WIDTH
@@ -68,6 +79,8 @@ class ChunkExecutor:
         self.decision_period_s = decision_period_s
         self.expired_steps = 0
         self.steps = 0
+        self.stopped = False
+        self.withheld_chunks = 0
         self.reset()
 
     def reset(self) -> None:
@@ -78,11 +91,26 @@ class ChunkExecutor:
         self._last_step_s = -math.inf
         self._fresh = False
 
-    def set_chunk(self, chunk: np.ndarray, stamp_s: float) -> None:
-        """A new valid chunk (H, 13) whose row 0 is due at ``stamp_s``."""
+    def stop(self) -> None:
+        """Protective stop: forget the held chunk; no target is issued until :meth:`release`."""
+        self.stopped = True
+        self.reset()
+
+    def release(self) -> None:
+        """Clear the protective stop. The reference is forgotten too: the next chunk is stepped from the
+        measured state (where the arm holds), not from the last target before the stop."""
+        self.stopped = False
+        self.reset()
+
+    def set_chunk(self, chunk: np.ndarray, stamp_s: float) -> bool:
+        """A new valid chunk (H, 13) whose row 0 is due at ``stamp_s``; False (withheld, counted) while stopped."""
+        if self.stopped:
+            self.withheld_chunks += 1
+            return False
         self._chunk = np.asarray(chunk, dtype=float)
         self._stamp_s = stamp_s
         self._last_step_s = -math.inf
+        return True
 
     def row_due(self, now_s: float) -> int | None:
         """Index of the row due at ``now_s`` (rows before the stamp clamp to 0); None when none or expired."""
@@ -171,6 +199,12 @@ class SafetyOperatorNode(DriverNode):
         self._contact_critical = False
         self._target = topics.create_publisher(self, TARGET)
         self._events = topics.create_publisher(self, EVENTS)
+        # the stop works in any state once configured: its state is not a lifecycle publisher
+        self._stop_state = topics.create_publisher(self, STOP_STATE, managed=False)
+        self._stops = 0
+        self._publish_stop_state("configured")
+        self._services = [topics.create_service(self, STOP_SERVICE, self._on_stop),
+                          topics.create_service(self, STOP_RESET_SERVICE, self._on_reset)]
         self._inputs = [
             topics.create_subscription(self, CHUNK, self._on_chunk),
             topics.create_subscription(self, EE_POSE, self._on_pose),
@@ -185,7 +219,41 @@ class SafetyOperatorNode(DriverNode):
     def _diagnostic_values(self) -> Mapping[str, Any]:
         core = self.core
         return {"steps": core.steps, "rejected_chunks": self.rejected_chunks, "expired_steps": core.expired_steps,
-                "missing_state": self.missing_state} if core else {}
+                "missing_state": self.missing_state, "protective_stop": core.stopped, "protective_stops": self._stops,
+                "withheld_chunks": core.withheld_chunks} if core else {}
+
+    def _publish_stop_state(self, reason: str) -> None:
+        state = StopState(self.core.stopped, reason, now_seconds(self), self._stops)
+        self._stop_state.publish(to_msg(encode_stop_state(state, NODE_NAME)))
+
+    def _publish_events(self, events: Sequence[SafetyEvent]) -> None:
+        self._events.publish(events_to_msg(events, self.get_clock().now().to_msg()))
+
+    def _on_stop(self, request: Any, response: Any) -> Any:
+        """``/safety/stop``: latch the stop (idempotent: a second stop only says so)."""
+        if self.core.stopped:
+            response.success, response.message = True, f"already stopped (stop {self._stops})"
+            return response
+        self._stops += 1
+        self.core.stop()
+        self._publish_stop_state(f"requested on {STOP_SERVICE}")
+        self._publish_events([SafetyEvent("protective_stop", "requested", float(self._stops), math.nan)])
+        self.get_logger().warning(f"protective stop {self._stops}: no target until {STOP_RESET_SERVICE}")
+        response.success, response.message = True, f"stopped (stop {self._stops})"
+        return response
+
+    def _on_reset(self, request: Any, response: Any) -> Any:
+        """``/safety/reset``: clear the stop; the next chunk resumes from the measured state."""
+        response.success = True
+        if not self.core.stopped:
+            response.message = "not stopped"
+            return response
+        self.core.release()
+        self._publish_stop_state(f"reset on {STOP_RESET_SERVICE}")
+        self._publish_events([SafetyEvent("protective_stop_reset", "reset", float(self._stops), math.nan)])
+        self.get_logger().info(f"protective stop {self._stops} cleared")
+        response.message = "released"
+        return response
 
     def _on_chunk(self, msg: Any) -> None:
         if not self.active:
@@ -199,7 +267,9 @@ class SafetyOperatorNode(DriverNode):
             self._events.publish(events_to_msg([SafetyEvent("rejected_chunk", str(error), math.nan, math.nan)],
                                                self.get_clock().now().to_msg()))
             return
-        self.core.set_chunk(chunk, _seconds(msg.header.stamp))
+        if not self.core.set_chunk(chunk, _seconds(msg.header.stamp)):
+            self._publish_events([SafetyEvent("protective_stop", "chunk", float(self.core.withheld_chunks), math.nan)])
+            return
         self._chunk_stamp = msg.header.stamp
         self._decide(now_seconds(self))
 
@@ -257,6 +327,9 @@ class SafetyOperatorNode(DriverNode):
             self.destroy_subscription(subscription)
         self.destroy_lifecycle_publisher(self._target)
         self.destroy_lifecycle_publisher(self._events)
+        self.destroy_publisher(self._stop_state)
+        for service in self._services:
+            self.destroy_service(service)
         self.core = None
 
 

@@ -22,6 +22,8 @@ EVENT_KINDS = (
     "translation_limit",  # the per-step translation was limited
     "rotation_limit",  # the per-step rotation was limited
     "gripper_clip",  # the gripper command was clipped to [0, 1]
+    "protective_stop",  # a stop was requested, or a chunk was withheld while it is in force
+    "protective_stop_reset",  # the stop was cleared; the next chunk is stepped from the measured state
 )
 
 

@@ -27,6 +27,14 @@ from facet0_ros.wire.fields import (
     TrajectoryFields,
     status_values,
 )
+from facet0_ros.wire.safety import (
+    STOP_RESET_SERVICE,
+    STOP_SERVICE,
+    STOP_STATE,
+    StopState,
+    decode_stop_state,
+    encode_stop_state,
+)
 from facet0_ros.wire.task import (
     ABORT_SERVICE,
     INSTRUCTION,
@@ -62,12 +70,12 @@ from facet0_ros.wire.task import (
 
 __all__ = [
     "ABORT_SERVICE", "COARSE_CHUNK", "REFINED_CHUNK", "EXPERT_VIEW", "INSTRUCTION", "JUDGE", "RESET_SERVICE", "START_SERVICE", "SUBGOAL",
-    "TARE_SERVICE", "TASK_FRAMES", "TRIAL", "TRIAL_EVENTS",
+    "STOP_RESET_SERVICE", "STOP_SERVICE", "STOP_STATE", "TARE_SERVICE", "TASK_FRAMES", "TRIAL", "TRIAL_EVENTS",
     "ArrayDim", "ChunkError", "ExpertView", "ExpertViewError", "Float64ArrayFields", "JudgeVerdict", "ResetReply",
-    "StatusFields", "SubgoalCommand", "SubgoalResult", "SubgoalStats", "TaskFrames", "TrajectoryFields",
+    "StatusFields", "StopState", "SubgoalCommand", "SubgoalResult", "SubgoalStats", "TaskFrames", "TrajectoryFields",
     "TrialEvent", "TrialMetrics", "TrialRecord",
     "decode_chunk", "decode_expert_view", "decode_judge", "decode_reset_reply", "decode_subgoal", "decode_target",
-    "decode_task_frames", "decode_trial_event", "decode_trial_record",
+    "decode_stop_state", "decode_task_frames", "decode_trial_event", "decode_trial_record",
     "encode_chunk", "encode_expert_view", "encode_judge", "encode_reset_reply", "encode_subgoal", "encode_target",
-    "encode_task_frames", "encode_trial_event", "status_values",
+    "encode_stop_state", "encode_task_frames", "encode_trial_event", "status_values",
 ]

@@ -5,16 +5,19 @@ import math
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
 
 from facet0_ros.cell_loop import tcp_state
 from facet0_ros.control.hybrid_controller import ControlMode, HybridController
 from facet0_ros.control.interpolation import SetpointInterpolator
+from facet0_ros.messages import to_msg
 from facet0_ros.nodes.hybrid_controller_node import (
     ControllerLoop,
     HybridControllerNode,
     HybridControllerNodeConfig,
 )
 from facet0_ros.params import ParameterError
+from facet0_ros.wire import StopState, encode_stop_state
 from facet0_sim.robot import HOME_POSTURE, ArmKinematics
 from facet0_sim.tasks import TASKS
 
@@ -137,3 +140,47 @@ def test_node_commands_torque_per_joint_state_and_changes_scalar_gains_live(ros)
     assert node.core.controller.config.force_kp == 1.5
     result = node.set_parameters([Parameter("stiffness", value=[1.0] * 6)])[0]
     assert not result.successful and "read-only" in result.reason
+
+
+def test_a_protective_stop_holds_the_measured_pose_at_rest_and_ignores_targets_until_released(loop):
+    """The first step after stop() resets the setpoint to the measured TCP (zero velocity), on every axis
+    in position (the press mode's force axis no longer pushes); targets are ignored until release()."""
+    kinematics = ArmKinematics.from_mjcf()
+    loop.mode = PRESS
+    loop.on_target(home_target(kinematics, dz=-0.03), 0.0, 0.0)
+    for k in range(1, 11):  # moving toward a target 3 cm below
+        loop.on_joint_state(HOME_POSTURE, ZERO, 0.005 * k)
+        moving = loop.step(0.005 * k)
+    assert np.linalg.norm(moving.setpoint[:3] - home_target(kinematics)[:3]) > 1e-4
+    stopped_q = HOME_POSTURE + 0.01
+    loop.stop()
+    loop.on_target(home_target(kinematics, dz=+0.05), 0.0, 0.06)  # the policy keeps sending
+    kinematics.update(stopped_q)
+    measured = tcp_state(*kinematics.tcp_pose(), 1.0)
+    setpoints = []
+    for k in range(12, 40):
+        loop.on_joint_state(stopped_q, ZERO, 0.005 * k)
+        command = loop.step(0.005 * k)
+        setpoints.append(command.setpoint)
+        assert command.stopped
+    np.testing.assert_allclose(setpoints, np.tile(measured, (len(setpoints), 1)), atol=1e-12)
+    np.testing.assert_array_equal(loop.interpolator.twist, np.zeros(6))
+    assert loop.ignored_targets == 1
+    loop.reset()  # a trial start does not clear a stop
+    assert loop.stopped
+    loop.release()
+    loop.on_target(home_target(kinematics, dz=-0.03), 0.0, 0.2)
+    loop.on_joint_state(stopped_q, ZERO, 0.2)
+    command = loop.step(0.2)
+    assert not command.stopped and loop.ignored_targets == 1
+    assert command.setpoint[2] < measured[2]  # following the new target again
+
+
+def test_node_takes_a_latched_stop_state_and_takes_an_unreadable_one_as_a_stop(ros):
+    node = ros.add(HybridControllerNode(context=ros.context))
+    ros.publish("/safety/stop_state", to_msg(encode_stop_state(StopState(True, "test", 1.0, 1))))  # before matching
+    assert ros.spin_until(lambda: node.core.stopped, 5.0)  # latched: delivered once matched
+    ros.publish("/safety/stop_state", to_msg(encode_stop_state(StopState(False, "reset", 2.0, 1))))
+    assert ros.spin_until(lambda: not node.core.stopped, 2.0)
+    ros.publish("/safety/stop_state", DiagnosticStatus(name="protective_stop", message="no values"))
+    assert ros.spin_until(lambda: node.core.stopped, 2.0)

@@ -7,6 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from facet0_ros import topics
 from facet0_ros.messages import to_msg
 from facet0_ros.nodes.safety_operator_node import (
     ChunkExecutor,
@@ -16,7 +17,7 @@ from facet0_ros.nodes.safety_operator_node import (
 )
 from facet0_ros.params import ParameterError
 from facet0_ros.safety.safety_operator import SafetyConfig, SafetyOperator
-from facet0_ros.wire import decode_target, encode_chunk
+from facet0_ros.wire import decode_stop_state, decode_target, encode_chunk
 
 ROW = 1.0 / 15.0
 TCP = np.array([0.5, 0.0, 0.3])
@@ -129,3 +130,68 @@ def test_a_fresh_chunk_is_stepped_once_and_a_stalled_one_at_the_decision_period(
     assert executor.due(0.075)  # the stream stalled: step the held chunk ...
     executor.step(0.075, state, False)
     assert not executor.due(0.1) and executor.due(0.125)  # ... then at the decision period
+
+
+def test_a_stopped_executor_withholds_every_chunk_and_a_release_forgets_the_reference() -> None:
+    executor = ChunkExecutor(SafetyOperator(SafetyConfig()), ROW, 7, 0.05)
+    state = np.concatenate([TCP, pin.log3(DOWN), [1.0]])
+    far = chunk_towards(np.tile(TCP + [0.05, 0.0, 0.0], (50, 1)))
+    assert executor.set_chunk(far, 0.0) and executor.step(0.0, state, False) is not None
+    executor.stop()
+    assert not executor.set_chunk(far, 0.05) and executor.withheld_chunks == 1
+    assert executor.due(0.2) and executor.step(0.2, state, False) is None  # the timer issues nothing either
+    executor.release()
+    held = state.copy()
+    held[0] += 0.003  # where the arm came to rest
+    assert executor.set_chunk(far, 0.3)
+    out = executor.step(0.3, held, False)
+    assert out.target[0] == pytest.approx(held[0] + 0.01)  # one step from the measured state, not the old target
+
+
+def _call(ros, client) -> object:
+    future = client.call_async(client.srv_type.Request())
+    assert ros.spin_until(future.done, 5.0)
+    return future.result()
+
+
+def test_stop_and_reset_services_latch_the_state_withhold_chunks_and_resume_on_the_next_chunk(ros, node):
+    targets, events = ros.collect("/safety/target"), ros.collect("/safety/events")
+    states = ros.collect("/safety/stop_state")
+    stop, reset = topics.create_client(ros.probe, "/safety/stop"), topics.create_client(ros.probe, "/safety/reset")
+    for topic in ("/arm/ee_pose", "/gripper/state", "/policy/refined_chunk"):
+        assert ros.wait_for_subscribers(topic)
+    assert ros.spin_until(lambda: stop.service_is_ready() and reset.service_is_ready() and states, 5.0)
+    assert not decode_stop_state(states[0]).stopped and states[0].message == "configured"  # latched at configure
+
+    def chunk() -> None:
+        publish_state(ros)
+        ros.spin_for(0.02)
+        stamp = node.get_clock().now().to_msg()
+        far = chunk_towards(np.tile(TCP + [0.05, 0.0, 0.0], (50, 1)))
+        ros.publish("/policy/refined_chunk", to_msg(encode_chunk(far), stamp))
+
+    chunk()
+    assert ros.spin_until(lambda: targets, 2.0)
+    reply = _call(ros, stop)
+    assert reply.success and reply.message == "stopped (stop 1)"
+    assert ros.spin_until(lambda: len(states) == 2, 2.0)
+    state = decode_stop_state(states[1])
+    assert state.stopped and state.stops == 1 and states[1].level == b"\x02"
+    assert _call(ros, stop).message == "already stopped (stop 1)"
+    issued = len(targets)
+    events.clear()
+    for _ in range(3):
+        chunk()
+    ros.spin_for(0.2)  # the decision timer runs too
+    assert len(targets) == issued  # nothing new reaches the controller
+    withheld = [s for e in events for s in e.status if s.name == "protective_stop"]
+    assert [s.message for s in withheld] == ["chunk"] * 3 and node.core.withheld_chunks == 3
+    assert _call(ros, reset).message == "released"
+    assert ros.spin_until(lambda: len(states) == 3, 2.0) and not decode_stop_state(states[2]).stopped
+    assert _call(ros, reset).message == "not stopped"
+    chunk()
+    assert ros.spin_until(lambda: len(targets) > issued, 2.0)
+    assert decode_target(targets[-1])[0] == pytest.approx(TCP[0] + 0.005)  # from the measured state
+    late = []
+    topics.create_subscription(ros.probe, "/safety/stop_state", late.append)
+    assert ros.spin_until(lambda: late, 5.0) and late[0].message == "reset on /safety/reset"
