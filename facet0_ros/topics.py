@@ -32,12 +32,22 @@ def create_publisher(
 
 
 def create_subscription(
-    node: Any, topic_name: str, callback: Callable[[Any], None], *, contract: Contract | None = None
+    node: Any, topic_name: str, callback: Callable[[Any], None], *, contract: Contract | None = None,
+    latest_only: bool = False,
 ) -> Any:
     """A subscription to ``topic_name`` with the contract's type and QoS; a message that breaks the contract,
-    or that ``callback`` raises on, is logged, counted and dropped (:mod:`facet0_ros.message_guard`)."""
+    or that ``callback`` raises on, is logged, counted and dropped (:mod:`facet0_ros.message_guard`).
+
+    Args:
+        latest_only: keep only the newest sample in this subscription's queue (depth 1; the rest of the
+            QoS is the contract's): a loop paced by the topic that was stalled steps once on the freshest
+            sample when it resumes, not once per sample of the backlog.
+    """
     spec = topic_spec(topic_name, contract)
-    return node.create_subscription(spec.msg_class(), spec.name, guard(node, spec, callback), profile(spec.qos))
+    qos = profile(spec.qos)
+    if latest_only:
+        qos.depth = 1
+    return node.create_subscription(spec.msg_class(), spec.name, guard(node, spec, callback), qos)
 
 
 def _service_type(service_name: str, contract: Contract | None) -> type:

@@ -56,7 +56,9 @@ class HybridControllerConfig:
         max_position_error: m, the position error fed to the impedance is clipped to this norm.
         max_orientation_error: rad, the orientation error fed to the impedance is clipped to this angle.
         max_wrench: N, N·m, the commanded task-frame wrench is clipped per axis to ± this.
-        max_torque_step: N·m, the most the commanded torque of a joint may change per period.
+        max_torque_step: N·m, the most the commanded torque of a joint may change per period: a torque rate
+            of max_torque_step / period, so commands closer together than a period (a stalled loop working
+            off its backlog) share one period's change, and one after a gap changes by one period's at most.
         torque_limits: (7,) N·m, the commanded torque is clipped to ± these.
         nullspace_stiffness: N·m/rad, tau_0 = k_ns (q_nominal - q) - d_ns dq, projected into the null space.
         nullspace_damping: N·m·s/rad, d_ns of that law.
@@ -254,7 +256,8 @@ class HybridController:
     norm (f_max), mapped with J^T, and joined by a null-space posture torque and the Coriolis term
     C(q, dq) dq. The payload's weight is not compensated (a held part sags m g / K on position axes;
     tare the F/T after grasping so the force loop does not count the part's weight as contact).
-    The torque change per cycle is rate-limited, then clipped to the torque limits.
+    The torque change is rate-limited (max_torque_step per period of elapsed time, one period at most), then
+    clipped to the torque limits.
 
     Sign convention: ``ControlMode.force_setpoint`` is the wrench the tool applies to the environment;
     the measured wrench (FTProcessor) is the wrench the environment applies to the tool, so the
@@ -291,6 +294,7 @@ class HybridController:
         self._previous: _ModeState | None = None
         self._switch_time = -np.inf
         self._last_torque = np.zeros(ARM_DOF)
+        self._last_torque_time = -np.inf
 
     def step(self, q: np.ndarray, dq: np.ndarray, target_pose: np.ndarray, wrench: np.ndarray,
              wrench_stamp: float, mode: ControlMode, now: float, *, wrench_valid: bool = True,
@@ -328,7 +332,7 @@ class HybridController:
         if blend < 1.0:
             previous_command, _, _ = self._mode_wrench(self._previous, inputs, integrate=False)
             command = (1.0 - blend) * previous_command + blend * command
-        torque, rate_limited = self._joint_torque(command, q, dq, inputs)
+        torque, rate_limited = self._joint_torque(command, q, dq, inputs, now)
         return ControllerOutput(torque, command, pose_error, force_error, measured is not None,
                                 target_held, blend, rate_limited)
 
@@ -471,15 +475,23 @@ class HybridController:
         wrench[:3] = np.where(along == 0.0, wrench[:3], capped)
         return wrench
 
+    def _torque_step(self, now: float) -> float:
+        """N·m per joint allowed since the last command: max_torque_step times the periods elapsed, at most one
+        (a clock that went back, e.g. a sim reset, counts as a full period)."""
+        elapsed = now - self._last_torque_time
+        share = 1.0 if not elapsed >= 0.0 else min(1.0, elapsed / self.config.period * (1.0 + 1e-6))
+        self._last_torque_time = now
+        return self.config.max_torque_step * share
+
     def _joint_torque(self, command: np.ndarray, q: np.ndarray, dq: np.ndarray,
-                      inputs: _CycleInputs) -> tuple[np.ndarray, bool]:
+                      inputs: _CycleInputs, now: float) -> tuple[np.ndarray, bool]:
         kin, config = self.kinematics, self.config
         jacobian = kin.tcp_jacobian()
         posture = config.nullspace_stiffness * (self._nominal - q) - config.nullspace_damping * np.asarray(dq)
         # dynamically consistent null-space projector N^T = I - J^T Lambda J M^-1
         nullspace = posture - jacobian.T @ (inputs.inertia @ (inputs.mass_inv_jt.T @ posture))
         desired = jacobian.T @ command + nullspace + kin.coriolis_torque()
-        step = config.max_torque_step
+        step = self._torque_step(now)
         limited = np.clip(desired, self._last_torque - step, self._last_torque + step)
         torque = np.clip(limited, -self._torque_limits, self._torque_limits)
         self._last_torque = torque

@@ -221,7 +221,7 @@ class HybridControllerNode(DriverNode):
         self._inputs = [
             topics.create_subscription(self, TARGET, self._on_target),
             topics.create_subscription(self, WRENCH, self._on_wrench),
-            topics.create_subscription(self, JOINT_STATES, self._on_joint_states),
+            topics.create_subscription(self, JOINT_STATES, self._on_joint_states, latest_only=True),
             topics.create_subscription(self, GRIPPER_STATE, self._on_gripper_state),
             topics.create_subscription(self, SUBGOAL, self._on_subgoal),
             topics.create_subscription(self, TRIAL, self._on_trial),

@@ -186,6 +186,27 @@ def test_torque_change_per_cycle_is_bounded_under_a_target_jump(plant, kinematic
     assert any(o.rate_limited for o in trace.outputs)
 
 
+def test_commands_closer_than_a_period_share_one_period_of_torque_change_and_a_gap_allows_no_more(kinematics):
+    """A loop that resumes after a stall steps twice within one period (the queued sample, then the fresh one):
+    at the arm the torque must still change by max_torque_step per period at most, and by no more after a gap."""
+    ctrl = controller(kinematics, max_torque_step=0.5)
+    kinematics.update(HOME_POSTURE)
+    position, rotation = kinematics.tcp_pose()
+    far = np.concatenate([position + [0.0, 0.0, -0.2], pin.log3(rotation)])  # saturates the rate limit
+
+    def at(t: float) -> np.ndarray:
+        return ctrl.step(HOME_POSTURE, np.zeros(7), far, np.zeros(6), t, FREE, t).torque
+
+    torques = [at(t) for t in (0.005, 0.010)]
+    resumed = [at(t) for t in (0.060, 0.060, 0.0625)]
+    assert np.abs(torques[1] - torques[0]).max() == pytest.approx(0.5)
+    assert np.abs(resumed[0] - torques[1]).max() == pytest.approx(0.5)  # one period's change after a 50 ms gap
+    np.testing.assert_array_equal(resumed[1], resumed[0])  # same instant: no change at all
+    assert np.abs(resumed[2] - resumed[1]).max() == pytest.approx(0.25, rel=1e-5)  # half a period: half the change
+    restarted = at(0.0)  # the clock went back (a sim reset)
+    assert np.abs(restarted - resumed[2]).max() == pytest.approx(0.5)
+
+
 @pytest.mark.parametrize("missing", ["nan", "stale", "invalid"])
 def test_a_missing_wrench_holds_position_instead_of_pushing_as_if_zero_force(plant, kinematics, missing):
     def bad(wrench, stamp):
