@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from facet0_sim.devices.faults import FaultInjector
 from facet0_sim.devices.interfaces import (
     ARM_DOF,
     ArmDevice,
@@ -98,30 +99,38 @@ class InProcessFTSensor:
 
     Args:
         cell: the simulated cell.
+        faults: the cell's fault injector (``facet0_sim.devices.faults``); None injects nothing.
     """
 
-    def __init__(self, cell: Cell) -> None:
+    def __init__(self, cell: Cell, faults: FaultInjector | None = None) -> None:
         self._cell = cell
+        self._faults = faults
 
     def read(self) -> WrenchSample:
-        return self._cell.ft_sample()
+        sample = self._cell.ft_sample()
+        return sample if self._faults is None else self._faults.ft(sample)
 
 
 class InProcessCameras:
-    """The cell's three RGB cameras, rendered on each read.
+    """The cell's three RGB cameras, rendered on each read (not while a stall holds the last frame set).
 
     Args:
         cell: the simulated cell.
+        faults: the cell's fault injector (``facet0_sim.devices.faults``); None injects nothing.
     """
 
-    def __init__(self, cell: Cell) -> None:
+    def __init__(self, cell: Cell, faults: FaultInjector | None = None) -> None:
         self._cell = cell
+        self._faults = faults
 
     def view_names(self) -> tuple[str, ...]:
         return tuple(self._cell.camera_names())
 
     def read_frames(self) -> FrameSet:
-        return self._cell.render_frames()
+        if self._faults is None:
+            return self._cell.render_frames()
+        held = self._faults.held_frames(self._cell.time)
+        return held if held is not None else self._faults.frames(self._cell.render_frames())
 
 
 @dataclass(frozen=True)
@@ -151,11 +160,11 @@ class DeviceSet:
         self.close()
 
 
-def in_process_devices(cell: Cell) -> DeviceSet:
-    """The four in-process devices of ``cell``."""
+def in_process_devices(cell: Cell, faults: FaultInjector | None = None) -> DeviceSet:
+    """The four in-process devices of ``cell``, the F/T sensor and cameras through ``faults`` if given."""
     return DeviceSet(
         arm=InProcessArm(cell),
         gripper=InProcessGripper(cell),
-        ft_sensor=InProcessFTSensor(cell),
-        cameras=InProcessCameras(cell),
+        ft_sensor=InProcessFTSensor(cell, faults),
+        cameras=InProcessCameras(cell, faults),
     )

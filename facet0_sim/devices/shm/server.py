@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
 
+from facet0_sim.devices.faults import FaultInjector
 from facet0_sim.devices.inprocess import in_process_devices
 from facet0_sim.devices.interfaces import FrameSet
 from facet0_sim.devices.layout import CellLayout
@@ -82,11 +83,15 @@ class ShmCellServer:
         cell: the simulated cell.
         name: segment name clients attach by; None -> ``new_session_name()``.
         config: frame rate and torque watchdog.
+        faults: the cell's fault injector: the F/T samples and frame sets are published through it,
+            and one the injector holds (a stopped stream, a stalled camera) is not published again,
+            so clients see no new sample and a growing ``staleness()``. None injects nothing.
     """
 
-    def __init__(self, cell: Cell, name: str | None = None, config: ShmServerConfig = ShmServerConfig()) -> None:
+    def __init__(self, cell: Cell, name: str | None = None, config: ShmServerConfig = ShmServerConfig(),
+                 faults: FaultInjector | None = None) -> None:
         self._cell = cell
-        self._devices = in_process_devices(cell)
+        self._devices = in_process_devices(cell, faults)
         self._config = config
         frames = self._devices.cameras.read_frames()
         views = tuple(self._devices.cameras.view_names())
@@ -100,6 +105,7 @@ class ShmCellServer:
         self._last_torque_time: float | None = None
         self._torque_zeroed = False
         self._next_frame_time = cell.time
+        self._ft_stamp = self._frames_stamp = None  # stamps last published (a held sample is not republished)
         try:
             self._publish_states()
             self.publish_frames(frames)
@@ -176,6 +182,7 @@ class ShmCellServer:
         self._next_frame_time = self._cell.time
         if self._last_torque_time is not None:  # the watchdog keeps guarding a command the cell still holds
             self._last_torque_time = self._cell.time
+        self._ft_stamp = self._frames_stamp = None  # the new trial's first samples are always published
         self._publish_states()
         self.publish_frames()
 
@@ -183,10 +190,13 @@ class ShmCellServer:
         devices = self._devices
         self._records["arm_state"].write(_sample_values(devices.arm.read_state()))
         self._records["gripper_state"].write(_sample_values(devices.gripper.read_state()))
-        self._records["ft_sample"].write(_sample_values(devices.ft_sensor.read()))
+        ft = devices.ft_sensor.read()
         self._counts["publishes"] += 1
         self._notifier.notify("arm")
-        self._notifier.notify("ft")
+        if ft.stamp != self._ft_stamp:  # a stopped stream (fault injection) publishes nothing new
+            self._records["ft_sample"].write(_sample_values(ft))
+            self._ft_stamp = ft.stamp
+            self._notifier.notify("ft")
 
     def publish_frames(self, frames: FrameSet | None = None) -> None:
         """Render (or take ``frames``) and publish a frame set now.
@@ -197,10 +207,13 @@ class ShmCellServer:
         """
         self._check_open()
         frames = self._devices.cameras.read_frames() if frames is None else frames
+        while self._next_frame_time <= self._cell.time + 1e-9:
+            self._next_frame_time += self._config.frame_period
+        if frames.stamp == self._frames_stamp:  # a stalled camera (fault injection): nothing new
+            return
         images = np.stack([frames.images[view] for view in self._layout.view_names])
         self._records["frames"].write({"stamp": frames.stamp, "images": images})
-        while self._next_frame_time <= frames.stamp + 1e-9:
-            self._next_frame_time += self._config.frame_period
+        self._frames_stamp = frames.stamp
         self._counts["frames"] += 1
         self._notifier.notify("frames")
 
