@@ -104,6 +104,10 @@ class DriverNode(LifecycleNode, metaclass=ABCMeta):
         """Node-specific counters for the diagnostics."""
         return {}
 
+    def _diagnostic_fault(self) -> str:
+        """What makes ``/diagnostics`` ERROR now ("" for none): the last device fault; a node adds its own."""
+        return self._fault
+
     def _on_config_change(self, config: Any) -> None:
         """A live parameter change was applied (the base already holds the new config)."""
 
@@ -149,7 +153,8 @@ class DriverNode(LifecycleNode, metaclass=ABCMeta):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         config = self.config
         self.monitor = RateMonitor(getattr(config, self._rate_param), self._monitored_inputs(config))
-        self._diagnostics = DiagnosticsPublisher(self, self.monitor, lambda: self._fault, self._diagnostic_values)
+        self._diagnostics = DiagnosticsPublisher(self, self.monitor, self._diagnostic_fault,
+                                                 self._diagnostic_values)
         self._configure(config)
         return super().on_configure(state)
 

@@ -14,3 +14,7 @@ cell_sim:
     max_catch_up_steps: 4  # [steps] realtime: control periods one timer pass may step to catch up with the wall clock; a larger backlog is dropped (the realtime factor then falls below 1)
     device_segment: facet0  # realtime: the shared-memory segment the drivers attach to
     realtime_priority: 60  # when run as its own process: 1-99 runs it (and the middleware threads it starts) under SCHED_FIFO at this priority, ahead of every ordinary process; 0 keeps the normal scheduler
+    fault_ft: none  # inject an F/T fault in the fault window: stop (no new sample), nan (NaN force and torque), saturate (full scale, flagged saturated); docs/faults.md {none, stop, nan, saturate} (live)
+    fault_camera: none  # inject a camera fault in the fault window: stall (the last frame set repeats, no new one) {none, stall} (live)
+    fault_start_s: 0.0  # [s] the fault window opens this long after the trial's reset (sim time) (live)
+    fault_duration_s: 600.0  # [s] the fault window closes this long after it opened (live)

@@ -11,6 +11,7 @@ ft_driver:
     filter_kind: butterworth  # low-pass filter {first_order, butterworth, none}
     cutoff_hz: 30.0  # [Hz] low-pass cutoff, below sample_rate_hz / 2
     stale_timeout_s: 0.0125  # [s] a raw sample older than this (device clock) is invalid: 2.5 periods at 200 Hz
+    stream_timeout_s: 0.05  # [s] no new usable sample (fresh, finite, not saturated) for this long once the stream has started: /diagnostics ERROR (live)
     joint_state_timeout_s: 0.05  # [s] sensor orientation from /joint_states older than this is not used (live)
     tare_on_activate: true  # start a tare on activation (hold the tool free of contact)
     stamp_source: ros_clock  # header stamps from the node's clock (sim time under use_sim_time) or the device's sample time {ros_clock, device} (live)

@@ -1,10 +1,11 @@
-"""cell_sim parameters: the task, seeds, publish rates and the realtime device server."""
+"""cell_sim parameters: the task, seeds, publish rates, the realtime device server and device faults."""
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from facet0_ros.config import common
 from facet0_ros.params import check_config, param
+from facet0_sim.devices.faults import CAMERA_FAULTS, FT_FAULTS, MAX_WINDOW_S, FaultConfig
 from facet0_sim.tasks import TASKS
 
 MODES = ("realtime", "lockstep")
@@ -37,6 +38,20 @@ class CellSimConfig:
                                        "below 1)", unit="steps", range=(1, 50))
     device_segment: str = param("facet0", "realtime: the shared-memory segment the drivers attach to")
     realtime_priority: int = common.realtime_priority(60)
+    fault_ft: str = param("none", "inject an F/T fault in the fault window: stop (no new sample), nan (NaN force "
+                                  "and torque), saturate (full scale, flagged saturated); docs/faults.md",
+                          choices=FT_FAULTS, live=True)
+    fault_camera: str = param("none", "inject a camera fault in the fault window: stall (the last frame set "
+                                      "repeats, no new one)", choices=CAMERA_FAULTS, live=True)
+    fault_start_s: float = param(0.0, "the fault window opens this long after the trial's reset (sim time)",
+                                 unit="s", range=(0.0, MAX_WINDOW_S), live=True)
+    fault_duration_s: float = param(MAX_WINDOW_S, "the fault window closes this long after it opened",
+                                    unit="s", range=(0.001, MAX_WINDOW_S), live=True)
 
     def __post_init__(self) -> None:
         check_config(self)
+
+    def faults(self) -> FaultConfig:
+        """The device layer's fault config."""
+        return FaultConfig(ft=self.fault_ft, camera=self.fault_camera, start_s=self.fault_start_s,
+                           duration_s=self.fault_duration_s)

@@ -34,6 +34,9 @@ class FTDriverConfig:
     cutoff_hz: float = param(30.0, "low-pass cutoff, below sample_rate_hz / 2", unit="Hz", range=(0.1, 499.0))
     stale_timeout_s: float = param(0.0125, "a raw sample older than this (device clock) is invalid: 2.5 periods "
                                            "at 200 Hz", unit="s", range=(0.001, 1.0))
+    stream_timeout_s: float = param(0.05, "no new usable sample (fresh, finite, not saturated) for this long once the "
+                                          "stream has started: /diagnostics ERROR", unit="s", range=(0.005, 5.0),
+                                    live=True)
     joint_state_timeout_s: float = param(0.05, "sensor orientation from /joint_states older than this is not used",
                                          unit="s", range=(0.002, 1.0), live=True)
     tare_on_activate: bool = param(True, "start a tare on activation (hold the tool free of contact)")

@@ -54,6 +54,7 @@ from facet0_ros.wire import (
     encode_task_frames,
 )
 from facet0_sim.cell import Cell, CellConfig
+from facet0_sim.devices.faults import FaultInjector
 from facet0_sim.devices.inprocess import DeviceSet, in_process_devices
 from facet0_sim.fixtures import make_fixture
 from facet0_sim.judge import Judge, JudgeStep
@@ -112,12 +113,13 @@ class CellSimCore:
         self.fixture = make_fixture(config.task, config.fixture_params_file or None)
         self.cell = Cell(cell_config or CellConfig(), self.fixture)
         self.judge = Judge(self.spec, self.fixture)
+        self.faults = FaultInjector(self.cell.config.ft_sensor.saturation, config.faults())
         self.server = None
         if serve_devices:
             from facet0_sim.devices.shm.server import ShmCellServer, ShmServerConfig
 
             self.server = ShmCellServer(self.cell, config.device_segment, ShmServerConfig(
-                frame_period=1.0 / config.frame_rate_hz, torque_timeout=config.torque_timeout_s))
+                frame_period=1.0 / config.frame_rate_hz, torque_timeout=config.torque_timeout_s), self.faults)
         self.reset_id = 0
         self.seed = 0
         self.steps = 0  # control periods since construction (the lockstep clock)
@@ -249,8 +251,8 @@ class CellSimNode(Node):
 
     # -- stepping ---------------------------------------------------------------------------
     def in_process_devices(self) -> DeviceSet:
-        """Devices on this node's own cell, for drivers in the same process (lockstep)."""
-        return in_process_devices(self.core.cell)
+        """Devices on this node's own cell, for drivers in the same process (lockstep), through its faults."""
+        return in_process_devices(self.core.cell, self.core.faults)
 
     def advance(self) -> CellStep:
         """Lockstep: step one control period, publish what is due, then the new /clock."""
@@ -308,12 +310,18 @@ class CellSimNode(Node):
 
     def _on_config_change(self, config: CellSimConfig) -> None:
         self.core.config = config
+        self.core.faults.config = config.faults()
 
     def _diagnostic_values(self) -> Mapping[str, Any]:
         values: dict[str, Any] = {"mode": self.live.config.mode, "task": self.core.spec.name,
                                   "reset_id": self.core.reset_id, "seed": self.core.seed,
                                   "sim_time_s": self.core.cell.time, "subgoal_index": self.core.subgoal_index,
                                   "realtime_factor": self._rtf.factor(), "overrun_steps": self.overruns}
+        faults, counts = self.core.faults.config, self.core.faults.counts()
+        if faults.any:
+            values.update({"fault_ft": faults.ft, "fault_camera": faults.camera,
+                           "fault_window_open": faults.open_at(self.core.cell.time)})
+        values.update({"faulty_ft_samples": counts.ft_samples, "held_frame_reads": counts.frame_reads})
         if self.core.server is not None:
             health = self.core.server.health()
             values.update({"rejected_commands": health.rejected_commands,

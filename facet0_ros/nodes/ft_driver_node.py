@@ -1,10 +1,13 @@
 """ft_driver: the wrist wrench on /ft/wrench (tared, tool-gravity compensated, filtered) and the tare service.
 
 Core (:class:`FTDriverCore`, no rclpy): keeps the sensor orientation from FK of the latest
-``/joint_states`` and runs each raw sample through ``FTProcessor``; with no orientation, a stale one
-or an invalid sample it yields nothing, so consumers see a missing wrench, never a zero force.
+``/joint_states`` and runs each raw sample through ``FTProcessor``; with no orientation, a stale one,
+an invalid sample (NaN, inf, stale) or a saturated one it yields nothing, so consumers see a missing
+wrench, never a zero force (a saturated sample is not fed to the processor either: the filter
+restarts after it). Invalid and saturated samples are counted; a stream that delivers no new
+sample, or no usable one, for ``stream_timeout_s`` is a fault (:meth:`FTDriverCore.stream_fault`).
 Node (:class:`FTDriverNode`): reads the F/T device every period, publishes ``/ft/wrench`` in frame
-``ft_sensor``, serves ``/ft_driver/tare`` (std_srvs/Trigger).
+``ft_sensor``, serves ``/ft_driver/tare`` (std_srvs/Trigger); a stream fault is ``/diagnostics`` ERROR.
 """
 from __future__ import annotations
 
@@ -51,7 +54,11 @@ class FTDriverCore:
         self._rotation: np.ndarray | None = None
         self._rotation_time = -math.inf
         self._last_stamp = -math.inf
+        self._last_new_s: float | None = None  # node time a new sample was last read (None: not yet)
+        self._last_usable_s = -math.inf  # node time a usable sample was last processed
+        self._unusable = ""  # why the latest new samples were not usable ("" if they were or no device fault)
         self.invalid_samples = 0
+        self.saturated_samples = 0
         self.missing_orientation = 0
         self.tared = False
 
@@ -71,17 +78,40 @@ class FTDriverCore:
         """Process one raw sample; None when there is nothing new and valid to publish."""
         if sample.stamp == self._last_stamp:
             return None  # the device has not produced a new sample since the last read
+        self._last_new_s = now_s
         rotation = self.sensor_rotation(now_s)
         if rotation is None:
             self.missing_orientation += 1
+            self._unusable = ""  # not the device's fault: /joint_states is stale (a WARN of its own)
             return None
         self._last_stamp = sample.stamp
+        if sample.saturated:  # the reading underestimates the load: missing, and kept out of filter and tare
+            self.saturated_samples += 1
+            self._unusable = "saturated"
+            return None
         result = self.processor.process(sample, rotation)
         if not result.valid:
             self.invalid_samples += 1
+            self._unusable = "invalid (NaN, inf or stale)"
             return None
         self.tared = result.tared
+        self._last_usable_s, self._unusable = now_s, ""
         return result
+
+    def stream_fault(self, now_s: float) -> str:
+        """Why the stream is faulty at node time ``now_s`` ("" if it is not, or has not started): no new
+        sample, or only unusable ones, for longer than ``stream_timeout_s``."""
+        if self._last_new_s is None:
+            return ""
+        timeout = self.config.stream_timeout_s
+        silent = now_s - self._last_new_s
+        if silent > timeout:
+            return f"F/T stream stopped: no new sample for {silent:.3g} s (stream_timeout_s {timeout:g} s)"
+        unusable = now_s - self._last_usable_s
+        if self._unusable and unusable > timeout:
+            return (f"no usable F/T sample for {unusable:.3g} s (stream_timeout_s {timeout:g} s): samples "
+                    f"{self._unusable}")
+        return ""
 
     def request_tare(self) -> None:
         self.processor.request_tare()
@@ -137,7 +167,12 @@ class FTDriverNode(DriverNode):
         if core is None:
             return {}
         return {"tared": core.tared, "taring": core.processor.taring, "invalid_samples": core.invalid_samples,
-                "missing_orientation": core.missing_orientation}
+                "saturated_samples": core.saturated_samples, "missing_orientation": core.missing_orientation}
+
+    def _diagnostic_fault(self) -> str:
+        if self._fault or self.core is None or not self.active:
+            return self._fault
+        return self.core.stream_fault(now_seconds(self))
 
     def _on_joint_states(self, msg: Any) -> None:
         now_s = now_seconds(self)

@@ -39,6 +39,32 @@ def test_core_yields_nothing_without_a_fresh_orientation() -> None:
     assert core.step(sample(0.006, np.nan), now_s=0.0) is None and core.invalid_samples == 1
 
 
+def test_a_saturated_or_nan_sample_is_missing_never_zero_force_and_counted() -> None:
+    core = FTDriverCore(FTDriverConfig(filter_kind="none"), KINEMATICS)
+    core.update_joint_positions(HOME_POSTURE, now_s=0.0)
+    before = core.step(sample(0.005, 20.0), now_s=0.005)
+    saturated = WrenchSample(0.010, np.array([0.0, 0.0, 580.0]), np.zeros(3), True)
+    assert core.step(saturated, now_s=0.010) is None and core.saturated_samples == 1
+    assert core.step(sample(0.015, np.nan), now_s=0.015) is None and core.invalid_samples == 1
+    after = core.step(sample(0.020, 20.0), now_s=0.020)
+    np.testing.assert_allclose(after.wrench, before.wrench)  # the saturated reading never entered the output
+
+
+def test_a_stream_without_new_or_usable_samples_is_a_fault_after_stream_timeout_s() -> None:
+    core = FTDriverCore(FTDriverConfig(filter_kind="none", stream_timeout_s=0.05), KINEMATICS)
+    assert core.stream_fault(now_s=10.0) == ""  # not started: no fault to report yet
+    core.update_joint_positions(HOME_POSTURE, now_s=0.0)
+    core.step(sample(0.0, 1.0), now_s=0.0)
+    assert core.stream_fault(now_s=0.05) == ""
+    assert "stream stopped: no new sample for 0.06 s" in core.stream_fault(now_s=0.06)
+    for k in range(1, 12):  # new samples keep coming, all NaN: 55 ms without a usable one
+        core.update_joint_positions(HOME_POSTURE, now_s=k * 0.005)
+        core.step(sample(k * 0.005, np.nan), now_s=k * 0.005)
+    assert "no usable F/T sample" in core.stream_fault(now_s=0.055) and "invalid" in core.stream_fault(now_s=0.055)
+    core.step(sample(0.06, 1.0), now_s=0.06)
+    assert core.stream_fault(now_s=0.06) == ""
+
+
 def test_params_file_matches_the_cell_tool(cell) -> None:
     config = config_from_values(FTDriverConfig, SCHEMA.validate(PARAMS))
     assert config.tool_mass == pytest.approx(cell.tool_mass(), abs=1e-3)
