@@ -1,4 +1,4 @@
-"""Device-layer fault injection: the window, each F/T and camera fault on plain samples, then through both transports."""
+"""Device-layer fault injection: the window, each F/T and camera fault on plain samples, both transports."""
 from __future__ import annotations
 
 import dataclasses
