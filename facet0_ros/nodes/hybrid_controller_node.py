@@ -179,6 +179,10 @@ class ControllerLoop:
         return ControlCommand(output.torque, float(setpoint[6]), output, fresh, self.target_stale(now_s),
                               setpoint, self.stopped)
 
+    def wrench_stream_lost(self, now_s: float) -> bool:
+        """A wrench stream that had started is older than ``wrench_timeout_s``: the force axes hold position."""
+        return self._wrench is not None and now_s - self._wrench[2] > self.config.wrench_timeout_s
+
     def _wrench_input(self, now_s: float) -> tuple[np.ndarray, float, bool]:
         if self._wrench is None or now_s - self._wrench[2] > self.config.wrench_timeout_s:
             self.stale_wrench_steps += 1
@@ -237,6 +241,13 @@ class HybridControllerNode(DriverNode):
     def _monitored_inputs(self, config: HybridControllerNodeConfig) -> Mapping[str, float]:
         return {JOINT_STATES: config.joint_state_timeout_s, WRENCH: config.wrench_timeout_s,
                 TARGET: config.target_timeout_s}
+
+    def _diagnostic_fault(self) -> str:
+        fault = super()._diagnostic_fault()
+        if fault or self.core is None or not self.active or not self.core.wrench_stream_lost(now_seconds(self)):
+            return fault
+        return (f"{WRENCH} older than wrench_timeout_s = {self.config.wrench_timeout_s} s: "
+                "every force axis holds position")
 
     def _diagnostic_values(self) -> Mapping[str, Any]:
         core = self.core

@@ -142,11 +142,11 @@ def test_a_stopped_ft_stream_mid_press_holds_the_force_axes_stays_below_f_max_is
     # The judge: no F_max violation, before, during or after.
     assert not any(tick[4] for tick in rec.ticks_between(*rec.windows["press"]))
     assert max(tick[3] for tick in rec.ticks_between(*rec.windows["press"])) < 70.0
-    # /diagnostics: ft_driver ERROR naming the stopped stream; the controller names the stale wrench.
+    # /diagnostics: ft_driver ERROR naming the stopped stream; the controller ERROR naming the stale wrench.
     ft = rec.statuses("ft_driver", held_at, end)
     assert ft and all(level == ERROR and "stream stopped" in message for _, _, level, message, _ in ft)
     controller = rec.statuses("hybrid_controller", held_at, end)
-    assert controller and all(level >= WARN and "/ft/wrench" in message for _, _, level, message, _ in controller)
+    assert controller and all(level == ERROR and "/ft/wrench" in message for _, _, level, message, _ in controller)
     # It resumes when the stream returns: fresh wrenches again within a few periods, then OK.
     resumed = min(t for t, fresh, *_ in rec.ticks if t >= end and fresh)
     assert resumed - end < 0.02
