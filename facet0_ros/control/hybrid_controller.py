@@ -434,14 +434,17 @@ class HybridController:
             applied = None if inputs.measured is None else -_rotate6(rt, inputs.measured)
             self._update_engagement(state, rt @ inputs.command_offset, applied)
         selection = mode.selection * state.engaged
+        twist_error = _rotate6(rt, inputs.twist_error)
         if inputs.measured is None and inputs.hold_error is not None:
             # every force-selected axis, engaged or still approaching, holds while the wrench is missing:
-            # without it a contact could not be felt
+            # without it a contact could not be felt. It holds at rest: damped toward zero velocity, not
+            # toward the target's, which would drag the tool along the axis it must not move on.
             hold = _rotate6(rt, inputs.hold_error)
             pose_error = (1.0 - mode.selection) * pose_error + mode.selection * hold
+            twist_error = (1.0 - mode.selection) * twist_error - mode.selection * _rotate6(rt, inputs.twist)
             selection = np.zeros(6)
         damping = 2.0 * config.damping_ratio * np.sqrt(self._stiffness * _task_diagonal(rt, inputs.inertia))
-        impedance = self._stiffness * pose_error + damping * _rotate6(rt, inputs.twist_error)
+        impedance = self._stiffness * pose_error + damping * twist_error
         force_error = np.full(6, np.nan)
         wrench = impedance
         if inputs.measured is not None:

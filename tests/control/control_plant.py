@@ -129,13 +129,14 @@ class Plant:
         self.data.xfrc_applied[self._hand, :3] = force
 
     def run(self, controller: HybridController, targets, mode: ControlMode, steps: int,
-            wrench_override=None) -> Trace:
+            wrench_override=None, target_twist=None) -> Trace:
         """Close the loop for ``steps`` control periods.
 
         Args:
             targets: a (6,) target or a callable step -> (6,) target.
             wrench_override: None, or a callable (wrench (6,), stamp) -> (wrench, stamp, valid) that
                 replaces what the controller is fed.
+            target_twist: None, or a (6,) velocity of the target (m/s, rad/s) fed as the interpolator would.
         """
         positions, rotvecs, outputs, contact = [], [], [], []
         processed = self.ft.process(self.ft_sample(), self.sensor_rotation())
@@ -145,7 +146,7 @@ class Plant:
             if wrench_override is not None:
                 wrench, stamp, valid = wrench_override(wrench, stamp)
             out = controller.step(self.data.qpos[:ARM_DOF].copy(), self.data.qvel[:ARM_DOF].copy(), target,
-                                  wrench, stamp, mode, self.data.time, wrench_valid=valid)
+                                  wrench, stamp, mode, self.data.time, wrench_valid=valid, target_twist=target_twist)
             self.data.ctrl[:ARM_DOF] = out.torque
             for _ in range(PHYSICS_PER_CONTROL):
                 mujoco.mj_step(self.model, self.data)

@@ -227,6 +227,17 @@ def test_a_missing_wrench_holds_position_instead_of_pushing_as_if_zero_force(pla
     assert np.abs(trace.positions - hold[:3]).max() < 1e-3
 
 
+def test_a_held_force_axis_is_damped_to_rest_not_to_the_targets_velocity(plant, kinematics):
+    """While the wrench is missing, a target still sweeping along a force axis must not drag the tool
+    with its velocity: the hold damps toward zero velocity there (it overshot 34 mm in a cell before)."""
+    ctrl = controller(kinematics)
+    hold = plant.tcp_target()
+    sweeping = np.array([0.0, 0.0, -0.2, 0.0, 0.0, 0.0])  # m/s down the force axis
+    trace = plant.run(ctrl, beyond(hold, 0.05), PRESS_Z, 300,
+                      wrench_override=lambda w, s: (np.full(6, np.nan), s, True), target_twist=sweeping)
+    assert np.abs(trace.positions[:, 2] - hold[2]).max() < 1e-3
+
+
 def test_the_same_press_with_a_zero_wrench_would_drive_the_tool_down(plant, kinematics):
     ctrl = controller(kinematics)
     hold = plant.tcp_target()
