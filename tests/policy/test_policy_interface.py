@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from policy_doubles import ZeroPolicy
 
 from facet0_policy.interface import (
     CHUNK_COLUMNS,
@@ -56,17 +57,6 @@ class FakeEntryPoint:
     def load(self) -> object:
         self.loads += 1
         return self.loaded
-
-
-class ZeroPolicy:
-    def __init__(self, config: BackendConfig) -> None:
-        self.config = config
-
-    def infer(self, observation: PolicyObservation) -> np.ndarray:
-        return np.zeros((self.config.horizon, 13))
-
-    def reset(self) -> None:
-        pass
 
 
 def test_registry_discovers_injected_entry_points_and_loads_each_on_first_use() -> None:

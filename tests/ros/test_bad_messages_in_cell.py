@@ -5,11 +5,10 @@ import math
 
 import numpy as np
 import pytest
-import rclpy
 from geometry_msgs.msg import WrenchStamped
+from lockstep_helpers import probe, start_trial
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-from std_srvs.srv import Trigger
 
 from facet0_ros import topics
 from facet0_ros.lockstep import LockstepCell, LockstepConfig
@@ -36,21 +35,14 @@ BAD = (
 @pytest.mark.slow
 def test_malformed_messages_are_rejected_by_every_subscriber_and_the_cell_keeps_working() -> None:
     holder: dict = {}
-
-    def stranger(context):
-        holder["node"] = rclpy.create_node("stranger", context=context)
-        return holder["node"]
-
-    with LockstepCell(LockstepConfig(task="ram", trial_timeout_s=30.0), extra_nodes=(stranger,)) as cell:
+    config = LockstepConfig(task="ram", trial_timeout_s=30.0)
+    with LockstepCell(config, extra_nodes=(probe(holder, "stranger"),)) as cell:
         node = holder["node"]
         publishers = {name: topics.create_publisher(node, name) for name, _ in BAD}
         poses = []
         topics.create_subscription(node, "/arm/ee_pose", lambda m: poses.append(
             np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z])))
-        client = topics.create_client(node, "/task_supervisor/start_trial")
-        assert cell.settle(client.service_is_ready)
-        future = client.call_async(Trigger.Request())
-        assert cell.run_until(future.done, 0.5) and future.result().success
+        start_trial(cell, node)
         for _ in range(20):  # a burst of every bad message over 1 s, mid-trial
             for name, msg in BAD:
                 publishers[name].publish(msg)

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 import rclpy
-from std_srvs.srv import Trigger
+from lockstep_helpers import start_trial
 
 from facet0_ros import topics
 from facet0_ros.config.cell import CellParams
@@ -65,10 +65,7 @@ def test_nan_far_and_huge_step_chunks_never_reach_the_controller_and_events_say_
         topics.create_subscription(node, "/safety/events", lambda m: events.extend(s.name for s in m.status))
         topics.create_subscription(node, "/arm/ee_pose", lambda m: poses.append(
             np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z])))
-        client = topics.create_client(node, "/task_supervisor/start_trial")
-        assert cell.settle(client.service_is_ready)
-        future = client.call_async(Trigger.Request())
-        assert cell.run_until(future.done, 0.5) and future.result().success
+        start_trial(cell, node)
         cell.run_for(4.0)
         assert not plan, "the bad policy did not get through its plan"
 

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from lockstep_helpers import start_trial
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -79,11 +80,6 @@ def _call(cell: LockstepCell, client, on_tick=None):
     return future.result()
 
 
-def _start_trial(cell: LockstepCell, probe) -> None:
-    reply = _call(cell, topics.create_client(probe, "/task_supervisor/start_trial"))
-    assert reply.success, reply.message
-
-
 def _tcp(cell: LockstepCell) -> np.ndarray:
     return cell.sim.core.cell.tcp_pose()[0].copy()
 
@@ -99,7 +95,7 @@ def test_a_protective_stop_mid_trial_holds_the_arm_whatever_the_policy_sends_unt
         topics.create_subscription(probe, "/safety/events", events.append)
         topics.create_subscription(probe, "/safety/stop_state", states.append)
         rogue = topics.create_publisher(probe, "/safety/target", managed=False)
-        _start_trial(cell, probe)
+        start_trial(cell, probe)
         policy.begin()
         cell.run_for(1.0)
         before = _tcp(cell)
@@ -169,7 +165,7 @@ def test_a_controller_overrun_keeps_the_torque_rate_limit_and_counts_the_missed_
                                   lambda msg: commands.append(np.array(msg.data)), 1000)
         topics.create_subscription(probe, "/diagnostics", lambda msg: diagnostics.extend(
             s for s in msg.status if s.name == "hybrid_controller"))  # 1 Hz: one report after the stall at least
-        _start_trial(cell, probe)
+        start_trial(cell, probe)
         policy.begin()
         cell.run_for(1.0)
         misses_before = controller.control_monitor.stats(cell.time_s).deadline_misses

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from policy_doubles import ZeroPolicy
 from policy_helpers import (
     SIM_TIME,
     PolicyInputs,
@@ -146,22 +147,9 @@ def test_deactivate_stops_chunks_and_forgets_inputs(ros) -> None:
     assert len(chunks) > count  # fresh readings: chunks again
 
 
-class RecordingBackend:
-    """A learned backend's stand-in: keeps the config it was built from, returns a zero chunk."""
-
-    def __init__(self, config: BackendConfig) -> None:
-        self.config = config
-
-    def infer(self, observation: PolicyObservation) -> np.ndarray:
-        return np.zeros((self.config.horizon, 13))
-
-    def reset(self) -> None:
-        pass
-
-
 def _recording_registry() -> BackendRegistry:
     registry = BackendRegistry(entry_points=())
-    registry.register("recording", BackendEntry(RecordingBackend, description="test: records its config"))
+    registry.register("recording", BackendEntry(ZeroPolicy, description="test: records its config"))
     return registry
 
 
@@ -172,7 +160,7 @@ def test_backend_checkpoint_and_device_parameters_reach_the_backend_config(ros, 
     overrides = {**SIM_TIME, "backend": "recording", "checkpoint": str(checkpoint), "device": "cuda",
                  "task": "gpu", "contact_force_n": 2.5}
     node = ros.add(node_type(context=ros.context, parameter_overrides=overrides, backends=_recording_registry()))
-    assert node.active and isinstance(node.backend.backend, RecordingBackend)
+    assert node.active and isinstance(node.backend.backend, ZeroPolicy)
     assert node.backend.backend.config == BackendConfig(
         task="gpu", horizon=50, row_period_s=load_contract().chunk_layout.row_period_s, contact_force_n=2.5,
         checkpoint=str(checkpoint), device="cuda")

@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 import pytest
 import rclpy
+from lockstep_helpers import start_trial
 from rclpy.parameter import Parameter
-from std_srvs.srv import Trigger
 
 from facet0_ros import topics
 from facet0_ros.lockstep import LockstepCell, LockstepConfig, spin_until_idle
@@ -66,13 +66,6 @@ def _probe(cell_holder: dict, recording: Recording, topics_to_time: tuple[str, .
     return factory
 
 
-def _start_trial(cell: LockstepCell, probe: Any) -> None:
-    client = topics.create_client(probe, "/task_supervisor/start_trial")
-    assert cell.settle(client.service_is_ready)
-    future = client.call_async(Trigger.Request())
-    assert cell.run_until(future.done, 0.5) and future.result().success
-
-
 def _tick(cell: LockstepCell, recording: Recording) -> None:
     """One control period, recorded at the instant the controller computed it."""
     spin_until_idle(cell.executor)
@@ -106,7 +99,7 @@ def press_faults() -> Recording:
     with LockstepCell(LockstepConfig(task="ram", trial_timeout_s=60.0),
                       extra_nodes=(_probe(holder, recording, ()),)) as cell:
         holder["cell"] = cell
-        _start_trial(cell, holder["probe"])
+        start_trial(cell, holder["probe"])
         assert cell.run_until(lambda: any(index == PRESS for _, index in recording.subgoals), 30.0), \
             f"the press never started: sub-goals {recording.subgoals}"
         pressing = lambda: cell.sim.core._last is not None and cell.sim.core._last.contact_force > CONTACT_N  # noqa: E731
@@ -185,7 +178,7 @@ def test_a_camera_stall_holds_the_policy_runs_out_the_held_chunk_then_the_arm_ho
     with LockstepCell(LockstepConfig(task="ram", trial_timeout_s=7.0),
                       extra_nodes=(_probe(holder, recording, timed),)) as cell:
         holder["cell"] = cell
-        _start_trial(cell, holder["probe"])
+        start_trial(cell, holder["probe"])
         cell.run_until(lambda: cell.sim.core.cell.time >= 0.9, 2.0)
         _open_window(cell, recording, "stall", 0.1, fault_camera="stall")
         _set_fault(cell, fault_duration_s=600.0)  # the cameras never come back in this trial

@@ -5,9 +5,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import rclpy
+from lockstep_helpers import probe, start_trial
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, Float64MultiArray
-from std_srvs.srv import Trigger
 
 from facet0_ros import expert_view, topics
 from facet0_ros.lockstep import LockstepCell, LockstepConfig, spin_until_idle
@@ -36,21 +36,6 @@ def test_config_is_validated_naming_the_field():
         LockstepConfig(task="rma")
     with pytest.raises(ValueError, match="trial_timeout_s"):
         LockstepConfig(trial_timeout_s=0.0)
-
-
-def _start_trial(cell: LockstepCell, probe) -> None:
-    client = topics.create_client(probe, "/task_supervisor/start_trial")
-    assert cell.settle(client.service_is_ready)
-    future = client.call_async(Trigger.Request())
-    assert cell.run_until(future.done, 0.5) and future.result().success
-
-
-def _probe(holder: dict):
-    def factory(context):
-        node = rclpy.create_node("probe", context=context)
-        holder["node"] = node
-        return node
-    return factory
 
 
 def _expert_node(context):
@@ -88,8 +73,8 @@ def _expert_node(context):
 def _joint_trajectory(seed: int, seconds: float) -> np.ndarray:
     holder: dict = {}
     config = LockstepConfig(task="ram", base_seed=seed, policy_nodes=False)
-    with LockstepCell(config, extra_nodes=(_probe(holder), _expert_node)) as cell:
-        _start_trial(cell, holder["node"])
+    with LockstepCell(config, extra_nodes=(probe(holder), _expert_node)) as cell:
+        start_trial(cell, holder["node"])
         trajectory = []
         for _ in range(round(seconds / cell.sim.core.control_period)):
             cell.tick()
@@ -107,7 +92,7 @@ def test_two_runs_with_one_seed_give_the_same_joint_trajectory_bit_for_bit():
 def test_the_timers_follow_the_clock_and_the_drivers_run_at_the_control_rate():
     holder: dict = {}
     with LockstepCell(LockstepConfig(task="ram", cameras=False, policy_nodes=False),
-                      extra_nodes=(_probe(holder),)) as cell:
+                      extra_nodes=(probe(holder),)) as cell:
         joints = []
         topics.create_subscription(holder["node"], "/joint_states", joints.append)
         cell.run_for(0.5)
@@ -120,11 +105,11 @@ def test_the_timers_follow_the_clock_and_the_drivers_run_at_the_control_rate():
 @pytest.mark.slow
 def test_a_ram_trial_runs_through_the_whole_cell_and_the_chain_advances():
     holder: dict = {}
-    with LockstepCell(LockstepConfig(task="ram", trial_timeout_s=40.0), extra_nodes=(_probe(holder),)) as cell:
+    with LockstepCell(LockstepConfig(task="ram", trial_timeout_s=40.0), extra_nodes=(probe(holder),)) as cell:
         results, subgoals = [], []
         topics.create_subscription(holder["node"], "/task/trial", lambda m: m.name == "result" and results.append(m))
         topics.create_subscription(holder["node"], "/task/subgoal", subgoals.append)
-        _start_trial(cell, holder["node"])
+        start_trial(cell, holder["node"])
         assert cell.run_until(lambda: results, 45.0)
         record = decode_trial_record(results[0])
     # The whole chain completes through the real nodes (expert behind coarse_policy / refinement_expert).

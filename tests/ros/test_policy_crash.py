@@ -3,8 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import rclpy
-from std_srvs.srv import Trigger
+from lockstep_helpers import probe, start_trial
 
 from facet0_ros import topics
 from facet0_ros.lockstep import LockstepCell, LockstepConfig
@@ -25,12 +24,7 @@ def crash(cell: LockstepCell, name: str) -> None:
 @pytest.mark.slow
 def test_after_a_policy_crash_the_held_chunk_runs_out_and_the_arm_holds_its_last_safe_target() -> None:
     holder: dict = {}
-
-    def probe(context):
-        holder["node"] = rclpy.create_node("probe", context=context)
-        return holder["node"]
-
-    with LockstepCell(LockstepConfig(task="ram", trial_timeout_s=30.0), extra_nodes=(probe,)) as cell:
+    with LockstepCell(LockstepConfig(task="ram", trial_timeout_s=30.0), extra_nodes=(probe(holder),)) as cell:
         node = holder["node"]
         chunks, targets, poses = [], [], []
         topics.create_subscription(node, "/policy/refined_chunk",
@@ -39,10 +33,7 @@ def test_after_a_policy_crash_the_held_chunk_runs_out_and_the_arm_holds_its_last
                                    lambda m: targets.append((cell.time_s, decode_target(m))))
         topics.create_subscription(node, "/arm/ee_pose", lambda m: poses.append(
             (cell.time_s, np.array([m.pose.position.x, m.pose.position.y, m.pose.position.z]))))
-        client = topics.create_client(node, "/task_supervisor/start_trial")
-        assert cell.settle(client.service_is_ready)
-        future = client.call_async(Trigger.Request())
-        assert cell.run_until(future.done, 0.5) and future.result().success
+        start_trial(cell, node)
         cell.run_for(3.0)  # the arm is on its way to the part
         assert chunks, "no chunk before the crash"
         crash(cell, "refinement_expert")

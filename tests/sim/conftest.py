@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+from typing import Iterator
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; mujoco picks its GL backend on import
 
@@ -22,3 +23,18 @@ def peg_cell() -> Cell:
     cell = Cell(CellConfig(), PegFixture())
     yield cell
     cell.close()
+
+
+@pytest.fixture(scope="module")
+def cell() -> Iterator[Cell]:
+    """One bare cell per test module (building one takes a while)."""
+    cell = Cell(CellConfig())
+    yield cell
+    cell.close()
+
+
+@pytest.fixture
+def fresh_cell(cell: Cell) -> Cell:
+    """That cell reset with seed 0: home posture, zero torque, gripper open, time 0."""
+    cell.reset(seed=0)
+    return cell

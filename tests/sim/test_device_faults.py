@@ -2,12 +2,11 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Iterator
 
 import numpy as np
 import pytest
 
-from facet0_sim.cell import Cell, CellConfig
+from facet0_sim.cell import Cell
 from facet0_sim.devices.faults import FaultConfig, FaultInjector
 from facet0_sim.devices.inprocess import in_process_devices
 from facet0_sim.devices.interfaces import FrameSet, WrenchSample
@@ -17,18 +16,6 @@ from facet0_sim.devices.shm.server import ShmCellServer
 RANGE = (100.0, 100.0, 200.0, 5.0, 5.0, 5.0)
 DT = 0.005
 
-
-@pytest.fixture(scope="module")
-def cell() -> Iterator[Cell]:
-    cell = Cell(CellConfig())
-    yield cell
-    cell.close()
-
-
-@pytest.fixture
-def fresh_cell(cell: Cell) -> Cell:
-    cell.reset(seed=0)
-    return cell
 
 
 def wrench(stamp: float, fz: float = -12.0) -> WrenchSample:

@@ -1,12 +1,10 @@
 """Device backends on a real Cell: protocol conformance, torque and gripper commands, sample shapes and units."""
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import numpy as np
 import pytest
 
-from facet0_sim.cell import Cell, CellConfig
+from facet0_sim.cell import Cell
 from facet0_sim.devices.inprocess import (
     InProcessArm,
     InProcessCameras,
@@ -35,18 +33,6 @@ from facet0_sim.robot import ARM_TORQUE_LIMITS, GRIPPER_MAX_WIDTH
 
 PROTOCOLS = (ArmDevice, GripperDevice, FTSensorDevice, CameraDevice)
 
-
-@pytest.fixture(scope="module")
-def cell() -> Iterator[Cell]:
-    cell = Cell(CellConfig())
-    yield cell
-    cell.close()
-
-
-@pytest.fixture
-def fresh_cell(cell: Cell) -> Cell:
-    cell.reset(seed=0)  # home posture, zero torque, gripper open, time 0
-    return cell
 
 
 def _run(cell: Cell, seconds: float) -> None:

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from facet0_sim.cell import Cell, CellConfig
+from facet0_sim.cell import Cell
 from facet0_sim.devices.layout import ARM_STATE_DTYPE, CellLayout
 from facet0_sim.devices.shm.clients import (
     ShmArm,
@@ -224,18 +224,6 @@ def test_names_are_validated() -> None:
 
 # The server on a real Cell.
 
-
-@pytest.fixture(scope="module")
-def cell() -> Iterator[Cell]:
-    cell = Cell(CellConfig())
-    yield cell
-    cell.close()
-
-
-@pytest.fixture
-def fresh_cell(cell: Cell) -> Cell:
-    cell.reset(seed=0)  # home posture, zero torque, gripper open, time 0
-    return cell
 
 
 def _command_from_another_process(name: str, torque: np.ndarray, results: multiprocessing.Queue) -> None:
