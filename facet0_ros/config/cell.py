@@ -7,6 +7,7 @@ in-process node the same file's values, and the plain-Python loop builds its cor
 from __future__ import annotations
 
 import dataclasses
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -59,19 +60,13 @@ class CellParams:
                       for node in cls.node_names()})
 
 
-_TYPES: dict[str, type] = {
-    "cell_sim": CellSimConfig, "arm_driver": ArmDriverConfig, "ft_driver": FTDriverConfig,
-    "camera_driver": CameraDriverConfig, "coarse_policy": CoarsePolicyConfig,
-    "refinement_expert": RefinementConfig, "safety_operator": SafetyOperatorNodeConfig,
-    "hybrid_controller": HybridControllerNodeConfig, "task_supervisor": TaskSupervisorConfig,
-}
-
-
 def _config_type(node: str) -> type:
+    """The config class CellParams declares for ``node``."""
+    types = typing.get_type_hints(CellParams)
     try:
-        return _TYPES[node]
+        return types[node]
     except KeyError:
-        raise KeyError(f"no node {node!r} in the cell; nodes: {list(_TYPES)}") from None
+        raise KeyError(f"no node {node!r} in the cell; nodes: {list(types)}") from None
 
 
 def file_values(node: str, directory: Path | str | None = None) -> dict[str, Any]:
