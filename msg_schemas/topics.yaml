@@ -197,6 +197,18 @@ topics:
       values: [task, trial, seed, success, violation, peak_off_axis_force, placement_error_mm, cycle_time_s,
                reason, subgoals_completed, peak_force, duration_s, "subgoal.<i>.{verb, completed, duration_s, peak_force, peak_off_axis_force, violation}"]
       encoding: "start: task, trial, seed; stop: + reason (complete | timeout | aborted); result: all values"
+  - name: /demo/perturbation
+    type: diagnostic_msgs/msg/DiagnosticStatus
+    rate_hz: 0   # once when a perturbation window starts; only in recovery demonstrations
+    qos: event
+    publisher: demos
+    layout:
+      name: perturbation
+      message: the verb of the sub-goal in force when it started
+      hardware_id: demos
+      values: [start_s, end_s, offset, subgoal_index]
+      encoding: "start_s, end_s the cell's clock (s, the clock of every stamp and log time; a target applied at t with start_s <= t < end_s is perturbed), float repr; offset six floats x y z (m) rx ry rz (rad) added to each target before the safety operator bounds it"
+    description: a recovery demonstration's perturbation window (codec Perturbation in facet0_ros/wire/demo.py, written by facet0 demos record --perturb); the dataset masks the perturbed rows out of the action target and keeps the recovery
   - name: /sim/expert_view
     type: std_msgs/msg/Float64MultiArray
     rate_hz: 20

@@ -13,6 +13,7 @@ from facet0_ros.wire.chunk import (
     encode_chunk,
     encode_target,
 )
+from facet0_ros.wire.demo import PERTURBATION, Perturbation, decode_perturbation, encode_perturbation
 from facet0_ros.wire.expert import (
     EXPERT_VIEW,
     ExpertView,
@@ -69,7 +70,8 @@ from facet0_ros.wire.task import (
 )
 
 __all__ = [
-    "ABORT_SERVICE", "COARSE_CHUNK", "REFINED_CHUNK", "EXPERT_VIEW", "INSTRUCTION", "JUDGE", "RESET_SERVICE",
+    "ABORT_SERVICE", "COARSE_CHUNK", "PERTURBATION", "Perturbation", "decode_perturbation", "encode_perturbation",
+    "REFINED_CHUNK", "EXPERT_VIEW", "INSTRUCTION", "JUDGE", "RESET_SERVICE",
     "START_SERVICE", "SUBGOAL",
     "STOP_RESET_SERVICE", "STOP_SERVICE", "STOP_STATE", "TARE_SERVICE", "TASK_FRAMES", "TRIAL", "TRIAL_EVENTS",
     "ArrayDim", "ChunkError", "ExpertView", "ExpertViewError", "Float64ArrayFields", "JudgeVerdict", "ResetReply",
