@@ -1,217 +1,431 @@
-"""The cell's control loop in plain Python: expert -> safety operator -> 200 Hz controller -> sim -> judge.
+"""The cell in plain Python: the nodes' own cores, configured from the same params files, without DDS.
 
-The same cores the ROS nodes wrap, wired in one process without ROS and configured from the same
-params files (:class:`~facet0_ros.config.cell.CellParams`): the scripted expert (or any policy with
-the same ``act``) decides at the refinement rate, the safety operator makes each target safe, a
-jerk-limited interpolator carries it to the 200 Hz hybrid controller, whose force loop closes on
-the processed F/T reading; the judge advances the sub-goal chain.
+Every core the ROS graph runs is here, driven on the cell's clock as the nodes' timers drive it:
+the arm, F/T and camera drivers read the in-process devices; the coarse policy decides at its rate
+and the refinement expert at its rate, each through its backend (whatever the params files name) and
+the observation assembler; the safety operator steps the refined chunk (on arrival, and on the held
+chunk when the stream stalls); the 200 Hz hybrid controller tracks the safe target with its force
+loop on the processed F/T reading; the judge and the task supervisor run the sub-goal chain. The
+messages between them are the messages the nodes publish, built by the nodes' own functions and,
+when a bag is attached, serialized into it with the topics, QoS and stamps a recorder would write.
+
+The clock is the lockstep clock: control periods since the loop was built (what ``/clock`` carries),
+and every stamp and log time is on it. Within one control period the order is: drivers, cameras,
+policies, safety, supervisor timeout, controller, then the sim steps and the judge publishes.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol
 
 import numpy as np
-import pinocchio as pin
 
+from facet0_policy.interface import BackendRegistry, default_backends
 from facet0_ros.config.cell import CellParams
-from facet0_ros.control.hybrid_controller import ControlMode, HybridController
-from facet0_ros.control.interpolation import SetpointInterpolator
-from facet0_ros.drivers.ft_processing import FTProcessor
+from facet0_ros.contract import load_contract
+from facet0_ros.control.hybrid_controller import ControlMode
+from facet0_ros.expert_view import view_of_fixture
+from facet0_ros.messages import to_msg
+from facet0_ros.nodes.arm_driver_node import ArmDriverCore, ArmReading, reading_messages
+from facet0_ros.nodes.camera_driver_node import CameraDriverCore, camera_info_msg, device_intrinsics, image_msg
+from facet0_ros.nodes.cell_sim_node import CellSimCore, PublishGrid
+from facet0_ros.nodes.coarse_policy_node import CoarsePolicyCore
+from facet0_ros.nodes.ft_driver_node import FTDriverCore, wrench_msg
+from facet0_ros.nodes.hybrid_controller_node import ControllerLoop
+from facet0_ros.nodes.refinement_expert_node import RefinementCore, StampedChunk
+from facet0_ros.nodes.safety_operator_node import ChunkExecutor, events_to_msg, measured_state
+from facet0_ros.nodes.task_supervisor_node import SupervisorActions, TaskSupervisorCore, supervisor_messages
+from facet0_ros.observation import VIEWS, time_msg
+from facet0_ros.policy_node import PolicyParts, build_policy, observation_config
 from facet0_ros.safety.safety_operator import SafetyOperator
-from facet0_sim.cell import Cell, CellConfig
-from facet0_sim.expert import ScriptedExpert, observe
-from facet0_sim.fixtures import make_fixture
-from facet0_sim.judge import Judge, JudgeStep, TrialResult
-from facet0_sim.robot import FT_SITE, ArmKinematics
-from facet0_sim.tasks import TASKS
-from facet0_sim.tasks.params import FixtureParams
-from facet0_sim.tasks.spec import SubGoal
+from facet0_ros.wire import (
+    COARSE_CHUNK,
+    EXPERT_VIEW,
+    INSTRUCTION,
+    JUDGE,
+    PERTURBATION,
+    REFINED_CHUNK,
+    SUBGOAL,
+    TASK_FRAMES,
+    TRIAL,
+    Perturbation,
+    SubgoalCommand,
+    TrialRecord,
+    encode_chunk,
+    encode_expert_view,
+    encode_judge,
+    encode_perturbation,
+    encode_target,
+    encode_task_frames,
+)
+from facet0_ros.wire.camera import image_topic, info_topic
+from facet0_sim.cameras import intrinsics_from_fovy
+from facet0_sim.cell import CellConfig
+from facet0_sim.devices.inprocess import in_process_devices
+from facet0_sim.judge import SubgoalReport, TrialResult
+from facet0_sim.robot import ArmKinematics
+
+TARGET, EVENTS = "/safety/target", "/safety/events"
+JOINT_STATES, EE_POSE, GRIPPER_STATE, WRENCH = "/joint_states", "/arm/ee_pose", "/gripper/state", "/ft/wrench"
 
 
 @dataclass(frozen=True)
 class LoopConfig:
-    """Rates and limits of the plain-Python loop.
+    """Limits and sim settings of the plain-Python loop (the rates are the nodes', from the params files).
 
     Args:
-        decision_period: s between decisions (the refinement expert's 20 Hz), a whole number of
-            control periods.
-        max_trial_time: s of sim time after which a trial is stopped as failed.
+        max_trial_time: s of sim time after which the supervisor ends a trial as failed (its trial_timeout_s).
         cell: the sim's timing, sensors and randomisation.
     """
 
-    decision_period: float = 0.05
     max_trial_time: float = 40.0
     cell: CellConfig = field(default_factory=CellConfig)
 
     def __post_init__(self) -> None:
-        ticks = self.decision_period / self.cell.control_period
-        if not (self.decision_period > 0.0 and abs(ticks - round(ticks)) < 1e-6 and round(ticks) >= 1):
-            raise ValueError(f"LoopConfig.decision_period = {self.decision_period} s must be a whole number "
-                             f"(>= 1) of control periods ({self.cell.control_period} s)")
         if not 1.0 <= self.max_trial_time <= 600.0:
             raise ValueError(f"LoopConfig.max_trial_time = {self.max_trial_time} s out of range [1, 600]")
-
-    @property
-    def control_ticks_per_decision(self) -> int:
-        return round(self.decision_period / self.cell.control_period)
-
-
-@dataclass(frozen=True)
-class SubgoalReport:
-    """What happened during one sub-goal of a trial."""
-
-    verb: str
-    completed: bool
-    duration: float  # s
-    peak_force: float  # N
-    peak_off_axis_force: float  # N
-    violation: bool
 
 
 @dataclass(frozen=True)
 class TrialReport:
-    """One trial: the judge's result, per-sub-goal figures and the loop's own counters."""
+    """One trial: the judge's result, per-sub-goal figures, the supervisor's record and the loop's counters.
+
+    Args:
+        holds: decisions each policy slot held ({"coarse_policy": n, "refinement_expert": n}).
+        inference_ms_p50: median backend latency per slot, ms (wall clock).
+    """
 
     task: str
     seed: int
     result: TrialResult
     subgoals: tuple[SubgoalReport, ...]
+    record: TrialRecord | None
     safety_events: int
+    holds: dict[str, int]
+    inference_ms_p50: dict[str, float]
     control_steps: int
-    sim_time: float  # s
+    sim_time: float  # s from the trial's start to its end (the supervisor's record)
     wall_time: float  # s
 
 
-def tcp_state(position: np.ndarray, rotation: np.ndarray, opening: float) -> np.ndarray:
-    """(7,) [x y z rx ry rz gripper] of a measured TCP pose and gripper opening."""
-    return np.concatenate([position, pin.log3(rotation), [opening]])
+class MessageSink(Protocol):
+    """Where the loop's messages go besides their consumers (a bag: :class:`facet0_ros.bag.sink.MessageBag`)."""
+
+    topics: frozenset[str]
+
+    def write(self, topic: str, msg: Any, time_s: float) -> None: ...
+
+
+class ChunkPerturbation(Protocol):
+    """Offsets the refined chunk on its way to the safety operator (recovery demonstrations)."""
+
+    def reset(self, seed: int) -> None: ...
+
+    def apply(self, chunk: np.ndarray, now_s: float, subgoal_index: int) -> tuple[np.ndarray, Perturbation | None]:
+        """The chunk to execute, and the mark of a perturbation window that starts now (None otherwise)."""
+
+
+class PolicySlot:
+    """One policy node's parts (backend, assembler, core) and its decision timer."""
+
+    def __init__(self, name: str, parts: PolicyParts, rate_hz: float) -> None:
+        self.name = name
+        self.parts = parts
+        self.grid = PublishGrid(1.0 / rate_hz)
+        self.holds = 0
+
+    @property
+    def assembler(self) -> Any:
+        return self.parts.assembler
+
+    def reset(self, now_s: float) -> None:
+        """As a deactivate/activate between trials: the backend's state and the streamed inputs are forgotten."""
+        self.parts.backend.reset()
+        self.parts.assembler.clear()
+        self.grid.restart(now_s)
 
 
 class CellLoop:
-    """Runs seeded trials of one task through the plain-Python loop.
+    """Runs seeded trials of one task through the nodes' cores in one process.
 
     Args:
         task: a task name of facet0_sim.tasks.TASKS.
-        config: rates and limits.
-        fixture_params: physical overrides of the task's fixture (an unseen-module variant), or None.
-        params: the nodes' configs (default: the shipped params files), as the ROS graph runs them.
+        config: trial limit and sim settings.
+        params: the nodes' configs (default: the shipped params files), as the ROS graph runs them; the
+            policy slots run the backends they name.
+        backends: where the policy backends are looked up (default: the installed packages' registry).
+        sink: receives every published message of its topics (a bag), or None.
+        perturbation: offsets the refined chunk before the safety operator (recovery demos), or None.
     """
 
-    def __init__(self, task: str, config: LoopConfig | None = None,
-                 fixture_params: FixtureParams | None = None, params: CellParams | None = None) -> None:
-        self.spec = TASKS.get(task)
+    def __init__(self, task: str, config: LoopConfig | None = None, params: CellParams | None = None,
+                 backends: BackendRegistry | None = None, sink: MessageSink | None = None,
+                 perturbation: ChunkPerturbation | None = None) -> None:
         self.config = config or LoopConfig()
-        self.params = params or CellParams.load()
-        rate = self.params.hybrid_controller.rate_hz
+        self.params = (params or CellParams.load()).for_task(task)
+        self.sink = sink
+        self.perturbation = perturbation
+        p = self.params
+        rate = p.hybrid_controller.rate_hz
         if abs(rate * self.config.cell.control_period - 1.0) > 1e-9:
             raise ValueError(f"hybrid_controller.rate_hz = {rate} Hz must be 1 / the cell's control_period "
                              f"({self.config.cell.control_period} s)")
-        self.fixture = make_fixture(task, fixture_params)
-        self.cell = Cell(self.config.cell, self.fixture)
-        self.kinematics = ArmKinematics.from_mjcf()
-        self.controller = HybridController(self.params.hybrid_controller.controller(), self.kinematics)
-        self.safety = SafetyOperator(self.params.safety_operator.safety())
-        self.interpolator = SetpointInterpolator(self.params.hybrid_controller.interpolation())
-        self.ft = FTProcessor(self.params.ft_driver.processing())
-        self.expert = ScriptedExpert(self.fixture)
-        self.judge = Judge(self.spec, self.fixture)
+        self.sim = CellSimCore(p.cell_sim, self.config.cell)
+        self.spec, self.cell, self.fixture = self.sim.spec, self.sim.cell, self.sim.fixture
+        self.devices = in_process_devices(self.cell, self.sim.faults)
+        # the drivers read one joint state per period: one model serves both (it evaluates once per state)
+        driver_kinematics = ArmKinematics.from_mjcf()
+        self.arm = ArmDriverCore(p.arm_driver, driver_kinematics)
+        self.ft = FTDriverCore(p.ft_driver, driver_kinematics)
+        self.camera = self._camera_core()
+        self.camera_grid = PublishGrid(1.0 / p.camera_driver.rate_hz)
+        registry = backends if backends is not None else default_backends()
+        self.coarse = PolicySlot("coarse_policy", build_policy(
+            p.coarse_policy, registry, CoarsePolicyCore,
+            observation_config(p.coarse_policy, image_max_age_s=p.coarse_policy.image_max_age_s)),
+            p.coarse_policy.rate_hz)
+        self.refinement = PolicySlot("refinement_expert", build_policy(
+            p.refinement_expert, registry, RefinementCore, observation_config(p.refinement_expert)),
+            p.refinement_expert.rate_hz)
+        layout = load_contract().chunk_layout
+        self.safety = ChunkExecutor(SafetyOperator(p.safety_operator.safety()), layout.row_period_s,
+                                    layout.executable_columns, 1.0 / p.safety_operator.decision_rate_hz)
+        self.controller = ControllerLoop(p.hybrid_controller, ArmKinematics.from_mjcf())
+        self.supervisor = TaskSupervisorCore(
+            dataclasses.replace(p.task_supervisor, trial_timeout_s=self.config.max_trial_time), self.spec)
+        self.supervisor_grid = PublishGrid(1.0 / p.task_supervisor.check_rate_hz)
+        self._coarse_chunk: StampedChunk | None = None
+        self._reading: ArmReading | None = None  # the latest, the safety operator's measured state
+        self._chunk_stamp = 0.0
+        self._contact_critical = False
+        self._safety_events = 0
 
     def close(self) -> None:
-        self.cell.close()
+        self.sim.close()
 
-    def run_trial(self, seed: int) -> TrialReport:
-        """One trial from a reset with ``seed`` until the chain completes or time runs out."""
+    @property
+    def clock_s(self) -> float:
+        """s, the loop's clock (control periods since construction, as lockstep's /clock)."""
+        return self.sim.steps * self.sim.control_period
+
+    # -- trials -----------------------------------------------------------------------------------
+    def run_trial(self, seed: int, on_tick: Callable[[CellLoop], None] | None = None) -> TrialReport:
+        """One trial from a reset with ``seed`` until the supervisor ends it (chain complete or timeout).
+
+        Args:
+            seed: the cell's reset seed (chassis pose, part noise).
+            on_tick: called after every control period (progress, interruption checks).
+        """
         wall_start = time.perf_counter()
-        self._reset(seed)
-        cell, goals = self.cell, self.spec.subgoals
-        index, steps, events = 0, 0, 0
-        mode = self._mode(goals[0])
-        tracker = SubgoalTracker(goals, cell.time)
-        while index < len(goals) and cell.time < self.config.max_trial_time:
-            if steps % self.config.control_ticks_per_decision == 0:
-                events += self._decide(index, goals[index])
-            self._control_step(mode)
+        self._start(seed)
+        steps, record = 0, None
+        while record is None:
+            record = self._tick()
             steps += 1
-            verdict = self.judge.step(cell.model, cell.data, index, cell.time, cell.mean_sensordata())
-            tracker.record(verdict)
-            if verdict.subgoal_complete:
-                index = self._advance(index)
-                tracker.start(index, cell.time)
-                if index < len(goals):
-                    mode = self._mode(goals[index])
-        return TrialReport(task=self.spec.name, seed=seed, result=self.judge.result(),
-                           subgoals=tracker.reports(), safety_events=events, control_steps=steps,
-                           sim_time=cell.time, wall_time=time.perf_counter() - wall_start)
+            if on_tick is not None:
+                on_tick(self)
+        slots = (self.coarse, self.refinement)
+        return TrialReport(
+            task=self.spec.name, seed=seed, result=self.sim.judge.result(), subgoals=self.sim.subgoal_reports(),
+            record=record, safety_events=self._safety_events, holds={s.name: s.holds for s in slots},
+            inference_ms_p50={s.name: s.parts.backend.latency_us()["p50"] / 1e3 for s in slots},
+            control_steps=steps, sim_time=record.duration_s, wall_time=time.perf_counter() - wall_start)
 
-    def _reset(self, seed: int) -> None:
-        self.cell.reset(seed)
-        for core in (self.controller, self.safety, self.expert, self.judge, self.ft):
-            core.reset()
-        q = self.cell.arm_joint_positions()
-        self.kinematics.update(q)
-        self.interpolator.reset(tcp_state(*self.kinematics.tcp_pose(), self.cell.gripper_opening()))
-        self.ft.request_tare()
+    def _start(self, seed: int) -> None:
+        """Reset the cell with ``seed`` and start a trial, as the supervisor's start service does."""
+        now = self.clock_s
+        self.sim.config = dataclasses.replace(self.sim.config, seed=seed)
+        error = self.supervisor.request_start()
+        if error is not None:
+            raise RuntimeError(f"plain loop: {error}")
+        self.sim.reset()
+        for slot in (self.coarse, self.refinement):
+            slot.reset(now)
+            slot.holds = 0
+        self.arm.clear()
+        self._coarse_chunk = None
+        self._safety_events = 0
+        if self.perturbation is not None:
+            self.perturbation.reset(seed)
+        for grid in (self.camera_grid, self.supervisor_grid):
+            grid.restart(now)
+        frames = self.sim.task_frames()
+        self._publish(TASK_FRAMES, to_msg(encode_task_frames(frames)), now)
+        self._apply(self.supervisor.reset_done(self.sim.reset_id, now), now)
+        self._apply(self.supervisor.on_task_frames(frames, now), now)
 
-    def _mode(self, goal: SubGoal) -> ControlMode:
-        rotation = self.fixture.task_frame_pose(self.cell.data, goal.task_frame)[1]
-        return ControlMode.from_subgoal(goal, rotation)
+    def _tick(self) -> TrialRecord | None:
+        """One control period: every core due now, then one sim step; the trial's record once it ends."""
+        now = self.clock_s
+        self._drivers(now)
+        if self.camera_grid.due(now):
+            self._cameras(now)
+        if self.coarse.grid.due(now):
+            self._coarse_decision(now)
+        if self.refinement.grid.due(now):
+            self._refinement_decision(now)
+        elif self.safety.due(now):
+            self._safety_step(now)
+        record = None
+        if self.supervisor_grid.due(now):
+            record = self._apply(self.supervisor.check_timeout(now), now)
+        self._control(now)
+        return self._step_sim() or record
 
-    def _decide(self, index: int, goal: SubGoal) -> int:
-        """One decision: the expert's target through the safety operator into the interpolator."""
-        tcp = self.kinematics.tcp_pose()
-        opening = self.cell.gripper_opening()
-        target = self.expert.act(observe(self.fixture, self.cell.data, index, tcp, opening, self.cell.time))
-        safe = self.safety.step(target, tcp_state(*tcp, opening), goal.contact_critical)
-        self.interpolator.set_target(safe.target)
-        return len(safe.events)
+    # -- drivers ----------------------------------------------------------------------------------
+    def _drivers(self, now: float) -> None:
+        hold = self.arm.hold_torque(now)
+        if hold is not None:
+            self.devices.arm.write_torque(hold)
+        reading = self.arm.sense(self.devices.arm.read_state(), self.devices.gripper.read_state())
+        if reading is not None:
+            stamp = time_msg(now)
+            joints, pose, gripper = reading_messages(reading, stamp, stamp)
+            self._publish(JOINT_STATES, joints, now)
+            self._publish(EE_POSE, pose, now)
+            self._publish(GRIPPER_STATE, gripper, now)
+            self.ft.update_joint_positions(joints.position, now)
+            self.controller.on_joint_state(joints.position, joints.velocity, now)
+            self.controller.on_gripper_width(reading.gripper.width)
+            for slot in self._deciding(now):  # an assembler keeps only the latest pose: feed it when it decides
+                slot.assembler.on_pose(pose)
+                slot.assembler.on_gripper(gripper)
+            self._reading = reading  # the safety operator's measured state, converted when it steps
+        result = self.ft.step(self.devices.ft_sensor.read(), now)
+        if result is not None:
+            msg = self._publish(WRENCH, wrench_msg(result, time_msg(now)), now)
+            self.controller.on_wrench(result.wrench, now, now)
+            for slot in (self.coarse, self.refinement):
+                slot.assembler.on_wrench(msg)
 
-    def _control_step(self, mode: ControlMode) -> None:
-        cell = self.cell
-        sensor_rotation = self.kinematics.frame_pose(FT_SITE)[1]  # FK of the last cycle, 5 ms old
-        wrench = self.ft.process(cell.ft_sample(), sensor_rotation, cell.time)
-        setpoint = self.interpolator.step()
-        output = self.controller.step(cell.arm_joint_positions(), cell.arm_joint_velocities(), setpoint[:6],
-                                      wrench.wrench, wrench.stamp, mode, cell.time,
-                                      wrench_valid=wrench.valid, target_twist=self.interpolator.twist,
-                                      commanded_pose=self.interpolator.target[:6])
-        cell.set_arm_torque(output.torque)
-        cell.set_gripper_opening(float(setpoint[6]))
-        cell.step(cell.substeps)
+    def _deciding(self, now: float) -> tuple[PolicySlot, ...]:
+        """The slots whose decision falls due in this period (their grids are checked after the drivers)."""
+        return tuple(slot for slot in (self.coarse, self.refinement) if slot.grid.is_due(now))
 
-    def _advance(self, index: int) -> int:
-        """Move to the next sub-goal; tare the F/T once a pick is done so the part's weight is not contact."""
-        if self.spec.subgoals[index].verb == "pick":
+    def _camera_core(self) -> CameraDriverCore:
+        views = self.devices.cameras.view_names()
+        fovy = self.params.camera_driver.fovy_deg
+        self._camera_frames = {view: load_contract().topic(image_topic(view)).frame for view in views}
+        return CameraDriverCore(views, device_intrinsics(self.devices.cameras, views),
+                                lambda width, height: intrinsics_from_fovy(fovy, width, height))
+
+    def _cameras(self, now: float) -> None:
+        frames = self.camera.step(self.devices.cameras.read_frames())
+        if frames is None:
+            return
+        stamp = time_msg(now)
+        for view in VIEWS:
+            image = frames.images[view]
+            height, width, _ = image.shape
+            frame_id = self._camera_frames[view]
+            msg = self._publish(image_topic(view), image_msg(image, stamp, frame_id), now)
+            self._publish(info_topic(view), camera_info_msg(self.camera.intrinsics(view, width, height), width,
+                                                            height, stamp, frame_id), now)
+            self.coarse.assembler.on_image(view, msg)
+
+    # -- policies and safety ----------------------------------------------------------------------
+    def _coarse_decision(self, now: float) -> None:
+        decision = self.coarse.parts.core.step(self.coarse.assembler.build(now))
+        if decision.chunk is None:
+            self.coarse.holds += 1
+            return
+        self._record(COARSE_CHUNK, lambda: to_msg(encode_chunk(decision.chunk), stamp=time_msg(decision.stamp_s)),
+                     now)
+        self._coarse_chunk = StampedChunk(decision.stamp_s, decision.chunk)
+
+    def _refinement_decision(self, now: float) -> None:
+        decision = self.refinement.parts.core.step(self.refinement.assembler.build(now), self._coarse_chunk)
+        if decision.chunk is None:
+            self.refinement.holds += 1
+            if self.safety.due(now):
+                self._safety_step(now)
+            return
+        self._record(REFINED_CHUNK, lambda: to_msg(encode_chunk(decision.chunk), stamp=time_msg(decision.stamp_s)),
+                     now)
+        chunk = decision.chunk
+        if self.perturbation is not None:
+            chunk, mark = self.perturbation.apply(chunk, now, self.sim.subgoal_index)
+            if mark is not None:
+                self._publish(PERTURBATION, to_msg(encode_perturbation(mark)), now)
+        if self.safety.set_chunk(chunk, decision.stamp_s):
+            self._chunk_stamp = decision.stamp_s
+            self._safety_step(now)
+
+    def _safety_step(self, now: float) -> None:
+        reading = self._reading
+        if reading is None:
+            return
+        state = measured_state(reading.tcp_position, reading.tcp_quaternion, reading.gripper.width)
+        output = self.safety.step(now, state, self._contact_critical)
+        if output is None:
+            return
+        self._record(TARGET, lambda: to_msg(encode_target(output.target), stamp=time_msg(self._chunk_stamp)), now)
+        if output.events:
+            self._safety_events += len(output.events)
+            self._record(EVENTS, lambda: events_to_msg(output.events, time_msg(now)), now)
+        self.controller.on_target(output.target, self._chunk_stamp, now)
+
+    # -- control, sim and supervisor --------------------------------------------------------------
+    def _control(self, now: float) -> None:
+        command = self.controller.step(now)
+        if command is None:
+            return
+        self.devices.arm.write_torque(self.arm.command(command.torque, now))
+        self.devices.gripper.command(self.arm.gripper_opening(command.gripper))
+
+    def _step_sim(self) -> TrialRecord | None:
+        step = self.sim.step()
+        now = self.clock_s
+        record = None
+        if step.judge_due:
+            verdict = self.sim.verdict(step.judge)
+            self._record(JUDGE, lambda: to_msg(encode_judge(verdict, self.spec.name)), now)
+            record = self._apply(self.supervisor.on_judge(verdict, now), now)
+        privileged = [slot for slot in (self.coarse, self.refinement) if slot.parts.entry.privileged]
+        if step.view_due and (privileged or self._recorded(EXPERT_VIEW)):
+            view = to_msg(encode_expert_view(view_of_fixture(self.fixture, self.cell.data, now)))
+            self._publish(EXPERT_VIEW, view, now)
+            for slot in privileged:
+                slot.assembler.on_expert_view(view, now)
+        return record
+
+    def _apply(self, actions: SupervisorActions, now: float) -> TrialRecord | None:
+        """Deliver the supervisor's actions as its messages reach each node; the record if the trial ended."""
+        if actions.tare:
             self.ft.request_tare()
-        return index + 1
+        for topic, msg in supervisor_messages(actions, self.supervisor):
+            self._publish(topic, msg, now)
+            if topic == TRIAL and msg.name == "start":
+                self.safety.reset()
+                self.controller.reset()
+            elif topic == INSTRUCTION:
+                self.coarse.assembler.on_instruction(msg)
+            elif topic == SUBGOAL:
+                self._on_subgoal(actions.subgoal, msg)
+        return actions.record
+
+    def _on_subgoal(self, command: SubgoalCommand, msg: Any) -> None:
+        self.sim.set_subgoal(command.index)
+        self.controller.mode = ControlMode.from_subgoal(command.subgoal, command.task_rotation)
+        self._contact_critical = command.subgoal.contact_critical
+        for slot in (self.coarse, self.refinement):
+            slot.assembler.on_subgoal(msg)
+
+    def _recorded(self, topic: str) -> bool:
+        return self.sink is not None and topic in self.sink.topics
+
+    def _record(self, topic: str, build: Callable[[], Any], now: float) -> None:
+        """A message no core in this process reads: built only when the sink records its topic."""
+        if self._recorded(topic):
+            self.sink.write(topic, build(), now)
+
+    def _publish(self, topic: str, msg: Any, now: float) -> Any:
+        if self.sink is not None:
+            self.sink.write(topic, msg, now)
+        return msg
 
 
-class SubgoalTracker:
-    """Per-sub-goal duration, peak forces and violations of one trial."""
 
-    def __init__(self, goals: tuple[SubGoal, ...], now: float) -> None:
-        self._goals = goals
-        self._start = np.full(len(goals), np.nan)
-        self._end = np.full(len(goals), np.nan)
-        self._peak = np.zeros(len(goals))
-        self._peak_off_axis = np.zeros(len(goals))
-        self._violation = np.zeros(len(goals), dtype=bool)
-        self._start[0] = now
 
-    def start(self, index: int, now: float) -> None:
-        self._end[index - 1] = now
-        if index < len(self._goals):
-            self._start[index] = now
-
-    def record(self, verdict: JudgeStep) -> None:
-        i = verdict.subgoal_index
-        self._peak[i] = max(self._peak[i], verdict.contact_force)
-        self._peak_off_axis[i] = max(self._peak_off_axis[i], verdict.off_axis_force)
-        self._violation[i] |= verdict.violation
-
-    def reports(self) -> tuple[SubgoalReport, ...]:
-        return tuple(SubgoalReport(verb=g.verb, completed=bool(np.isfinite(self._end[i])),
-                                   duration=float(self._end[i] - self._start[i]), peak_force=float(self._peak[i]),
-                                   peak_off_axis_force=float(self._peak_off_axis[i]),
-                                   violation=bool(self._violation[i]))
-                     for i, g in enumerate(self._goals))

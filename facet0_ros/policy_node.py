@@ -84,6 +84,29 @@ def infer_or_hold(backend: Policy, observation: PolicyObservation, horizon: int,
     return PolicyDecision(check_chunk(chunk, horizon), observation.time_s, mode)
 
 
+@dataclass(frozen=True)
+class PolicyParts:
+    """What a policy node runs, built from its config: the backend (timed), the assembler, the core.
+
+    The ROS node and the plain-Python loop (:mod:`facet0_ros.cell_loop`) build them with
+    :func:`build_policy`, so both run the same backend, observation path and core.
+    """
+
+    entry: BackendEntry
+    backend: TimedBackend
+    assembler: ObservationAssembler
+    core: Any
+
+
+def build_policy(config: Any, backends: BackendRegistry, make_core: Callable[[Any, Policy], Any],
+                 observation: ObservationConfig) -> PolicyParts:
+    """The backend named by ``config.backend`` (KeyError naming the closest), its assembler and the core."""
+    entry = backends.get(config.backend)
+    backend = TimedBackend(backends.make(config.backend, config.backend_config()))
+    return PolicyParts(entry, backend, ObservationAssembler(observation, privileged=entry.privileged),
+                       make_core(config, backend))
+
+
 class PolicyNode(DriverNode):
     """A lifecycle node around a policy backend: inputs -> observation -> core -> chunk.
 
@@ -155,11 +178,10 @@ class PolicyNode(DriverNode):
         return super().start()
 
     def _configure(self, config: Any) -> None:
-        entry = self.backend_entry = self.backends.get(config.backend)
-        self.backend = TimedBackend(self.backends.make(config.backend, config.backend_config()))
-        privileged = entry.privileged
-        self.assembler = ObservationAssembler(self._observation_config(config), privileged=privileged)
-        self.core = self._make_core(config, self.backend)
+        parts = build_policy(config, self.backends, self._make_core, self._observation_config(config))
+        self.backend_entry, self.backend = parts.entry, parts.backend
+        self.assembler, self.core = parts.assembler, parts.core
+        privileged = parts.entry.privileged
         self._monitored = frozenset(self._monitored_inputs(config))
         self._publisher = topics.create_publisher(self, self._output_topic)
         assembler = self.assembler

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 
 from facet0_sim.fixtures.assembly import AssemblyFixture
-from facet0_sim.tasks.spec import TaskSpec
+from facet0_sim.tasks.spec import SubGoal, TaskSpec
 
 
 @dataclass(frozen=True)
@@ -246,3 +246,46 @@ class Judge:
                            subgoals_completed=completed, peak_off_axis_force=self._peak_off_axis,
                            peak_force=self._peak_force, placement_error_mm=self._placement_error,
                            cycle_time=self._done_at - self._start if chain_done else math.nan, steps=self._steps)
+
+
+@dataclass(frozen=True)
+class SubgoalReport:
+    """What happened during one sub-goal of a trial."""
+
+    verb: str
+    completed: bool
+    duration: float  # s
+    peak_force: float  # N
+    peak_off_axis_force: float  # N
+    violation: bool
+
+
+class SubgoalTracker:
+    """Per-sub-goal duration, peak forces and violations of one trial."""
+
+    def __init__(self, goals: tuple[SubGoal, ...], now: float) -> None:
+        self._goals = goals
+        self._start = np.full(len(goals), np.nan)
+        self._end = np.full(len(goals), np.nan)
+        self._peak = np.zeros(len(goals))
+        self._peak_off_axis = np.zeros(len(goals))
+        self._violation = np.zeros(len(goals), dtype=bool)
+        self._start[0] = now
+
+    def start(self, index: int, now: float) -> None:
+        self._end[index - 1] = now
+        if index < len(self._goals):
+            self._start[index] = now
+
+    def record(self, verdict: JudgeStep) -> None:
+        i = verdict.subgoal_index
+        self._peak[i] = max(self._peak[i], verdict.contact_force)
+        self._peak_off_axis[i] = max(self._peak_off_axis[i], verdict.off_axis_force)
+        self._violation[i] |= verdict.violation
+
+    def reports(self) -> tuple[SubgoalReport, ...]:
+        return tuple(SubgoalReport(verb=g.verb, completed=bool(np.isfinite(self._end[i])),
+                                   duration=float(self._end[i] - self._start[i]), peak_force=float(self._peak[i]),
+                                   peak_off_axis_force=float(self._peak_off_axis[i]),
+                                   violation=bool(self._violation[i]))
+                     for i, g in enumerate(self._goals))

@@ -60,6 +60,8 @@ class ArmKinematics:
         self.effort_limits = _read_only(model.effortLimit.copy())  # (7,) N·m
         self._q = np.zeros(ARM_DOF)
         self._dq = np.zeros(ARM_DOF)
+        self._evaluated = False
+        self._lower = np.tril_indices(model.nv, -1)
         self.update(HOME_POSTURE)
 
     @classmethod
@@ -79,7 +81,12 @@ class ArmKinematics:
         return self.model.getFrameId(name)
 
     def update(self, q: np.ndarray, dq: np.ndarray | None = None) -> None:
-        """Evaluate the model at q: (7,) rad and dq: (7,) rad/s (zero when None)."""
+        """Evaluate the model at q: (7,) rad and dq: (7,) rad/s (zero when None); a no-op at the state of the
+        last update (cores that share one model in one control period evaluate it once)."""
+        if self._evaluated and np.array_equal(q, self._q) and (
+                not self._dq.any() if dq is None else np.array_equal(dq, self._dq)):
+            return
+        self._evaluated = True
         self._q[:] = q
         if dq is None:
             self._dq[:] = 0.0
@@ -89,8 +96,9 @@ class ArmKinematics:
         pin.computeAllTerms(model, data, self._q, self._dq)  # FK, joint Jacobians, M (upper), nle
         pin.updateFramePlacements(model, data)
         pin.computeGeneralizedGravity(model, data, self._q)
-        mass = np.triu(data.M)
-        self._mass = _read_only(mass + np.triu(mass, 1).T)
+        mass = data.M.copy()  # computeAllTerms fills the upper triangle
+        mass[self._lower] = mass.T[self._lower]
+        self._mass = _read_only(mass)
         self._gravity = _read_only(data.g.copy())
         self._coriolis = _read_only(data.nle - data.g)
         jac = pin.getFrameJacobian(model, data, self._tcp_id, pin.LOCAL_WORLD_ALIGNED)

@@ -1,4 +1,4 @@
-"""A policy that needs nothing and returns a zero chunk: for registry and node tests."""
+"""Policy doubles for registry, node and loop tests: a zero-chunk policy and an entry-point stand-in."""
 from __future__ import annotations
 
 import numpy as np
@@ -17,3 +17,14 @@ class ZeroPolicy:
 
     def reset(self) -> None:
         """Nothing to forget."""
+
+
+class FakeEntryPoint:
+    """An ``importlib.metadata.EntryPoint`` stand-in that counts its loads."""
+
+    def __init__(self, name: str, loaded: object, value: str = "") -> None:
+        self.name, self.value, self.loaded, self.loads = name, value or f"fake.module:{name}", loaded, 0
+
+    def load(self) -> object:
+        self.loads += 1
+        return self.loaded

@@ -59,6 +59,15 @@ class CellParams:
         return cls(**{node: load_config(_config_type(node), cls.schema(node), folder / f"{node}.yaml")
                       for node in cls.node_names()})
 
+    def for_task(self, task: str, **backends: str) -> CellParams:
+        """These configs with ``task`` set on every node that names one (as the lockstep and realtime runs
+        pass it), and optionally another backend per policy node (``coarse_policy="scripted"``)."""
+        replaced = {node: dataclasses.replace(getattr(self, node), task=task)
+                    for node in ("cell_sim", "task_supervisor", "coarse_policy", "refinement_expert")}
+        for node, backend in backends.items():
+            replaced[node] = dataclasses.replace(replaced[node], backend=backend)
+        return dataclasses.replace(self, **replaced)
+
 
 def _config_type(node: str) -> type:
     """The config class CellParams declares for ``node``."""

@@ -216,3 +216,8 @@ class SetpointInterpolator:
         self._setpoint[3:6] = canonical_rotation_vector(rotation, self._target[3:6])
         self._twist[:3] = velocity[:3]
         self._twist[3:] = rotation @ (pin.Jexp3(position[3:]) @ velocity[3:])
+
+
+def tcp_state(position: np.ndarray, rotation: np.ndarray, opening: float) -> np.ndarray:
+    """(7,) [x y z rx ry rz gripper] of a measured TCP pose and gripper opening."""
+    return np.concatenate([position, pin.log3(rotation), [opening]])

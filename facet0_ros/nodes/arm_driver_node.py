@@ -154,6 +154,22 @@ class ArmDriverCore:
         return min(max(float(opening), 0.0), 1.0)
 
 
+def reading_messages(reading: ArmReading, stamp: Any, gripper_stamp: Any) -> tuple[Any, Any, Any]:
+    """``/joint_states``, ``/arm/ee_pose`` and ``/gripper/state`` of one reading (arm and gripper header stamps)."""
+    arm, gripper = reading.arm, reading.gripper
+    joints = JointState(name=list(ARM_JOINT_NAMES), position=arm.position, velocity=arm.velocity, effort=arm.effort)
+    joints.header.stamp = stamp
+    pose = PoseStamped()
+    pose.header.stamp, pose.header.frame_id = stamp, topics.topic_spec("/arm/ee_pose").frame
+    pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = reading.tcp_position.tolist()
+    q = pose.pose.orientation
+    q.x, q.y, q.z, q.w = reading.tcp_quaternion.tolist()
+    state = JointState(name=["gripper_width"], position=[gripper.width], velocity=[reading.gripper_velocity],
+                       effort=[1.0 if gripper.grasping else 0.0])
+    state.header.stamp = gripper_stamp
+    return joints, pose, state
+
+
 class ArmDriverNode(DriverNode):
     """The arm driver as a lifecycle node.
 
@@ -217,21 +233,11 @@ class ArmDriverNode(DriverNode):
             self._publish(reading)
 
     def _publish(self, reading: ArmReading) -> None:
-        arm, gripper = reading.arm, reading.gripper
-        stamp = stamp_msg(self, self.config.stamp_source, arm.stamp)
-        joints = JointState(name=list(ARM_JOINT_NAMES), position=arm.position, velocity=arm.velocity,
-                            effort=arm.effort)
-        joints.header.stamp = stamp
+        source = self.config.stamp_source
+        joints, pose, state = reading_messages(reading, stamp_msg(self, source, reading.arm.stamp),
+                                               stamp_msg(self, source, reading.gripper.stamp))
         self._joint_states.publish(joints)
-        pose = PoseStamped()
-        pose.header.stamp, pose.header.frame_id = stamp, topics.topic_spec("/arm/ee_pose").frame
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = reading.tcp_position.tolist()
-        q = pose.pose.orientation
-        q.x, q.y, q.z, q.w = reading.tcp_quaternion.tolist()
         self._ee_pose.publish(pose)
-        state = JointState(name=["gripper_width"], position=[gripper.width], velocity=[reading.gripper_velocity],
-                           effort=[1.0 if gripper.grasping else 0.0])
-        state.header.stamp = stamp_msg(self, self.config.stamp_source, gripper.stamp)
         self._gripper_state.publish(state)
 
     def _on_effort_command(self, msg: Any) -> None:

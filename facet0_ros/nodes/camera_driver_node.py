@@ -78,6 +78,12 @@ class CameraDriverCore:
         return frames
 
 
+def device_intrinsics(cameras: CameraDevice, views: Sequence[str]) -> Mapping[str, np.ndarray]:
+    """view -> (3, 3) K from the device's ``intrinsics(view)``, or {} for a device that reports none."""
+    reader = getattr(cameras, "intrinsics", None)
+    return {view: reader(view) for view in views} if callable(reader) else {}
+
+
 def image_msg(image: np.ndarray, stamp: Any, frame_id: str) -> Any:
     """A (H, W, 3) uint8 RGB image as sensor_msgs/Image, rgb8."""
     height, width, _ = image.shape
@@ -125,8 +131,7 @@ class CameraDriverNode(DriverNode):
     def _device_intrinsics(self, views: Sequence[str]) -> Mapping[str, np.ndarray]:
         if self._given_intrinsics is not None:
             return self._given_intrinsics
-        reader = getattr(self._cameras, "intrinsics", None)
-        return {view: reader(view) for view in views} if callable(reader) else {}
+        return device_intrinsics(self._cameras, views)
 
     def _sample_device(self) -> Any:
         return self._cameras

@@ -27,7 +27,6 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from facet0_ros import topics
-from facet0_ros.cell_loop import SubgoalTracker
 from facet0_ros.config.cell_sim import CellSimConfig
 from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor
 from facet0_ros.expert_view import view_of_fixture
@@ -61,7 +60,7 @@ from facet0_sim.devices.faults import FaultInjector
 from facet0_sim.devices.inprocess import DeviceSet, in_process_devices
 from facet0_sim.devices.shm.server import ShmCellServer, ShmServerConfig
 from facet0_sim.fixtures import make_fixture
-from facet0_sim.judge import Judge, JudgeStep
+from facet0_sim.judge import Judge, JudgeStep, SubgoalReport, SubgoalTracker
 from facet0_sim.tasks import TASKS
 
 NODE_NAME = "cell_sim"
@@ -83,8 +82,12 @@ class PublishGrid:
     def restart(self, now_s: float) -> None:
         self._next = now_s
 
+    def is_due(self, now_s: float) -> bool:
+        """Whether :meth:`due` would fire at ``now_s`` (without consuming the grid point)."""
+        return now_s >= self._next - 1e-9
+
     def due(self, now_s: float) -> bool:
-        if now_s < self._next - 1e-9:
+        if not self.is_due(now_s):
             return False
         while self._next <= now_s + 1e-9:
             self._next += self.period_s
@@ -182,6 +185,8 @@ class CellSimCore:
         completed = verdict.subgoal_complete and self._index > self._reported and self._index < len(self.spec.subgoals)
         if completed:
             self._reported = self._index
+            if self._index == len(self.spec.subgoals) - 1:  # the chain's end: no next sub-goal will close it
+                self._tracker.start(len(self.spec.subgoals), self.cell.time)
         now = self.cell.time
         return CellStep(verdict, completed, self._judge_grid.due(now) or completed, self._view_grid.due(now))
 
@@ -198,6 +203,10 @@ class CellSimCore:
             subgoal=SubgoalStats(duration, report.peak_force, report.peak_off_axis_force, report.violation),
             trial=TrialMetrics(result.success, result.violation, result.subgoals_completed, result.peak_force,
                                result.peak_off_axis_force, result.placement_error_mm, result.cycle_time))
+
+    def subgoal_reports(self) -> tuple[SubgoalReport, ...]:
+        """Per-sub-goal figures of the trial under way (or the last one)."""
+        return self._tracker.reports()
 
     def task_frames(self) -> TaskFrames:
         """This trial's task frames (the chassis is static during a trial)."""

@@ -118,6 +118,16 @@ class FTDriverCore:
         self.processor.request_tare()
 
 
+def wrench_msg(result: ProcessedWrench, stamp: Any) -> Any:
+    """``/ft/wrench`` of one processed sample."""
+    msg = WrenchStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = topics.topic_spec(WRENCH).frame
+    f, t = msg.wrench.force, msg.wrench.torque
+    f.x, f.y, f.z, t.x, t.y, t.z = result.wrench.tolist()
+    return msg
+
+
 class FTDriverNode(DriverNode):
     """The F/T driver as a lifecycle node.
 
@@ -195,12 +205,7 @@ class FTDriverNode(DriverNode):
             self._publish(result)
 
     def _publish(self, result: ProcessedWrench) -> None:
-        msg = WrenchStamped()
-        msg.header.stamp = stamp_msg(self, self.config.stamp_source, result.stamp)
-        msg.header.frame_id = topics.topic_spec(WRENCH).frame
-        f, t = msg.wrench.force, msg.wrench.torque
-        f.x, f.y, f.z, t.x, t.y, t.z = result.wrench.tolist()
-        self._wrench.publish(msg)
+        self._wrench.publish(wrench_msg(result, stamp_msg(self, self.config.stamp_source, result.stamp)))
 
     def _safe_stop(self) -> None:
         if self.core is not None:

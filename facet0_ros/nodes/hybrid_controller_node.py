@@ -32,14 +32,13 @@ import numpy as np
 from std_msgs.msg import Float64, Float64MultiArray
 
 from facet0_ros import topics
-from facet0_ros.cell_loop import tcp_state
 from facet0_ros.config.hybrid_controller import HybridControllerNodeConfig
 from facet0_ros.control.hybrid_controller import (
     ControllerOutput,
     ControlMode,
     HybridController,
 )
-from facet0_ros.control.interpolation import SetpointInterpolator
+from facet0_ros.control.interpolation import SetpointInterpolator, tcp_state
 from facet0_ros.diagnostics import RateMonitor, now_seconds
 from facet0_ros.lifecycle import DriverNode, run_node
 from facet0_ros.params import schema_of

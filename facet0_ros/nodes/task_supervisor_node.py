@@ -203,6 +203,23 @@ class TaskSupervisorCore:
 
 # ----- node ------------------------------------------------------------------------------------------
 
+def supervisor_messages(actions: SupervisorActions, core: TaskSupervisorCore) -> list[tuple[str, Any]]:
+    """The (topic, message) pairs the supervisor publishes for ``actions``, in order (the tare is the caller's)."""
+    task, messages = core.spec.name, []
+    for event, reason in actions.trial_events:
+        if event != "result":
+            messages.append((TRIAL, to_msg(encode_trial_event(TrialEvent(event, task, core.trial, core.seed, reason)))))
+    if actions.instruction is not None:
+        messages.append((INSTRUCTION, String(data=actions.instruction)))
+    if actions.subgoal is not None:
+        messages.append((SUBGOAL, to_msg(encode_subgoal(actions.subgoal, task))))
+    if actions.record is not None:
+        record = actions.record
+        messages.append((TRIAL, to_msg(encode_trial_event(TrialEvent("result", task, record.trial, record.seed,
+                                                                     record=record)))))
+    return messages
+
+
 class TaskSupervisorNode(DriverNode):
     """The supervisor as a lifecycle node (its loop is the timeout check).
 
@@ -297,26 +314,21 @@ class TaskSupervisorNode(DriverNode):
         self._apply(self.core.on_judge(verdict, now_seconds(self)))
 
     def _apply(self, actions: SupervisorActions) -> None:
-        core, task = self.core, self.core.spec.name
+        core = self.core
         if actions.tare:
             if self._tare_client.service_is_ready():
                 self._tare_client.call_async(Trigger.Request())
                 self.tare_requests += 1
             else:
                 self.get_logger().warning(f"{TARE_SERVICE} is not available: the F/T is not tared")
-        for event, reason in actions.trial_events:
-            if event != "result":
-                self._trial.publish(to_msg(encode_trial_event(TrialEvent(event, task, core.trial, core.seed, reason))))
-        if actions.instruction is not None:
-            self._instruction.publish(String(data=actions.instruction))
+        publishers = {TRIAL: self._trial, INSTRUCTION: self._instruction, SUBGOAL: self._subgoal}
+        for topic, msg in supervisor_messages(actions, core):
+            publishers[topic].publish(msg)
         if actions.subgoal is not None:
-            self._subgoal.publish(to_msg(encode_subgoal(actions.subgoal, task)))
             self.get_logger().info(f"trial {core.trial}: sub-goal {actions.subgoal.index} "
                                    f"{actions.subgoal.subgoal.verb!r}")
         if actions.record is not None:
             record = actions.record
-            self._trial.publish(to_msg(encode_trial_event(TrialEvent("result", task, record.trial, record.seed,
-                                                                     record=record))))
             self.get_logger().info(f"trial {record.trial} ({record.reason}): success={record.metrics.success} "
                                    f"sub-goals {record.metrics.subgoals_completed}/{len(core.spec.subgoals)}")
 

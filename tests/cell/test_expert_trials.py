@@ -1,12 +1,17 @@
-"""The scripted expert completes every task through safety and control, on a small seeded set."""
+"""The plain-Python loop: the nodes' cores, the configured backends at the nodes' rates, and the scripted expert
+completing every task through them on a small seeded set."""
 from __future__ import annotations
 
 import math
 
 import numpy as np
 import pytest
+from policy_doubles import FakeEntryPoint
 
+from facet0_policy.interface import BackendEntry, BackendRegistry, PolicyObservation
 from facet0_ros.cell_loop import CellLoop, LoopConfig
+from facet0_ros.config.cell import CellParams
+from facet0_ros.policy_backend import ScriptedBackend
 from facet0_sim.expert import ExpertConfig
 from facet0_sim.tasks import TASKS
 
@@ -54,13 +59,46 @@ def test_a_trial_that_runs_out_of_time_fails_without_completing() -> None:
     finally:
         trial.close()
     assert not report.result.success and math.isnan(report.result.cycle_time)
-    assert report.sim_time == pytest.approx(2.0, abs=0.01)
+    assert report.record.reason == "timeout"
+    # the supervisor's timeout check runs at its check_rate_hz: the trial ends within one check period
+    assert 2.0 < report.sim_time <= 2.0 + 1.0 / trial.params.task_supervisor.check_rate_hz + 1e-6
     assert not report.subgoals[-1].completed
 
 
-def test_loop_config_rejects_a_decision_period_off_the_control_grid() -> None:
-    with pytest.raises(ValueError, match="decision_period"):
-        LoopConfig(decision_period=0.052)
+def test_loop_config_rejects_a_trial_limit_out_of_range_naming_it() -> None:
+    with pytest.raises(ValueError, match=r"LoopConfig.max_trial_time = 0.5 s out of range \[1, 600\]"):
+        LoopConfig(max_trial_time=0.5)
+
+
+class SpyBackend(ScriptedBackend):
+    """The scripted backend, recording the time of each call and whether it was given a coarse chunk."""
+
+    calls: list[tuple[float, bool]]
+
+    def infer(self, observation: PolicyObservation) -> np.ndarray:
+        SpyBackend.calls.append((observation.time_s, observation.coarse_chunk is not None))
+        return super().infer(observation)
+
+
+def test_the_loop_runs_the_configured_backend_in_both_slots_at_the_nodes_rates() -> None:
+    SpyBackend.calls = []
+    registry = BackendRegistry(entry_points=[FakeEntryPoint("spy", BackendEntry(SpyBackend, privileged=True))])
+    params = CellParams.load().for_task("ram", coarse_policy="spy", refinement_expert="spy")
+    loop = CellLoop("ram", LoopConfig(max_trial_time=8.0), params=params, backends=registry)
+    try:
+        report = loop.run_trial(0)
+    finally:
+        loop.close()
+    coarse = np.array([t for t, refining in SpyBackend.calls if not refining])
+    refined = np.array([t for t, refining in SpyBackend.calls if refining])
+    # the coarse slot decides at coarse_policy.rate_hz (10 Hz) from the first view on
+    np.testing.assert_allclose(np.diff(coarse), 1.0 / params.coarse_policy.rate_hz, atol=1e-6)
+    assert coarse.size >= 8.0 * params.coarse_policy.rate_hz - 2
+    # the refinement slot infers only on contact-critical sub-goals, at refinement_expert.rate_hz, given the
+    # coarse chunk advanced to now; elsewhere it passes the coarse chunk through
+    assert refined.size > 0
+    np.testing.assert_allclose(np.min(np.diff(refined)), 1.0 / params.refinement_expert.rate_hz, atol=1e-6)
+    assert report.holds["coarse_policy"] <= 1 and report.subgoals[0].completed
 
 
 def test_expert_config_rejects_out_of_range_values_naming_the_field() -> None:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from policy_doubles import ZeroPolicy
+from policy_doubles import FakeEntryPoint, ZeroPolicy
 
 from facet0_policy.interface import (
     CHUNK_COLUMNS,
@@ -46,17 +46,6 @@ def test_importing_the_interface_loads_no_ros_mujoco_pinocchio_or_torch() -> Non
             "print(sorted(m for m in ('rclpy', 'mujoco', 'pinocchio', 'torch', 'facet0_ros') if m in sys.modules))")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     assert result.stdout.strip() == "[]", result.stdout + result.stderr
-
-
-class FakeEntryPoint:
-    """An ``importlib.metadata.EntryPoint`` stand-in that counts its loads."""
-
-    def __init__(self, name: str, loaded: object, value: str = "") -> None:
-        self.name, self.value, self.loaded, self.loads = name, value or f"fake.module:{name}", loaded, 0
-
-    def load(self) -> object:
-        self.loads += 1
-        return self.loaded
 
 
 def test_registry_discovers_injected_entry_points_and_loads_each_on_first_use() -> None:

@@ -9,9 +9,8 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from facet0_ros.cell_loop import tcp_state
 from facet0_ros.control.hybrid_controller import ControlMode, HybridController
-from facet0_ros.control.interpolation import SetpointInterpolator
+from facet0_ros.control.interpolation import SetpointInterpolator, tcp_state
 from facet0_ros.messages import to_msg
 from facet0_ros.nodes.hybrid_controller_node import (
     ControllerLoop,

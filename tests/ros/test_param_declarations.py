@@ -101,16 +101,19 @@ def test_realtime_lockstep_and_the_plain_loop_build_the_same_config_for_every_no
     loop = CellLoop("ram")
     try:
         plain = {node: getattr(loop.params, node) for node in CellParams.node_names()}
-        # the plain loop's cores are built from those configs, nothing of their own
-        assert loop.controller.config == plain["hybrid_controller"].controller()
-        assert loop.interpolator.config == plain["hybrid_controller"].interpolation()
-        assert loop.safety.config == plain["safety_operator"].safety()
-        assert loop.ft.config == plain["ft_driver"].processing()
+        # the plain loop's cores are the nodes' cores, built from those configs, nothing of their own
+        assert loop.controller.config == plain["hybrid_controller"]
+        assert loop.controller.controller.config == plain["hybrid_controller"].controller()
+        assert loop.safety.safety.config == plain["safety_operator"].safety()
+        assert loop.ft.config == plain["ft_driver"] and loop.arm.config == plain["arm_driver"]
+        assert loop.coarse.parts.core.config == plain["coarse_policy"]
+        assert loop.refinement.parts.core.config == plain["refinement_expert"]
+        assert loop.supervisor.config == dataclasses.replace(plain["task_supervisor"],
+                                                             trial_timeout_s=loop.config.max_trial_time)
     finally:
         loop.close()
     for node in CellParams.node_names():
         assert _without_run_options(node, lockstep[node]) == realtime[node] == plain[node], node
-    # the plain loop does not run the policy nodes yet (it calls the expert at the decision rate)
 
 
 def test_the_declared_tool_and_boxes_are_this_cells() -> None:
