@@ -4,7 +4,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing
 import sys
 from dataclasses import asdict, dataclass
 from typing import Any, Iterable, Sequence
@@ -132,15 +131,11 @@ def run_check(args: argparse.Namespace) -> int:
     jobs = [(task, seeds[i:i + JOB_TRIALS]) for task in tasks for i in range(0, len(seeds), JOB_TRIALS)]
     by_task: dict[str, list[dict]] = {task: [] for task in tasks}
     progress = _Progress(len(tasks) * len(seeds))
-    if args.jobs > 1:
-        with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
-            for task, reports in pool.imap_unordered(_run_job, jobs):
-                by_task[task].extend(reports)
-                progress.update(task, reports)
-    else:
-        for task, reports in map(_run_job, jobs):
-            by_task[task].extend(reports)
-            progress.update(task, reports)
+    from facet0_ros.workers import run_jobs  # noqa: PLC0415 (multiprocessing: only when a check runs)
+
+    for task, reports in run_jobs(_run_job, jobs, args.jobs):
+        by_task[task].extend(reports)
+        progress.update(task, reports)
     summaries = [summarise(task, sorted(by_task[task], key=lambda r: r["seed"])) for task in tasks]
     if args.json:
         for summary in summaries:

@@ -251,6 +251,7 @@ class Recorder:
         topics: topic names, or a TopicSelection; None records every contract topic.
         output_dir: the bag directory to create.
         config: RecorderConfig.
+        custom_data: extra metadata.yaml custom_data pairs (the contract version is always there).
     """
 
     def __init__(
@@ -259,6 +260,7 @@ class Recorder:
         topics: Sequence[str] | TopicSelection | None,
         output_dir: Path,
         config: RecorderConfig = RecorderConfig(),
+        custom_data: Mapping[str, str] | None = None,
     ):
         from rclpy.context import Context  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
@@ -268,6 +270,7 @@ class Recorder:
         self.selection = topics if isinstance(topics, TopicSelection) else TopicSelection(names=tuple(topics))
         self.config = config
         self.output_dir = Path(output_dir)
+        self._custom_data = dict(custom_data or {})
         self._own_node = isinstance(node_or_context, Context)
         self._context = node_or_context if self._own_node else None
         self._node = None if self._own_node else node_or_context
@@ -298,7 +301,7 @@ class Recorder:
         if self._own_node:
             self._node = rclpy.create_node("recorder", context=self._context, start_parameter_services=False)
         self._core = RecordingCore(
-            self.output_dir, self.config, {CONTRACT_VERSION_KEY: str(self._contract.version)},
+            self.output_dir, self.config, {CONTRACT_VERSION_KEY: str(self._contract.version), **self._custom_data},
             on_storage_error=self._node.get_logger().error,
         )
         self._core.start()

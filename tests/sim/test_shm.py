@@ -50,8 +50,13 @@ def segment() -> Iterator[CellSegment]:
 
 
 def _read_until_done(name: str, n_reads: int, results: multiprocessing.Queue) -> None:
-    """Child process: read the arm state and the frame set ``n_reads`` times; report what it saw."""
-    with ShmArm(name) as arm, ShmCameras(name) as cameras:
+    """Child process: read the arm state and the frame set ``n_reads`` times; report what it saw.
+
+    The writer rewrites both records in a tight loop, so on a loaded machine it is often preempted
+    mid-write; the reads get 5 s (not a driver's 50 ms) to find a consistent copy: tearing is tested here,
+    not latency.
+    """
+    with ShmArm(name, read_timeout=5.0) as arm, ShmCameras(name, read_timeout=5.0) as cameras:
         torn, arm_values, frame_values = 0, set(), set()
         for i in range(n_reads):
             state = arm.read_state()

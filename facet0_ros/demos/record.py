@@ -1,0 +1,239 @@
+"""Recording demonstrations: one bag per expert episode, in the plain-Python loop or lockstep, resumable.
+
+An episode is one trial of one task from one seed; its bag ``<task>_<seed:06d>/`` (the layout
+``facet0 bag record`` writes) carries :data:`DEMO_TOPICS` and an ``episode.json`` with its outcome. A
+bag is written under ``.partial/<name>/`` in the output folder and moved into place only once it is
+complete, so an interrupted recording leaves no unfinished bag under a final name, and a rerun of the same command
+skips every episode already recorded and removes the partial ones. Episode i of a task has seed
+``seed + i`` and is a recovery episode (perturbed) when ``floor((i + 1) P) > floor(i P)``: the set is
+the same however it is scheduled (one process, worker processes or a Ray cluster).
+"""
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Iterable, Iterator, Sequence
+
+from facet0_ros.wire import PERTURBATION, TASK_FRAMES
+
+PLAIN, LOCKSTEP = "plain", "lockstep"
+MODES = (PLAIN, LOCKSTEP)
+PARTIAL_DIR = ".partial"  # unfinished bags, under the output folder
+EPISODE_FILE = "episode.json"
+CAMERA_TOPICS = tuple(f"/camera/{view}/{kind}" for view in ("scene_left", "scene_right", "wrist")
+                      for kind in ("image_raw", "camera_info"))
+# What a policy and a critic are trained from: observations, the executed safe targets, the task's
+# labels and the trial's outcome (the policy chunks, commands and diagnostics are left out).
+DEMO_TOPICS = (*CAMERA_TOPICS, "/joint_states", "/arm/ee_pose", "/gripper/state", "/ft/wrench", "/safety/target",
+               "/safety/events", "/task/instruction", "/task/subgoal", "/task/judge", "/task/trial", TASK_FRAMES,
+               PERTURBATION)
+
+
+@dataclass(frozen=True)
+class EpisodePlan:
+    """One episode to record.
+
+    Args:
+        task: the task.
+        seed: the cell's reset seed.
+        perturbed: a recovery episode (perturbations of the executed target).
+    """
+
+    task: str
+    seed: int
+    perturbed: bool
+
+    @property
+    def name(self) -> str:
+        return f"{self.task}_{self.seed:06d}"
+
+
+@dataclass(frozen=True)
+class EpisodeOutcome:
+    """What one recorded episode was: its plan, the trial's outcome and the recording's figures."""
+
+    name: str
+    task: str
+    seed: int
+    perturbed: bool
+    mode: str
+    success: bool
+    reason: str
+    perturbations: int
+    sim_time_s: float
+    wall_time_s: float
+    bag_bytes: int
+
+    @classmethod
+    def read(cls, bag_dir: Path) -> EpisodeOutcome:
+        return cls(**json.loads((bag_dir / EPISODE_FILE).read_text(encoding="utf-8")))
+
+
+def plan_episodes(tasks: Sequence[str], episodes: int, seed: int, perturb: float) -> list[EpisodePlan]:
+    """``episodes`` per task, seeds ``seed .. seed + episodes - 1``, a fraction ``perturb`` of them recovery."""
+    if not 0.0 <= perturb <= 1.0:
+        raise ValueError(f"--perturb = {perturb}, allowed [0, 1]")
+    return [EpisodePlan(task, seed + i, math.floor((i + 1) * perturb) > math.floor(i * perturb))
+            for task in tasks for i in range(episodes)]
+
+
+def pending(plans: Iterable[EpisodePlan], out_dir: Path) -> tuple[list[EpisodePlan], list[EpisodeOutcome]]:
+    """The plans not recorded yet in ``out_dir``, and the outcomes of those that are (a rerun resumes)."""
+    todo, done = [], []
+    for plan in plans:
+        bag = out_dir / plan.name
+        if (bag / EPISODE_FILE).is_file():
+            done.append(EpisodeOutcome.read(bag))
+        else:
+            todo.append(plan)
+    return todo, done
+
+
+def remove_partial(out_dir: Path) -> list[str]:
+    """Delete the unfinished bags an interrupted recording left (under ``.partial/``); the names removed."""
+    partial = out_dir / PARTIAL_DIR
+    removed = sorted(path.name for path in partial.iterdir()) if partial.is_dir() else []
+    shutil.rmtree(partial, ignore_errors=True)
+    return removed
+
+
+def _directory_bytes(path: Path) -> int:
+    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+
+
+def _finish(plan: EpisodePlan, partial: Path, outcome: dict[str, Any]) -> EpisodeOutcome:
+    """Write episode.json into the complete bag and move it to its final name (atomic on one filesystem)."""
+    record = EpisodeOutcome(name=plan.name, task=plan.task, seed=plan.seed, perturbed=plan.perturbed,
+                            bag_bytes=_directory_bytes(partial), **outcome)
+    (partial / EPISODE_FILE).write_text(json.dumps(asdict(record), indent=1) + "\n", encoding="utf-8")
+    final = partial.parent.parent / plan.name
+    if final.exists():  # a stale bag without its episode.json: replaced
+        shutil.rmtree(final)
+    partial.rename(final)
+    return record
+
+
+class PlainRecorder:
+    """Records episodes of one task through the plain-Python loop (one loop, reused across episodes).
+
+    Args:
+        task: the task.
+        params_dir: the params folder (default: the shipped params/).
+        max_trial_time: s of sim time before a trial ends as failed.
+    """
+
+    def __init__(self, task: str, params_dir: str = "", max_trial_time: float = 40.0) -> None:
+        from facet0_ros.cell_loop import CellLoop, LoopConfig  # noqa: PLC0415 (the sim loads mujoco: only in a worker)
+        from facet0_ros.config.cell import CellParams  # noqa: PLC0415 (with the loop)
+
+        self.task = task
+        self.loop = CellLoop(task, LoopConfig(max_trial_time=max_trial_time), CellParams.load(params_dir or None))
+
+    def record(self, plan: EpisodePlan, out_dir: Path) -> EpisodeOutcome:
+        from facet0_ros.bag.sink import MessageBag  # noqa: PLC0415 (rclpy serialization: only in a worker)
+        from facet0_ros.demos.perturbation import RecoveryPerturbation  # noqa: PLC0415 (pinocchio: only in a worker)
+
+        partial = _fresh(out_dir / PARTIAL_DIR / plan.name)
+        bag = MessageBag(partial, DEMO_TOPICS, _custom_data(plan, PLAIN))
+        perturbation = RecoveryPerturbation(self.loop.spec) if plan.perturbed else None
+        self.loop.sink, self.loop.perturbation = bag, perturbation
+        try:
+            report = self.loop.run_trial(plan.seed)
+        except BaseException:
+            bag.abandon()
+            raise
+        finally:
+            self.loop.sink = self.loop.perturbation = None
+        bag.close()
+        return _finish(plan, partial, {
+            "mode": PLAIN, "success": bool(report.result.success), "reason": report.record.reason,
+            "perturbations": len(perturbation.marks) if perturbation else 0, "sim_time_s": report.sim_time,
+            "wall_time_s": report.wall_time})
+
+    def close(self) -> None:
+        self.loop.close()
+
+
+def record_lockstep(plan: EpisodePlan, out_dir: Path, params_dir: str = "", max_trial_time: float = 40.0
+                    ) -> EpisodeOutcome:
+    """One episode through the lockstep ROS graph, recorded by the recorder node (as ``facet0 run`` records)."""
+    if plan.perturbed:
+        raise ValueError(f"{plan.name}: recovery perturbations run in the plain loop only (--mode plain)")
+    import rclpy  # noqa: PLC0415 (ROS only for a lockstep episode)
+
+    from facet0_ros.bag.recorder import Recorder, TopicSelection  # noqa: PLC0415 (rclpy)
+    from facet0_ros.lockstep import SIM_TIME, LockstepCell, LockstepConfig  # noqa: PLC0415 (mujoco, rclpy)
+    from facet0_ros.run import TrialClient, start_trial  # noqa: PLC0415 (rclpy)
+
+    holder: dict[str, Any] = {}
+
+    def client_node(context: Any) -> Any:
+        node = rclpy.create_node("demos_client", context=context, parameter_overrides=[
+            rclpy.parameter.Parameter(k, value=v) for k, v in SIM_TIME.items()])
+        holder["client"] = TrialClient(node)
+        holder["node"] = node
+        return node
+
+    partial = _fresh(out_dir / PARTIAL_DIR / plan.name)
+    config = LockstepConfig(task=plan.task, base_seed=plan.seed, trial_timeout_s=max_trial_time,
+                            params_dir=params_dir)
+    wall_start = time.perf_counter()
+    with LockstepCell(config, extra_nodes=(client_node,)) as cell:
+        client = holder["client"]
+        if not cell.settle(client.ready, 30.0):
+            raise RuntimeError("lockstep: the supervisor's start service did not come up within 30 s")
+        recorder = Recorder(holder["node"], TopicSelection(names=DEMO_TOPICS), partial,
+                            custom_data=_custom_data(plan, LOCKSTEP))
+        recorder.start()
+        try:
+            start_trial(client, cell.run_until, 1)
+            if not cell.run_until(lambda: bool(client.results), max_trial_time + 5.0):
+                raise RuntimeError(f"{plan.name}: no trial result within {max_trial_time + 5.0} s of sim time")
+            cell.run_for(0.05)  # the result's own delivery to the recorder
+        finally:
+            recorder.stop()
+        result = client.results[-1]
+    return _finish(plan, partial, {
+        "mode": LOCKSTEP, "success": bool(result.metrics.success), "reason": result.reason, "perturbations": 0,
+        "sim_time_s": result.duration_s, "wall_time_s": time.perf_counter() - wall_start})
+
+
+def _fresh(path: Path) -> Path:
+    """An empty place for a bag directory (a leftover of the same episode is removed; the writer creates it)."""
+    if path.exists():
+        shutil.rmtree(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _custom_data(plan: EpisodePlan, mode: str) -> dict[str, str]:
+    return {"facet0_episode": plan.name, "facet0_task": plan.task, "facet0_seed": str(plan.seed),
+            "facet0_perturbed": str(plan.perturbed).lower(), "facet0_mode": mode}
+
+
+def record_batch(plans: Sequence[EpisodePlan], out_dir: str, mode: str, params_dir: str = "",
+                 max_trial_time: float = 40.0) -> Iterator[EpisodeOutcome]:
+    """Record ``plans`` (one task) one after the other; yields each outcome as it is written."""
+    out = Path(out_dir)
+    if mode == LOCKSTEP:
+        for plan in plans:
+            yield record_lockstep(plan, out, params_dir, max_trial_time)
+        return
+    recorder = PlainRecorder(plans[0].task, params_dir, max_trial_time)
+    try:
+        for plan in plans:
+            yield recorder.record(plan, out)
+    finally:
+        recorder.close()
+
+
+def batches(plans: Sequence[EpisodePlan], size: int) -> list[tuple[EpisodePlan, ...]]:
+    """Plans grouped by task into batches of at most ``size`` (one loop is built per batch)."""
+    by_task: dict[str, list[EpisodePlan]] = {}
+    for plan in plans:
+        by_task.setdefault(plan.task, []).append(plan)
+    return [tuple(group[i:i + size]) for group in by_task.values() for i in range(0, len(group), size)]
