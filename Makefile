@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install run lint test test-quick bench check clean
+.PHONY: install run lint test test-quick bench check demos clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -35,6 +35,18 @@ bench: $(STAMP)
 
 check: $(STAMP)
 	$(VENV)/bin/facet0 cell check --task all --trials 20 --seed 0 --jobs 2
+
+# The demonstration set the learned policies train on (docs/data.md): DEMO_EPISODES per task, seeds from 0
+# (evaluation seeds start at 100000), 20 % recovery episodes, then the dataset built from the bags.
+# Resumable: rerun after an interruption. Neither folder goes into git.
+DEMOS ?= data/demos
+DATASET ?= data/dataset
+DEMO_EPISODES ?= 240
+JOBS ?= 2
+demos: $(STAMP)
+	$(VENV)/bin/facet0 demos record --task all --episodes $(DEMO_EPISODES) --seed 0 --perturb 0.2 --jobs $(JOBS) -o $(DEMOS)
+	$(VENV)/bin/facet0 dataset build $(DEMOS) -o $(DATASET)
+	$(VENV)/bin/facet0 dataset info $(DATASET)
 
 clean:
 	rm -rf $(VENV) *.egg-info
