@@ -36,10 +36,12 @@ from facet0_policy.interface import (
     PolicyObservation,
     WrenchRing,
     data_ticks,
+    quaternion_matrix,
 )
+from facet0_policy.interface import kinematic_state as state_vector
 from facet0_ros.wire import SubgoalCommand, decode_subgoal, encode_subgoal
 from facet0_sim.expert import ExpertObservation
-from facet0_sim.robot import GRIPPER_MAX_WIDTH
+from facet0_sim.gripper import GRIPPER_MAX_WIDTH, opening_fraction
 
 Pose = tuple[np.ndarray, np.ndarray]  # (p (3,) m, R (3, 3)) in the base frame
 
@@ -108,8 +110,7 @@ class PoseToTcp:
         if not (np.all(np.isfinite(position)) and math.isfinite(norm) and norm > 0.5):
             raise ObservationError(f"ee_pose: position {position.tolist()}, quaternion {coeffs.tolist()} "
                                    "is not a finite pose with a unit quaternion")
-        rotation = pin.Quaternion(coeffs / norm).toRotationMatrix()
-        return position, rotation
+        return position, quaternion_matrix(coeffs)
 
     def to_msg(self, pose: Pose, stamp_s: float, frame_id: str = "base_link") -> Any:
         """(p, R) -> the ``PoseStamped`` this transform reads back as ``pose``."""
@@ -136,7 +137,7 @@ class GripperToOpening:
     def __call__(self, msg: Any) -> float:
         if len(msg.position) != 1 or not math.isfinite(msg.position[0]):
             raise ObservationError(f"gripper/state.position {list(msg.position)}, expected one finite width")
-        return min(max(float(msg.position[0]) / self.max_width, 0.0), 1.0)
+        return opening_fraction(msg.position[0], self.max_width)
 
     def to_msg(self, opening: float, stamp_s: float, grasping: bool = False) -> Any:
         """An opening fraction -> the ``/gripper/state`` message this transform reads back as it."""
@@ -191,8 +192,9 @@ class StatusToSubgoal:
 
 
 def kinematic_state(tcp_pose: Pose, opening: float) -> np.ndarray:
-    """(7,) [x y z m, rx ry rz rad (rotation vector), gripper opening fraction]."""
-    return np.concatenate([tcp_pose[0], pin.log3(tcp_pose[1]), [opening]])
+    """(7,) [x y z m, rx ry rz rad (rotation vector), gripper opening fraction]: the interface's
+    :func:`~facet0_policy.interface.kinematic_state`, the one the dataset builder uses (equal to ``pin.log3``)."""
+    return state_vector(tcp_pose[0], tcp_pose[1], opening)
 
 
 # ----- the observation ------------------------------------------------------------------------------

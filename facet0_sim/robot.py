@@ -6,6 +6,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from facet0_sim.gripper import FINGER_MAX_TRAVEL, GRIPPER_MAX_WIDTH  # noqa: F401 (defined in the light module, kept importable here)
+
 
 def _read_only(array: np.ndarray) -> np.ndarray:
     array.flags.writeable = False
@@ -23,8 +25,6 @@ WRIST_CAMERA = "wrist"
 GRIPPER_ACTUATOR = "gripper"
 FT_FORCE_SENSOR = "ft_force"
 FT_TORQUE_SENSOR = "ft_torque"
-FINGER_MAX_TRAVEL = 0.04  # m per finger
-GRIPPER_MAX_WIDTH = 2.0 * FINGER_MAX_TRAVEL  # m between the pads, fully open
 ARM_TORQUE_LIMITS = _read_only(np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]))  # N·m, Panda
 HOME_POSTURE = _read_only(np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]))  # rad, Panda "ready"
 ARM_DOF = len(ARM_JOINT_NAMES)

@@ -17,7 +17,7 @@ HEAVY = ("rclpy", "rosidl_runtime_py", "diagnostic_msgs", "sensor_msgs", "mujoco
 BASE = (
     "facet0_sim.tasks", "facet0_sim.tasks.spec", "facet0_sim.tasks.layout", "facet0_sim.tasks.params",
     "facet0_sim.registry", "facet0_sim.devices.interfaces", "facet0_sim.devices.backends",
-    "facet0_sim.devices.faults",
+    "facet0_sim.devices.faults", "facet0_sim.gripper",
     "facet0_ros.wire", "facet0_ros.contract", "facet0_ros.share", "facet0_ros.params",
     "facet0_policy.interface",
 )

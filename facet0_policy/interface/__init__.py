@@ -2,6 +2,7 @@
 
 - :mod:`.chunk`: the chunk layout (H=50 rows x 13 columns, 7 executable, 15 Hz rows) and pure chunk helpers.
 - :mod:`.observation`: :class:`PolicyObservation` (arrays only) and the data timeline its wrench history is sampled on.
+- :mod:`.rotation`: quaternion -> matrix, ``log3`` (Pinocchio's, without pinocchio) and the 7-D kinematic state.
 - :mod:`.normalization`: the per-field :class:`Normalizer` training and inference share.
 - :mod:`.backend`: the :class:`Policy` protocol, :class:`BackendConfig` and the registry of backends by
   name, which packages join through the ``facet0.policy_backends`` entry-point group.
@@ -40,11 +41,12 @@ from facet0_policy.interface.observation import (
     WrenchRing,
     data_ticks,
 )
+from facet0_policy.interface.rotation import kinematic_state, log3, quaternion_matrix
 
 __all__ = [
     "CHUNK_COLUMNS", "CHUNK_WIDTH", "DATA_RATE_HZ", "DEVICES", "ENTRY_POINT_GROUP", "EXECUTABLE_COLUMNS",
     "FIELD_WIDTHS", "HORIZON", "KINEMATIC_STATE", "ROW_PERIOD_S", "VIEWS", "WRENCH", "WRENCH_COLUMNS",
     "BackendConfig", "BackendEntry", "BackendRegistry", "FieldStats", "MissingInput", "Normalizer", "Policy",
     "PolicyObservation", "WrenchRing", "advance_chunk", "check_chunk", "check_layout", "data_ticks",
-    "default_backends", "elapsed_rows", "is_device", "make_backend",
+    "default_backends", "elapsed_rows", "is_device", "kinematic_state", "log3", "make_backend", "quaternion_matrix",
 ]
