@@ -18,6 +18,7 @@ COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("topic", "facet0_ros.topic_tools.cli"),
     ("run", "facet0_ros.run"),
     ("params", "facet0_ros.config.cli"),
+    ("dataset", "facet0_policy.data.cli"),
 )
 
 

@@ -41,12 +41,12 @@ from facet0_policy.interface.observation import (
     WrenchRing,
     data_ticks,
 )
-from facet0_policy.interface.rotation import kinematic_state, log3, quaternion_matrix
+from facet0_policy.interface.rotation import exp3, kinematic_state, log3, quaternion_matrix
 
 __all__ = [
     "CHUNK_COLUMNS", "CHUNK_WIDTH", "DATA_RATE_HZ", "DEVICES", "ENTRY_POINT_GROUP", "EXECUTABLE_COLUMNS",
     "FIELD_WIDTHS", "HORIZON", "KINEMATIC_STATE", "ROW_PERIOD_S", "VIEWS", "WRENCH", "WRENCH_COLUMNS",
     "BackendConfig", "BackendEntry", "BackendRegistry", "FieldStats", "MissingInput", "Normalizer", "Policy",
     "PolicyObservation", "WrenchRing", "advance_chunk", "check_chunk", "check_layout", "data_ticks",
-    "default_backends", "elapsed_rows", "is_device", "kinematic_state", "log3", "make_backend", "quaternion_matrix",
+    "default_backends", "elapsed_rows", "exp3", "is_device", "kinematic_state", "log3", "make_backend", "quaternion_matrix",
 ]

@@ -47,14 +47,16 @@ def _singular_axis(rotation: np.ndarray, val: np.ndarray, i0: int) -> tuple[np.n
     i1, i2 = (i0 + 1) % 3, (i0 + 2) % 3
     r = rotation
     sign = np.where(r[..., i2, i1] >= r[..., i1, i2], 1.0, -1.0)
-    s = np.sqrt(val + _EPS + _EPS * _EPS) * sign
+    with np.errstate(invalid="ignore"):  # batched: every branch is computed, NaN where it is not the one taken
+        s = np.sqrt(val + _EPS + _EPS * _EPS) * sign
     axis = np.empty(val.shape + (3,))
     axis[..., i0] = s / 2.0
     axis[..., i1] = 1.0 / (2.0 * s) * (r[..., i1, i0] + r[..., i0, i1])
     axis[..., i2] = 1.0 / (2.0 * s) * (r[..., i2, i0] + r[..., i0, i2])
     w = 1.0 / (2.0 * s) * (r[..., i2, i1] - r[..., i1, i2])
     norm = np.linalg.norm(axis, axis=-1)
-    return 2.0 * np.arctan2(norm, w), axis / norm[..., None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return 2.0 * np.arctan2(norm, w), axis / norm[..., None]
 
 
 def _singular(rotation: np.ndarray, trace: np.ndarray) -> np.ndarray:
@@ -103,3 +105,23 @@ def kinematic_state(position: np.ndarray, rotation: np.ndarray, opening: np.ndar
     position = np.asarray(position, dtype=np.float64)
     opening = np.broadcast_to(np.asarray(opening, dtype=np.float64), position.shape[:-1])
     return np.concatenate([position, log3(rotation), opening[..., None]], axis=-1)
+
+
+def exp3(rotation_vector: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices of rotation vectors (..., 3) (Rodrigues; Taylor terms near 0), the inverse of
+    :func:`log3` for angles below pi.
+
+    Args:
+        rotation_vector: (..., 3) axis * angle, rad.
+    """
+    v = np.asarray(rotation_vector, dtype=np.float64)
+    theta2 = np.sum(v * v, axis=-1)
+    theta = np.sqrt(theta2)
+    small = theta < _PREC
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    zero = np.zeros(v.shape[:-1])
+    skew = np.stack([np.stack([zero, -v[..., 2], v[..., 1]], -1), np.stack([v[..., 2], zero, -v[..., 0]], -1),
+                     np.stack([-v[..., 1], v[..., 0], zero], -1)], axis=-2)
+    return np.eye(3) + a[..., None, None] * skew + b[..., None, None] * (skew @ skew)
