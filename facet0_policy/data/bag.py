@@ -1,4 +1,4 @@
-"""One bag read into one episode's streams (:class:`Episode`), without rclpy: ``mcap`` for the file, ``rosbags`` for CDR.
+"""One bag read into one episode's streams (:class:`Episode`), no rclpy: ``mcap`` for the file, ``rosbags`` for CDR.
 
 A bag is a rosbag2-style directory (metadata.yaml and one MCAP file, ros2msg schemas, cdr) holding one
 trial. Times: header stamps for the sensor streams (capture time), the bag's log time (the cell clock)
@@ -7,6 +7,7 @@ the time the target was applied. Frames are kept zstd-compressed as they are rea
 """
 from __future__ import annotations
 
+import struct
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -172,11 +173,11 @@ class _Collector:
             PERTURBATION: self._event(PERTURBATION, decode_perturbation),
         }
 
-    def add(self, topic: str, log_s: float, msg: Any) -> None:
+    def add(self, topic: str, log_s: float, raw: Callable[[], Any]) -> None:
         self.counts[topic] += 1
         try:
-            self.handlers[topic](log_s, msg)
-        except (ValueError, TypeError, AttributeError, IndexError):
+            self.handlers[topic](log_s, raw())
+        except (ValueError, TypeError, AttributeError, IndexError, KeyError, struct.error, UnicodeDecodeError):
             self.dropped[topic] += 1
 
     def _image(self, view: str) -> Callable[[float, Any], None]:
@@ -228,11 +229,38 @@ def _frames(rows: list[tuple[float, bytes, tuple[int, int, int]]]) -> Frames:
                   tuple(r[2] for r in rows))
 
 
-def _messages(path: Path, topics: tuple[str, ...]) -> Iterator[tuple[str, float, Any]]:
-    """(topic, log time s, decoded message) in file order; EpisodeError for a truncated or corrupt file."""
+@dataclass(frozen=True)
+class _Raw:
+    """A message not decoded yet (the collector decodes it, so one bad message is dropped, not the bag)."""
+
+    decode: Callable[[bytes, str], Any]
+    data: bytes
+    type_name: str
+
+    def __call__(self) -> Any:
+        return self.decode(self.data, self.type_name)
+
+
+def _cdr_decoder(store: Any) -> Callable[[bytes, str], Any]:
+    """``rosbags``' CDR deserialiser without its trailing-bytes check: ``rclpy.serialization`` pads some
+    messages (a JointTrajectory by 12 bytes), which ``Typestore.deserialize_cdr`` refuses."""
+    definitions: dict[str, Any] = {}
+
+    def decode(data: bytes, type_name: str) -> Any:
+        if len(data) < 4 or bytes(data[:2]) not in (b"\x00\x00", b"\x00\x01"):
+            raise ValueError(f"{type_name}: not a CDR message (encapsulation {bytes(data[:2]).hex()})")
+        definition = definitions.get(type_name) or definitions.setdefault(type_name, store.get_msgdef(type_name))
+        function = definition.deserialize_cdr_le if data[1] else definition.deserialize_cdr_be
+        return function(data[4:], 0, definition.cls, store)[0]
+
+    return decode
+
+
+def _messages(path: Path, topics: tuple[str, ...]) -> Iterator[tuple[str, float, _Raw]]:
+    """(topic, log time s, the message to decode) in file order; EpisodeError for a truncated or corrupt file."""
     from rosbags.typesys import Stores, get_typestore  # noqa: PLC0415 (builds the type store: only when a bag is read)
 
-    store = get_typestore(Stores.ROS2_JAZZY)
+    decode = _cdr_decoder(get_typestore(Stores.ROS2_JAZZY))
     with open(path, "rb") as stream:
         reader = SeekingReader(stream, validate_crcs=True)
         try:
@@ -244,7 +272,7 @@ def _messages(path: Path, topics: tuple[str, ...]) -> Iterator[tuple[str, float,
                                "`facet0 bag reindex` recovers what reached the disk)")
         try:
             for schema, channel, message in reader.iter_messages(topics=list(topics), log_time_order=False):
-                yield channel.topic, message.log_time * 1e-9, store.deserialize_cdr(message.data, schema.name)
+                yield channel.topic, message.log_time * 1e-9, _Raw(decode, message.data, schema.name)
         except _READ_ERRORS as error:
             raise EpisodeError(f"{path.parent.name}: corrupt ({type(error).__name__}: {error})") from None
 
@@ -274,8 +302,8 @@ def read_episode(bag_dir: Path, views: tuple[str, ...] = VIEWS) -> Episode:
         raise EpisodeError(f"{bag_dir}: no such bag directory")
     collector = _Collector(tuple(views))
     wanted = (*required_topics(tuple(views)), *OPTIONAL_TOPICS)
-    for topic, log_s, msg in _messages(mcap_path(bag_dir), wanted):
-        collector.add(topic, log_s, msg)
+    for topic, log_s, raw in _messages(mcap_path(bag_dir), wanted):
+        collector.add(topic, log_s, raw)
     missing = [t for t in required_topics(tuple(views)) if collector.counts[t] == 0]
     if missing:
         raise EpisodeError(f"{bag_dir.name}: missing required topic(s) {', '.join(missing)}")

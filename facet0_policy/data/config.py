@@ -61,7 +61,7 @@ class SampleConfig:
 
     @classmethod
     def from_params(cls, **overrides: Any) -> SampleConfig:
-        """The defaults with K and the wrench max gap the policy nodes run with (their params file), then ``overrides``."""
+        """The defaults with the K, H and wrench max gap of the policy nodes' params file, then ``overrides``."""
         params = policy_params()
         values = {"history_length": int(params["wrench_history_length"]),
                   "wrench_max_gap_s": float(params["wrench_max_gap_s"]), "horizon": int(params["horizon"])}

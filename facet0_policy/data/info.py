@@ -1,4 +1,4 @@
-"""``facet0 dataset info``: what a built dataset holds (counts, rejections, column statistics, size) and a sample plot."""
+"""``facet0 dataset info``: what a built dataset holds (counts, rejections, column stats, size) and a sample plot."""
 from __future__ import annotations
 
 from collections import Counter

@@ -193,7 +193,8 @@ def write_episode(root: Path, episode_id: str, episode: Episode, timeline: Timel
         "task": episode.task, "seed": episode.seed, "success": episode.success, "instruction": episode.instruction,
         "subgoals": [list(g) for g in subgoal_chain(episode)], "phases": list(timeline.phases),
         "first_tick": timeline.first_tick, "ticks": timeline.ticks, "samples": int(timeline.accepted.size),
-        "rejected": dict(timeline.rejected), "dropped": dict(episode.dropped), "perturbations": len(episode.perturbations),
+        "rejected": dict(timeline.rejected), "dropped": dict(episode.dropped),
+        "perturbations": len(episode.perturbations),
     }
     _write_json(temporary / EPISODE_FILE, info)
     _replace_dir(temporary, final)

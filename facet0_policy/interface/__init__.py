@@ -48,5 +48,6 @@ __all__ = [
     "FIELD_WIDTHS", "HORIZON", "KINEMATIC_STATE", "ROW_PERIOD_S", "VIEWS", "WRENCH", "WRENCH_COLUMNS",
     "BackendConfig", "BackendEntry", "BackendRegistry", "FieldStats", "MissingInput", "Normalizer", "Policy",
     "PolicyObservation", "WrenchRing", "advance_chunk", "check_chunk", "check_layout", "data_ticks",
-    "default_backends", "elapsed_rows", "exp3", "is_device", "kinematic_state", "log3", "make_backend", "quaternion_matrix",
+    "default_backends", "elapsed_rows", "exp3", "is_device", "kinematic_state", "log3", "make_backend",
+    "quaternion_matrix",
 ]

@@ -1,0 +1,152 @@
+"""Synthetic episode bags with known values, written with the cell's BagWriter and rclpy serialisation.
+
+Every stream encodes its own time so a test can tell which message a sample used: the TCP x of
+``/arm/ee_pose`` is its stamp, ``fx`` of ``/ft/wrench`` is its stamp, ``x`` of a ``/safety/target``
+is its log time (the time it was applied; its header stamp is ``target_lag_s`` earlier, the
+observation time), and a frame's pixels are its index mod 256.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from rclpy.serialization import serialize_message
+from std_msgs.msg import String
+
+from facet0_ros import messages
+from facet0_ros.bag.metadata import TopicInfo
+from facet0_ros.bag.writer import BagWriter
+from facet0_ros.observation import GripperToOpening, ImageToArray, PoseToTcp, WrenchToArray, time_msg
+from facet0_ros.wire import (
+    JudgeVerdict,
+    Perturbation,
+    SubgoalCommand,
+    SubgoalStats,
+    TrialEvent,
+    TrialMetrics,
+    TrialRecord,
+    encode_judge,
+    encode_perturbation,
+    encode_subgoal,
+    encode_target,
+    encode_trial_event,
+)
+from facet0_sim.tasks import TASKS
+
+TYPES = {
+    "/camera/scene_left/image_raw": "sensor_msgs/msg/Image", "/camera/scene_right/image_raw": "sensor_msgs/msg/Image",
+    "/camera/wrist/image_raw": "sensor_msgs/msg/Image", "/arm/ee_pose": "geometry_msgs/msg/PoseStamped",
+    "/gripper/state": "sensor_msgs/msg/JointState", "/ft/wrench": "geometry_msgs/msg/WrenchStamped",
+    "/safety/target": "trajectory_msgs/msg/JointTrajectory", "/task/instruction": "std_msgs/msg/String",
+    "/task/subgoal": "diagnostic_msgs/msg/DiagnosticStatus", "/task/judge": "diagnostic_msgs/msg/DiagnosticStatus",
+    "/task/trial": "diagnostic_msgs/msg/DiagnosticStatus", "/demo/perturbation": "diagnostic_msgs/msg/DiagnosticStatus",
+}
+SIZES = {"scene_left": 96, "scene_right": 96, "wrist": 128}  # the wrist view a different size on purpose
+OPENING = 0.5
+CONTACT_FROM_S = 1.5  # the judge reports contact (phase "insert") from here on
+
+
+@dataclass(frozen=True)
+class BagSpec:
+    """What a synthetic bag holds (times s, on the cell clock; log time = stamp except for the targets).
+
+    Args:
+        start_s, stop_s: the trial's start and stop events; end_s: the last message.
+        target_period_s: s between targets; target_offset_s: the first one's log time; target_lag_s: how much
+            earlier its header stamp (the chunk's observation time) is.
+        frame_offset_s: each frame's stamp is this much before its 15 Hz tick.
+        wrench_gap: [from, to) s with no /ft/wrench sample; image_gap: [from, to) with no frame of any view.
+        perturbation: a /demo/perturbation window, or None.
+        success: the result's verdict; skip: topics not written; seed: the trial's seed.
+    """
+
+    start_s: float = 0.2
+    stop_s: float = 2.8
+    end_s: float = 3.0
+    target_period_s: float = 0.05
+    target_offset_s: float = 0.03
+    target_lag_s: float = 0.05
+    frame_offset_s: float = 0.01
+    wrench_gap: tuple[float, float] | None = None
+    image_gap: tuple[float, float] | None = None
+    perturbation: tuple[float, float] | None = None
+    success: bool = True
+    skip: tuple[str, ...] = ()
+    seed: int = 7
+    views: dict[str, int] = field(default_factory=lambda: dict(SIZES))
+
+
+def _ns(seconds: float) -> int:
+    return int(round(seconds * 1e9))
+
+
+def _inside(window: tuple[float, float] | None, time_s: float) -> bool:
+    return window is not None and window[0] <= time_s < window[1]
+
+
+def _sensor_messages(spec: BagSpec) -> list[tuple[float, str, object]]:
+    out = []
+    for step in range(int(round(spec.end_s / 0.005)) + 1):
+        t = step * 0.005
+        rotation = np.array([[np.cos(t), -np.sin(t), 0.0], [np.sin(t), np.cos(t), 0.0], [0.0, 0.0, 1.0]])
+        out.append((t, "/arm/ee_pose", PoseToTcp().to_msg((np.array([t, 0.1, 0.2]), rotation), t)))
+        out.append((t, "/gripper/state", GripperToOpening().to_msg(OPENING, t)))
+        if not _inside(spec.wrench_gap, t):
+            out.append((t, "/ft/wrench", WrenchToArray().to_msg(t, np.array([t, 0.0, -1.0, 0.0, 0.0, 0.0]))))
+    for n in range(1, int(spec.end_s * 15.0) + 1):
+        t = n / 15.0 - spec.frame_offset_s
+        if _inside(spec.image_gap, t):
+            continue
+        for view, size in spec.views.items():
+            image = np.full((size, size, 3), n % 256, dtype=np.uint8)
+            out.append((t, f"/camera/{view}/image_raw", ImageToArray().to_msg(image, t)))
+    return out
+
+
+def _target_messages(spec: BagSpec) -> list[tuple[float, str, object]]:
+    out, log_s = [], spec.target_offset_s
+    while log_s <= spec.end_s:
+        msg = messages.to_msg(encode_target(np.array([log_s, 0.1, 0.2, 0.0, 0.0, 0.0, 1.0])))
+        msg.header.stamp = time_msg(log_s - spec.target_lag_s)
+        out.append((log_s, "/safety/target", msg))
+        log_s = round(log_s + spec.target_period_s, 9)
+    return out
+
+
+def _event_messages(spec: BagSpec) -> list[tuple[float, str, object]]:
+    task = TASKS.get("ram")
+    out: list[tuple[float, str, object]] = [(0.0, "/task/instruction", String(data=task.instruction))]
+    for index, at in ((0, spec.start_s), (1, 1.5)):
+        command = SubgoalCommand(1, index, task.subgoals[index], np.eye(3))
+        out.append((at, "/task/subgoal", messages.to_msg(encode_subgoal(command, "ram"))))
+    metrics = TrialMetrics(spec.success, False, 2, 1.0, 0.1, 0.1, spec.stop_s - spec.start_s)
+    for n in range(int(spec.end_s * 15.0) + 1):
+        t = n / 15.0
+        contact = t >= CONTACT_FROM_S
+        verdict = JudgeVerdict(1, t, int(t >= 1.5), False, "insert" if contact else "approach", contact, 1.0, 0.0,
+                               False, SubgoalStats(0.0, 0.0, 0.0, False), metrics)
+        out.append((t, "/task/judge", messages.to_msg(encode_judge(verdict, "ram"))))
+    record = TrialRecord("ram", 1, spec.seed, "complete", spec.stop_s - spec.start_s, metrics, ())
+    for at, event in ((spec.start_s, TrialEvent("start", "ram", 1, spec.seed)),
+                      (spec.stop_s, TrialEvent("stop", "ram", 1, spec.seed, "complete")),
+                      (spec.stop_s, TrialEvent("result", "ram", 1, spec.seed, "complete", record))):
+        out.append((at, "/task/trial", messages.to_msg(encode_trial_event(event))))
+    if spec.perturbation is not None:
+        mark = Perturbation(spec.perturbation[0], spec.perturbation[1], (0.01, 0.0, 0.0, 0.0, 0.0, 0.0), 0, "pick")
+        out.append((spec.perturbation[0], "/demo/perturbation", messages.to_msg(encode_perturbation(mark))))
+    return out
+
+
+def write_bag(bag_dir: Path, spec: BagSpec = BagSpec()) -> Path:
+    """Write one synthetic episode bag; returns its directory."""
+    writer = BagWriter(bag_dir)
+    rows = sorted(_sensor_messages(spec) + _target_messages(spec) + _event_messages(spec), key=lambda r: r[0])
+    topics = [t for t in TYPES if t not in spec.skip and (t != "/demo/perturbation" or spec.perturbation)]
+    for topic in topics:
+        writer.add_topic(TopicInfo(topic, TYPES[topic]))
+    for log_s, topic, msg in rows:
+        if topic in topics:
+            writer.write(topic, serialize_message(msg), _ns(log_s))
+    writer.close()
+    return Path(bag_dir)
