@@ -116,3 +116,19 @@ def test_importing_a_base_module_loads_no_ros_mujoco_or_torch(module: str) -> No
     loaded = json.loads(subprocess.run([sys.executable, "-c", probe], cwd=REPO, check=True,
                                        capture_output=True, text=True).stdout)
     assert [name for name in loaded if name.split(".")[0] in HEAVY] == []
+
+
+# The dataset tools (layer 2): torch only in the loader, never rclpy, ROS messages, mujoco or pinocchio.
+DATA = ("facet0_policy.data", "facet0_policy.data.bag", "facet0_policy.data.sampling", "facet0_policy.data.store",
+        "facet0_policy.data.build", "facet0_policy.data.info", "facet0_policy.data.transforms",
+        "facet0_policy.data.cli", "facet0_policy.data.loader")
+
+
+@pytest.mark.parametrize("module", DATA)
+def test_importing_a_dataset_module_loads_no_ros_mujoco_or_pinocchio(module: str) -> None:
+    probe = f"import json, sys, {module}; print(json.dumps(sorted(sys.modules)))"
+    loaded = json.loads(subprocess.run([sys.executable, "-c", probe], cwd=REPO, check=True,
+                                       capture_output=True, text=True).stdout)
+    allowed = ("torch",) if module == "facet0_policy.data.loader" else ()
+    assert [name for name in loaded if name.split(".")[0] in HEAVY and name.split(".")[0] not in allowed] == []
+    assert all(m in MODULES for m in DATA)  # the static rules above read these modules too
