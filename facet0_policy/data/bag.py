@@ -129,7 +129,8 @@ class Episode:
 
 def decompress_frame(blob: bytes, shape: tuple[int, int, int]) -> np.ndarray:
     """(H, W, 3) uint8 from one zstd frame blob."""
-    return np.frombuffer(zstandard.ZstdDecompressor().decompress(blob), dtype=np.uint8).reshape(shape)
+    pixels = bytearray(zstandard.ZstdDecompressor().decompress(blob))  # writable: the loader hands it to torch
+    return np.frombuffer(pixels, dtype=np.uint8).reshape(shape)
 
 
 def stamp_seconds(stamp: Any) -> float:
