@@ -10,7 +10,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from facet0_ros.demos.cli import _job
+from facet0_ros.demos.cli import record_job
 from facet0_ros.demos.record import LOCKSTEP, PLAIN, EpisodePlan, plan_episodes, record_batch
 from facet0_ros.workers import run_jobs
 
@@ -30,14 +30,15 @@ def run() -> list[tuple[str, float, str]]:
         outcomes = list(record_batch(plans, str(out / "serial"), PLAIN))
         serial = time.perf_counter() - start
         sim = sum(o.sim_time_s for o in outcomes)
-        figures.append(("plain loop, 1 process: episodes per wall minute (RAM)", _rate(len(outcomes), serial), "ep/min"))
+        figures.append(("plain loop, 1 process: episodes per wall minute (RAM)", _rate(len(outcomes), serial),
+                        "ep/min"))
         figures.append(("plain loop: sim seconds per wall second", sim / serial, "x realtime"))
         figures.append(("plain loop: bag size per episode", sum(o.bag_bytes for o in outcomes) / len(outcomes) / 1e6,
                         "MB"))
         jobs = [((plan,), str(out / "jobs"), PLAIN, "", 40.0)
                 for plan in plan_episodes(("ram",), 2 * PLAIN_EPISODES, 0, 0.0)]
         start = time.perf_counter()
-        done = sum(len(batch) for batch in run_jobs(_job, jobs, 2))
+        done = sum(len(batch) for batch in run_jobs(record_job, jobs, 2))
         figures.append(("plain loop, 2 jobs: episodes per wall minute (RAM)", _rate(done, time.perf_counter() - start),
                         "ep/min"))
         start = time.perf_counter()

@@ -19,6 +19,7 @@ COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("run", "facet0_ros.run"),
     ("params", "facet0_ros.config.cli"),
     ("demos", "facet0_ros.demos.cli"),
+    ("dataset", "facet0_policy.data.cli"),
 )
 
 

@@ -106,7 +106,7 @@ def _check(args: argparse.Namespace) -> str | None:
     return None
 
 
-def _job(job: tuple[tuple[EpisodePlan, ...], str, str, str, float]) -> list[EpisodeOutcome]:
+def record_job(job: tuple[tuple[EpisodePlan, ...], str, str, str, float]) -> list[EpisodeOutcome]:
     """Worker: one batch of one task's episodes."""
     plans, out_dir, mode, params_dir, timeout = job
     return list(record_batch(plans, out_dir, mode, params_dir, timeout))
@@ -137,7 +137,7 @@ def run_record(args: argparse.Namespace) -> int:
     progress = _Progress(len(todo))
     recorded: list[EpisodeOutcome] = []
     try:
-        for outcomes in run_jobs(_job, jobs, args.jobs, args.ray):
+        for outcomes in run_jobs(record_job, jobs, args.jobs, args.ray):
             recorded.extend(outcomes)
             progress.update(outcomes)
     except KeyboardInterrupt:
