@@ -1,6 +1,6 @@
 """Recovery perturbations (DART-style): bounded offsets of the executed target the expert then recovers from.
 
-In a recovery episode each eligible sub-goal draws, once, whether it is perturbed; if so, a window
+In a recovery episode each eligible sub-goal is perturbed with a probability (at least one is); a window
 opens a random delay after the sub-goal came in force and lasts a random duration, and every chunk
 the refinement slot hands the safety operator in it is offset by one random translation and rotation,
 bounded per phase: free space (``hold``, ``rotate``: centimetres), align (millimetres), insertion
@@ -96,8 +96,17 @@ class RecoveryPerturbation:
         self.reset(0)
 
     def reset(self, seed: int) -> None:
-        """A new episode: the schedule is drawn from ``seed`` (the same seed, the same perturbations)."""
-        self._rng = np.random.default_rng([seed, 0x0DA27])
+        """A new episode: the schedule is drawn from ``seed`` (the same seed, the same perturbations).
+
+        Each eligible sub-goal is perturbed with ``config.probability``; when the draw leaves none, the
+        eligible sub-goal with the lowest draw is, so that a recovery episode always has a perturbation.
+        """
+        rng = np.random.default_rng([seed, 0x0DA27])
+        self._draws = rng.random((len(self.spec.subgoals), 9))
+        eligible = np.array([goal.verb in PHASE_OF_VERB for goal in self.spec.subgoals])
+        self._selected = eligible & (self._draws[:, 0] < self.config.probability)
+        if eligible.any() and not self._selected.any():
+            self._selected[np.flatnonzero(eligible)[np.argmin(self._draws[eligible, 0])]] = True
         self._subgoal = -1
         self._window: Perturbation | None = None
         self._pending: tuple[float, float, np.ndarray] | None = None  # (start, end, offset) drawn for this goal
@@ -123,18 +132,16 @@ class RecoveryPerturbation:
         return out, mark
 
     def _enter(self, index: int, now_s: float) -> None:
-        """A sub-goal came in force: draw (once) whether and how it is perturbed."""
+        """A sub-goal came in force: open its window, if it is perturbed, at its drawn delay."""
         self._subgoal, self._window, self._pending = index, None, None
-        if index >= len(self.spec.subgoals):
+        if index >= len(self.spec.subgoals) or not self._selected[index]:
             return
-        phase = PHASE_OF_VERB.get(self.spec.subgoals[index].verb)
-        draws = self._rng.random(9)  # a fixed number of draws per sub-goal keeps later sub-goals reproducible
-        if phase is None or draws[0] >= self.config.probability:
-            return
+        draws = self._draws[index]
         low, high = self.config.delay_s
         start = now_s + low + (high - low) * draws[1]
         low, high = self.config.duration_s
         end = start + low + (high - low) * draws[2]
+        phase = PHASE_OF_VERB[self.spec.subgoals[index].verb]
         self._pending = (start, end, self._offset(self.config.phase_bounds(phase), draws[3:]))
 
     @staticmethod

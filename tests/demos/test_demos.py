@@ -104,6 +104,13 @@ def test_a_recovery_episode_offsets_the_target_only_inside_its_bounded_windows()
             assert offset[0, 2] == 0.0  # an insertion is never pushed along its axis
     for mark in marks:
         assert config.duration_s[0] - 1e-9 <= mark.end_s - mark.start_s <= config.duration_s[1] + 0.05
+    # a recovery episode always has a perturbation, however low the probability
+    for seed in range(20):
+        rare = RecoveryPerturbation(TASKS.get("disk"), PerturbationConfig(probability=0.0))
+        rare.reset(seed)
+        marks_of_seed = [m for i in range(4) for step in range(60)
+                         if (m := rare.apply(chunk, 10.0 * i + 0.05 * step, i)[1]) is not None]
+        assert len(marks_of_seed) == 1
     # the same seed gives the same schedule; another seed another one
     again = [m for *_, m in _schedule("cpu", 7, chunk) if m is not None]
     other = [m for *_, m in _schedule("cpu", 8, chunk) if m is not None]
