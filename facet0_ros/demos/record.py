@@ -10,6 +10,7 @@ the same however it is scheduled (one process, worker processes or a Ray cluster
 """
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import shutil
@@ -232,8 +233,10 @@ def record_batch(plans: Sequence[EpisodePlan], out_dir: str, mode: str, params_d
 
 
 def batches(plans: Sequence[EpisodePlan], size: int) -> list[tuple[EpisodePlan, ...]]:
-    """Plans grouped by task into batches of at most ``size`` (one loop is built per batch)."""
+    """Plans grouped by task into batches of at most ``size`` (one loop is built per batch), the tasks'
+    batches interleaved, so that a recording stopped early has every task in about equal measure."""
     by_task: dict[str, list[EpisodePlan]] = {}
     for plan in plans:
         by_task.setdefault(plan.task, []).append(plan)
-    return [tuple(group[i:i + size]) for group in by_task.values() for i in range(0, len(group), size)]
+    per_task = [[tuple(group[i:i + size]) for i in range(0, len(group), size)] for group in by_task.values()]
+    return [batch for round_ in itertools.zip_longest(*per_task) for batch in round_ if batch is not None]

@@ -16,7 +16,14 @@ from facet0_ros.config.cell import CellParams
 from facet0_ros.contract import load_contract
 from facet0_ros.demos.cli import EVALUATION_SEEDS_FROM
 from facet0_ros.demos.perturbation import PHASE_OF_VERB, PerturbationConfig, RecoveryPerturbation
-from facet0_ros.demos.record import DEMO_TOPICS, EPISODE_FILE, PARTIAL_DIR, EpisodeOutcome, plan_episodes
+from facet0_ros.demos.record import (
+    DEMO_TOPICS,
+    EPISODE_FILE,
+    PARTIAL_DIR,
+    EpisodeOutcome,
+    batches,
+    plan_episodes,
+)
 from facet0_ros.wire import decode_perturbation, decode_target
 from facet0_sim.tasks import TASKS
 
@@ -54,6 +61,9 @@ def test_each_episode_is_fixed_by_the_seed_and_its_index() -> None:
         assert sum(p.perturbed for p in mine) == 2  # exactly the fraction asked for
     # a longer recording extends a shorter one: the first episodes are the same episodes
     assert plan_episodes(("ram",), 5, 500, 0.2) == [p for p in plans if p.task == "ram"][:5]
+    # batches keep one task each, and interleave the tasks: a recording stopped early covers them all
+    assert [(b[0].task, len(b)) for b in batches(plans, 4)] == [("ram", 4), ("cpu", 4), ("ram", 4), ("cpu", 4),
+                                                                 ("ram", 2), ("cpu", 2)]
     with pytest.raises(ValueError, match=r"--perturb = 1.5, allowed \[0, 1\]"):
         plan_episodes(("ram",), 1, 0, 1.5)
 
