@@ -75,13 +75,19 @@ class BuildReport:
 
 
 def find_bags(paths: Iterable[Path]) -> list[Path]:
-    """Bag directories: each path that is a bag, else the bags below it (sorted); ValueError for a path with none."""
+    """Bag directories: each path that is a bag, else the bags below it (sorted; not under a hidden folder, such as
+    the ``.partial/`` of a recording under way); ValueError for a path with none."""
     bags: list[Path] = []
     for path in map(Path, paths):
         if not path.exists():
             raise ValueError(f"{path}: no such bag or directory")
-        found = [path] if _is_bag(path) else sorted(p.parent for p in path.rglob("metadata.yaml"))
-        found += [] if found else sorted({p.parent for p in path.rglob("*.mcap")})
+
+        def below(pattern: str, root: Path = path) -> list[Path]:
+            return sorted({p.parent for p in root.rglob(pattern)
+                           if not any(part.startswith(".") for part in p.relative_to(root).parts)})
+
+        found = [path] if _is_bag(path) else below("metadata.yaml")
+        found += [] if found else below("*.mcap")
         if not found:
             raise ValueError(f"{path}: no bag in it (a bag is a directory with metadata.yaml and an .mcap file)")
         bags += found

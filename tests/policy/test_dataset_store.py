@@ -11,7 +11,7 @@ import pytest
 from synthetic_bags import BagSpec, write_bag
 
 from facet0_policy.data import build as build_module
-from facet0_policy.data.build import BuildOptions, build_dataset
+from facet0_policy.data.build import BuildOptions, build_dataset, find_bags
 from facet0_policy.data.config import SampleConfig
 from facet0_policy.data.loader import SampleDataset
 from facet0_policy.data.store import MANIFEST, Manifest, split_of
@@ -136,3 +136,10 @@ def test_the_dataset_commands_build_report_and_plot(tmp_path, bags):
     missing = subprocess.run([*command, "info", str(tmp_path / "nothing")], capture_output=True, text=True, env=env,
                              timeout=60)
     assert missing.returncode == 1 and "not a dataset" in missing.stderr and MANIFEST in missing.stderr
+
+
+def test_bags_under_a_hidden_folder_are_not_found(tmp_path):
+    """A recording under way stages its unfinished bags in ``.partial/``: a build never reads them."""
+    write_bag(tmp_path / "ram_000001", BagSpec())
+    write_bag(tmp_path / ".partial" / "ram_000002", BagSpec())
+    assert find_bags([tmp_path]) == [(tmp_path / "ram_000001").resolve()]
