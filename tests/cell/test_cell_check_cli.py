@@ -1,8 +1,13 @@
-"""``facet0 cell check``: arguments, the table and the JSON output."""
+"""``facet0 cell check``: arguments, the table, the JSON output and stopping its workers."""
 from __future__ import annotations
 
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import pytest
 
@@ -50,3 +55,39 @@ def test_json_output_is_one_object_per_task(capsys) -> None:
     summary = TaskSummary(**json.loads(lines[0]))
     assert summary.task == "lever" and summary.trials == 1
     assert summary.success_rate == 1.0 and summary.violation_rate == 0.0
+
+
+def _children(pid: int) -> list[int]:
+    """The live processes whose parent is ``pid`` (from /proc)."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat", encoding="utf-8") as stat:
+                    fields = stat.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid and fields[0] != "Z":
+                found.append(int(entry))
+    return found
+
+
+def test_sigterm_stops_the_worker_processes_too() -> None:
+    """``kill`` of a check running in worker processes leaves none of them running (they were orphaned)."""
+    process = subprocess.Popen([sys.executable, "-m", "facet0_ros.cli", "cell", "check", "--task", "disk",
+                                "--trials", "8", "--jobs", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 60
+        while len(_children(process.pid)) < 3 and time.monotonic() < deadline:  # 2 workers + the resource tracker
+            time.sleep(0.2)
+        workers = _children(process.pid)
+        assert len(workers) >= 2
+        time.sleep(1.0)  # into the trials
+        process.send_signal(signal.SIGTERM)
+        assert process.wait(timeout=60) == 130
+    finally:
+        process.kill()
+    deadline = time.monotonic() + 10
+    while any(os.path.exists(f"/proc/{pid}") for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(os.path.exists(f"/proc/{pid}") for pid in workers)
