@@ -101,7 +101,7 @@ class TrialReport:
     seed: int
     result: TrialResult
     subgoals: tuple[SubgoalReport, ...]
-    record: TrialRecord | None
+    record: TrialRecord
     safety_events: int
     holds: dict[str, int]
     inference_ms_p50: dict[str, float]
@@ -211,21 +211,15 @@ class CellLoop:
         return self.sim.steps * self.sim.control_period
 
     # -- trials -----------------------------------------------------------------------------------
-    def run_trial(self, seed: int, on_tick: Callable[[CellLoop], None] | None = None) -> TrialReport:
-        """One trial from a reset with ``seed`` until the supervisor ends it (chain complete or timeout).
-
-        Args:
-            seed: the cell's reset seed (chassis pose, part noise).
-            on_tick: called after every control period (progress, interruption checks).
-        """
+    def run_trial(self, seed: int) -> TrialReport:
+        """One trial from a reset with ``seed`` (chassis pose, part noise) until the supervisor ends it (the
+        chain complete, or its timeout)."""
         wall_start = time.perf_counter()
         self._start(seed)
         steps, record = 0, None
         while record is None:
             record = self._tick()
             steps += 1
-            if on_tick is not None:
-                on_tick(self)
         slots = (self.coarse, self.refinement)
         return TrialReport(
             task=self.spec.name, seed=seed, result=self.sim.judge.result(), subgoals=self.sim.subgoal_reports(),

@@ -23,6 +23,7 @@ import numpy as np
 import pinocchio as pin
 
 from facet0_sim.fixtures.assembly import AssemblyFixture
+from facet0_sim.robot import ArmKinematics
 
 Pose = tuple[np.ndarray, np.ndarray]  # (p (3,) m, R (3, 3)) in the base frame
 _HALF_TURN = pin.exp3(np.array([0.0, 0.0, math.pi]))
@@ -139,6 +140,11 @@ class ScriptedExpert:
     def __init__(self, fixture: AssemblyFixture, config: ExpertConfig | None = None) -> None:
         self.fixture = fixture
         self.config = config or ExpertConfig()
+        # The wrist orientation every trial starts in (the cell resets the arm to its home posture), from the
+        # model rather than the first observation: an expert first asked mid-trial (the refinement slot's, on
+        # the first contact-critical sub-goal) must choose the same grasp and goal twins as one asked from the
+        # start (with the wrist at the align's start as its reference it stalled in the align of RAM seeds 60, 90).
+        self._nominal_tcp = ArmKinematics.from_mjcf().tcp_pose()[1]
         self.reset()
 
     def reset(self) -> None:
@@ -154,7 +160,6 @@ class ScriptedExpert:
         self._obs = observation
         if self._script is None:
             self._last = pose_to_target(observation.tcp_pose, OPEN)
-            self._nominal_tcp = observation.tcp_pose[1].copy()  # the wrist orientation the trial starts in
         if observation.part_held:
             self._part_in_tcp = self._relative_part_pose()
         if observation.subgoal_index != self._subgoal:

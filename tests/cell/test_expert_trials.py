@@ -104,3 +104,14 @@ def test_the_loop_runs_the_configured_backend_in_both_slots_at_the_nodes_rates()
 def test_expert_config_rejects_out_of_range_values_naming_the_field() -> None:
     with pytest.raises(ValueError, match=r"ExpertConfig.guarded_speed = 0.5 out of range \[0.0001, 0.1\]"):
         ExpertConfig(guarded_speed=0.5)
+
+
+def test_the_refinement_slots_expert_first_asked_at_the_align_completes_it() -> None:
+    """The refinement slot's scripted expert is first asked on the first contact-critical sub-goal; it must
+    take the same reference wrist orientation as the coarse slot's (RAM seed 90 stalled in the align)."""
+    trial = CellLoop("ram", LoopConfig(max_trial_time=14.0))
+    try:
+        report = trial.run_trial(90)
+    finally:
+        trial.close()
+    assert [s.completed for s in report.subgoals[:3]] == [True, True, True], report.subgoals
