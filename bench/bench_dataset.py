@@ -100,7 +100,8 @@ def run() -> list[tuple[str, float, str]]:
         return [
             ("image decode from a bag (rosbags CDR)", _decode_rate(bags[0]), "frames/s"),
             ("dataset build", report.samples_built / report.seconds, "samples/s (one process)"),
-            ("store size", size / report.samples_built, "bytes/sample (3 views 96x96, zstd)"),
+            ("store size (synthetic one-colour frames; a recorded sample is ~5.6 kB)", size / report.samples_built,
+             "bytes/sample"),
             (f"loader from the store (batch {BATCH}, 3 views, {WORKERS} workers)", stored, "batches/s"),
             (f"same batches decoded from the bags on the fly ({WORKERS} workers)", fly, "batches/s"),
         ]
