@@ -8,9 +8,9 @@ import sys
 from dataclasses import asdict, dataclass
 from typing import Any, Iterable, Sequence
 
+from facet0_ros.tooling import ALL_TASKS, int_in_range, task_selection
 from facet0_sim.tasks import TASKS
 
-ALL = "all"
 MAX_TRIALS = 1000
 JOB_TRIALS = 4  # trials per worker job: one cell model build serves this many
 
@@ -29,28 +29,6 @@ class TaskSummary:
     subgoal_success: dict[str, float]  # "index:verb" -> completion rate
 
 
-def _positive_int(name: str, upper: int):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if not 1 <= value <= upper:
-            raise argparse.ArgumentTypeError(f"{name} = {value} out of range [1, {upper}]")
-        return value
-    return parse
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seed must be an integer, got {text!r}") from None
-    if not 0 <= value < 2**31:
-        raise argparse.ArgumentTypeError(f"--seed = {value} out of range [0, 2^31)")
-    return value
-
-
 def add_parser(subparsers: Any) -> None:
     cell = subparsers.add_parser("cell", help="the simulated cell without ROS",
                                  description="The simulated cell in plain Python (no ROS).")
@@ -60,21 +38,16 @@ def add_parser(subparsers: Any) -> None:
         description="Run the scripted expert -> safety operator -> 200 Hz hybrid controller -> MuJoCo cell "
                     "loop on seeded randomised trials and print a per-task table: success, violation rate, "
                     "peak off-axis force, placement error, cycle time.")
-    check.add_argument("--task", default="ram", help=f"one of {', '.join(TASKS.names())} or {ALL} (default: ram)")
-    check.add_argument("--trials", type=_positive_int("--trials", MAX_TRIALS), default=3,
+    check.add_argument("--task", type=task_selection, default=("ram",),
+                       help=f"one of {', '.join(TASKS.names())} or {ALL_TASKS} (default: ram)")
+    check.add_argument("--trials", type=int_in_range("--trials", 1, MAX_TRIALS), default=3,
                        help=f"trials per task, [1, {MAX_TRIALS}] (default: 3)")
-    check.add_argument("--seed", type=_seed, default=0, help="seed of the first trial; trial i uses seed + i")
-    check.add_argument("--jobs", type=_positive_int("--jobs", 64), default=1,
+    check.add_argument("--seed", type=int_in_range("--seed", 0, 2**31 - 1), default=0,
+                       help="seed of the first trial; trial i uses seed + i")
+    check.add_argument("--jobs", type=int_in_range("--jobs", 1, 64), default=1,
                        help="worker processes (default: 1)")
     check.add_argument("--json", action="store_true", help="print one JSON object per task on stdout")
     check.set_defaults(func=run_check)
-
-
-def _tasks(name: str) -> tuple[str, ...]:
-    if name == ALL:
-        return TASKS.names()
-    TASKS.get(name)  # raises KeyError naming the closest task
-    return (name,)
 
 
 def _run_trials(job: tuple[str, tuple[int, ...]]) -> list[dict]:
@@ -122,11 +95,7 @@ def format_table(summaries: Iterable[TaskSummary]) -> str:
 
 
 def run_check(args: argparse.Namespace) -> int:
-    try:
-        tasks = _tasks(args.task)
-    except KeyError as error:
-        print(f"facet0 cell check: error: --task: {error.args[0]}", file=sys.stderr)
-        return 2
+    tasks = args.task
     seeds = tuple(range(args.seed, args.seed + args.trials))
     jobs = [(task, seeds[i:i + JOB_TRIALS]) for task in tasks for i in range(0, len(seeds), JOB_TRIALS)]
     by_task: dict[str, list[dict]] = {task: [] for task in tasks}

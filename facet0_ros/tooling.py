@@ -1,7 +1,9 @@
-"""What the command-line tools (``facet0 bag``, ``facet0 topic``) share: the one-line user error,
-a tool's own ROS session, spinning a node for a while, message classes by type name."""
+"""What the command-line tools (``facet0 bag``, ``facet0 topic``, ``cell check``, ``demos``) share: the
+one-line user error, an integer option in a range, a tool's own ROS session, spinning a node for a while,
+message classes by type name."""
 from __future__ import annotations
 
+import argparse
 import os
 import signal
 import sys
@@ -10,6 +12,7 @@ from contextlib import contextmanager
 from typing import Any, Callable, Iterator
 
 from facet0_ros.contract import import_message_type
+from facet0_sim.tasks import TASKS
 
 
 class ToolError(Exception):
@@ -32,6 +35,33 @@ def guarded(prog: str, func: Callable[[Any], int]) -> Callable[[Any], int]:
             return 1
 
     return command
+
+
+def int_in_range(name: str, low: int, high: int) -> Callable[[str], int]:
+    """An argparse ``type`` for an integer option in [low, high]; the error names the option and the range."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"{name} = {value} out of range [{low}, {high}]")
+        return value
+    return parse
+
+
+ALL_TASKS = "all"
+
+
+def task_selection(text: str) -> tuple[str, ...]:
+    """An argparse ``type`` for ``--task``: one task name, or ``all``; a typo names the closest task."""
+    if text == ALL_TASKS:
+        return TASKS.names()
+    try:
+        TASKS.get(text)
+    except KeyError as error:
+        raise argparse.ArgumentTypeError(str(error.args[0])) from None
+    return (text,)
 
 
 def message_class(type_name: str) -> type:

@@ -21,23 +21,11 @@ from facet0_ros.demos.record import (
     record_batch,
     remove_partial,
 )
+from facet0_ros.tooling import ALL_TASKS, int_in_range, task_selection
 from facet0_sim.tasks import TASKS
 
-ALL = "all"
 EVALUATION_SEEDS_FROM = 100_000  # held-out evaluation seeds start here (docs/data.md)
 MAX_EPISODES = 100_000
-
-
-def _int_in(name: str, low: int, high: int) -> Any:
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"{name} = {value} out of range [{low}, {high}]")
-        return value
-    return parse
 
 
 def _fraction(text: str) -> float:
@@ -64,10 +52,11 @@ def add_parser(subparsers: Any) -> None:
                     "skipped, unfinished ones (Ctrl-C, a crash) are removed and recorded again.",
         epilog=f"topics recorded: {' '.join(DEMO_TOPICS)}\n\n"
                "example: facet0 demos record --task all --episodes 240 --seed 0 --perturb 0.2 --jobs 2 -o data/demos")
-    record.add_argument("--task", required=True, help=f"one of {', '.join(TASKS.names())} or {ALL}")
-    record.add_argument("--episodes", type=_int_in("--episodes", 1, MAX_EPISODES), required=True,
+    record.add_argument("--task", type=task_selection, required=True,
+                        help=f"one of {', '.join(TASKS.names())} or {ALL_TASKS}")
+    record.add_argument("--episodes", type=int_in_range("--episodes", 1, MAX_EPISODES), required=True,
                         help="episodes per task; episode i has seed SEED + i")
-    record.add_argument("--seed", type=_int_in("--seed", 0, EVALUATION_SEEDS_FROM - 1), default=0,
+    record.add_argument("--seed", type=int_in_range("--seed", 0, EVALUATION_SEEDS_FROM - 1), default=0,
                         help=f"seed of each task's first episode, [0, {EVALUATION_SEEDS_FROM - 1}] (evaluation "
                              f"seeds start at {EVALUATION_SEEDS_FROM})")
     record.add_argument("--perturb", type=_fraction, default=0.0,
@@ -76,23 +65,16 @@ def add_parser(subparsers: Any) -> None:
     record.add_argument("--mode", choices=MODES, default=PLAIN,
                         help="plain: the plain-Python loop of the nodes' cores, no DDS (fast); lockstep: the ROS "
                              "graph in one process, recorded by the recorder node (default: plain)")
-    record.add_argument("--jobs", type=_int_in("--jobs", 1, 256), default=1, help="worker processes (default: 1)")
+    record.add_argument("--jobs", type=int_in_range("--jobs", 1, 256), default=1, help="worker processes (default: 1)")
     record.add_argument("--ray", metavar="ADDRESS", default=None,
                         help="run the episodes as tasks on a Ray cluster at ADDRESS ('local': a local instance); "
                              "needs the ray extra; the output folder must be shared by the cluster's machines")
-    record.add_argument("--batch", type=_int_in("--batch", 1, 1000), default=4,
+    record.add_argument("--batch", type=int_in_range("--batch", 1, 1000), default=4,
                         help="episodes per worker job (one cell is built per job; default: 4)")
     record.add_argument("--timeout", type=float, default=40.0, help="s of sim time before a trial fails (default 40)")
     record.add_argument("--params-dir", default="", help="folder of params files (default: the shipped params/)")
     record.add_argument("-o", "--output", required=True, type=Path, help="folder the episode bags go in")
     record.set_defaults(func=run_record)
-
-
-def _tasks(name: str) -> tuple[str, ...]:
-    if name == ALL:
-        return TASKS.names()
-    TASKS.get(name)  # KeyError naming the closest task
-    return (name,)
 
 
 def _check(args: argparse.Namespace) -> str | None:
@@ -113,11 +95,7 @@ def record_job(job: tuple[tuple[EpisodePlan, ...], str, str, str, float]) -> lis
 
 
 def run_record(args: argparse.Namespace) -> int:
-    try:
-        tasks = _tasks(args.task)
-    except KeyError as error:
-        print(f"facet0 demos record: error: --task: {error.args[0]}", file=sys.stderr)
-        return 2
+    tasks = args.task
     problem = _check(args)
     if problem:
         print(f"facet0 demos record: error: {problem}", file=sys.stderr)
