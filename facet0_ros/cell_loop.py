@@ -198,7 +198,6 @@ class CellLoop:
         self.supervisor_grid = PublishGrid(1.0 / p.task_supervisor.check_rate_hz)
         self._coarse_chunk: StampedChunk | None = None
         self._reading: ArmReading | None = None  # the latest, the safety operator's measured state
-        self._chunk_stamp = 0.0
         self._contact_critical = False
         self._safety_events = 0
 
@@ -344,7 +343,6 @@ class CellLoop:
             if mark is not None:
                 self._publish(PERTURBATION, to_msg(encode_perturbation(mark)), now)
         if self.safety.set_chunk(chunk, decision.stamp_s):
-            self._chunk_stamp = decision.stamp_s
             self._safety_step(now)
 
     def _safety_step(self, now: float) -> None:
@@ -355,11 +353,11 @@ class CellLoop:
         output = self.safety.step(now, state, self._contact_critical)
         if output is None:
             return
-        self._record(TARGET, lambda: to_msg(encode_target(output.target), stamp=time_msg(self._chunk_stamp)), now)
+        self._record(TARGET, lambda: to_msg(encode_target(output.target), stamp=time_msg(self.safety.stamp_s)), now)
         if output.events:
             self._safety_events += len(output.events)
             self._record(EVENTS, lambda: events_to_msg(output.events, time_msg(now)), now)
-        self.controller.on_target(output.target, self._chunk_stamp, now)
+        self.controller.on_target(output.target, self.safety.stamp_s, now)
 
     # -- control, sim and supervisor --------------------------------------------------------------
     def _control(self, now: float) -> None:
