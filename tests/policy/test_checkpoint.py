@@ -178,6 +178,22 @@ def test_a_save_failing_midway_leaves_the_old_checkpoint_intact_and_no_temporary
     assert load_checkpoint(tmp_path / "ckpt").provenance["step"] == 100
 
 
+def test_a_failing_swap_puts_the_old_checkpoint_back(tmp_path, monkeypatch) -> None:
+    save(tmp_path / "ckpt", step=100)
+    rename = checkpoint_module.os.rename
+
+    def failing_rename_into_place(source, destination):
+        if Path(destination) == tmp_path / "ckpt" and Path(source).name.endswith(".tmp"):
+            raise OSError("rename failed")
+        rename(source, destination)
+
+    monkeypatch.setattr(checkpoint_module.os, "rename", failing_rename_into_place)
+    with pytest.raises(OSError, match="rename failed"):
+        save(tmp_path / "ckpt", step=200)
+    assert [p.name for p in tmp_path.iterdir()] == ["ckpt"]
+    assert load_checkpoint(tmp_path / "ckpt").provenance["step"] == 100
+
+
 def test_a_failing_first_save_leaves_no_folder_at_all(tmp_path, monkeypatch) -> None:
     monkeypatch.setattr(checkpoint_module, "_fsync", lambda path: (_ for _ in ()).throw(OSError("fsync failed")))
     with pytest.raises(OSError, match="fsync failed"):
