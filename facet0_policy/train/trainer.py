@@ -1,0 +1,389 @@
+"""The training loop: seeded, resumable from its last checkpoint, data-parallel under ``torchrun``.
+
+An output folder holds ``checkpoint/`` (the latest model: what a backend loads and what ships),
+``resume/`` (the optimisers' state and the step, written with every checkpoint), ``train_log.csv``
+(one row per validation pass) and ``curves.png``. Running the same command again resumes from
+``resume/``; the sample order after a resume is drawn afresh from the seed and the step.
+
+The coarse model alternates its two branches with separate AdamW optimisers (the semantic one on
+every ``semantic_every``-th update, 4 : 1 by default): the losses are never summed.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from torch import Tensor, nn
+from torch.utils.data import DataLoader, WeightedRandomSampler
+
+from facet0_policy.checkpoint import load_checkpoint, save_checkpoint
+from facet0_policy.data.config import SampleConfig
+from facet0_policy.data.store import Manifest
+from facet0_policy.data.transforms import fit_normalizer
+from facet0_policy.interface import Normalizer
+from facet0_policy.model.coarse import CoarsePolicyModel
+from facet0_policy.model.config import CoarseModelConfig, RefinementModelConfig
+from facet0_policy.model.inputs import REQUIRED_STATS
+from facet0_policy.model.refinement import RefinementModel
+from facet0_policy.model.vocab import Tokenizer, task_vocabulary
+from facet0_policy.train.config import TrainConfig
+from facet0_policy.train.data import ModelSamples, mixture_weights, sample_tiers
+
+LOG_FILE = "train_log.csv"
+CURVES_FILE = "curves.png"
+CHECKPOINT_DIR = "checkpoint"
+RESUME_DIR = "resume"
+LOG_FIELDS = ("step", "wall_s", "steps_per_s", "lr", "train_action", "train_wrench", "train_semantic",
+              "val_action", "val_wrench", "val_semantic", "val_answer_accuracy", "val_position_mm")
+_LENGTH_FIELDS = ("instruction_length", "max_subgoals", "answer_length")
+
+
+@dataclass(frozen=True)
+class Distributed:
+    """This process's place in a ``torchrun`` job (rank 0 of 1 without one)."""
+
+    rank: int = 0
+    world: int = 1
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    @staticmethod
+    def from_env(device: torch.device) -> Distributed:
+        world = int(os.environ.get("WORLD_SIZE", "1"))
+        if world == 1:
+            return Distributed()
+        if not torch.distributed.is_initialized():
+            torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
+        return Distributed(torch.distributed.get_rank(), world)
+
+
+def model_config(config: TrainConfig, dataset: SampleConfig) -> CoarseModelConfig | RefinementModelConfig:
+    """The model configuration: the train config's ``model`` fields with the dataset's layout and the vocabulary."""
+    fields = {"vocabulary": task_vocabulary(), "horizon": dataset.horizon, "history_length": dataset.history_length,
+              **config.model}
+    if config.kind == "coarse":
+        fields.setdefault("views", dataset.views)
+        return CoarseModelConfig.from_dict(fields)
+    return RefinementModelConfig.from_dict(fields)
+
+
+def build_model(config: CoarseModelConfig | RefinementModelConfig) -> nn.Module:
+    return CoarsePolicyModel(config) if isinstance(config, CoarseModelConfig) else RefinementModel(config)
+
+
+class Objective(nn.Module):
+    """The model with the loss of one branch as its forward (what DistributedDataParallel wraps)."""
+
+    def __init__(self, model: nn.Module) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, batch: dict[str, Tensor], branch: str) -> tuple[Tensor, dict[str, float]]:
+        if branch == "semantic":
+            return self.model.semantic_loss(batch)
+        if isinstance(self.model, CoarsePolicyModel):
+            return self.model.action_wrench_loss(batch)
+        return self.model.loss(batch)
+
+
+def branches(config: TrainConfig) -> Callable[[int], str]:
+    """Update k -> its branch: the semantic one on k % semantic_every == semantic_every - 1 (coarse only)."""
+    every = config.semantic_every if config.kind == "coarse" else 0
+    return lambda k: "semantic" if every and k % every == every - 1 else "action"
+
+
+def learning_rate(config: TrainConfig, peak: float, step: int) -> float:
+    """Linear warm-up to ``peak``, then cosine decay to 10 % of it at ``config.steps``."""
+    if step < config.warmup_steps:
+        return peak * (step + 1) / config.warmup_steps
+    progress = min(1.0, (step - config.warmup_steps) / max(1, config.steps - config.warmup_steps))
+    return peak * (0.1 + 0.9 * 0.5 * (1.0 + math.cos(math.pi * progress)))
+
+
+def optimizers(model: nn.Module, config: TrainConfig) -> dict[str, torch.optim.Optimizer]:
+    """Branch -> AdamW: "action" (the action–wrench branch, or the refinement model) and "semantic" (coarse)."""
+    if isinstance(model, CoarsePolicyModel):
+        return {"action": torch.optim.AdamW(model.action_parameters(), config.lr, weight_decay=config.weight_decay),
+                "semantic": torch.optim.AdamW(model.semantic_parameters(), config.semantic_lr,
+                                              weight_decay=config.weight_decay)}
+    return {"action": torch.optim.AdamW(model.parameters(), config.lr, weight_decay=config.weight_decay)}
+
+
+# ----- resume state: the optimisers in safetensors, never pickled -----
+def save_optimizers(folder: Path, optimizers_: dict[str, torch.optim.Optimizer], step: int) -> None:
+    """Write ``folder`` atomically: one safetensors file of every optimiser's tensors and a JSON of the rest."""
+    temporary = folder.with_name(f".tmp-{folder.name}")
+    shutil.rmtree(temporary, ignore_errors=True)
+    temporary.mkdir(parents=True)
+    tensors: dict[str, Tensor] = {}
+    meta: dict[str, Any] = {"step": step, "optimizers": {}}
+    for name, optimizer in optimizers_.items():
+        state = optimizer.state_dict()
+        scalars = {}
+        for pid, entries in state["state"].items():
+            for key, value in entries.items():
+                if torch.is_tensor(value):
+                    tensors[f"{name}.{pid}.{key}"] = value.detach().cpu().contiguous()
+                else:
+                    scalars[f"{pid}.{key}"] = value
+        meta["optimizers"][name] = {"param_groups": state["param_groups"], "scalars": scalars}
+    save_file(tensors, str(temporary / "optimizers.safetensors"))
+    (temporary / "resume.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
+    old = folder.with_name(f".old-{folder.name}")
+    shutil.rmtree(old, ignore_errors=True)
+    if folder.exists():
+        os.replace(folder, old)
+    os.replace(temporary, folder)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def load_optimizers(folder: Path, optimizers_: dict[str, torch.optim.Optimizer]) -> int:
+    """Restore the optimisers from ``folder``; the step it was written at."""
+    meta = json.loads((folder / "resume.json").read_text(encoding="utf-8"))
+    tensors = load_file(str(folder / "optimizers.safetensors"))
+    for name, optimizer in optimizers_.items():
+        saved = meta["optimizers"][name]
+        state: dict[int, dict[str, Any]] = {}
+        for key, value in saved["scalars"].items():
+            pid, entry = key.split(".", 1)
+            state.setdefault(int(pid), {})[entry] = value
+        prefix = f"{name}."
+        for key, value in tensors.items():
+            if key.startswith(prefix):
+                pid, entry = key[len(prefix):].split(".", 1)
+                state.setdefault(int(pid), {})[entry] = value
+        optimizer.load_state_dict({"state": state, "param_groups": saved["param_groups"]})
+    return int(meta["step"])
+
+
+# ----- the loop -----
+class Trainer:
+    """One training run into ``output`` (see the module docstring).
+
+    Args:
+        config: the training configuration.
+        dataset: the built dataset directory.
+        output: the run folder.
+        device: "cpu", "cuda" or "cuda:N".
+        init: a checkpoint folder whose weights and statistics start the run (fine-tuning), or None.
+        progress: draw a progress bar (rank 0).
+    """
+
+    def __init__(self, config: TrainConfig, dataset: Path, output: Path, device: str = "cpu",
+                 init: Path | None = None, progress: bool = True) -> None:
+        self.config, self.dataset, self.output = config, Path(dataset), Path(output)
+        self.device = torch.device(device)
+        self.progress = progress
+        torch.set_num_threads(config.threads or os.cpu_count() or 1)
+        self.dist = Distributed.from_env(self.device)
+        manifest = Manifest.load(self.dataset)
+        self.model_config = model_config(config, manifest.config)
+        self.tokenizer = Tokenizer(self.model_config.vocabulary)
+        resume = self.output / CHECKPOINT_DIR
+        start = resume if (resume / "checkpoint.json").exists() else init
+        torch.manual_seed(config.seed)
+        self.model = build_model(self.model_config).to(self.device)
+        self.normalizer = self._load_start(start) if start else fit_normalizer(self.dataset, "train",
+                                                                               config.normalizer_samples, config.seed)
+        self.optimizers = optimizers(self.model, config)
+        self.step = 0
+        if start == resume and (self.output / RESUME_DIR / "resume.json").exists():
+            self.step = load_optimizers(self.output / RESUME_DIR, self.optimizers)
+        lengths = {k: getattr(self.model_config, k) for k in _LENGTH_FIELDS if hasattr(self.model_config, k)}
+        self.train_set = ModelSamples(self.dataset, "train", self.model_config, self.normalizer, self.tokenizer,
+                                      lengths)
+        self.val_set = ModelSamples(self.dataset, "val", self.model_config, self.normalizer, self.tokenizer, lengths)
+        if len(self.train_set) == 0:
+            raise ValueError(f"{self.dataset}: the train split has no samples")
+        self.weights = mixture_weights(sample_tiers(self.train_set.samples), config.mixture)
+        self.objective: nn.Module = Objective(self.model)
+        if self.dist.world > 1:
+            self.objective = nn.parallel.DistributedDataParallel(self.objective, find_unused_parameters=True)
+        self.branch = branches(config)
+
+    def _load_start(self, folder: Path) -> Normalizer:
+        checkpoint = load_checkpoint(folder, kind=self.config.kind, required_stats=REQUIRED_STATS,
+                                     expect={k: list(v) if isinstance(v, tuple) else v
+                                             for k, v in self.model_config.to_dict().items()
+                                             if k in ("columns", "horizon", "history_length", "views", "vocabulary")})
+        self.model.load_state_dict(checkpoint.state_dict)
+        return checkpoint.normalizer
+
+    def batches(self) -> Iterator[dict[str, Tensor]]:
+        """Training batches drawn under the mixture pyramid, seeded by the seed, the rank and the step."""
+        generator = torch.Generator().manual_seed(self.config.seed * 1_000_003 + self.dist.rank * 7919 + self.step)
+        remaining = (self.config.steps - self.step) * self.config.batch_size
+        sampler = WeightedRandomSampler(torch.as_tensor(self.weights), max(remaining, 1), replacement=True,
+                                        generator=generator)
+        loader = DataLoader(self.train_set, self.config.batch_size, sampler=sampler, num_workers=self.config.workers,
+                            prefetch_factor=4 if self.config.workers else None, drop_last=True,
+                            persistent_workers=False)
+        for batch in loader:
+            yield {k: v.to(self.device) for k, v in batch.items()}
+
+    def update(self, batch: dict[str, Tensor]) -> dict[str, float]:
+        branch = self.branch(self.step)
+        optimizer = self.optimizers[branch]
+        peak = self.config.semantic_lr if branch == "semantic" else self.config.lr
+        for group in optimizer.param_groups:
+            group["lr"] = learning_rate(self.config, peak, self.step)
+        self.model.train()
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.config.bf16):
+            loss, parts = self.objective(batch, branch)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_([p for g in optimizer.param_groups for p in g["params"]],
+                                       self.config.grad_clip)
+        optimizer.step()
+        self.step += 1
+        return parts
+
+    @torch.no_grad()
+    def validate(self) -> dict[str, float]:
+        """Validation losses on a fixed subset of the val split (fixed noise), and one batch's sampled chunk error."""
+        if len(self.val_set) == 0:
+            return {}
+        self.model.eval()
+        count = min(len(self.val_set), self.config.val_batches * self.config.batch_size)
+        picks = np.random.default_rng(self.config.seed).permutation(len(self.val_set))[:count]
+        loader = DataLoader(torch.utils.data.Subset(self.val_set, picks.tolist()), self.config.batch_size)
+        torch.manual_seed(self.config.seed + 1)  # the same noise and tau at every pass: comparable losses
+        totals: dict[str, list[float]] = {}
+        first: dict[str, Tensor] | None = None
+        for batch in loader:
+            batch = {k: v.to(self.device) for k, v in batch.items()}
+            first = first or batch
+            for branch in ("action", "semantic") if isinstance(self.model, CoarsePolicyModel) else ("action",):
+                _, parts = Objective(self.model)(batch, branch)
+                for key, value in parts.items():
+                    totals.setdefault(key, []).append(value)
+        result = {f"val_{k}": float(np.mean(v)) for k, v in totals.items()}
+        if first is not None:
+            result["val_position_mm"] = self.position_error_mm(first)
+        torch.manual_seed(self.config.seed + self.step)
+        return result
+
+    def position_error_mm(self, batch: dict[str, Tensor]) -> float:
+        """mm, mean distance of the first 10 generated rows' positions from the demonstrated ones (valid rows)."""
+        if isinstance(self.model, CoarsePolicyModel):
+            output = self.model.sample(batch)
+        else:
+            output = self.model(batch, self.model.corrupt(batch["target"]))
+        stats = self.normalizer.stats["relative_chunk"]
+        std = torch.tensor(np.array(stats.std[:3]), dtype=output.dtype)
+        error = (output[:, :10, :3] - batch["target"][:, :10, :3]) * std
+        mask = batch["action_mask"][:, :10]
+        return float(error.norm(dim=-1)[mask].mean() * 1e3) if mask.any() else math.nan
+
+    def save(self) -> None:
+        if not self.dist.main:
+            return
+        save_checkpoint(self.output / CHECKPOINT_DIR, kind=self.config.kind, state_dict=self.model.state_dict(),
+                        model_config=self.model_config.to_dict(), train_config=self.config.to_dict(),
+                        normalizer=self.normalizer, dataset=self.dataset, step=self.step)
+        save_optimizers(self.output / RESUME_DIR, self.optimizers, self.step)
+
+    def run(self) -> Path:
+        """Train to ``config.steps`` (resuming where a previous run stopped); the checkpoint folder."""
+        self.output.mkdir(parents=True, exist_ok=True)
+        log = TrainLog(self.output / LOG_FILE) if self.dist.main else None
+        from tqdm import tqdm  # noqa: PLC0415 (only a training run draws a bar)
+
+        bar = tqdm(total=self.config.steps, initial=self.step, unit="step", desc=f"train {self.config.kind}",
+                   disable=not (self.progress and self.dist.main), dynamic_ncols=True)
+        window: dict[str, list[float]] = {}
+        started, steps_at_start = time.monotonic(), self.step
+        try:
+            for batch in self.batches():
+                if self.step >= self.config.steps:
+                    break
+                parts = self.update(batch)
+                for key, value in parts.items():
+                    window.setdefault(f"train_{key}", []).append(value)
+                bar.update(1)
+                bar.set_postfix({k.removeprefix("train_"): f"{np.mean(v[-50:]):.3g}" for k, v in window.items()
+                                 if k != "train_answer_accuracy"})
+                if self.step % self.config.val_every == 0 or self.step == self.config.steps:
+                    if log is not None:
+                        rate = (self.step - steps_at_start) / max(time.monotonic() - started, 1e-9)
+                        row = {"step": self.step, "wall_s": time.monotonic() - started, "steps_per_s": rate,
+                               "lr": learning_rate(self.config, self.config.lr, self.step),
+                               **{k: float(np.mean(v)) for k, v in window.items() if k in LOG_FIELDS},
+                               **self.validate()}
+                        log.append(row)
+                        bar.write(log.describe(row))
+                    window = {}
+                if self.step % self.config.checkpoint_every == 0 or self.step == self.config.steps:
+                    self.save()
+        except KeyboardInterrupt:
+            self.save()
+            raise
+        finally:
+            bar.close()
+        if self.step >= self.config.steps:
+            self.save()
+        if log is not None:
+            log.plot(self.output / CURVES_FILE)
+        return self.output / CHECKPOINT_DIR
+
+
+class TrainLog:
+    """``train_log.csv``: one row per validation pass, appended (a resumed run continues the file)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def append(self, row: dict[str, float]) -> None:
+        new = not self.path.exists()
+        with open(self.path, "a", newline="", encoding="utf-8") as stream:
+            writer = csv.DictWriter(stream, LOG_FIELDS, extrasaction="ignore")
+            if new:
+                writer.writeheader()
+            writer.writerow({k: row.get(k, "") for k in LOG_FIELDS})
+
+    @staticmethod
+    def describe(row: dict[str, float]) -> str:
+        shown = [f"{k}={row[k]:.4g}" for k in LOG_FIELDS[4:] if isinstance(row.get(k), float) and math.isfinite(row[k])]
+        return f"step {int(row['step'])}: " + " ".join(shown)
+
+    def rows(self) -> list[dict[str, float]]:
+        with open(self.path, encoding="utf-8") as stream:
+            return [{k: float(v) for k, v in r.items() if v not in ("", None)} for r in csv.DictReader(stream)]
+
+    def plot(self, png: Path) -> None:
+        """The loss curves (train and validation, per branch) and the sampled position error, to ``png``."""
+        import matplotlib  # noqa: PLC0415 (only when a run ends)
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt  # noqa: PLC0415 (as above)
+
+        rows = self.rows()
+        if not rows:
+            return
+        panels = (("action", ("train_action", "val_action")), ("wrench", ("train_wrench", "val_wrench")),
+                  ("semantic", ("train_semantic", "val_semantic")), ("position mm", ("val_position_mm",)))
+        figure, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.2))
+        for axis, (title, keys) in zip(axes, panels):
+            for key in keys:
+                points = [(r["step"], r[key]) for r in rows if key in r]
+                if points:
+                    axis.plot(*zip(*points), label=key.split("_")[0])
+            axis.set_title(title)
+            axis.set_xlabel("step")
+            axis.set_yscale("log")
+            axis.legend(fontsize=7)
+        figure.tight_layout()
+        figure.savefig(png, dpi=100)
+        plt.close(figure)

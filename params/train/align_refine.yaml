@@ -1,0 +1,27 @@
+# The refinement expert of `align`: a direct correction of the coarse chunk from the wrist view,
+# trained on the contact-critical samples (align, place, push, press) and the recovery episodes.
+# facet0 train refinement --dataset data/dataset --config params/train/align_refine.yaml -o runs/train/align_refine
+kind: refinement
+model:
+  views: [wrist]
+  width: 96
+  heads: 4
+  layers: 2
+  channels: [24, 48, 64, 96]
+  grid: 3
+  coarse_noise: 0.5
+steps: 10000
+batch_size: 32
+lr: 3.0e-4
+warmup_steps: 300
+mixture:
+  fundamental: 0.0
+  precision: 1.0
+  recovery: 0.3
+val_every: 500
+val_batches: 8
+checkpoint_every: 500
+seed: 0
+threads: 0
+workers: 1
+bf16: false
