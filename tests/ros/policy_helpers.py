@@ -65,9 +65,11 @@ class PolicyInputs:
         scene: what the state and the expert view show.
         task: the task whose sub-goals ``set_subgoal`` publishes.
         step_s: s of sim time per advance step (also the state/wrench/expert-view period).
+        image_size: (height, width) px of the frames it publishes.
     """
 
-    def __init__(self, ros: Any, scene: RamScene | None = None, task: str = "ram", step_s: float = 0.01) -> None:
+    def __init__(self, ros: Any, scene: RamScene | None = None, task: str = "ram", step_s: float = 0.01,
+                 image_size: tuple[int, int] = (8, 12)) -> None:
         self.ros = ros
         self.scene = scene or RamScene()
         self.task = task
@@ -77,7 +79,7 @@ class PolicyInputs:
         self.state_on = True
         self.force_n = 0.0  # along tool z, what the wrench stream reads
         self._next_frame = self.now
-        self._image = np.full((8, 12, 3), 90, np.uint8)
+        self._image = np.full((*image_size, 3), 90, np.uint8)
 
     def set_subgoal(self, index: int) -> None:
         self.ros.publish("/task/subgoal", StatusToSubgoal(self.task).to_msg(command(self.task, index)))
