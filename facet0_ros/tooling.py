@@ -1,9 +1,10 @@
-"""What the command-line tools (``facet0 bag``, ``facet0 topic``, ``cell check``, ``demos``) share: the
-one-line user error, an integer option in a range, a tool's own ROS session, spinning a node for a while,
-message classes by type name."""
+"""What the command-line tools (``facet0 bag``, ``facet0 topic``, ``cell check``, ``run``, ``demos``) share: the
+one-line user error, an integer option in a range, ``--policy`` and its checkpoints, a success rate with its
+confidence interval, a tool's own ROS session, spinning a node for a while, message classes by type name."""
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -11,6 +12,14 @@ import time
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator
 
+from facet0_policy.presets import (
+    DEFAULT_LEARNED,
+    DEFAULT_POLICY,
+    POLICIES,
+    ResolvedPolicy,
+    require_backends,
+    resolve_policy,
+)
 from facet0_ros.contract import import_message_type
 from facet0_sim.tasks import TASKS
 
@@ -62,6 +71,74 @@ def task_selection(text: str) -> tuple[str, ...]:
     except KeyError as error:
         raise argparse.ArgumentTypeError(str(error.args[0])) from None
     return (text,)
+
+
+def policy_name(text: str) -> str:
+    """An argparse ``type`` for ``--policy``: a name of facet0_policy.presets.POLICIES; a typo names the closest."""
+    try:
+        POLICIES.get(text)
+    except KeyError as error:
+        raise argparse.ArgumentTypeError(str(error.args[0])) from None
+    return text
+
+
+def add_policy_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--policy NAME``, ``--checkpoint DIR`` (the coarse slot's) and ``--refinement-checkpoint DIR``."""
+    parser.add_argument("--policy", type=policy_name, default=DEFAULT_POLICY,
+                        help=f"the policy by name: {', '.join(POLICIES.names())} (default: {DEFAULT_POLICY}; "
+                             f"learned: an alias of {DEFAULT_LEARNED})")
+    parser.add_argument("--checkpoint", default=None, metavar="DIR",
+                        help="the coarse policy's checkpoint folder instead of the policy's own (a path, or a "
+                             "shipped checkpoint's name)")
+    parser.add_argument("--refinement-checkpoint", default=None, metavar="DIR",
+                        help="the refinement slot's checkpoint folder instead of the policy's own")
+
+
+def policy_from_args(args: argparse.Namespace, registered: Any = None) -> ResolvedPolicy:
+    """The policy ``--policy`` / ``--checkpoint`` / ``--refinement-checkpoint`` name, its backends registered.
+
+    Args:
+        args: parsed with :func:`add_policy_arguments`.
+        registered: the backend names to check against (default: the installed packages' registry).
+
+    Raises:
+        KeyError, ValueError, FileNotFoundError: an unknown name, a checkpoint for a backend without
+            weights, a checkpoint that is not there, a backend no package registers (one line each).
+    """
+    policy = resolve_policy(args.policy, args.checkpoint, args.refinement_checkpoint)
+    if registered is None:
+        from facet0_policy.interface import default_backends  # noqa: PLC0415 (reads the entry points: only when a command runs)
+
+        registered = default_backends()
+    require_backends(policy, registered)
+    return policy
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of a success rate ``successes / n`` (z = 1.96: 95 %); 8/10 -> (0.490, 0.943).
+
+    Args:
+        successes: [0, n]; n: trials, >= 1; z: the normal quantile of the confidence level.
+    """
+    if n < 1 or not 0 <= successes <= n:
+        raise ValueError(f"wilson_interval: {successes} successes of {n} trials, need 0 <= successes <= n, n >= 1")
+    p, z2 = successes / n, z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def format_rate(successes: int, n: int) -> str:
+    """``84% [71-92]``: the rate and its 95 % Wilson interval, in percent."""
+    low, high = wilson_interval(successes, n)
+    return f"{successes / n:.0%} [{100 * low:.0f}-{100 * high:.0f}]"
+
+
+def policy_line(policy: str, checkpoint: str, refinement_checkpoint: str) -> str:
+    """``policy NAME`` and its checkpoints, one line above a results table."""
+    folders = [f"{slot} checkpoint {path}" for slot, path in (("coarse", checkpoint),
+                                                               ("refinement", refinement_checkpoint)) if path]
+    return f"policy {policy}" + (f" ({', '.join(folders)})" if folders else "")
 
 
 def message_class(type_name: str) -> type:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from facet0_policy.presets import ResolvedPolicy
 from facet0_ros.config.arm_driver import ArmDriverConfig
 from facet0_ros.config.camera_driver import CameraDriverConfig
 from facet0_ros.config.cell_sim import CellSimConfig
@@ -67,6 +68,18 @@ class CellParams:
         for node, backend in backends.items():
             replaced[node] = dataclasses.replace(replaced[node], backend=backend)
         return dataclasses.replace(self, **replaced)
+
+    def with_policy(self, policy: ResolvedPolicy) -> CellParams:
+        """These configs with the policy nodes' ``backend`` and ``checkpoint`` from ``policy`` (a named policy)."""
+        return dataclasses.replace(self, **{node: dataclasses.replace(getattr(self, node), **values)
+                                            for node, values in policy_parameters(policy).items()})
+
+
+def policy_parameters(policy: ResolvedPolicy) -> dict[str, dict[str, str]]:
+    """The policy nodes' parameters a named policy sets: node -> {"backend", "checkpoint"}. Every mode takes
+    them from here: the plain loop (:meth:`CellParams.with_policy`), lockstep and realtime (node overrides)."""
+    return {"coarse_policy": {"backend": policy.coarse_backend, "checkpoint": policy.coarse_checkpoint},
+            "refinement_expert": {"backend": policy.refinement_backend, "checkpoint": policy.refinement_checkpoint}}
 
 
 def _config_type(node: str) -> type:

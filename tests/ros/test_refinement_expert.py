@@ -8,6 +8,7 @@ import pytest
 from policy_helpers import SIM_TIME, PolicyInputs, RamScene, latest_status, status_values
 
 from facet0_policy.interface import VIEWS, BackendConfig, PolicyObservation, advance_chunk, data_ticks
+from facet0_policy.passthrough import PassThroughBackend
 from facet0_ros.contract import load_contract
 from facet0_ros.messages import to_msg
 from facet0_ros.nodes.refinement_expert_node import RefinementConfig, RefinementCore, RefinementExpertNode, StampedChunk
@@ -64,6 +65,23 @@ def test_core_refines_contact_critical_subgoals_with_the_expert() -> None:
     assert no_coarse.mode == "refine"
     held = core.step(_observation(10.15, subgoal_index=2, wrench_valid=False), None)
     assert held.chunk is None and "wrench stale" in held.reason
+
+
+def test_the_passthrough_backend_refines_to_the_rows_the_core_passes_through() -> None:
+    """The refinement ablation: on a contact-critical sub-goal the passthrough backend publishes the rows the
+    core's own pass-through publishes in free space, and holds where that holds (the stamp is the decision
+    time, less than one row later than the pass-through's)."""
+    core = RefinementCore(RefinementConfig(), PassThroughBackend(BackendConfig()), PERIOD)
+    coarse = StampedChunk(10.0, coarse_chunk())
+    now = 10.0 + 0.21  # 3 rows elapsed
+    refined = core.step(_observation(now, subgoal_index=2), coarse)  # align: contact-critical
+    passed = core.step(_observation(now, subgoal_index=1), coarse)  # hold: free space
+    assert (refined.mode, passed.mode) == ("refine", "pass_through")
+    assert np.array_equal(refined.chunk, passed.chunk) and np.array_equal(refined.chunk, advance_chunk(coarse.chunk, 3))
+    assert refined.stamp_s == now and 0.0 <= refined.stamp_s - passed.stamp_s < PERIOD
+    for stale in (None, StampedChunk(now - 0.6, coarse_chunk())):  # missing, older than coarse_max_age_s
+        held = core.step(_observation(now, subgoal_index=2), stale)
+        assert held.chunk is None and "coarse chunk" in held.reason
 
 
 def _start(ros, subgoal_index: int, scene: RamScene = RamScene()) -> tuple[RefinementExpertNode, PolicyInputs, list]:
