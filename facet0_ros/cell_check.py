@@ -1,4 +1,4 @@
-"""``facet0 cell check``: seeded trials of the plain-Python loop, and a per-task results table."""
+"""``facet0 cell check``: seeded trials of the plain-Python loop under a named policy, and a per-task results table."""
 from __future__ import annotations
 
 import argparse
@@ -8,7 +8,18 @@ import sys
 from dataclasses import asdict, dataclass
 from typing import Any, Iterable, Sequence
 
-from facet0_ros.tooling import ALL_TASKS, int_in_range, task_selection
+from facet0_policy.presets import ResolvedPolicy
+from facet0_ros.tooling import (
+    ALL_TASKS,
+    USER_ERRORS,
+    add_policy_arguments,
+    format_rate,
+    int_in_range,
+    policy_from_args,
+    policy_line,
+    task_selection,
+    wilson_interval,
+)
 from facet0_sim.tasks import TASKS
 
 MAX_TRIALS = 1000
@@ -17,16 +28,21 @@ JOB_TRIALS = 4  # trials per worker job: one cell model build serves this many
 
 @dataclass(frozen=True)
 class TaskSummary:
-    """Per-task figures over its trials (the paper's protocol metrics)."""
+    """Per-task figures over its trials (the paper's protocol metrics), and the policy that ran them."""
 
     task: str
     trials: int
+    successes: int
     success_rate: float
+    success_ci95: tuple[float, float]  # the 95 % Wilson interval of success_rate
     violation_rate: float
     peak_off_axis_force: float  # N, max over trials
     placement_error_mm: float  # mean over trials that reached insertion
     cycle_time: float  # s, mean over successful trials
     subgoal_success: dict[str, float]  # "index:verb" -> completion rate
+    policy: str = ""  # its label ("learned -> align" for an alias)
+    checkpoint: str = ""  # the coarse slot's checkpoint folder ("" for none)
+    refinement_checkpoint: str = ""
 
 
 def add_parser(subparsers: Any) -> None:
@@ -34,10 +50,11 @@ def add_parser(subparsers: Any) -> None:
                                  description="The simulated cell in plain Python (no ROS).")
     commands = cell.add_subparsers(dest="cell_command", metavar="COMMAND", required=True)
     check = commands.add_parser(
-        "check", help="run the scripted expert through safety and control on seeded trials",
-        description="Run the scripted expert -> safety operator -> 200 Hz hybrid controller -> MuJoCo cell "
-                    "loop on seeded randomised trials and print a per-task table: success, violation rate, "
-                    "peak off-axis force, placement error, cycle time.")
+        "check", help="run a policy through safety and control on seeded trials",
+        description="Run the policy (--policy: coarse slot -> refinement slot) -> safety operator -> 200 Hz "
+                    "hybrid controller -> MuJoCo cell loop on seeded randomised trials and print a per-task "
+                    "table: success with its 95 % Wilson interval, violation rate, peak off-axis force, "
+                    "placement error, cycle time.")
     check.add_argument("--task", type=task_selection, default=("ram",),
                        help=f"one of {', '.join(TASKS.names())} or {ALL_TASKS} (default: ram)")
     check.add_argument("--trials", type=int_in_range("--trials", 1, MAX_TRIALS), default=3,
@@ -46,16 +63,22 @@ def add_parser(subparsers: Any) -> None:
                        help="seed of the first trial; trial i uses seed + i")
     check.add_argument("--jobs", type=int_in_range("--jobs", 1, 64), default=1,
                        help="worker processes (default: 1)")
+    add_policy_arguments(check)
     check.add_argument("--json", action="store_true", help="print one JSON object per task on stdout")
     check.set_defaults(func=run_check)
 
 
-def _run_trials(job: tuple[str, tuple[int, ...]]) -> list[dict]:
-    """Worker: one task's seeds through a fresh loop; plain dicts cross the process boundary."""
-    from facet0_ros.cell_loop import CellLoop  # noqa: PLC0415 (the loop loads the sim, mujoco: only when a check runs, not for facet0 --help)
+Job = tuple[str, tuple[int, ...], ResolvedPolicy]  # task, seeds, policy
 
-    task, seeds = job
-    loop = CellLoop(task)
+
+def _run_trials(job: Job) -> list[dict]:
+    """Worker: one task's seeds through a fresh loop running the job's policy; plain dicts cross the process
+    boundary."""
+    from facet0_ros.cell_loop import CellLoop  # noqa: PLC0415 (the loop loads the sim, mujoco: only when a check runs, not for facet0 --help)
+    from facet0_ros.config.cell import CellParams  # noqa: PLC0415 (with the loop)
+
+    task, seeds, policy = job
+    loop = CellLoop(task, params=CellParams.load().with_policy(policy))
     try:
         return [_report_dict(loop.run_trial(seed)) for seed in seeds]
     finally:
@@ -67,37 +90,47 @@ def _report_dict(report: Any) -> dict:
             "subgoals": [asdict(s) for s in report.subgoals], "wall_time": report.wall_time}
 
 
-def summarise(task: str, reports: Sequence[dict]) -> TaskSummary:
+def summarise(task: str, reports: Sequence[dict], policy: ResolvedPolicy | None = None) -> TaskSummary:
     results = [r["result"] for r in reports]
     n = len(results)
+    successes = sum(bool(r["success"]) for r in results)
     placement = [r["placement_error_mm"] for r in results if math.isfinite(r["placement_error_mm"])]
     cycles = [r["cycle_time"] for r in results if r["success"]]
     verbs = [s["verb"] for s in reports[0]["subgoals"]]
     subgoal_success = {f"{i}:{v}": sum(r["subgoals"][i]["completed"] for r in reports) / n for i, v in enumerate(verbs)}
     return TaskSummary(
-        task=task, trials=n, success_rate=sum(r["success"] for r in results) / n,
+        task=task, trials=n, successes=successes, success_rate=successes / n,
+        success_ci95=wilson_interval(successes, n),
         violation_rate=sum(r["violation"] for r in results) / n,
         peak_off_axis_force=max(r["peak_off_axis_force"] for r in results),
         placement_error_mm=sum(placement) / len(placement) if placement else math.nan,
         cycle_time=sum(cycles) / len(cycles) if cycles else math.nan,
-        subgoal_success=subgoal_success)
+        subgoal_success=subgoal_success, **(policy.report_fields() if policy else {}))
 
 
 def format_table(summaries: Iterable[TaskSummary]) -> str:
-    header = (f"{'task':<6} {'trials':>6} {'success':>8} {'violations':>10} {'peak off-axis N':>15} "
+    summaries = list(summaries)
+    header = (f"{'task':<6} {'trials':>6} {'success [95% CI]':>16} {'violations':>10} {'peak off-axis N':>15} "
               f"{'placement mm':>12} {'cycle s':>8}  sub-goal completion")
     lines = [header, "-" * len(header)]
+    policies = {(s.policy, s.checkpoint, s.refinement_checkpoint) for s in summaries if s.policy}
+    lines[:0] = [policy_line(*p) for p in sorted(policies)]
     for s in summaries:
         chain = " ".join(f"{k.split(':')[1]} {v:.0%}" for k, v in s.subgoal_success.items())
-        lines.append(f"{s.task:<6} {s.trials:>6} {s.success_rate:>8.0%} {s.violation_rate:>10.0%} "
+        lines.append(f"{s.task:<6} {s.trials:>6} {format_rate(s.successes, s.trials):>16} {s.violation_rate:>10.0%} "
                      f"{s.peak_off_axis_force:>15.1f} {s.placement_error_mm:>12.3f} {s.cycle_time:>8.2f}  {chain}")
     return "\n".join(lines)
 
 
 def run_check(args: argparse.Namespace) -> int:
+    try:  # before any sim is built: an unknown name, a missing checkpoint or backend is one line, exit 2
+        policy = policy_from_args(args)
+    except USER_ERRORS as error:
+        print(f"facet0 cell check: error: {error.args[0] if error.args else error}", file=sys.stderr)
+        return 2
     tasks = args.task
     seeds = tuple(range(args.seed, args.seed + args.trials))
-    jobs = [(task, seeds[i:i + JOB_TRIALS]) for task in tasks for i in range(0, len(seeds), JOB_TRIALS)]
+    jobs = [(task, seeds[i:i + JOB_TRIALS], policy) for task in tasks for i in range(0, len(seeds), JOB_TRIALS)]
     by_task: dict[str, list[dict]] = {task: [] for task in tasks}
     progress = _Progress(len(tasks) * len(seeds))
     from facet0_ros.workers import run_jobs  # noqa: PLC0415 (multiprocessing: only when a check runs)
@@ -105,7 +138,7 @@ def run_check(args: argparse.Namespace) -> int:
     for task, reports in run_jobs(_run_job, jobs, args.jobs):
         by_task[task].extend(reports)
         progress.update(task, reports)
-    summaries = [summarise(task, sorted(by_task[task], key=lambda r: r["seed"])) for task in tasks]
+    summaries = [summarise(task, sorted(by_task[task], key=lambda r: r["seed"]), policy) for task in tasks]
     if args.json:
         for summary in summaries:
             print(json.dumps(asdict(summary)))
@@ -114,7 +147,7 @@ def run_check(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_job(job: tuple[str, tuple[int, ...]]) -> tuple[str, list[dict]]:
+def _run_job(job: Job) -> tuple[str, list[dict]]:
     return job[0], _run_trials(job)
 
 

@@ -1,18 +1,24 @@
-"""``facet0 cell check``: arguments, the table, the JSON output and stopping its workers."""
+"""``facet0 cell check``: arguments (``--policy`` too), the table, the JSON output and stopping its workers."""
 from __future__ import annotations
 
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
 
 import pytest
+from policy_doubles import FakeEntryPoint
 
-from facet0_ros import cli
+from facet0_policy import interface, presets
+from facet0_policy.interface import BackendRegistry
+from facet0_policy.presets import resolve_policy
+from facet0_ros import cli, workers
 from facet0_ros.cell_check import TaskSummary, format_table, summarise
+from facet0_ros.policy_backend import SCRIPTED
 
 
 def _report(seed: int, success: bool, verbs: tuple[str, ...], completed: int) -> dict:
@@ -24,14 +30,28 @@ def _report(seed: int, success: bool, verbs: tuple[str, ...], completed: int) ->
 
 def test_summary_aggregates_trials_per_task() -> None:
     verbs = ("press", "press")
-    summary = summarise("lever", [_report(0, True, verbs, 2), _report(1, False, verbs, 1)])
+    summary = summarise("lever", [_report(0, True, verbs, 2), _report(1, False, verbs, 1)], resolve_policy("scripted"))
     assert summary.success_rate == 0.5 and summary.violation_rate == 0.5
+    assert summary.successes == 1 and summary.success_ci95 == pytest.approx((0.0945, 0.9055), abs=1e-4)
+    assert (summary.policy, summary.checkpoint, summary.refinement_checkpoint) == ("scripted", "", "")
     assert summary.peak_off_axis_force == 4.0
     assert summary.placement_error_mm == pytest.approx(0.015)
     assert summary.cycle_time == 10.0  # successful trials only
     assert summary.subgoal_success == {"0:press": 1.0, "1:press": 0.5}
     table = format_table([summary])
-    assert "lever" in table and "50%" in table and "press 100% press 50%" in table
+    assert "lever" in table and "50% [9-91]" in table and "press 100% press 50%" in table
+    assert table.splitlines()[0] == "policy scripted"
+
+
+def test_the_table_names_an_aliased_policy_and_its_checkpoints(tmp_path, monkeypatch) -> None:
+    for name in ("align_coarse", "align_refine"):
+        (tmp_path / name).mkdir()
+    monkeypatch.setattr(presets, "checkpoints_dir", lambda: tmp_path)
+    summary = summarise("ram", [_report(0, True, ("pick",), 1)], resolve_policy("learned"))
+    assert summary.policy == "learned -> align" and summary.checkpoint == str(tmp_path / "align_coarse")
+    assert format_table([summary]).splitlines()[0] == (
+        f"policy learned -> align (coarse checkpoint {tmp_path / 'align_coarse'}, "
+        f"refinement checkpoint {tmp_path / 'align_refine'})")
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -48,13 +68,55 @@ def test_bad_arguments_exit_non_zero_naming_the_option(argv, message, capsys) ->
     assert message in capsys.readouterr().err
 
 
-def test_json_output_is_one_object_per_task(capsys) -> None:
-    assert cli.main(["cell", "check", "--task", "lever", "--trials", "1", "--seed", "2", "--json"]) == 0
+@pytest.fixture
+def no_trials(monkeypatch) -> None:
+    """Any trial (a worker job, the sim built in it) fails the test."""
+    def refuse(*args, **kwargs):
+        raise AssertionError("a trial ran")
+    monkeypatch.setattr(workers, "run_jobs", refuse)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--policy", "bogus"], r"argument --policy: unknown policy 'bogus' \(known: align, .*learned, scripted\)"),
+    (["--policy", "algin"], r"did you mean 'align'\?"),
+    (["--policy", "align"], r"facet0 cell check: error: policy 'align', coarse slot: checkpoint 'align_coarse' "
+                            r"not found.*make train"),
+    (["--policy", "scripted", "--checkpoint", "/"], r"the coarse slot's backend 'scripted' takes no checkpoint"),
+])
+def test_a_bad_policy_fails_naming_it_before_any_trial_runs(argv, message, capsys, no_trials, tmp_path,
+                                                             monkeypatch) -> None:
+    monkeypatch.setattr(presets, "checkpoints_dir", lambda: tmp_path)  # nothing shipped
+    try:
+        code = cli.main(["cell", "check", "--task", "ram", *argv])
+    except SystemExit as stop:  # argparse refuses an unknown name itself
+        code = stop.code
+    assert code == 2
+    assert re.search(message, capsys.readouterr().err)
+
+
+def test_a_policy_whose_backend_is_not_installed_fails_naming_the_backend(capsys, no_trials, tmp_path,
+                                                                           monkeypatch) -> None:
+    for name in ("align_coarse", "align_refine"):
+        (tmp_path / name).mkdir()
+    monkeypatch.setattr(presets, "checkpoints_dir", lambda: tmp_path)
+    only_scripted = BackendRegistry(entry_points=[FakeEntryPoint("scripted", SCRIPTED)])
+    monkeypatch.setattr(interface, "default_backends", lambda: only_scripted)  # whatever this venv has installed
+    assert cli.main(["cell", "check", "--policy", "learned"]) == 2
+    assert re.search(r"policy 'learned -> align': the coarse slot's backend 'flow' is not registered "
+                     r"\(registered: .*scripted", capsys.readouterr().err)
+
+
+def test_json_output_is_one_object_per_task_naming_the_policy(capsys) -> None:
+    assert cli.main(["cell", "check", "--task", "lever", "--trials", "1", "--seed", "2", "--policy", "scripted",
+                     "--json"]) == 0
     lines = [line for line in capsys.readouterr().out.splitlines() if line.strip()]
     assert len(lines) == 1
-    summary = TaskSummary(**json.loads(lines[0]))
+    fields = json.loads(lines[0])
+    assert (fields["policy"], fields["checkpoint"], fields["refinement_checkpoint"]) == ("scripted", "", "")
+    summary = TaskSummary(**fields)
     assert summary.task == "lever" and summary.trials == 1
     assert summary.success_rate == 1.0 and summary.violation_rate == 0.0
+    assert fields["success_ci95"] == pytest.approx([0.2065, 1.0], abs=1e-4)  # Wilson, 1 of 1
 
 
 def _children(pid: int) -> list[int]:
