@@ -20,8 +20,9 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor, TimeoutException
 
+from facet0_policy.presets import ResolvedPolicy, resolve_policy
 from facet0_ros.cell_loop import LoopConfig
-from facet0_ros.config.cell import file_values
+from facet0_ros.config.cell import file_values, policy_parameters
 from facet0_ros.nodes.arm_driver_node import ArmDriverNode
 from facet0_ros.nodes.camera_driver_node import CameraDriverNode
 from facet0_ros.nodes.cell_sim_node import CellSimNode, CellStep
@@ -46,7 +47,8 @@ class LockstepConfig:
         task: a task of facet0_sim.tasks.TASKS.
         base_seed: trial k resets with base_seed + k.
         trial_timeout_s: s of sim time after which the supervisor ends a trial as failed.
-        policy_backend: the policy nodes' backend, by name (entry-point group facet0.policy_backends).
+        policy: the policy nodes' backends and checkpoints, a named policy (facet0_policy.presets.resolve_policy;
+            default: ``scripted``, the expert in both slots).
         cameras: run the camera driver (three views at 15 Hz); coarse_policy holds without them, whatever
             its backend.
         policy_nodes: run coarse_policy and refinement_expert (off: another node, e.g. a test's, publishes
@@ -59,7 +61,7 @@ class LockstepConfig:
     task: str = "ram"
     base_seed: int = 0
     trial_timeout_s: float = 40.0
-    policy_backend: str = "scripted"
+    policy: ResolvedPolicy = field(default_factory=lambda: resolve_policy("scripted"))
     cameras: bool = True
     policy_nodes: bool = True
     loop: LoopConfig = field(default_factory=LoopConfig)
@@ -201,12 +203,10 @@ class LockstepCell:
             self._add(node.get_name(), node)
 
     def _add_policy_nodes(self) -> None:
-        run = {"task": self.config.task, "backend": self.config.policy_backend}
-        self._add("coarse_policy", CoarsePolicyNode(
-            context=self.context, parameter_overrides=node_parameters("coarse_policy", self.config.params_dir, **run)))
-        self._add("refinement_expert", RefinementExpertNode(
-            context=self.context,
-            parameter_overrides=node_parameters("refinement_expert", self.config.params_dir, **run)))
+        policy = policy_parameters(self.config.policy)  # node -> backend, checkpoint
+        for name, node_type in (("coarse_policy", CoarsePolicyNode), ("refinement_expert", RefinementExpertNode)):
+            overrides = node_parameters(name, self.config.params_dir, task=self.config.task, **policy[name])
+            self._add(name, node_type(context=self.context, parameter_overrides=overrides))
 
     def _add(self, name: str, node: Any) -> Any:
         if name in self.nodes:

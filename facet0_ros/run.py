@@ -1,7 +1,8 @@
 """``facet0 run``: launch the cell, run N trials through the supervisor's services, print and save the results.
 
 Realtime: the launcher starts every node of ``params/cell.yaml`` as its own process (the cell_sim
-and task_supervisor parameters are overridden with ``--task`` / ``--seed``), and a client node here
+and task_supervisor parameters are overridden with ``--task`` / ``--seed``, the policy nodes' backend
+and checkpoint with the named ``--policy``'s), and a client node here
 calls ``/task_supervisor/start_trial`` and collects the ``/task/trial`` results. Lockstep: the
 whole cell in this process (:class:`facet0_ros.lockstep.LockstepCell`). Each trial is recorded to
 ``runs/<timestamp>/bag_trialN`` unless ``--no-record``; the results table and JSON are written to
@@ -29,13 +30,23 @@ import yaml
 from rclpy.context import Context
 from std_srvs.srv import Trigger
 
+from facet0_policy.presets import DEFAULT_POLICY, ResolvedPolicy, resolve_policy
 from facet0_ros import topics
 from facet0_ros.bag.errors import BagError
 from facet0_ros.bag.recorder import Recorder
+from facet0_ros.config.cell import policy_parameters
 from facet0_ros.contract import load_contract
 from facet0_ros.domain import DomainBusy, choose_domain
 from facet0_ros.launch.launcher import Launcher, NodeDeath, load_cell_description
 from facet0_ros.share import params_dir
+from facet0_ros.tooling import (
+    USER_ERRORS,
+    add_policy_arguments,
+    format_rate,
+    policy_from_args,
+    policy_line,
+    wilson_interval,
+)
 from facet0_ros.wire import (
     START_SERVICE,
     TRIAL,
@@ -88,6 +99,7 @@ class RunOptions:
         seed: base seed of trial 1 (trial k uses seed + k - 1), [0, 2^31 - 1].
         record: record each trial to a bag; trial_timeout_s: [1, 600] s.
         runs_dir: where ``<timestamp>/`` is created.
+        policy: what the policy nodes run (facet0_policy.presets.resolve_policy; default: DEFAULT_POLICY).
     """
 
     task: str = "ram"
@@ -97,6 +109,7 @@ class RunOptions:
     record: bool = True
     trial_timeout_s: float = 40.0
     runs_dir: Path = Path("runs")
+    policy: ResolvedPolicy = field(default_factory=lambda: resolve_policy(DEFAULT_POLICY))
 
     def __post_init__(self) -> None:
         TASKS.get(self.task)  # KeyError: unknown task 'x' (known: ...); did you mean ...?
@@ -320,14 +333,16 @@ def run_lockstep(options: RunOptions, run_dir: Path) -> list[TrialOutcome]:
         return node
 
     factories = (client_node, recorder_node) if options.record else (client_node,)
-    config = LockstepConfig(task=options.task, base_seed=options.seed, trial_timeout_s=options.trial_timeout_s)
+    config = LockstepConfig(task=options.task, base_seed=options.seed, trial_timeout_s=options.trial_timeout_s,
+                            policy=options.policy)
     with LockstepCell(config, extra_nodes=factories) as cell:
         return _run_trials(holder["client"], options.trials, cell.run_until, options.trial_timeout_s,
                            _bag_factory(holder.get("recorder"), run_dir, options.record), wait_ready=cell.settle)
 
 
 def realtime_description(options: RunOptions, work_dir: Path, description: Path, segment: str) -> Path:
-    """A copy of the cell description whose params carry the run's options and a segment of its own."""
+    """A copy of the cell description whose params carry the run's options (task, seed, timeout, the policy
+    nodes' backend and checkpoint) and a shared-memory segment of its own."""
     work_dir = work_dir.resolve()  # the copy names its params files absolutely: a relative run dir doubled
     with open(description, encoding="utf-8") as stream:
         raw = yaml.safe_load(stream)
@@ -335,7 +350,8 @@ def realtime_description(options: RunOptions, work_dir: Path, description: Path,
     overrides = {"cell_sim": {"task": options.task, "base_seed": options.seed, "mode": "realtime", **shm},
                  "arm_driver": shm, "ft_driver": shm, "camera_driver": shm,
                  "task_supervisor": {"task": options.task, "trial_timeout_s": float(options.trial_timeout_s)},
-                 "coarse_policy": {"task": options.task}, "refinement_expert": {"task": options.task}}
+                 **{node: {"task": options.task, **values}
+                    for node, values in policy_parameters(options.policy).items()}}
     for entry in raw["cell"]["nodes"]:
         params = entry.get("params_file")
         if params is not None and not Path(params).is_absolute():
@@ -424,6 +440,7 @@ def results_summary(options: RunOptions, outcomes: Sequence[TrialOutcome]) -> di
     """Per-sub-goal and per-task figures over the trials, and every trial's record."""
     spec = TASKS.get(options.task)
     records = [o.record for o in outcomes]
+    successes = sum(bool(r.metrics.success) for r in records)
     subgoals = []
     for i, goal in enumerate(spec.subgoals):
         runs = [r.subgoals[i] for r in records]
@@ -435,8 +452,9 @@ def results_summary(options: RunOptions, outcomes: Sequence[TrialOutcome]) -> di
             "mean_duration_s": _mean([s.stats.duration_s for s in runs if s.completed]),
         })
     task = {
-        "task": options.task, "mode": options.mode, "trials": len(records),
-        "success_rate": sum(r.metrics.success for r in records) / len(records),
+        "task": options.task, "mode": options.mode, **options.policy.report_fields(), "trials": len(records),
+        "successes": successes, "success_rate": successes / len(records),
+        "success_ci95": list(wilson_interval(successes, len(records))),
         "violations": sum(r.metrics.violation for r in records),
         "peak_off_axis_force_n": max(r.metrics.peak_off_axis_force for r in records),
         "placement_error_mm": _mean([r.metrics.placement_error_mm for r in records]),
@@ -453,16 +471,17 @@ def results_summary(options: RunOptions, outcomes: Sequence[TrialOutcome]) -> di
 def format_table(summary: Mapping[str, Any]) -> str:
     """The results as a fixed-width text table."""
     t = summary["task"]
-    lines = [f"task {t['task']} ({t['mode']}), {t['trials']} trial(s)", "",
+    lines = [f"task {t['task']} ({t['mode']}), {t['trials']} trial(s)",
+             policy_line(t["policy"], t["checkpoint"], t["refinement_checkpoint"]), "",
              f"{'#':>2} {'sub-goal':<8} {'success':>8} {'violations':>10} {'peak off-axis N':>16} {'mean time s':>12}"]
     for s in summary["subgoals"]:
         lines.append(f"{s['index']:>2} {s['verb']:<8} {s['success_rate']:>8.0%} {s['violations']:>10d} "
                      f"{s['peak_off_axis_force_n']:>16.2f} {s['mean_duration_s']:>12.2f}")
     lines += [
         "",
-        f"{'success':>8} {'violations':>10} {'peak off-axis N':>16} {'placement mm':>13} {'cycle s':>8} "
+        f"{'success [95% CI]':>16} {'violations':>10} {'peak off-axis N':>16} {'placement mm':>13} {'cycle s':>8} "
         f"{'latency p50 ms':>15} {'ctrl p50/p99 ms':>16} {'misses':>7}",
-        f"{t['success_rate']:>8.0%} {t['violations']:>10d} {t['peak_off_axis_force_n']:>16.2f} "
+        f"{format_rate(t['successes'], t['trials']):>16} {t['violations']:>10d} {t['peak_off_axis_force_n']:>16.2f} "
         f"{t['placement_error_mm']:>13.3f} {t['cycle_time_s']:>8.2f} {t['command_latency_p50_ms']:>15.1f} "
         f"{t['control_period_p50_ms']:>7.2f}/{t['control_period_p99_ms']:<8.2f} {t['control_deadline_misses']:>7d}",
     ]
@@ -503,7 +522,7 @@ def run(options: RunOptions, json_output: bool = False, stdout: Any = sys.stdout
 
 def _report_failure(options: RunOptions, run_dir: Path, failure: CellFailure, stdout: Any, json_output: bool) -> int:
     """Write the failure (and any trials completed before it) to results.json, say it, return 1."""
-    summary: dict[str, Any] = {"error": failure.to_json()}
+    summary: dict[str, Any] = {"error": failure.to_json(), **options.policy.report_fields()}
     if failure.outcomes:
         summary.update(results_summary(options, failure.outcomes))
     (run_dir / "results.json").write_text(json.dumps(summary, indent=2, default=str) + "\n", encoding="utf-8")
@@ -518,8 +537,9 @@ def _report_failure(options: RunOptions, run_dir: Path, failure: CellFailure, st
 def _command(args: argparse.Namespace) -> int:
     try:
         options = RunOptions(task=args.task, trials=args.trials, mode=args.mode, seed=args.seed,
-                             record=not args.no_record, trial_timeout_s=args.timeout, runs_dir=Path(args.runs_dir))
-    except (KeyError, ValueError) as error:
+                             record=not args.no_record, trial_timeout_s=args.timeout, runs_dir=Path(args.runs_dir),
+                             policy=policy_from_args(args))
+    except USER_ERRORS as error:
         print(f"facet0 run: {error.args[0]}", file=sys.stderr)
         return 2
     return run(options, json_output=args.json)
@@ -533,6 +553,7 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--mode", default="realtime", help="realtime (one process per node) or lockstep")
     parser.add_argument("--seed", type=int, default=0, help="seed of trial 1 (trial k: seed + k - 1)")
     parser.add_argument("--timeout", type=float, default=40.0, help="s per trial before it ends as failed")
+    add_policy_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
     parser.add_argument("--no-record", action="store_true", help="do not record the trials to bags")
     parser.add_argument("--runs-dir", default="runs", help="folder the run's <timestamp>/ goes in")

@@ -11,6 +11,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from facet0_policy import presets
+from facet0_policy.presets import resolve_policy
 from facet0_ros.launch.launcher import load_cell_description
 from facet0_ros.run import (
     ControllerFigures,
@@ -30,6 +32,8 @@ from facet0_ros.wire import SubgoalResult, SubgoalStats, TrialMetrics, TrialReco
     (["--task", "ram", "--trials", "0"], "--trials 0 out of range"),
     (["--task", "ram", "--mode", "fast"], "--mode 'fast' not one of"),
     (["--task", "ram", "--seed", "-3"], "--seed -3 out of range"),
+    (["--task", "ram", "--policy", "bogus"], r"unknown policy 'bogus' \(known: align, .*scripted\)"),
+    (["--task", "ram", "--policy", "scripted", "--checkpoint", "/"], "'scripted' takes no checkpoint"),
 ])
 def test_bad_options_exit_non_zero_naming_the_option(argv, message):
     result = subprocess.run([sys.executable, "-m", "facet0_ros.run", *argv], capture_output=True, text=True,
@@ -56,8 +60,11 @@ def test_results_summary_aggregates_per_subgoal_and_per_task():
     assert task["command_latency_p50_ms"] == pytest.approx(12.0) and task["control_deadline_misses"] == 6
     assert [s["success_rate"] for s in subgoals] == [1.0, 1.0, 0.5, 0.5, 0.5]
     assert subgoals[4]["peak_off_axis_force_n"] == 9.0 and subgoals[4]["mean_duration_s"] == 5.0
+    assert (task["policy"], task["checkpoint"], task["refinement_checkpoint"]) == ("scripted", "", "")
+    assert task["successes"] == 1 and task["success_ci95"] == pytest.approx([0.0945, 0.9055], abs=1e-4)
     table = format_table(summary)
-    assert "press" in table and "50%" in table and "5.00/5.20" in table
+    assert "press" in table and "50% [9-91]" in table and "5.00/5.20" in table
+    assert table.splitlines()[1] == "policy scripted"
     json.dumps(summary, default=str)
 
 
@@ -69,6 +76,7 @@ def test_a_lockstep_run_writes_results_next_to_its_log_and_prints_json(tmp_path)
     assert run(options, json_output=True, stdout=out) == 0
     summary = json.loads(out.getvalue())
     assert summary["task"]["trials"] == 1 and summary["trials"][0]["seed"] == 4
+    assert (summary["task"]["policy"], summary["task"]["checkpoint"]) == ("scripted", "")  # the default policy
     assert summary["trials"][0]["reason"] in ("complete", "timeout")
     (run_dir,) = tmp_path.iterdir()
     assert (run_dir / "results.txt").read_text().startswith("task lever (lockstep), 1 trial(s)")
@@ -86,3 +94,27 @@ def test_the_realtime_description_of_a_relative_run_dir_loads_from_any_directory
     assert all(f.is_absolute() and f.exists() for f in files.values())
     sim = yaml.safe_load(files["cell_sim"].read_text())["cell_sim"]["ros__parameters"]
     assert (sim["task"], sim["base_seed"], sim["device_segment"]) == ("disk", 7, "facet0_test_seg")
+
+
+def test_the_realtime_description_gives_the_policy_nodes_the_presets_backends_and_checkpoints(tmp_path, monkeypatch):
+    shipped = tmp_path / "checkpoints"
+    for name in ("align_coarse", "align_refine"):
+        (shipped / name).mkdir(parents=True)
+    monkeypatch.setattr(presets, "checkpoints_dir", lambda: shipped)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    options = RunOptions(task="lever", mode="realtime", policy=resolve_policy("learned", checkpoint=str(mine)))
+    (tmp_path / "run").mkdir()
+    cell = load_cell_description(realtime_description(options, tmp_path / "run", params_dir() / "cell.yaml", "seg"))
+    files = {node.name: Path(node.params_file) for node in cell.nodes}
+
+    def params(node: str) -> dict:
+        return yaml.safe_load(files[node].read_text())[node]["ros__parameters"]
+
+    coarse, refinement = params("coarse_policy"), params("refinement_expert")
+    assert (coarse["backend"], coarse["checkpoint"], coarse["task"]) == ("flow", str(mine), "lever")
+    assert (refinement["backend"], refinement["checkpoint"]) == ("flow-refine", str(shipped / "align_refine"))
+    shipped_rate = yaml.safe_load((params_dir() / "refinement_expert.yaml").read_text())
+    assert refinement["rate_hz"] == shipped_rate["refinement_expert"]["ros__parameters"]["rate_hz"]  # the rest kept
+    table = format_table(results_summary(options, [_outcome(True, 4.0, 12.0)]))
+    assert f"policy learned -> align (coarse checkpoint {mine}, refinement checkpoint " in table
