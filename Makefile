@@ -18,8 +18,11 @@ $(STAMP): $(PY) setup.cfg pyproject.toml
 
 install: $(STAMP)
 
+# The policy `make run` runs, by name (facet0_policy/presets.py; `make run POLICY=align CHECKPOINT=DIR`).
+POLICY ?= scripted
+CHECKPOINT ?=
 run: $(STAMP)
-	$(VENV)/bin/facet0 run --task ram --trials 1 --mode realtime
+	$(VENV)/bin/facet0 run --task ram --trials 1 --mode realtime --policy $(POLICY)$(if $(CHECKPOINT), --checkpoint $(CHECKPOINT))
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
