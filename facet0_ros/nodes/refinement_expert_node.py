@@ -90,7 +90,11 @@ class RefinementCore:
             return hold(observation, f"wrench stale (no sample within {self.config.wrench_max_gap_s} s of the "
                                      "latest tick)")
         refined_input = dataclasses.replace(observation, coarse_chunk=current.chunk if current else None)
-        return infer_or_hold(self.backend, refined_input, self.config.horizon, "refine")
+        decision = infer_or_hold(self.backend, refined_input, self.config.horizon, "refine")
+        if decision.chunk is None or current is None:
+            return decision
+        # a refined chunk keeps the rows of the coarse chunk it refines: its row 0 is due when theirs is
+        return dataclasses.replace(decision, stamp_s=current.stamp_s)
 
 
 class RefinementExpertNode(PolicyNode):

@@ -58,7 +58,7 @@ def test_core_refines_contact_critical_subgoals_with_the_expert() -> None:
     core = RefinementCore(RefinementConfig(), ScriptedBackend(BackendConfig()), PERIOD)
     decision = core.step(_observation(10.05, subgoal_index=2), StampedChunk(10.0, coarse_chunk()))
     expected = ScriptedExpert(make_fixture("ram")).act(HELD.view(2, 10.05))
-    assert decision.mode == "refine" and decision.stamp_s == 10.05
+    assert decision.mode == "refine" and decision.stamp_s == 10.0  # the rows of the coarse chunk it was given
     assert np.array_equal(decision.chunk[0, :7], expected)
     assert not np.allclose(decision.chunk[0, :7], coarse_chunk()[1, :7])
     no_coarse = core.step(_observation(10.1, subgoal_index=2), None)  # active mode does not need it
@@ -69,8 +69,8 @@ def test_core_refines_contact_critical_subgoals_with_the_expert() -> None:
 
 def test_the_passthrough_backend_refines_to_the_rows_the_core_passes_through() -> None:
     """The refinement ablation: on a contact-critical sub-goal the passthrough backend publishes the rows the
-    core's own pass-through publishes in free space, and holds where that holds (the stamp is the decision
-    time, less than one row later than the pass-through's)."""
+    core's own pass-through publishes in free space, stamped alike (a refined chunk keeps the rows of the
+    coarse chunk it refines), and holds where that holds."""
     core = RefinementCore(RefinementConfig(), PassThroughBackend(BackendConfig()), PERIOD)
     coarse = StampedChunk(10.0, coarse_chunk())
     now = 10.0 + 0.21  # 3 rows elapsed
@@ -78,7 +78,7 @@ def test_the_passthrough_backend_refines_to_the_rows_the_core_passes_through() -
     passed = core.step(_observation(now, subgoal_index=1), coarse)  # hold: free space
     assert (refined.mode, passed.mode) == ("refine", "pass_through")
     assert np.array_equal(refined.chunk, passed.chunk) and np.array_equal(refined.chunk, advance_chunk(coarse.chunk, 3))
-    assert refined.stamp_s == now and 0.0 <= refined.stamp_s - passed.stamp_s < PERIOD
+    assert refined.stamp_s == passed.stamp_s == pytest.approx(10.0 + 3 * PERIOD)
     for stale in (None, StampedChunk(now - 0.6, coarse_chunk())):  # missing, older than coarse_max_age_s
         held = core.step(_observation(now, subgoal_index=2), stale)
         assert held.chunk is None and "coarse chunk" in held.reason
