@@ -77,9 +77,10 @@ class _LearnedBackend:
     def _batch(self, observation: PolicyObservation) -> dict[str, torch.Tensor]:
         if not observation.state_valid:
             raise MissingInput("kinematic state stale or missing")
-        missing = [v for v in self.model_config.views if v not in observation.images]
-        if missing:
-            raise MissingInput(f"no frame yet from {', '.join(missing)}")
+        fresh = dict(zip(observation.views, observation.image_mask))
+        stale = [v for v in self.model_config.views if v not in observation.images or not fresh.get(v, False)]
+        if stale:
+            raise MissingInput(f"no fresh frame from {', '.join(stale)}")
         lengths = {k: getattr(self.model_config, k) for k in ("instruction_length", "max_subgoals")
                    if hasattr(self.model_config, k)}
         features = observation_features(self.model_config, self.normalizer, self.tokenizer, observation, **lengths)

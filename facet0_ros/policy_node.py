@@ -143,10 +143,11 @@ class PolicyNode(DriverNode):
         self.rejected_messages = 0
         self._input_subscriptions: list[Any] = []
         self._monitored: frozenset[str] = frozenset()
+        self._parts: PolicyParts | None = None
         try:
             super().__init__(node_name, schema, config_type, "rate_hz",
                              context=context, parameter_overrides=parameter_overrides)
-        except KeyError:  # an unknown backend, raised by start() once the rclpy node exists
+        except (KeyError, ValueError):  # an unknown backend or a bad checkpoint, raised by start()
             self.destroy_node()
             raise
 
@@ -173,12 +174,18 @@ class PolicyNode(DriverNode):
 
     # -- DriverNode hooks ----------------------------------------------------------------------------
     def start(self) -> bool:
-        """Configure (if needed) and activate; an unknown ``backend`` raises KeyError here, loudly."""
+        """Configure (if needed) and activate. The backend is built here, before the lifecycle transition
+        (which would only log an error): an unknown ``backend`` raises KeyError, a checkpoint that
+        cannot be used raises ValueError (CheckpointError) naming the field, loudly, at start-up."""
         self.backend_entry = self.backends.get(self.config.backend)
+        config = self.config
+        if self.monitor is None:
+            self._parts = build_policy(config, self.backends, self._make_core, self._observation_config(config))
         return super().start()
 
     def _configure(self, config: Any) -> None:
-        parts = build_policy(config, self.backends, self._make_core, self._observation_config(config))
+        parts = self._parts or build_policy(config, self.backends, self._make_core, self._observation_config(config))
+        self._parts = None  # a later configure (after a cleanup) builds afresh
         self.backend_entry, self.backend = parts.entry, parts.backend
         self.assembler, self.core = parts.assembler, parts.core
         privileged = parts.entry.privileged

@@ -15,3 +15,4 @@ refinement_expert:
     contact_force_n: 1.0  # [N] scripted backend: a measured force at or above this is contact (the predicted wrench is then the reaction to the sub-goal's setpoint)
     autostart: true  # configure and activate at start-up (no lifecycle manager needed)
     coarse_max_age_s: 0.5  # [s] a coarse chunk stamped longer ago than this is stale: pass-through holds
+    image_max_age_s: 0.2  # [s] a wrist frame older than this is stale: a backend that reads the wrist view (flow-refine) holds

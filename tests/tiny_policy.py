@@ -20,9 +20,11 @@ TINY_TRAINING = {"batch_size": 4, "warmup_steps": 2, "val_every": 5, "val_batche
 
 
 def tiny_dataset(root: Path, episodes: int = 4) -> Path:
-    """A dataset of ``episodes`` synthetic RAM episodes with IMAGE_SIZE px frames."""
+    """A dataset of ``episodes`` synthetic RAM episodes (pick, then hold) with IMAGE_SIZE px frames; the last one
+    is a recovery episode (a perturbation window)."""
     views = {"scene_left": IMAGE_SIZE, "scene_right": IMAGE_SIZE, "wrist": IMAGE_SIZE}
-    bags = [write_bag(root / "bags" / f"ram_{seed:06d}", BagSpec(seed=seed, views=views))
+    bags = [write_bag(root / "bags" / f"ram_{seed:06d}",
+                      BagSpec(seed=seed, views=views, perturbation=(1.0, 1.3) if seed == episodes else None))
             for seed in range(1, episodes + 1)]
     build_dataset(bags, root / "dataset", BuildOptions(config=SampleConfig(), val_fraction=0.25))
     return root / "dataset"

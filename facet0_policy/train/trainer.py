@@ -383,7 +383,8 @@ class TrainLog:
             axis.set_title(title)
             axis.set_xlabel("step")
             axis.set_yscale("log")
-            axis.legend(fontsize=7)
+            if axis.get_lines():
+                axis.legend(fontsize=7)
         figure.tight_layout()
         figure.savefig(png, dpi=100)
         plt.close(figure)

@@ -3,13 +3,14 @@
 Core (:class:`RefinementCore`, no rclpy). On a contact-critical sub-goal (align, place, push,
 press) it is active: the backend infers a chunk from the latest observation, which carries the
 coarse chunk advanced to now (``observation.coarse_chunk``; the scripted backend re-queries the
-expert and ignores it); it holds if the state or the wrench is stale. Otherwise it passes the
-coarse chunk through: the rows already elapsed since its stamp are dropped, the last row is
+expert and ignores it; ``flow-refine`` corrects it from its own encoding of the wrist view); the
+refined chunk keeps the coarse chunk's rows and stamp. It holds if the state or the wrench is
+stale. Otherwise it passes the coarse chunk through: the rows already elapsed since its stamp are dropped, the last row is
 repeated to keep H rows and the header is re-stamped with the due time of the new row 0; it holds
 if the coarse chunk is missing or older than ``coarse_max_age_s``. Node
 (:class:`RefinementExpertNode`): subscribes ``/policy/coarse_chunk``, ``/arm/ee_pose``,
-``/gripper/state``, ``/ft/wrench``, ``/task/subgoal`` (and ``/sim/expert_view`` for a privileged
-backend), publishes ``/policy/refined_chunk``.
+``/gripper/state``, ``/ft/wrench``, ``/task/subgoal``, ``/camera/wrist/image_raw`` (and
+``/sim/expert_view`` for a privileged backend), publishes ``/policy/refined_chunk``.
 """
 from __future__ import annotations
 
@@ -34,8 +35,10 @@ from facet0_ros.policy_node import (
     observation_config,
 )
 from facet0_ros.wire import COARSE_CHUNK, REFINED_CHUNK, decode_chunk
+from facet0_ros.wire.camera import image_topic
 
 NODE_NAME = "refinement_expert"
+REFINEMENT_VIEW = "wrist"  # the view the refinement node subscribes (a learned refinement encodes it itself)
 
 SCHEMA = schema_of(NODE_NAME, RefinementConfig)
 
@@ -116,10 +119,11 @@ class RefinementExpertNode(PolicyNode):
         return RefinementCore(config, backend)
 
     def _observation_config(self, config: RefinementConfig) -> ObservationConfig:
-        return observation_config(config)
+        return observation_config(config, image_max_age_s=config.image_max_age_s)
 
     def _subscribe_extra(self, config: RefinementConfig) -> list[Any]:
-        return [self._input(COARSE_CHUNK, self._on_coarse_chunk, config.coarse_max_age_s)]
+        wrist = self._input(image_topic(REFINEMENT_VIEW), lambda msg: self.assembler.on_image(REFINEMENT_VIEW, msg))
+        return [self._input(COARSE_CHUNK, self._on_coarse_chunk, config.coarse_max_age_s), wrist]
 
     def _extra_inputs(self, config: RefinementConfig) -> Mapping[str, float]:
         return {COARSE_CHUNK: config.coarse_max_age_s}

@@ -43,7 +43,8 @@ def test_the_action_path_never_reads_the_answer_and_the_semantic_path_never_read
     model, batch = _model(), _batch()
     changed = {**batch, "answer": torch.randint(1, 30, (3, 32)), "target": torch.randn(3, 50, 16)}
     assert torch.equal(_velocity(model, batch), _velocity(model, changed))
-    physical = {**batch, "state": torch.randn(3, 10), "wrench_history": torch.randn(3, 10, 6), "verb": batch["verb"] * 0}
+    physical = {**batch, "state": torch.randn(3, 10), "wrench_history": torch.randn(3, 10, 6),
+                "verb": batch["verb"] * 0}
     assert torch.equal(_answers(model, batch), _answers(model, physical))
     assert not torch.allclose(_velocity(model, batch), _velocity(model, physical))  # ... which the action path reads
 

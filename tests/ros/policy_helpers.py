@@ -87,9 +87,11 @@ class PolicyInputs:
     def publish(self, topic: str, msg: Any) -> None:
         self.ros.publish(topic, msg)
 
-    def wait_for(self, node_count: int = 1) -> None:
-        """Until every input topic has matched ``node_count`` subscriptions."""
-        for topic in ("/clock", "/arm/ee_pose", "/gripper/state", "/ft/wrench", "/task/subgoal", "/sim/expert_view"):
+    def wait_for(self, node_count: int = 1, privileged: bool = True) -> None:
+        """Until every input topic has matched ``node_count`` subscriptions (``/sim/expert_view`` only if
+        ``privileged``: a learned backend never subscribes it)."""
+        topics = ("/clock", "/arm/ee_pose", "/gripper/state", "/ft/wrench", "/task/subgoal")
+        for topic in topics + (("/sim/expert_view",) if privileged else ()):
             assert self.ros.wait_for_subscribers(topic, node_count), topic
 
     def advance(self, seconds: float) -> None:

@@ -1,0 +1,125 @@
+"""``facet0 train``: a short run from a tiny dataset writes a checkpoint, a log and curves, resumes where it stopped,
+samples under the mixture pyramid, and runs data-parallel under torchrun (two gloo processes)."""
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from tiny_policy import tiny_config, tiny_dataset
+
+from facet0_policy.checkpoint import load_checkpoint
+from facet0_policy.data.loader import SampleDataset
+from facet0_policy.train.config import TrainConfig
+from facet0_policy.train.data import mixture_weights, sample_tiers
+from facet0_policy.train.trainer import LOG_FILE, branches, learning_rate
+from facet0_ros.cli import main as facet0
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory) -> Path:
+    return tiny_dataset(tmp_path_factory.mktemp("tiny"))
+
+
+def _config_file(folder: Path, kind: str, steps: int, **model: object) -> Path:
+    path = folder / f"{kind}.yaml"
+    path.write_text(yaml.safe_dump(tiny_config(kind, steps, **model).to_dict()), encoding="utf-8")
+    return path
+
+
+def _log(run: Path) -> list[dict[str, str]]:
+    with open(run / LOG_FILE, encoding="utf-8") as stream:
+        return list(csv.DictReader(stream))
+
+
+def test_a_short_run_writes_a_checkpoint_log_and_curves_and_resumes(tmp_path, dataset, capsys) -> None:
+    config = _config_file(tmp_path, "coarse", 10)
+    run = tmp_path / "run"
+    assert facet0(["train", "coarse", "--dataset", str(dataset), "--config", str(config), "-o", str(run),
+                   "--no-progress"]) == 0
+    checkpoint = load_checkpoint(run / "checkpoint", kind="coarse")
+    assert checkpoint.provenance["step"] == 10 and checkpoint.model_config["image_size"] == 16
+    assert (run / "curves.png").stat().st_size > 1000
+    rows = _log(run)
+    assert [int(r["step"]) for r in rows] == [5, 10]
+    for key in ("train_action", "train_wrench", "val_action", "val_wrench", "val_semantic", "val_position_mm"):
+        assert np.isfinite(float(rows[-1][key])), key
+    assert "coarse checkpoint at step 10" in capsys.readouterr().out
+
+    assert facet0(["train", "coarse", "--dataset", str(dataset), "--config", str(config), "-o", str(run),
+                   "--steps", "15", "--no-progress"]) == 0
+    assert "resuming" in capsys.readouterr().err
+    assert [int(r["step"]) for r in _log(run)] == [5, 10, 15]  # continued, not restarted
+    resumed = load_checkpoint(run / "checkpoint")
+    assert resumed.provenance["step"] == 15
+    assert any(not np.array_equal(resumed.state_dict[k], checkpoint.state_dict[k]) for k in checkpoint.state_dict)
+
+
+def test_a_refinement_run_and_an_ablation_variant(tmp_path, dataset) -> None:
+    for kind, model in (("refinement", {}), ("coarse", {"variant": "action_only"})):
+        config = _config_file(tmp_path, kind, 4, **model)
+        run = tmp_path / f"run_{kind}"
+        assert facet0(["train", kind, "--dataset", str(dataset), "--config", str(config), "-o", str(run),
+                       "--no-progress"]) == 0
+        saved = load_checkpoint(run / "checkpoint", kind=kind)
+        assert saved.model_config.get("variant", "refinement") == model.get("variant", "refinement")
+        if kind == "refinement":
+            assert saved.model_config["views"] == ["wrist"] and "val_semantic" not in _log(run)[-1] or \
+                _log(run)[-1]["val_semantic"] == ""
+
+
+def test_bad_configs_fail_with_one_line_naming_the_field(tmp_path, dataset, capsys) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("kind: coarse\nbatch_size: 0\n", encoding="utf-8")
+    assert facet0(["train", "coarse", "--dataset", str(dataset), "--config", str(bad), "-o", str(tmp_path / "r")]) == 1
+    assert "TrainConfig.batch_size = 0, allowed [1, 65536]" in capsys.readouterr().err
+    wrong_kind = _config_file(tmp_path, "refinement", 2)
+    assert facet0(["train", "coarse", "--dataset", str(dataset), "--config", str(wrong_kind), "-o",
+                   str(tmp_path / "r")]) == 1
+    assert "kind 'refinement', but the command trains 'coarse'" in capsys.readouterr().err
+    with pytest.raises(ValueError, match=r"unknown tier\(s\) \['transit'\]"):
+        TrainConfig(kind="coarse", mixture={"transit": 1.0})
+    with pytest.raises(ValueError, match=r"unknown field\(s\) \['epochs'\]"):
+        TrainConfig.from_dict({"kind": "coarse", "epochs": 3})
+
+
+def test_the_mixture_pyramid_weights_tiers_not_durations(dataset) -> None:
+    samples = SampleDataset(dataset, "all", images=False)
+    tiers = sample_tiers(samples)
+    counts = np.bincount(tiers, minlength=3)
+    assert counts[1] == 0 and counts[0] > 0 and counts[2] > 0  # pick and hold only; one perturbed episode
+    perturbed = [e.info["perturbations"] > 0 for e in samples.episodes]
+    assert counts[2] == sum(e.timeline.accepted.size for e, p in zip(samples.episodes, perturbed) if p)
+    weights = mixture_weights(tiers, {"fundamental": 1.0, "precision": 2.0, "recovery": 3.0})
+    assert weights.sum() == pytest.approx(1.0)
+    assert weights[tiers == 2].sum() == pytest.approx(3.0 * weights[tiers == 0].sum())  # per tier, not per sample
+    with pytest.raises(ValueError, match="no sample has a tier with weight > 0"):
+        mixture_weights(tiers[tiers == 0], {"fundamental": 0.0, "precision": 1.0, "recovery": 0.0})
+
+
+def test_branches_alternate_four_to_one_and_the_learning_rate_warms_up_then_decays() -> None:
+    config = TrainConfig(kind="coarse", steps=100, warmup_steps=10)
+    assert [branches(config)(k) for k in range(10)] == ["action"] * 4 + ["semantic"] + ["action"] * 4 + ["semantic"]
+    assert set(branches(TrainConfig(kind="refinement"))(k) for k in range(10)) == {"action"}
+    rates = [learning_rate(config, 1.0, k) for k in range(100)]
+    assert rates[0] == pytest.approx(0.1) and rates[9] == pytest.approx(1.0) and rates[-1] == pytest.approx(0.1, 0.01)
+    assert all(a >= b for a, b in zip(rates[10:], rates[11:]))
+
+
+def test_two_gloo_processes_under_torchrun_train_one_model(tmp_path, dataset) -> None:
+    config = _config_file(tmp_path, "coarse", 6)
+    run = tmp_path / "ddp"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    result = subprocess.run(
+        [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2",
+         "--master-port", str(29500 + os.getpid() % 500),
+         "-m", "facet0_policy.train.cli", "coarse", "--dataset", str(dataset), "--config", str(config), "-o", str(run),
+         "--no-progress"], env=env, capture_output=True, text=True, timeout=240)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert load_checkpoint(run / "checkpoint").provenance["step"] == 6
+    assert [int(r["step"]) for r in _log(run)] == [5, 6]  # one log: rank 0 writes it
