@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install run lint test test-quick bench check demos clean
+.PHONY: install run lint test test-quick bench check demos train train-ablations clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -50,6 +50,24 @@ demos: $(STAMP)
 	$(VENV)/bin/facet0 demos record --task all --episodes $(DEMO_EPISODES) --seed 0 --perturb 0.2 --jobs $(JOBS) -o $(DEMOS)
 	$(VENV)/bin/facet0 dataset build $(DEMOS) -o $(DATASET)
 	$(VENV)/bin/facet0 dataset info $(DATASET)
+
+# The learned policies (docs/policy.md): each model trained from $(DATASET) into $(TRAIN_RUNS)/NAME (rerun to
+# resume), then its checkpoint copied into the package (facet0_policy/checkpoints/NAME), where --policy finds it.
+# `make train` builds the shipped pair (align); `make train-ablations` the two controls of the evaluation.
+TRAIN_RUNS ?= runs/train
+TRAIN_DEVICE ?= cpu
+CHECKPOINTS := facet0_policy/checkpoints
+define train_model
+	$(VENV)/bin/facet0 train $(1) --dataset $(DATASET) --config params/train/$(2).yaml -o $(TRAIN_RUNS)/$(2) --device $(TRAIN_DEVICE)
+	rm -rf $(CHECKPOINTS)/$(2) && mkdir -p $(CHECKPOINTS) && cp -r $(TRAIN_RUNS)/$(2)/checkpoint $(CHECKPOINTS)/$(2)
+endef
+train: $(STAMP)
+	$(call train_model,coarse,align_coarse)
+	$(call train_model,refinement,align_refine)
+
+train-ablations: $(STAMP)
+	$(call train_model,coarse,action_only_coarse)
+	$(call train_model,coarse,wrench_input_coarse)
 
 clean:
 	rm -rf $(VENV) *.egg-info

@@ -29,6 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the run folder (checkpoint/, resume/, train_log.csv, curves.png); rerun to resume")
     parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default: cpu)")
     parser.add_argument("--steps", type=int, help="override the config's total updates")
+    parser.add_argument("--threads", type=int, help="override the config's torch threads (0: all cores)")
     parser.add_argument("--init", type=Path, metavar="CHECKPOINT",
                         help="start from this checkpoint's weights and statistics (fine-tuning)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -52,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         if not is_device(args.device):
             raise ValueError(f"--device {args.device!r}: allowed cpu, cuda or cuda:N")
-        config = TrainConfig.load(args.config, steps=args.steps)
+        config = TrainConfig.load(args.config, steps=args.steps, threads=args.threads)
         if config.kind != args.kind:
             raise ValueError(f"{args.config}: kind {config.kind!r}, but the command trains {args.kind!r}")
         from facet0_policy.train.trainer import Trainer  # noqa: PLC0415 (torch: only when training)
