@@ -4,8 +4,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from facet0_policy.presets import ResolvedPolicy
@@ -40,6 +42,8 @@ class TaskSummary:
     placement_error_mm: float  # mean over trials that reached insertion
     cycle_time: float  # s, mean over successful trials
     subgoal_success: dict[str, float]  # "index:verb" -> completion rate
+    max_switch_jump_mm: float = math.nan  # the largest target step where a new chunk took over, max over trials
+    inference_ms_p50: dict[str, float] = field(default_factory=dict)  # slot -> median backend latency, mean of trials
     policy: str = ""  # its label ("learned -> align" for an alias)
     checkpoint: str = ""  # the coarse slot's checkpoint folder ("" for none)
     refinement_checkpoint: str = ""
@@ -65,6 +69,8 @@ def add_parser(subparsers: Any) -> None:
                        help="worker processes (default: 1)")
     add_policy_arguments(check)
     check.add_argument("--json", action="store_true", help="print one JSON object per task on stdout")
+    check.add_argument("--trials-json", type=Path, metavar="FILE",
+                       help="also write every trial's report (result, sub-goals, jump, latency) to FILE")
     check.set_defaults(func=run_check)
 
 
@@ -87,7 +93,8 @@ def _run_trials(job: Job) -> list[dict]:
 
 def _report_dict(report: Any) -> dict:
     return {"seed": report.seed, "result": asdict(report.result),
-            "subgoals": [asdict(s) for s in report.subgoals], "wall_time": report.wall_time}
+            "subgoals": [asdict(s) for s in report.subgoals], "wall_time": report.wall_time,
+            "max_switch_jump_mm": report.max_switch_jump_mm, "inference_ms_p50": report.inference_ms_p50}
 
 
 def summarise(task: str, reports: Sequence[dict], policy: ResolvedPolicy | None = None) -> TaskSummary:
@@ -105,20 +112,24 @@ def summarise(task: str, reports: Sequence[dict], policy: ResolvedPolicy | None 
         peak_off_axis_force=max(r["peak_off_axis_force"] for r in results),
         placement_error_mm=sum(placement) / len(placement) if placement else math.nan,
         cycle_time=sum(cycles) / len(cycles) if cycles else math.nan,
-        subgoal_success=subgoal_success, **(policy.report_fields() if policy else {}))
+        subgoal_success=subgoal_success, max_switch_jump_mm=max(r.get("max_switch_jump_mm", math.nan) for r in reports),
+        inference_ms_p50={slot: statistics.fmean(r["inference_ms_p50"][slot] for r in reports)
+                          for slot in reports[0].get("inference_ms_p50", {})},
+        **(policy.report_fields() if policy else {}))
 
 
 def format_table(summaries: Iterable[TaskSummary]) -> str:
     summaries = list(summaries)
     header = (f"{'task':<6} {'trials':>6} {'success [95% CI]':>16} {'violations':>10} {'peak off-axis N':>15} "
-              f"{'placement mm':>12} {'cycle s':>8}  sub-goal completion")
+              f"{'placement mm':>12} {'cycle s':>8} {'jump mm':>7}  sub-goal completion")
     lines = [header, "-" * len(header)]
     policies = {(s.policy, s.checkpoint, s.refinement_checkpoint) for s in summaries if s.policy}
     lines[:0] = [policy_line(*p) for p in sorted(policies)]
     for s in summaries:
         chain = " ".join(f"{k.split(':')[1]} {v:.0%}" for k, v in s.subgoal_success.items())
         lines.append(f"{s.task:<6} {s.trials:>6} {format_rate(s.successes, s.trials):>16} {s.violation_rate:>10.0%} "
-                     f"{s.peak_off_axis_force:>15.1f} {s.placement_error_mm:>12.3f} {s.cycle_time:>8.2f}  {chain}")
+                     f"{s.peak_off_axis_force:>15.1f} {s.placement_error_mm:>12.3f} {s.cycle_time:>8.2f} "
+                     f"{s.max_switch_jump_mm:>7.2f}  {chain}")
     return "\n".join(lines)
 
 
@@ -139,6 +150,9 @@ def run_check(args: argparse.Namespace) -> int:
         by_task[task].extend(reports)
         progress.update(task, reports)
     summaries = [summarise(task, sorted(by_task[task], key=lambda r: r["seed"]), policy) for task in tasks]
+    if args.trials_json:
+        args.trials_json.write_text(json.dumps({"policy": policy.report_fields(), "trials": by_task}, indent=1),
+                                    encoding="utf-8")
     if args.json:
         for summary in summaries:
             print(json.dumps(asdict(summary)))

@@ -95,6 +95,7 @@ class TrialReport:
     Args:
         holds: decisions each policy slot held ({"coarse_policy": n, "refinement_expert": n}).
         inference_ms_p50: median backend latency per slot, ms (wall clock).
+        max_switch_jump_mm: the largest step of the TCP target where a new chunk took over, mm.
     """
 
     task: str
@@ -108,6 +109,7 @@ class TrialReport:
     control_steps: int
     sim_time: float  # s from the trial's start to its end (the supervisor's record)
     wall_time: float  # s
+    max_switch_jump_mm: float = 0.0
 
 
 class MessageSink(Protocol):
@@ -214,6 +216,7 @@ class CellLoop:
         """One trial from a reset with ``seed`` (chassis pose, part noise) until the supervisor ends it (the
         chain complete, or its timeout)."""
         wall_start = time.perf_counter()
+        self.safety.max_switch_jump_m = 0.0
         self._start(seed)
         steps, record = 0, None
         while record is None:
@@ -224,7 +227,8 @@ class CellLoop:
             task=self.spec.name, seed=seed, result=self.sim.judge.result(), subgoals=self.sim.subgoal_reports(),
             record=record, safety_events=self._safety_events, holds={s.name: s.holds for s in slots},
             inference_ms_p50={s.name: s.parts.backend.latency_us()["p50"] / 1e3 for s in slots},
-            control_steps=steps, sim_time=record.duration_s, wall_time=time.perf_counter() - wall_start)
+            control_steps=steps, sim_time=record.duration_s, wall_time=time.perf_counter() - wall_start,
+            max_switch_jump_mm=self.safety.max_switch_jump_m * 1e3)
 
     def _start(self, seed: int) -> None:
         """Reset the cell with ``seed`` and start a trial, as the supervisor's start service does."""

@@ -5,8 +5,9 @@ press) it is active: the backend infers a chunk from the latest observation, whi
 coarse chunk advanced to now (``observation.coarse_chunk``; the scripted backend re-queries the
 expert and ignores it; ``flow-refine`` corrects it from its own encoding of the wrist view); the
 refined chunk keeps the coarse chunk's rows and stamp. It holds if the state or the wrench is
-stale. Otherwise it passes the coarse chunk through: the rows already elapsed since its stamp are dropped, the last row is
-repeated to keep H rows and the header is re-stamped with the due time of the new row 0; it holds
+stale. Otherwise it passes the coarse chunk through: the rows already elapsed since its stamp are
+dropped, the last row is repeated to keep H rows and the header is re-stamped with the due time of
+the new row 0; it holds
 if the coarse chunk is missing or older than ``coarse_max_age_s``. Node
 (:class:`RefinementExpertNode`): subscribes ``/policy/coarse_chunk``, ``/arm/ee_pose``,
 ``/gripper/state``, ``/ft/wrench``, ``/task/subgoal``, ``/camera/wrist/image_raw`` (and

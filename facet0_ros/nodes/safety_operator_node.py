@@ -83,11 +83,14 @@ class ChunkExecutor:
         self.steps = 0
         self.stopped = False
         self.withheld_chunks = 0
+        self.max_switch_jump_m = 0.0  # the largest TCP target step between the old chunk's row and a new one's
+        self._last_row: np.ndarray | None = None
         self.reset()
 
     def reset(self) -> None:
         """Forget the chunk and the safe reference (trial start): nothing stale is followed."""
         self.safety.reset()
+        self._last_row = None
         self._chunk: np.ndarray | None = None
         self._stamp_s = math.nan
         self._last_step_s = -math.inf
@@ -144,7 +147,11 @@ class ChunkExecutor:
         self._fresh = self._last_step_s == -math.inf  # this is the step on the chunk's arrival
         self._last_step_s = now_s
         self.steps += 1
-        return self.safety.step(self._chunk[row, : self.columns], state, contact_critical)
+        target = self._chunk[row, : self.columns]
+        if self._fresh and self._last_row is not None:
+            self.max_switch_jump_m = max(self.max_switch_jump_m, float(np.linalg.norm(target[:3] - self._last_row[:3])))
+        self._last_row = target
+        return self.safety.step(target, state, contact_critical)
 
     @property
     def stamp_s(self) -> float:

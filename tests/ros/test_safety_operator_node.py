@@ -54,6 +54,25 @@ def test_steps_the_core_on_the_row_due_with_the_first_seven_columns():
     np.testing.assert_array_equal(out.target, reference.step(chunk[2, :7], state).target)
 
 
+def test_the_largest_target_jump_at_a_chunk_switch_is_measured_and_a_stale_chunk_replays_no_old_row():
+    rows = TCP + np.outer(np.arange(50), [0.001, 0.0, 0.0])  # 1 mm per row along x
+    executor = ChunkExecutor(SafetyOperator(SafetyConfig()), ROW, 7, 0.05)
+    state = np.concatenate([TCP, pin.log3(DOWN), [1.0]])
+    executor.set_chunk(chunk_towards(rows), stamp_s=0.0)
+    executor.step(0.10, state, contact_critical=False)  # row 1
+    # a chunk computed from an observation at 0.0 arrives at 0.2 (inference latency): row 3 is due, not row 0
+    executor.set_chunk(chunk_towards(rows), stamp_s=0.0)
+    executor.step(0.20, state, contact_critical=False)
+    assert executor.row_due(0.20) == 3 and executor.max_switch_jump_m == pytest.approx(0.002)
+    executor.set_chunk(chunk_towards(rows + [0.0, 0.005, 0.0]), stamp_s=0.2 - 3 * ROW)  # a new plan 5 mm aside
+    executor.step(0.20, state, contact_critical=False)
+    assert executor.max_switch_jump_m == pytest.approx(0.005)
+    executor.reset()
+    executor.set_chunk(chunk_towards(rows), stamp_s=1.0)
+    executor.step(1.0, state, contact_critical=False)  # the first chunk of a trial is no switch
+    assert executor.max_switch_jump_m == pytest.approx(0.005)
+
+
 def test_measured_state_is_the_tcp_pose_as_a_rotation_vector_and_the_opening():
     q = pin.Quaternion(DOWN)
     state = measured_state(TCP, [q.x, q.y, q.z, q.w], 0.04)
