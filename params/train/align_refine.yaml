@@ -10,7 +10,7 @@ model:
   channels: [24, 48, 64, 96]
   grid: 3
   coarse_noise: 0.5
-steps: 10000
+steps: 6000
 batch_size: 32
 lr: 3.0e-4
 warmup_steps: 300

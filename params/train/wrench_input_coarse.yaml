@@ -10,12 +10,12 @@ model:
   grid: 3
   flow_steps: 10
   lambda_pre: 0.1
-steps: 20000
+steps: 8000
 batch_size: 32
 lr: 3.0e-4
 semantic_lr: 3.0e-4
 semantic_every: 5          # 4 action–wrench updates : 1 semantic update
-warmup_steps: 500
+warmup_steps: 300
 mixture:                   # the mixture pyramid: each tier's weight shared by its samples
   fundamental: 1.0         # pick, hold, rotate
   precision: 2.0           # align, place, push, press

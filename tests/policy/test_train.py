@@ -123,3 +123,15 @@ def test_two_gloo_processes_under_torchrun_train_one_model(tmp_path, dataset) ->
     assert result.returncode == 0, result.stderr[-3000:]
     assert load_checkpoint(run / "checkpoint").provenance["step"] == 6
     assert [int(r["step"]) for r in _log(run)] == [5, 6]  # one log: rank 0 writes it
+
+
+@pytest.mark.parametrize("name", ["align_coarse", "align_refine", "action_only_coarse", "wrench_input_coarse"])
+def test_the_shipped_training_configs_load_and_build_their_model(name: str) -> None:
+    from facet0_policy.data.config import SampleConfig  # noqa: PLC0415 (only this test)
+    from facet0_policy.train.trainer import build_model, model_config  # noqa: PLC0415 (as above)
+
+    config = TrainConfig.load(Path(__file__).resolve().parents[2] / "params" / "train" / f"{name}.yaml")
+    assert config.kind == ("refinement" if name.endswith("refine") else "coarse")
+    model = build_model(model_config(config, SampleConfig()))
+    size_mb = sum(p.numel() for p in model.parameters()) * 4 / 1e6
+    assert size_mb < 10.0, size_mb  # the shipped checkpoints stay well under 30 MB together
