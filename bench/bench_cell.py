@@ -26,6 +26,7 @@ import rclpy
 from rclpy.logging import LoggingSeverity
 from rclpy.parameter import Parameter
 
+from facet0_policy.presets import DEFAULT_POLICY, resolve_policy
 from facet0_ros.contract import load_contract
 from facet0_ros.diagnostics import RateMonitor
 from facet0_ros.executors import make_executor
@@ -47,6 +48,7 @@ TRANSPORT_ENV = {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4", "ROS_AUTOMATIC_DISCOVERY
 LOCKSTEP_ONLY = frozenset({"/clock"})
 CONTROLLER = "hybrid_controller"
 CELL_SIM = "cell_sim"
+CPU_NODES = (CONTROLLER, CELL_SIM, "coarse_policy", "refinement_expert")  # the nodes whose own CPU is a figure
 DIAGNOSTICS = "/diagnostics"
 Figure = tuple[str, float, str]
 
@@ -372,8 +374,7 @@ class CpuMeter:
             ("CPU, whole machine busy", 100.0 * busy / (wall * cores), unit),
             ("CPU, stolen by the hypervisor", 100.0 * stolen / (wall * cores), unit),
             ("CPU, the cell's nodes", 100.0 * cell / (wall * cores), unit),
-            *[(f"CPU, {name}", 100.0 * nodes[name] / wall, "% of one core") for name in (CONTROLLER, CELL_SIM)
-              if name in nodes],
+            *[(f"CPU, {name}", 100.0 * nodes[name] / wall, "% of one core") for name in CPU_NODES if name in nodes],
             ("CPU, this probe (subscribes every rated topic)", 100.0 * probe / (wall * cores), unit),
             ("CPU, other work on the machine", 100.0 * (busy - cell - probe) / (wall * cores), unit),
         ]
@@ -444,10 +445,16 @@ def _leftovers(pids: Mapping[str, int], segment: str, domain_id: int, grace_s: f
     return alive, len(entries)
 
 
-def run_realtime_cell(config: CellBenchConfig) -> list[Figure]:
-    """Launch the cell, measure one window, stop the cell; the realtime figures."""
+def run_realtime_cell(config: CellBenchConfig, policy: str = DEFAULT_POLICY) -> list[Figure]:
+    """Launch the cell, measure one window, stop the cell; the realtime figures.
+
+    Args:
+        config: what to run.
+        policy: what the policy nodes run, a name of facet0_policy.presets.POLICIES (FileNotFoundError
+            when its checkpoints are neither paths nor shipped).
+    """
     options = RunOptions(task=config.task, trials=1, mode="realtime", seed=config.seed, record=False,
-                         trial_timeout_s=config.trial_timeout_s)
+                         trial_timeout_s=config.trial_timeout_s, policy=resolve_policy(policy))
     segment = new_session_name("facet0_bench")
     domain_id = domain_id_for_process(os.getpid())
     domain = {"ROS_DOMAIN_ID": str(domain_id), **TRANSPORT_ENV}
@@ -478,7 +485,7 @@ def run_realtime_cell(config: CellBenchConfig) -> list[Figure]:
     return [
         *window_figures(window, probe.rates, len(description.nodes)),
         *cpu.figures(),
-        ("trials started", float(trials), f"(task {config.task}, first seed {config.seed})"),
+        ("trials started", float(trials), f"(task {config.task}, first seed {config.seed}, policy {policy})"),
         ("measured window", window.duration_s, "s"),
         ("launch + settle + window + shutdown", time.monotonic() - started, "s wall"),
         ("cell process groups still alive (5 s grace after shutdown)", float(alive), "(expected 0)"),
