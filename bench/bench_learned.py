@@ -47,7 +47,6 @@ THREADS_BUDGET_S = 30.0  # s of timed decisions at 2 threads at most (seen: seco
 TRAIN_STEPS = 10
 TRAIN_WARMUP = 3
 TRAIN_BUDGET_S = 30.0  # s of timed updates per case at most
-SLOTS = ("coarse", "refinement")
 TARGET_MS = {"coarse": 100.0, "refinement": 25.0}  # a decision's budget per slot
 SUBGOAL = 2  # RAM's align: the contact-critical sub-goal both models serve
 FLIP = np.diag([1.0, -1.0, -1.0])  # the slot's z-down task frame
