@@ -22,6 +22,6 @@ val_every: 500
 val_batches: 8
 checkpoint_every: 500
 seed: 0
-threads: 0
+threads: 1                 # one torch thread: on 2 shared cores, 2 threads ran 15x slower (bench_learned)
 workers: 1
 bf16: false

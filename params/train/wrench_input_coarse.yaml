@@ -10,7 +10,7 @@ model:
   grid: 3
   flow_steps: 10
   lambda_pre: 0.1
-steps: 8000
+steps: 10000
 batch_size: 32
 lr: 3.0e-4
 semantic_lr: 3.0e-4
@@ -24,6 +24,6 @@ val_every: 500
 val_batches: 8
 checkpoint_every: 500
 seed: 0
-threads: 0
+threads: 1                 # one torch thread: on 2 shared cores, 2 threads ran 15x slower (bench_learned)
 workers: 1
 bf16: false
