@@ -72,6 +72,9 @@ def add_parser(subparsers: Any) -> None:
     check.add_argument("--trials-json", type=Path, metavar="FILE",
                        help="also write every trial's report (result, sub-goals, jump, latency) to FILE")
     check.set_defaults(func=run_check)
+    from facet0_ros import evaluate  # noqa: PLC0415 (its module imports this one)
+
+    evaluate.add_parser(commands)
 
 
 Job = tuple[str, tuple[int, ...], ResolvedPolicy]  # task, seeds, policy

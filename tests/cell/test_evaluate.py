@@ -1,0 +1,42 @@
+"""``facet0 cell evaluate``: batches written as they finish, a rerun resumes, the table per policy and task."""
+from __future__ import annotations
+
+import json
+import math
+
+from facet0_ros import cli, evaluate
+
+
+def _fake_job(calls: list):
+    def run_job(job):
+        task, seeds, policy = job
+        calls.append((policy.name, task, seeds))
+        reports = [{"seed": s, "result": {"success": s % 2 == 0, "violation": False, "peak_off_axis_force": 1.0,
+                                           "placement_error_mm": 0.02, "cycle_time": 12.0 if s % 2 == 0 else math.nan},
+                    "subgoals": [{"verb": "press", "completed": True}], "max_switch_jump_mm": 0.5,
+                    "inference_ms_p50": {"coarse_policy": 1.0}} for s in seeds]
+        return task, reports
+    return run_job
+
+
+def test_evaluate_writes_batches_resumes_and_tabulates(tmp_path, monkeypatch, capsys) -> None:
+    calls: list = []
+    monkeypatch.setattr(evaluate, "_run_job", _fake_job(calls))
+    argv = ["cell", "evaluate", "--policies", "scripted,no-such-policy", "--trials", "6", "--task", "lever",
+            "--jobs", "1", "-o", str(tmp_path)]
+    assert cli.main(argv) == 0
+    assert [c[2] for c in calls] == [(100000, 100001, 100002, 100003), (100004, 100005)]  # batches of 4
+    assert sorted(p.name for p in (tmp_path / "scripted" / "lever").iterdir()) == ["100000.json", "100004.json"]
+    out, err = capsys.readouterr()
+    assert "no-such-policy: skipped" in err
+    table = (tmp_path / "table.md").read_text()
+    assert table.strip() == out.strip()
+    row = next(line for line in table.splitlines() if line.startswith("| scripted"))
+    assert "50% [19-81]" in row and "| 6 |" in row  # 3 of 6, its Wilson interval, trials per task
+    assert next(line for line in table.splitlines() if line.startswith("| no-such-policy")).count("n/a") >= 3
+
+    (tmp_path / "scripted" / "lever" / "100004.json").unlink()  # as if interrupted before the last batch
+    assert cli.main(argv) == 0
+    assert [c[2] for c in calls[2:]] == [(100004, 100005)]  # only the missing batch runs again
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["scripted"][0]["trials"] == 6 and results["scripted"][0]["successes"] == 3
