@@ -6,7 +6,7 @@
 - :mod:`.store`: the dataset directory (manifest with bag hashes, one atomically written directory per episode).
 - :mod:`.build`: ``facet0 dataset build`` (incremental); :mod:`.info`: ``facet0 dataset info``.
 - :mod:`.loader` (torch): :class:`~.loader.SampleDataset` and :func:`~.loader.make_loader`.
-- :mod:`.transforms`: the chunk relative to the current pose, the normalizer fitted on the training split.
+- :mod:`.transforms`: the chunk relative to the current position, the normalizer fitted on the training split.
 
 This package's ``__init__`` imports nothing (torch loads only with :mod:`.loader`); docs/data.md describes it.
 """

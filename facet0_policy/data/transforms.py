@@ -1,12 +1,16 @@
-"""Training-side transforms: the chunk relative to the current pose, and the Normalizer fitted on the training split.
+"""Training-side transforms: the chunk relative to the current position, and the Normalizer fitted on the training
+split.
 
 The store keeps physical, absolute quantities. :class:`RelativeChunk` re-expresses a sample's
-(H, 13) target as (H, 16) rows ``[p_k - p_t (3, m, base frame) | first two columns of R_t^T R_k
-(6, the continuous 6-D rotation) | gripper (1) | wrench (6, N, N·m)]``, where (p_t, R_t) is the
-sample's TCP pose; :func:`absolute_chunk` is its exact inverse (Gram–Schmidt, then log3). The
-absolute rotation vector jumps where the tool points straight down (|r| near pi), the relative
-rotation does not. :func:`fit_normalizer` fits per-column stats on the valid entries only (action
-columns under ``action_mask``, wrench columns under ``wrench_mask``, history under its mask).
+(H, 13) target as (H, 16) rows ``[p_k - p_t (3, m, base frame) | first two columns of R_k (6, the
+continuous 6-D rotation, base frame) | gripper (1) | wrench (6, N, N·m)]``, where p_t is the sample's
+TCP position; :func:`absolute_chunk` is its exact inverse (Gram–Schmidt, then log3). The absolute
+rotation vector jumps where the tool points straight down (|r| near pi); the 6-D rotation does not.
+The rotation stays absolute, not relative to the current one: a relative rotation has nothing to
+anchor it, and in closed loop its errors compound into a drift of the tool's yaw (seen with the
+first trained policy), while the demonstrations hold the tool in a few absolute orientations.
+:func:`fit_normalizer` fits per-column stats on the valid entries only (action columns under
+``action_mask``, wrench columns under ``wrench_mask``, history under its mask).
 """
 from __future__ import annotations
 
@@ -37,14 +41,13 @@ def _from_six_d(six: np.ndarray) -> np.ndarray:
 
 
 def relative_chunk(state: np.ndarray, chunk: np.ndarray) -> np.ndarray:
-    """(H, 16) the chunk relative to the pose in ``state``.
+    """(H, 16) the chunk's positions relative to the position in ``state``, its rotations in 6-D.
 
     Args:
         state: (7,) [x y z, rx ry rz, opening], the current kinematic state.
         chunk: (H, 13) absolute rows [x y z, rx ry rz, gripper | wrench].
     """
-    current = exp3(state[3:6])
-    rotations = current.T @ exp3(chunk[:, 3:6])
+    rotations = exp3(chunk[:, 3:6])
     return np.concatenate([chunk[:, :3] - state[:3], _six_d(rotations), chunk[:, 6:7], chunk[:, EXECUTABLE_COLUMNS:]],
                           axis=1)
 
@@ -56,7 +59,7 @@ def absolute_chunk(state: np.ndarray, relative: np.ndarray) -> np.ndarray:
         state: (7,) the kinematic state the chunk is relative to.
         relative: (H, 16).
     """
-    rotations = exp3(state[3:6]) @ _from_six_d(relative[:, 3:9])
+    rotations = _from_six_d(relative[:, 3:9])
     return np.concatenate([relative[:, :3] + state[:3], log3(rotations), relative[:, 9:10], relative[:, WRENCH_PART]],
                           axis=1)
 

@@ -18,7 +18,7 @@ from facet0_policy.interface.chunk import CHUNK_WIDTH
 from facet0_policy.interface.observation import PolicyObservation
 
 # field -> width of its last axis. "chunk" covers the coarse chunk in an observation and a model's output;
-# "relative_chunk" the chunk relative to the current pose (facet0_policy.data.transforms.RelativeChunk:
+# "relative_chunk" the chunk relative to the current position (facet0_policy.data.transforms.RelativeChunk:
 # position offset 3, 6-D rotation 6, gripper 1, wrench 6).
 RELATIVE_CHUNK_WIDTH = 16
 FIELD_WIDTHS: Mapping[str, int] = {"kinematic_state": 7, "wrench_history": 6, "chunk": CHUNK_WIDTH,

@@ -1,6 +1,6 @@
 """The 20 Hz refinement expert: a direct correction of the coarse chunk near contact.
 
-It reads the coarse chunk (advanced to the decision, relative to the current pose and normalised
+It reads the coarse chunk (advanced to the decision, relative to the current position and normalised
 as the coarse model's output is), the state, the wrench history, the sub-goal and its own encoding
 of the wrist view, and returns the chunk plus a learned correction (one forward pass: no flow steps,
 to fit the 25 ms decision period). It is trained on the demonstrations' contact-critical samples

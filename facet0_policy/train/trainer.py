@@ -15,6 +15,7 @@ import json
 import math
 import os
 import shutil
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -302,7 +303,8 @@ class Trainer:
         from tqdm import tqdm  # noqa: PLC0415 (only a training run draws a bar)
 
         bar = tqdm(total=self.config.steps, initial=self.step, unit="step", desc=f"train {self.config.kind}",
-                   disable=not (self.progress and self.dist.main), dynamic_ncols=True)
+                   disable=not (self.progress and self.dist.main), dynamic_ncols=True,
+                   mininterval=0.1 if sys.stderr.isatty() else 30.0)  # a log file gets a line every 30 s
         window: dict[str, list[float]] = {}
         started, steps_at_start = time.monotonic(), self.step
         try:

@@ -168,7 +168,7 @@ def test_failed_episodes_are_excluded_unless_asked_for_and_then_labelled(tmp_pat
     assert labels == {"ram_000001": True, "ram_000002": False}
 
 
-def test_the_relative_chunk_round_trips_and_is_continuous_through_pi(tmp_path):
+def test_the_relative_chunk_round_trips_and_is_continuous_through_pi_in_state_and_target(tmp_path):
     rng = np.random.default_rng(0)
     state = np.concatenate([rng.normal(size=3), [0.0, 0.0, np.pi - 1e-3], [0.4]])
     chunk = np.concatenate([rng.normal(size=(50, 3)), rng.normal(size=(50, 3)), rng.uniform(size=(50, 1)),
@@ -182,6 +182,10 @@ def test_the_relative_chunk_round_trips_and_is_continuous_through_pi(tmp_path):
     near = np.concatenate([near, np.zeros((50, 6))], axis=1)
     assert np.allclose(exp3(state[3:6]), exp3(flipped[3:6]), atol=3e-3)
     assert np.allclose(relative_chunk(state, near), relative_chunk(flipped, near), atol=3e-3)
+    near_flipped = near.copy()
+    near_flipped[:, 3:6] = flipped[3:6]  # the targets' rotation vectors on the other side of pi
+    assert np.allclose(relative_chunk(state, near), relative_chunk(state, near_flipped), atol=3e-3)
+    assert not np.allclose(near[:, 3:6], near_flipped[:, 3:6], atol=1.0)  # which the raw columns are not
 
 
 def test_the_normalizer_fitted_on_the_training_split_inverts_exactly(tmp_path):
