@@ -5,7 +5,8 @@ A backend loads its checkpoint when it is built (the node's configure transition
 whose model depends on another chunk layout, horizon or vocabulary, and runs one warm-up decision
 so that the first real decision is not the slow one. Inference runs at batch 1 on
 ``INFERENCE_THREADS`` torch threads: the policy processes leave the other core to the 200 Hz loop.
-Sampling is seeded per trial (``reset()``), so a seeded trial replays.
+The flow starts from ``inference_noise`` times the noise (the checkpoint's model config; 0 by
+default: the centre), seeded per trial (``reset()``), so a seeded trial replays.
 """
 from __future__ import annotations
 
@@ -105,7 +106,8 @@ class FlowBackend(_LearnedBackend):
 
     def infer(self, observation: PolicyObservation) -> np.ndarray:
         with torch.inference_mode():
-            output = self.model.sample(self._batch(observation), generator=self.generator)
+            output = self.model.sample(self._batch(observation), generator=self.generator,
+                                       noise_scale=self.model_config.inference_noise)
         chunk = self._absolute(observation, output)
         if not self.model_config.wrench_target:
             chunk[:, WRENCH_COLUMNS] = 0.0  # an ablation predicts no wrench: the column is zero, not a guess

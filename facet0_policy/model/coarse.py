@@ -190,12 +190,14 @@ class CoarsePolicyModel(nn.Module):
 
     # ----- inference -----
     @torch.no_grad()
-    def sample(self, batch: Batch, steps: int | None = None, generator: torch.Generator | None = None) -> Tensor:
-        """(B, H, 16) normalised relative chunks; the wrench columns are 0 for a model without a wrench target."""
+    def sample(self, batch: Batch, steps: int | None = None, generator: torch.Generator | None = None,
+               noise_scale: float = 1.0) -> Tensor:
+        """(B, H, 16) normalised relative chunks integrated from ``noise_scale`` times Gaussian noise; the wrench
+        columns are 0 for a model without a wrench target."""
         context = self.context(batch)
         b = batch["state"].shape[0]
-        noise = torch.randn(b, self.config.horizon, self.chunk_width, generator=generator,
-                            device=batch["state"].device)
+        noise = noise_scale * torch.randn(b, self.config.horizon, self.chunk_width, generator=generator,
+                                          device=batch["state"].device)
         y = euler_integrate(lambda x, tau: self.velocity(x, tau, context), noise, steps or self.config.flow_steps)
         if self.chunk_width < RELATIVE_WIDTH:
             y = torch.cat([y, torch.zeros(*y.shape[:2], RELATIVE_WIDTH - self.chunk_width, device=y.device)], -1)

@@ -104,6 +104,10 @@ class CoarseModelConfig(EncoderConfig, _Stored):
         flow_steps: Euler steps from tau = 1 to 0 at inference.
         lambda_pre: the wrench term's weight in L_AW (the paper's 0.1).
         tau_alpha, tau_beta: tau ~ Beta(alpha, beta) in training (the paper's Beta(1.5, 1)).
+        inference_noise: the scale of the noise the cell's decisions start from, [0, 1]: 0 integrates from
+            the centre of the noise distribution, so consecutive decisions on nearly the same observation
+            give nearly the same chunk (no switching between modes, e.g. the two grasp twins, at every
+            decision); 1 samples the learned distribution.
     """
 
     variant: str = "joint"
@@ -116,9 +120,11 @@ class CoarseModelConfig(EncoderConfig, _Stored):
     lambda_pre: float = 0.1
     tau_alpha: float = 1.5
     tau_beta: float = 1.0
+    inference_noise: float = 0.0
 
     def __post_init__(self) -> None:
         self.check("CoarseModelConfig")
+        _check_range("CoarseModelConfig", "inference_noise", self.inference_noise, 0.0, 1.0)
         if self.variant not in VARIANTS:
             raise ValueError(f"CoarseModelConfig.variant = {self.variant!r}, allowed {VARIANTS}")
         _check_range("CoarseModelConfig", "prefix_layers", self.prefix_layers, 1, 48)
