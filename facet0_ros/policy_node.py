@@ -144,11 +144,13 @@ class PolicyNode(DriverNode):
         self._input_subscriptions: list[Any] = []
         self._monitored: frozenset[str] = frozenset()
         self._parts: PolicyParts | None = None
+        self._starting = False
         try:
             super().__init__(node_name, schema, config_type, "rate_hz",
                              context=context, parameter_overrides=parameter_overrides)
-        except (KeyError, ValueError):  # an unknown backend or a bad checkpoint, raised by start()
-            self.destroy_node()
+        except Exception:
+            if self._starting:  # an unknown backend or a bad checkpoint, raised by start() once the node exists
+                self.destroy_node()
             raise
 
     # -- hooks -------------------------------------------------------------------------------------
@@ -177,10 +179,12 @@ class PolicyNode(DriverNode):
         """Configure (if needed) and activate. The backend is built here, before the lifecycle transition
         (which would only log an error): an unknown ``backend`` raises KeyError, a checkpoint that
         cannot be used raises ValueError (CheckpointError) naming the field, loudly, at start-up."""
+        self._starting = True
         self.backend_entry = self.backends.get(self.config.backend)
         config = self.config
         if self.monitor is None:
             self._parts = build_policy(config, self.backends, self._make_core, self._observation_config(config))
+        self._starting = False
         return super().start()
 
     def _configure(self, config: Any) -> None:
