@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install run lint test test-quick bench check demos train train-ablations clean
+.PHONY: install run lint test test-quick bench check demos train train-ablations evaluate clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -68,6 +68,10 @@ train: $(STAMP)
 train-ablations: $(STAMP)
 	$(call train_model,coarse,action_only_coarse)
 	$(call train_model,coarse,wrench_input_coarse)
+
+# The evaluation table of docs/policy.md: every policy on held-out seeds (from 100000), resumable.
+evaluate: $(STAMP)
+	$(VENV)/bin/facet0 cell evaluate --jobs $(JOBS) -o runs/eval
 
 clean:
 	rm -rf $(VENV) *.egg-info
