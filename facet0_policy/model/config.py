@@ -8,7 +8,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Self
 
 from facet0_policy.interface import CHUNK_COLUMNS, HORIZON, VIEWS
 
@@ -80,7 +80,7 @@ class _Stored:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
 
     @classmethod
-    def from_dict(cls, raw: dict[str, Any]):  # noqa: ANN206 (the subclass)
+    def from_dict(cls, raw: dict[str, Any]) -> Self:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(raw) - known)
         if unknown:

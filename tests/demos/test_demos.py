@@ -162,9 +162,12 @@ def test_a_rerun_resumes_and_an_interrupted_recording_leaves_only_complete_bags(
     assert sorted(bags(tmp_path)) == ["disk_000000", "disk_000001", "disk_000002"]
     assert {n: (tmp_path / n / EPISODE_FILE).stat().st_mtime_ns for n in stamps} == stamps  # not re-recorded
     # Ctrl-C mid-recording: exit 130, every bag under a final name is complete, nothing unfinished is left
+    # SIGINT as a terminal delivers it: a suite started in the background (`cmd &` in a script) runs with
+    # SIGINT ignored, and a child would inherit that and never see the Ctrl-C this test sends
     process = subprocess.Popen([sys.executable, "-m", "facet0_ros.cli", "demos", "record", "--task", "disk",
                                 "--episodes", "40", "--batch", "1", *SHORT, "-o", str(tmp_path)],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 300
     while len(bags(tmp_path)) < 4 and time.monotonic() < deadline and process.poll() is None:
         time.sleep(0.2)

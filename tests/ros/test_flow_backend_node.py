@@ -11,6 +11,7 @@ from policy_helpers import SIM_TIME, PolicyInputs
 from tiny_policy import IMAGE_SIZE, tiny_dataset, train_tiny
 
 from facet0_policy.checkpoint import CheckpointError
+from facet0_policy.flow_backend import warm_up
 from facet0_policy.interface import BackendConfig, make_backend
 from facet0_ros.messages import to_msg
 from facet0_ros.nodes.coarse_policy_node import CoarsePolicyNode
@@ -83,13 +84,9 @@ def test_a_checkpoint_of_another_layout_or_kind_is_refused_at_start_up(ros, chec
 
 
 def test_a_seeded_trial_replays_and_an_ablation_predicts_no_wrench(checkpoints, tmp_path) -> None:
-    from tiny_policy import tiny_dataset as _dataset  # noqa: PLC0415 (same helper, a second dataset folder)
-
     backend = make_backend("flow", BackendConfig(checkpoint=str(checkpoints["coarse"])))
     ablation = make_backend("flow", BackendConfig(checkpoint=str(train_tiny(
-        _dataset(tmp_path), tmp_path / "ablation", "coarse", steps=2, variant="wrench_input"))))
-    from facet0_policy.flow_backend import warm_up  # noqa: PLC0415 (its synthetic observation)
-
+        tiny_dataset(tmp_path), tmp_path / "ablation", "coarse", steps=2, variant="wrench_input"))))
     observations = []
     original = backend.infer
     backend.infer = lambda o: observations.append(o) or original(o)
