@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from facet0_policy.fields import check_known_fields
 from facet0_policy.interface import DATA_RATE_HZ, HORIZON, VIEWS
 from facet0_ros.params import load_params_file
 from facet0_ros.share import params_dir
@@ -76,8 +77,5 @@ class SampleConfig:
 
     @classmethod
     def from_dict(cls, raw: dict[str, Any]) -> SampleConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(raw) - known)
-        if unknown:
-            raise ValueError(f"SampleConfig: unknown field(s) {unknown}, known: {sorted(known)}")
+        check_known_fields(cls, raw)
         return cls(**{**raw, "views": tuple(raw.get("views", VIEWS))})

@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Self
 
+from facet0_policy.fields import check_known_fields
 from facet0_policy.interface import CHUNK_COLUMNS, HORIZON, VIEWS
 
 VARIANTS = ("joint", "wrench_input", "action_only")  # the Facet-0 model and the paper's two controls
@@ -81,10 +82,7 @@ class _Stored:
 
     @classmethod
     def from_dict(cls, raw: dict[str, Any]) -> Self:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(raw) - known)
-        if unknown:
-            raise ValueError(f"{cls.__name__}: unknown field(s) {unknown}, known: {sorted(known)}")
+        check_known_fields(cls, raw)
         return cls(**_tuples(raw))
 
 

@@ -11,6 +11,8 @@ from typing import Any, Mapping
 
 import yaml
 
+from facet0_policy.fields import check_known_fields
+
 KINDS = ("coarse", "refinement")
 TIERS = ("fundamental", "precision", "recovery")  # the mixture pyramid's tiers
 
@@ -95,10 +97,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any], source: str = "train config") -> TrainConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(raw) - known)
-        if unknown:
-            raise ValueError(f"{source}: unknown field(s) {unknown}, known: {sorted(known)}")
+        check_known_fields(cls, raw, source)
         return cls(**raw)
 
     @classmethod
