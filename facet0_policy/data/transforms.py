@@ -9,8 +9,8 @@ rotation vector jumps where the tool points straight down (|r| near pi); the 6-D
 The rotation stays absolute, not relative to the current one: a relative rotation has nothing to
 anchor it, and in closed loop its errors compound into a drift of the tool's yaw (seen with the
 first trained policy), while the demonstrations hold the tool in a few absolute orientations.
-:func:`fit_normalizer` fits per-column stats on the valid entries only (action columns under
-``action_mask``, wrench columns under ``wrench_mask``, history under its mask).
+:func:`fit_normalizer` fits per-column stats (for the chunk, per row as well) on the valid entries only
+(action columns under ``action_mask``, wrench columns under ``wrench_mask``, history under its mask).
 """
 from __future__ import annotations
 
@@ -101,7 +101,8 @@ def denormalize_chunk(normalizer: Normalizer, state: np.ndarray, output: np.ndar
     return absolute_chunk(state, normalizer.denormalize("relative_chunk", output))
 
 
-def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, seed: int = 0) -> Normalizer:
+def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, seed: int = 0,
+                   per_row: bool = True, min_row_samples: int = 100) -> Normalizer:
     """Stats of the state, the valid wrench history and the valid relative target entries of a split.
 
     Args:
@@ -109,6 +110,11 @@ def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, s
         split: the split to fit on (the training split).
         max_samples: at most this many samples, drawn without replacement by ``seed``.
         seed: the draw's seed.
+        per_row: the relative chunk's stats per row (H, 16) instead of pooled over the rows (16,). Pooled,
+            the far rows' spread (offsets of ~0.1 m at row 49) sets the scale, and an error of 10 mm in
+            the rows the arm executes next costs a tenth of a standard deviation; per row, each row is
+            scaled by its own spread.
+        min_row_samples: a row with fewer valid entries keeps the pooled stats.
     """
     from facet0_policy.data.loader import SampleDataset  # noqa: PLC0415 (torch, only when a normalizer is fitted)
 
@@ -120,10 +126,37 @@ def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, s
     samples = [RelativeChunk()(dataset.sample(int(i))) for i in np.sort(picks)]
     states = np.stack([s["state"] for s in samples])
     history = np.concatenate([s["wrench_history"][s["wrench_history_mask"]] for s in samples]).reshape(-1, 6)
-    actions = np.concatenate([s["target"][s["action_mask"], ACTION_PART] for s in samples]).reshape(-1, 10)
-    wrenches = np.concatenate([s["target"][s["wrench_mask"], WRENCH_PART] for s in samples]).reshape(-1, 6)
-    action_stats, wrench_stats = FieldStats.from_samples(actions), FieldStats.from_samples(wrenches)
-    chunk = FieldStats(np.concatenate([action_stats.mean, wrench_stats.mean]),
-                       np.concatenate([action_stats.std, wrench_stats.std]))
+    targets = np.stack([s["target"] for s in samples])
+    action_mask = np.stack([s["action_mask"] for s in samples])
+    wrench_mask = np.stack([s["wrench_mask"] for s in samples])
+    chunk = _chunk_stats(targets, action_mask, wrench_mask)
+    if per_row:
+        chunk = FieldStats(*_per_row(targets, action_mask, wrench_mask, chunk, min_row_samples))
     return Normalizer({"kinematic_state": FieldStats.from_samples(states),
                        "wrench_history": FieldStats.from_samples(history), "relative_chunk": chunk})
+
+
+def _chunk_stats(targets: np.ndarray, action_mask: np.ndarray, wrench_mask: np.ndarray) -> FieldStats:
+    """(16,) stats of the valid action and wrench entries of (N, H, 16) targets, pooled over the rows."""
+    actions = FieldStats.from_samples(targets[action_mask][:, ACTION_PART])
+    wrenches = FieldStats.from_samples(targets[wrench_mask][:, WRENCH_PART])
+    return FieldStats(np.concatenate([actions.mean, wrenches.mean]), np.concatenate([actions.std, wrenches.std]))
+
+
+ROW_STD_FLOOR = 0.1  # a row's std is at least this fraction of the pooled one: a column constant in one row
+# (the gripper's while it holds) must not turn a small deviation in the cell into a huge normalised input
+
+
+def _per_row(targets: np.ndarray, action_mask: np.ndarray, wrench_mask: np.ndarray,
+             pooled: FieldStats, min_samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """(H, 16) mean and std per row (valid entries only; the pooled stats where a row has too few; the std
+    floored at ROW_STD_FLOOR of the pooled one)."""
+    horizon = targets.shape[1]
+    mean, std = np.tile(pooled.mean, (horizon, 1)), np.tile(pooled.std, (horizon, 1))
+    for row in range(horizon):
+        for part, mask in ((ACTION_PART, action_mask[:, row]), (WRENCH_PART, wrench_mask[:, row])):
+            if mask.sum() >= min_samples:
+                stats = FieldStats.from_samples(targets[mask, row, part])
+                mean[row, part] = stats.mean
+                std[row, part] = np.maximum(stats.std, ROW_STD_FLOOR * pooled.std[part])
+    return mean, std

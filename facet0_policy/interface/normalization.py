@@ -23,15 +23,17 @@ from facet0_policy.interface.observation import PolicyObservation
 RELATIVE_CHUNK_WIDTH = 16
 FIELD_WIDTHS: Mapping[str, int] = {"kinematic_state": 7, "wrench_history": 6, "chunk": CHUNK_WIDTH,
                                    "relative_chunk": RELATIVE_CHUNK_WIDTH}
+PER_ROW_FIELDS = frozenset({"chunk", "relative_chunk"})  # fields whose stats may be (H, D), one row per chunk row
 
 
 @dataclass(frozen=True, eq=False)
 class FieldStats:
-    """Mean and standard deviation of one field, per element of its last axis.
+    """Mean and standard deviation of one field, per element of its last axis (and, for a chunk, per row).
 
     Args:
-        mean: (D,) in the field's units.
-        std: (D,) same units, > 0 (a constant element gets ``std_floor`` from :meth:`from_samples`).
+        mean: (D,) in the field's units, or (H, D): one row of stats per chunk row (broadcast against
+            (..., H, D) values; a chunk's near rows vary far less than its far ones).
+        std: same shape and units, > 0 (a constant element gets ``std_floor`` from :meth:`from_samples`).
     """
 
     mean: np.ndarray
@@ -39,8 +41,8 @@ class FieldStats:
 
     def __post_init__(self) -> None:
         mean, std = np.asarray(self.mean, dtype=np.float64), np.asarray(self.std, dtype=np.float64)
-        if mean.ndim != 1 or mean.shape != std.shape:
-            raise ValueError(f"FieldStats: mean {mean.shape}, std {std.shape}, expected the same (D,)")
+        if mean.ndim not in (1, 2) or mean.shape != std.shape:
+            raise ValueError(f"FieldStats: mean {mean.shape}, std {std.shape}, expected the same (D,) or (H, D)")
         if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(std)) and np.all(std > 0.0)):
             raise ValueError(f"FieldStats: mean {mean.tolist()}, std {std.tolist()}: expected finite, std > 0")
         mean.flags.writeable = std.flags.writeable = False
@@ -75,9 +77,12 @@ class Normalizer:
         for name, field_stats in self.stats.items():
             if name not in FIELD_WIDTHS:
                 raise ValueError(f"Normalizer: unknown field {name!r}, known: {sorted(FIELD_WIDTHS)}")
-            if field_stats.mean.shape != (FIELD_WIDTHS[name],):
-                raise ValueError(f"Normalizer.{name}: stats of width {field_stats.mean.shape[0]}, "
+            if field_stats.mean.shape[-1] != FIELD_WIDTHS[name]:
+                raise ValueError(f"Normalizer.{name}: stats of width {field_stats.mean.shape[-1]}, "
                                  f"expected {FIELD_WIDTHS[name]}")
+            if field_stats.mean.ndim == 2 and name not in PER_ROW_FIELDS:
+                raise ValueError(f"Normalizer.{name}: per-row stats {field_stats.mean.shape}, allowed only for "
+                                 f"{sorted(PER_ROW_FIELDS)}")
         object.__setattr__(self, "stats", dict(self.stats))
 
     def normalize(self, name: str, values: np.ndarray) -> np.ndarray:
@@ -102,7 +107,7 @@ class Normalizer:
             wrench_history=history, coarse_chunk=None if coarse is None else self.normalize("chunk", coarse))
 
     def to_dict(self) -> dict[str, dict[str, list[float]]]:
-        """{field: {"mean": [...], "std": [...]}}, plain lists."""
+        """{field: {"mean": [...], "std": [...]}}, plain (nested, for per-row stats) lists."""
         return {name: {"mean": s.mean.tolist(), "std": s.std.tolist()} for name, s in self.stats.items()}
 
     @classmethod

@@ -10,6 +10,7 @@ Running the same command again resumes from the run folder's last checkpoint.
 from __future__ import annotations
 
 import argparse
+import logging
 import signal
 import sys
 from pathlib import Path
@@ -50,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
     from facet0_policy.interface import is_device  # noqa: PLC0415 (keeps `facet0 --help` fast)
     from facet0_policy.train.config import TrainConfig  # noqa: PLC0415 (as above)
 
+    logging.basicConfig(level=logging.INFO, format=f"{PROG}: %(message)s")
     try:
         if not is_device(args.device):
             raise ValueError(f"--device {args.device!r}: allowed cpu, cuda or cuda:N")

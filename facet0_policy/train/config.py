@@ -47,6 +47,8 @@ class TrainConfig:
         workers: DataLoader processes.
         bf16: bf16 autocast in the forward passes (measure: faster for some layers on a CPU, slower for others).
         normalizer_samples: samples the normalisation statistics are fitted on.
+        per_row_stats: the relative chunk normalised per row (H, 16) rather than pooled over the rows
+            (16,) (see facet0_policy.data.transforms.fit_normalizer).
     """
 
     kind: str
@@ -69,6 +71,7 @@ class TrainConfig:
     workers: int = 1
     bf16: bool = False
     normalizer_samples: int = 20000
+    per_row_stats: bool = True
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import math
 import os
 import shutil
@@ -40,6 +41,7 @@ from facet0_policy.model.vocab import Tokenizer, task_vocabulary
 from facet0_policy.train.config import TrainConfig
 from facet0_policy.train.data import ModelSamples, mixture_weights, sample_tiers
 
+_LOG = logging.getLogger("facet0.train")
 LOG_FILE = "train_log.csv"
 CURVES_FILE = "curves.png"
 CHECKPOINT_DIR = "checkpoint"
@@ -196,8 +198,7 @@ class Trainer:
         start = resume if (resume / "checkpoint.json").exists() else init
         torch.manual_seed(config.seed)
         self.model = build_model(self.model_config).to(self.device)
-        self.normalizer = self._load_start(start) if start else fit_normalizer(self.dataset, "train",
-                                                                               config.normalizer_samples, config.seed)
+        self.normalizer = self._load_start(start, fine_tune=start != resume) if start else self._fit_normalizer()
         self.optimizers = optimizers(self.model, config)
         self.step = 0
         if start == resume and (self.output / RESUME_DIR / "resume.json").exists():
@@ -214,12 +215,23 @@ class Trainer:
             self.objective = nn.parallel.DistributedDataParallel(self.objective, find_unused_parameters=True)
         self.branch = branches(config)
 
-    def _load_start(self, folder: Path) -> Normalizer:
+    def _fit_normalizer(self) -> Normalizer:
+        return fit_normalizer(self.dataset, "train", self.config.normalizer_samples, self.config.seed,
+                              per_row=self.config.per_row_stats)
+
+    def _load_start(self, folder: Path, fine_tune: bool) -> Normalizer:
+        """The weights of ``folder`` loaded; its statistics, or (fine-tuning from stats of the other layout than
+        ``per_row_stats`` asks for) freshly fitted ones."""
         checkpoint = load_checkpoint(folder, kind=self.config.kind, required_stats=REQUIRED_STATS,
                                      expect={k: list(v) if isinstance(v, tuple) else v
                                              for k, v in self.model_config.to_dict().items()
                                              if k in ("columns", "horizon", "history_length", "views", "vocabulary")})
         self.model.load_state_dict(checkpoint.state_dict)
+        per_row = checkpoint.normalizer.stats["relative_chunk"].mean.ndim == 2
+        if fine_tune and per_row != self.config.per_row_stats:
+            _LOG.info("%s: its chunk stats are %s, the config asks for %s: fitting them again", folder,
+                      *("per row" if v else "pooled" for v in (per_row, self.config.per_row_stats)))
+            return self._fit_normalizer()
         return checkpoint.normalizer
 
     def batches(self) -> Iterator[dict[str, Tensor]]:
@@ -283,7 +295,8 @@ class Trainer:
         else:
             output = self.model(batch, self.model.corrupt(batch["target"]))
         stats = self.normalizer.stats["relative_chunk"]
-        std = torch.tensor(np.array(stats.std[:3]), dtype=output.dtype)
+        std = torch.tensor(np.array(stats.std[..., :3] if stats.std.ndim == 1 else stats.std[:10, :3]),
+                           dtype=output.dtype)
         error = (output[:, :10, :3] - batch["target"][:, :10, :3]) * std
         mask = batch["action_mask"][:, :10]
         return float(error.norm(dim=-1)[mask].mean() * 1e3) if mask.any() else math.nan

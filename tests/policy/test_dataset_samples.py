@@ -12,6 +12,7 @@ from facet0_policy.data.config import SampleConfig
 from facet0_policy.data.loader import SampleDataset, make_loader
 from facet0_policy.data.sampling import DONE_INSTRUCTION, cut_episode, next_instruction, sample_window
 from facet0_policy.data.transforms import (
+    ROW_STD_FLOOR,
     Normalize,
     RelativeChunk,
     absolute_chunk,
@@ -199,7 +200,24 @@ def test_the_normalizer_fitted_on_the_training_split_inverts_exactly(tmp_path):
     assert normalized["target"].shape == (50, 16)
     assert np.allclose(denormalize_chunk(normalizer, raw["state"], normalized["target"]), raw["target"], atol=1e-9)
     assert np.allclose(normalizer.denormalize("kinematic_state", normalized["state"]), raw["state"], atol=1e-12)
-    valid = np.concatenate([RelativeChunk()(dataset.sample(i))["target"][dataset.sample(i)["action_mask"], :10]
-                            for i in range(len(dataset))])
-    assert np.allclose(normalizer.stats["relative_chunk"].mean[:10], valid.mean(axis=0), atol=1e-9)
     assert isinstance(normalizer.stats["wrench_history"], FieldStats)
+
+
+def test_the_chunk_stats_per_row_are_each_rows_valid_entries_and_pooled_ones_pool_the_rows(tmp_path):
+    _dataset(tmp_path, {"ram_000001": BagSpec(), "ram_000002": BagSpec(seed=3, wrench_gap=(1.0, 1.4))})
+    dataset = SampleDataset(tmp_path / "ds", "all", images=False)
+    samples = [RelativeChunk()(dataset.sample(i)) for i in range(len(dataset))]
+    targets, masks = np.stack([s["target"] for s in samples]), np.stack([s["action_mask"] for s in samples])
+    pooled = fit_normalizer(tmp_path / "ds", "all", per_row=False).stats["relative_chunk"]
+    per_row = fit_normalizer(tmp_path / "ds", "all", min_row_samples=40).stats["relative_chunk"]
+    assert pooled.mean.shape == (16,) and per_row.mean.shape == (50, 16)
+    assert np.allclose(pooled.mean[:10], targets[masks][:, :10].mean(axis=0), atol=1e-9)
+    for row in (0, 10):
+        assert masks[:, row].sum() >= 40
+        assert np.allclose(per_row.mean[row, :10], targets[masks[:, row], row, :10].mean(axis=0), atol=1e-9)
+        spread = np.maximum(targets[masks[:, row], row, :3].std(axis=0), ROW_STD_FLOOR * pooled.std[:3]).clip(1e-6)
+        assert np.allclose(per_row.std[row, :3], spread, atol=1e-9)  # a column constant in a row: the floor
+    assert per_row.std[0, :3].max() < 0.5 * per_row.std[40, :3].max()  # the near rows vary less: their own scale
+    scarce = np.flatnonzero(masks.sum(axis=0) < 40)
+    assert scarce.size
+    assert np.allclose(per_row.mean[scarce, :10], pooled.mean[:10])  # too few valid entries: the pooled stats
