@@ -105,7 +105,7 @@ def collect(output: Path, names: Sequence[str], tasks: Sequence[str], resolved: 
         summaries[name] = rows
     (output / "results.json").write_text(json.dumps(
         {name: [asdict(s) for s in rows] for name, rows in summaries.items()}, indent=1), encoding="utf-8")
-    table = format_markdown(summaries, tasks, unavailable)
+    table = format_markdown(summaries, tasks, unavailable) + "\n\n" + format_subgoals(summaries)
     (output / "table.md").write_text(table + "\n", encoding="utf-8")
     return table
 
@@ -129,4 +129,14 @@ def format_markdown(summaries: dict[str, list[TaskSummary]], tasks: Sequence[str
         per_task = sorted({s.trials for s in rows})
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {mean:.0%} | {violations:.1%} | {placement:.3f} | "
                      f"{'/'.join(map(str, per_task))} |")
+    return "\n".join(lines)
+
+
+def format_subgoals(summaries: dict[str, list[TaskSummary]]) -> str:
+    """Where the trials stop: per policy and task, the share of trials that completed each sub-goal of the chain."""
+    lines = ["| policy | task | sub-goals completed (share of trials, in chain order) |", "|---|---|---|"]
+    for name, rows in summaries.items():
+        for s in rows:
+            chain = ", ".join(f"{k.split(':', 1)[1]} {v:.0%}" for k, v in s.subgoal_success.items())
+            lines.append(f"| {name} | {s.task} | {chain} |")
     return "\n".join(lines)

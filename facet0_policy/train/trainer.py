@@ -327,9 +327,9 @@ class Trainer:
                 parts = self.update(batch)
                 for key, value in parts.items():
                     window.setdefault(f"train_{key}", []).append(value)
-                bar.update(1)
                 bar.set_postfix({k.removeprefix("train_"): f"{np.mean(v[-50:]):.3g}" for k, v in window.items()
-                                 if k != "train_answer_accuracy"})
+                                 if k != "train_answer_accuracy"}, refresh=False)  # update() draws, by mininterval
+                bar.update(1)
                 if self.step % self.config.val_every == 0 or self.step == self.config.steps:
                     if log is not None:
                         rate = (self.step - steps_at_start) / max(time.monotonic() - started, 1e-9)

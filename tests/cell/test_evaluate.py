@@ -13,7 +13,8 @@ def _fake_job(calls: list):
         calls.append((policy.name, task, seeds))
         reports = [{"seed": s, "result": {"success": s % 2 == 0, "violation": False, "peak_off_axis_force": 1.0,
                                            "placement_error_mm": 0.02, "cycle_time": 12.0 if s % 2 == 0 else math.nan},
-                    "subgoals": [{"verb": "press", "completed": True}], "max_switch_jump_mm": 0.5,
+                    "subgoals": [{"verb": "push", "completed": True}, {"verb": "press", "completed": s % 2 == 0}],
+                    "max_switch_jump_mm": 0.5,
                     "inference_ms_p50": {"coarse_policy": 1.0}} for s in seeds]
         return task, reports
     return run_job
@@ -34,6 +35,7 @@ def test_evaluate_writes_batches_resumes_and_tabulates(tmp_path, monkeypatch, ca
     row = next(line for line in table.splitlines() if line.startswith("| scripted"))
     assert "50% [19-81]" in row and "| 6 |" in row  # 3 of 6, its Wilson interval, trials per task
     assert next(line for line in table.splitlines() if line.startswith("| no-such-policy")).count("n/a") >= 3
+    assert "| scripted | lever | push 100%, press 50% |" in table.splitlines()  # where the failed trials stopped
 
     (tmp_path / "scripted" / "lever" / "100004.json").unlink()  # as if interrupted before the last batch
     assert cli.main(argv) == 0
