@@ -62,6 +62,10 @@ def add_parser(subparsers: Any) -> None:
     record.add_argument("--perturb", type=_fraction, default=0.0,
                         help="fraction of recovery episodes, [0, 1]: bounded perturbations of the executed target "
                              "in free-space, align and insert phases, marked on /demo/perturbation (plain mode)")
+    record.add_argument("--takeover", metavar="POLICY", default="",
+                        help="a learned policy (e.g. align) that drives the arm in windows of every episode, the "
+                             "expert taking over after each: DAgger-style data from the states the policy visits; "
+                             "its targets are masked like a perturbation's (plain mode; not with --perturb)")
     record.add_argument("--mode", choices=MODES, default=PLAIN,
                         help="plain: the plain-Python loop of the nodes' cores, no DDS (fast); lockstep: the ROS "
                              "graph in one process, recorded by the recorder node (default: plain)")
@@ -81,8 +85,20 @@ def _check(args: argparse.Namespace) -> str | None:
     if args.seed + args.episodes > EVALUATION_SEEDS_FROM:
         return (f"--seed {args.seed} + --episodes {args.episodes} reaches the evaluation seeds (from "
                 f"{EVALUATION_SEEDS_FROM}); demonstration seeds must stay below them")
-    if args.mode == LOCKSTEP and args.perturb > 0.0:
-        return "--perturb runs in --mode plain only (the perturbation sits in the plain loop's safety input)"
+    if args.mode == LOCKSTEP and (args.perturb > 0.0 or args.takeover):
+        return ("--perturb and --takeover run in --mode plain only (they sit in the plain loop's safety input and "
+                "policy slots)")
+    if args.takeover and args.perturb > 0.0:
+        return "--takeover and --perturb exclude each other: an episode is one or the other"
+    if args.takeover:
+        from facet0_policy.presets import resolve_policy  # noqa: PLC0415 (the presets: only for a takeover)
+
+        try:
+            policy = resolve_policy(args.takeover)
+        except (KeyError, FileNotFoundError, ValueError) as error:
+            return f"--takeover {args.takeover!r}: {error.args[0] if error.args else error}"
+        if not policy.coarse_checkpoint:
+            return f"--takeover {args.takeover!r}: not a learned policy (its coarse slot has no checkpoint)"
     if not 1.0 <= args.timeout <= 600.0:
         return f"--timeout = {args.timeout} s out of range [1, 600]"
     return None
@@ -108,7 +124,7 @@ def run_record(args: argparse.Namespace) -> int:
     if removed:
         print(f"removed {len(removed)} unfinished bag(s) of an interrupted recording: {', '.join(removed)}",
               file=sys.stderr)
-    todo, done = pending(plan_episodes(tasks, args.episodes, args.seed, args.perturb), out_dir)
+    todo, done = pending(plan_episodes(tasks, args.episodes, args.seed, args.perturb, args.takeover), out_dir)
     print(f"{len(done)} of {len(todo) + len(done)} episodes already recorded in {out_dir}; recording {len(todo)} "
           f"({args.mode}, {'Ray ' + args.ray if args.ray else f'{args.jobs} job(s)'})", file=sys.stderr)
     jobs = [(batch, str(out_dir), args.mode, args.params_dir, args.timeout) for batch in batches(todo, args.batch)]

@@ -42,11 +42,14 @@ class EpisodePlan:
         task: the task.
         seed: the cell's reset seed.
         perturbed: a recovery episode (perturbations of the executed target).
+        takeover: a learned policy's name (facet0_policy.presets) that drives in windows of the episode
+            before the expert takes over (facet0_ros.demos.takeover); "" for none.
     """
 
     task: str
     seed: int
     perturbed: bool
+    takeover: str = ""
 
     @property
     def name(self) -> str:
@@ -68,17 +71,22 @@ class EpisodeOutcome:
     sim_time_s: float
     wall_time_s: float
     bag_bytes: int
+    takeover: str = ""
 
     @classmethod
     def read(cls, bag_dir: Path) -> EpisodeOutcome:
         return cls(**json.loads((bag_dir / EPISODE_FILE).read_text(encoding="utf-8")))
 
 
-def plan_episodes(tasks: Sequence[str], episodes: int, seed: int, perturb: float) -> list[EpisodePlan]:
-    """``episodes`` per task, seeds ``seed .. seed + episodes - 1``, a fraction ``perturb`` of them recovery."""
+def plan_episodes(tasks: Sequence[str], episodes: int, seed: int, perturb: float,
+                  takeover: str = "") -> list[EpisodePlan]:
+    """``episodes`` per task, seeds ``seed .. seed + episodes - 1``, a fraction ``perturb`` of them recovery
+    (or, with ``takeover``, every one a takeover episode of that learned policy)."""
     if not 0.0 <= perturb <= 1.0:
         raise ValueError(f"--perturb = {perturb}, allowed [0, 1]")
-    return [EpisodePlan(task, seed + i, math.floor((i + 1) * perturb) > math.floor(i * perturb))
+    if takeover and perturb:
+        raise ValueError("--takeover and --perturb exclude each other: an episode is one or the other")
+    return [EpisodePlan(task, seed + i, math.floor((i + 1) * perturb) > math.floor(i * perturb), takeover)
             for task in tasks for i in range(episodes)]
 
 
@@ -109,7 +117,7 @@ def _directory_bytes(path: Path) -> int:
 def _finish(plan: EpisodePlan, partial: Path, outcome: dict[str, Any]) -> EpisodeOutcome:
     """Write episode.json into the complete bag and move it to its final name (atomic on one filesystem)."""
     record = EpisodeOutcome(name=plan.name, task=plan.task, seed=plan.seed, perturbed=plan.perturbed,
-                            bag_bytes=_directory_bytes(partial), **outcome)
+                            takeover=plan.takeover, bag_bytes=_directory_bytes(partial), **outcome)
     (partial / EPISODE_FILE).write_text(json.dumps(asdict(record), indent=1) + "\n", encoding="utf-8")
     final = partial.parent.parent / plan.name
     if final.exists():  # a stale bag without its episode.json: replaced
@@ -125,22 +133,38 @@ class PlainRecorder:
         task: the task.
         params_dir: the params folder (default: the shipped params/).
         max_trial_time: s of sim time before a trial ends as failed.
+        takeover: a learned policy's name: every episode is a takeover episode of it ("" for none).
     """
 
-    def __init__(self, task: str, params_dir: str = "", max_trial_time: float = 40.0) -> None:
+    def __init__(self, task: str, params_dir: str = "", max_trial_time: float = 40.0, takeover: str = "") -> None:
         from facet0_ros.cell_loop import CellLoop, LoopConfig  # noqa: PLC0415 (the sim loads mujoco: only in a worker)
         from facet0_ros.config.cell import CellParams  # noqa: PLC0415 (with the loop)
 
         self.task = task
-        self.loop = CellLoop(task, LoopConfig(max_trial_time=max_trial_time), CellParams.load(params_dir or None))
+        params = CellParams.load(params_dir or None)
+        self.takeover, backends = None, None
+        if takeover:
+            from facet0_policy.interface import default_backends  # noqa: PLC0415 (with the loop)
+            from facet0_policy.presets import resolve_policy  # noqa: PLC0415 (with the loop)
+            from facet0_ros.demos import takeover as switch  # noqa: PLC0415 (with the loop)
+            from facet0_sim.tasks import TASKS  # noqa: PLC0415 (mujoco: only in a worker)
+
+            self.takeover = switch.TakeoverSchedule(TASKS.get(task))
+            backends = switch.takeover_backends(default_backends(), resolve_policy(takeover), self.takeover)
+            params = params.for_task(task, coarse_policy=switch.TAKEOVER_COARSE,
+                                     refinement_expert=switch.TAKEOVER_REFINEMENT)
+        self.loop = CellLoop(task, LoopConfig(max_trial_time=max_trial_time), params, backends=backends)
 
     def record(self, plan: EpisodePlan, out_dir: Path) -> EpisodeOutcome:
         from facet0_ros.bag.sink import MessageBag  # noqa: PLC0415 (rclpy serialization: only in a worker)
         from facet0_ros.demos.perturbation import RecoveryPerturbation  # noqa: PLC0415 (pinocchio: only in a worker)
 
+        if bool(plan.takeover) != (self.takeover is not None):
+            raise ValueError(f"{plan.name}: takeover {plan.takeover!r}, but this recorder was built "
+                             f"{'with' if self.takeover else 'without'} a takeover policy")
         partial = _fresh(out_dir / PARTIAL_DIR / plan.name)
         bag = MessageBag(partial, DEMO_TOPICS, _custom_data(plan, PLAIN))
-        perturbation = RecoveryPerturbation(self.loop.spec) if plan.perturbed else None
+        perturbation = self.takeover or (RecoveryPerturbation(self.loop.spec) if plan.perturbed else None)
         self.loop.sink, self.loop.perturbation = bag, perturbation
         try:
             report = self.loop.run_trial(plan.seed)
@@ -162,8 +186,9 @@ class PlainRecorder:
 def record_lockstep(plan: EpisodePlan, out_dir: Path, params_dir: str = "", max_trial_time: float = 40.0
                     ) -> EpisodeOutcome:
     """One episode through the lockstep ROS graph, recorded by the recorder node (as ``facet0 run`` records)."""
-    if plan.perturbed:
-        raise ValueError(f"{plan.name}: recovery perturbations run in the plain loop only (--mode plain)")
+    if plan.perturbed or plan.takeover:
+        raise ValueError(f"{plan.name}: recovery perturbations and takeovers run in the plain loop only "
+                         "(--mode plain)")
     import rclpy  # noqa: PLC0415 (ROS only for a lockstep episode)
 
     from facet0_ros.bag.recorder import Recorder, TopicSelection  # noqa: PLC0415 (rclpy)
@@ -213,7 +238,7 @@ def _fresh(path: Path) -> Path:
 
 def _custom_data(plan: EpisodePlan, mode: str) -> dict[str, str]:
     return {"facet0_episode": plan.name, "facet0_task": plan.task, "facet0_seed": str(plan.seed),
-            "facet0_perturbed": str(plan.perturbed).lower(), "facet0_mode": mode}
+            "facet0_perturbed": str(plan.perturbed).lower(), "facet0_mode": mode, "facet0_takeover": plan.takeover}
 
 
 def record_batch(plans: Sequence[EpisodePlan], out_dir: str, mode: str, params_dir: str = "",
@@ -224,7 +249,7 @@ def record_batch(plans: Sequence[EpisodePlan], out_dir: str, mode: str, params_d
         for plan in plans:
             yield record_lockstep(plan, out, params_dir, max_trial_time)
         return
-    recorder = PlainRecorder(plans[0].task, params_dir, max_trial_time)
+    recorder = PlainRecorder(plans[0].task, params_dir, max_trial_time, plans[0].takeover)
     try:
         for plan in plans:
             yield recorder.record(plan, out)
