@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from facet0_policy.data.sampling import next_instruction, sample_window
+from facet0_policy.data.sampling import ACTION_TARGETS, next_instruction, sample_window
 from facet0_policy.data.store import Manifest, StoredEpisode, episode_dir, split_of
 
 SPLITS = ("train", "val", "all")
@@ -31,13 +31,17 @@ class SampleDataset(Dataset):
         split: "train", "val" (by episode id, the build's val_fraction) or "all".
         transform: sample (numpy, float64) -> sample, applied before the conversion to tensors.
         images: decode the frames (False: the numeric part only, e.g. to fit a normalizer).
+        action_target: what a target row's pose is (facet0_policy.data.sampling.sample_window).
     """
 
     def __init__(self, root: Path, split: str = "train", transform: Callable[[Sample], Sample] | None = None,
-                 images: bool = True) -> None:
+                 images: bool = True, action_target: str = "commanded") -> None:
         if split not in SPLITS:
             raise ValueError(f"SampleDataset.split = {split!r}, allowed {SPLITS}")
+        if action_target not in ACTION_TARGETS:
+            raise ValueError(f"SampleDataset.action_target = {action_target!r}, allowed {ACTION_TARGETS}")
         self.root, self.split, self.transform, self.images = Path(root), split, transform, images
+        self.action_target = action_target
         self.manifest = Manifest.load(self.root)
         self.config = self.manifest.config
         entries = [e for e in self.manifest.built()
@@ -61,7 +65,7 @@ class SampleDataset(Dataset):
         """Sample ``index`` as numpy arrays (physical units) and labels, before ``transform``."""
         episode, tick = self.locate(index)
         timeline, info = episode.timeline, episode.info
-        sample = sample_window(timeline, tick, self.config.horizon)
+        sample = sample_window(timeline, tick, self.config.horizon, self.action_target)
         if self.images:
             sample["images"] = {v: episode.image_at(v, tick) for v in self.config.views}
         goal = int(timeline.subgoal_index[tick])

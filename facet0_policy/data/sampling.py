@@ -187,8 +187,19 @@ def next_instruction(chain: tuple[tuple[str, str], ...], index: int) -> str:
     return chain[index + 1][1] if index + 1 < len(chain) else DONE_INSTRUCTION
 
 
-def sample_window(timeline: Timeline, tick: int, horizon: int) -> dict[str, np.ndarray]:
+ACTION_TARGETS = ("commanded", "reached")  # what a target row's pose is: the executed target, or the pose reached
+
+
+def sample_window(timeline: Timeline, tick: int, horizon: int, action_target: str = "commanded"
+                  ) -> dict[str, np.ndarray]:
     """The arrays of the sample at tick index ``tick`` (0..T-1).
+
+    Args:
+        action_target: "commanded": row k's pose is the target in force at tick t+k; "reached": the TCP pose
+            measured at tick t+k+1, the pose that target led to (the gripper column stays the command).
+            The commanded target of the scripted expert runs up to ~0.17 m ahead of the arm in free space
+            (the controller caps the speed), a lead nothing in the observation shows; the reached pose
+            carries no such hidden state.
 
     Returns:
         state (7,); wrench_history (K, 6) N, N·m at ticks t-K+1..t and wrench_history_mask (K,);
@@ -201,13 +212,19 @@ def sample_window(timeline: Timeline, tick: int, horizon: int) -> dict[str, np.n
     wrench_ticks = rows + 1
     inside = wrench_ticks < count
     wrench_rows = np.minimum(wrench_ticks, count - 1) + k - 1
-    target = np.concatenate([timeline.action[action_rows],
-                             np.where(inside[:, None], timeline.wrench[wrench_rows], 0.0)], axis=1)
+    action = timeline.action[action_rows]
+    action_mask = (rows < count) & timeline.action_valid[action_rows]
+    if action_target == "reached":
+        action = np.concatenate([timeline.state[np.minimum(rows + 1, count - 1), :6], action[:, 6:]], axis=1)
+        action_mask &= rows + 1 < count
+    elif action_target != "commanded":
+        raise ValueError(f"action_target = {action_target!r}, allowed {ACTION_TARGETS}")
+    target = np.concatenate([action, np.where(inside[:, None], timeline.wrench[wrench_rows], 0.0)], axis=1)
     return {
         "state": timeline.state[tick].copy(),
         "wrench_history": timeline.wrench[tick: tick + k].copy(),
         "wrench_history_mask": timeline.wrench_valid[tick: tick + k].copy(),
         "target": target,
-        "action_mask": (rows < count) & timeline.action_valid[action_rows],
+        "action_mask": action_mask,
         "wrench_mask": inside & timeline.wrench_valid[wrench_rows],
     }

@@ -102,7 +102,7 @@ def denormalize_chunk(normalizer: Normalizer, state: np.ndarray, output: np.ndar
 
 
 def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, seed: int = 0,
-                   per_row: bool = True, min_row_samples: int = 100) -> Normalizer:
+                   per_row: bool = True, min_row_samples: int = 100, action_target: str = "commanded") -> Normalizer:
     """Stats of the state, the valid wrench history and the valid relative target entries of a split.
 
     Args:
@@ -115,10 +115,11 @@ def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, s
             the rows the arm executes next costs a tenth of a standard deviation; per row, each row is
             scaled by its own spread.
         min_row_samples: a row with fewer valid entries keeps the pooled stats.
+        action_target: what a target row's pose is (facet0_policy.data.sampling.sample_window).
     """
     from facet0_policy.data.loader import SampleDataset  # noqa: PLC0415 (torch, only when a normalizer is fitted)
 
-    dataset = SampleDataset(root, split, images=False)
+    dataset = SampleDataset(root, split, images=False, action_target=action_target)
     if len(dataset) == 0:
         raise ValueError(f"fit_normalizer: split {split!r} of {root} has no samples")
     rng = np.random.default_rng(seed)

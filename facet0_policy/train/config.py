@@ -14,6 +14,7 @@ import yaml
 from facet0_policy.fields import check_known_fields
 
 KINDS = ("coarse", "refinement")
+ACTION_TARGETS = ("commanded", "reached")  # as facet0_policy.data.sampling (which loads the task suite: not here)
 TIERS = ("fundamental", "precision", "recovery")  # the mixture pyramid's tiers
 
 
@@ -49,6 +50,8 @@ class TrainConfig:
         normalizer_samples: samples the normalisation statistics are fitted on.
         per_row_stats: the relative chunk normalised per row (H, 16) rather than pooled over the rows
             (16,) (see facet0_policy.data.transforms.fit_normalizer).
+        action_target: "commanded" (the executed target) or "reached" (the TCP pose it led to) as the
+            pose of a target row (facet0_policy.data.sampling.sample_window).
     """
 
     kind: str
@@ -72,10 +75,13 @@ class TrainConfig:
     bf16: bool = False
     normalizer_samples: int = 20000
     per_row_stats: bool = True
+    action_target: str = "commanded"
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
             raise ValueError(f"TrainConfig.kind = {self.kind!r}, allowed {KINDS}")
+        if self.action_target not in ACTION_TARGETS:
+            raise ValueError(f"TrainConfig.action_target = {self.action_target!r}, allowed {ACTION_TARGETS}")
         for name, low, high in (("steps", 1, 10**8), ("batch_size", 1, 65536), ("semantic_every", 0, 1000),
                                 ("warmup_steps", 0, 10**8), ("val_every", 1, 10**8), ("val_batches", 1, 10**5),
                                 ("checkpoint_every", 1, 10**8), ("seed", 0, 2**31 - 1), ("threads", 0, 1024),

@@ -27,11 +27,12 @@ class ModelSamples(Dataset):
         normalizer: the statistics the model is trained with.
         tokenizer: over the model's vocabulary.
         lengths: instruction_length, max_subgoals, answer_length of the model.
+        action_target: what a target row's pose is (facet0_policy.data.sampling.sample_window).
     """
 
     def __init__(self, root: Path, split: str, config: EncoderConfig, normalizer: Normalizer, tokenizer: Tokenizer,
-                 lengths: Mapping[str, int]) -> None:
-        self.samples = SampleDataset(root, split, images=False)
+                 lengths: Mapping[str, int], action_target: str = "commanded") -> None:
+        self.samples = SampleDataset(root, split, images=False, action_target=action_target)
         self.config, self.normalizer, self.tokenizer, self.lengths = config, normalizer, tokenizer, dict(lengths)
 
     def __len__(self) -> int:

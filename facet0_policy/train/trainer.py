@@ -204,9 +204,9 @@ class Trainer:
         if start == resume and (self.output / RESUME_DIR / "resume.json").exists():
             self.step = load_optimizers(self.output / RESUME_DIR, self.optimizers)
         lengths = {k: getattr(self.model_config, k) for k in _LENGTH_FIELDS if hasattr(self.model_config, k)}
-        self.train_set = ModelSamples(self.dataset, "train", self.model_config, self.normalizer, self.tokenizer,
-                                      lengths)
-        self.val_set = ModelSamples(self.dataset, "val", self.model_config, self.normalizer, self.tokenizer, lengths)
+        self.train_set, self.val_set = (ModelSamples(self.dataset, split, self.model_config, self.normalizer,
+                                                     self.tokenizer, lengths, config.action_target)
+                                        for split in ("train", "val"))
         if len(self.train_set) == 0:
             raise ValueError(f"{self.dataset}: the train split has no samples")
         self.weights = mixture_weights(sample_tiers(self.train_set.samples), config.mixture)
@@ -217,7 +217,7 @@ class Trainer:
 
     def _fit_normalizer(self) -> Normalizer:
         return fit_normalizer(self.dataset, "train", self.config.normalizer_samples, self.config.seed,
-                              per_row=self.config.per_row_stats)
+                              per_row=self.config.per_row_stats, action_target=self.config.action_target)
 
     def _load_start(self, folder: Path, fine_tune: bool) -> Normalizer:
         """The weights of ``folder`` loaded; its statistics, or (fine-tuning from stats of the other layout than
@@ -227,10 +227,12 @@ class Trainer:
                                              for k, v in self.model_config.to_dict().items()
                                              if k in ("columns", "horizon", "history_length", "views", "vocabulary")})
         self.model.load_state_dict(checkpoint.state_dict)
-        per_row = checkpoint.normalizer.stats["relative_chunk"].mean.ndim == 2
-        if fine_tune and per_row != self.config.per_row_stats:
-            _LOG.info("%s: its chunk stats are %s, the config asks for %s: fitting them again", folder,
-                      *("per row" if v else "pooled" for v in (per_row, self.config.per_row_stats)))
+        trained = ("per row" if checkpoint.normalizer.stats["relative_chunk"].mean.ndim == 2 else "pooled",
+                   checkpoint.train_config.get("action_target", "commanded"))
+        wanted = ("per row" if self.config.per_row_stats else "pooled", self.config.action_target)
+        if fine_tune and trained != wanted:
+            _LOG.info("%s: its chunk stats are %s of the %s pose, the config asks for %s of the %s pose: fitting "
+                      "them again", folder, *trained, *wanted)
             return self._fit_normalizer()
         return checkpoint.normalizer
 

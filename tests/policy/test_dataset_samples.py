@@ -51,6 +51,22 @@ def test_row_k_pairs_the_action_applied_at_t_plus_k_with_the_wrench_at_t_plus_k_
             assert sample["target"][k, 7] > timeline.tick_time(tick + k)  # measured after the action's tick
 
 
+def test_a_reached_target_row_is_the_pose_measured_one_tick_later_with_the_commanded_gripper(tmp_path):
+    episode, timeline = _cut(tmp_path, BagSpec(perturbation=(1.0, 1.3)))
+    last = timeline.ticks - 1
+    for tick in (0, 9, last - 3):
+        commanded = sample_window(timeline, tick, CONFIG.horizon)
+        reached = sample_window(timeline, tick, CONFIG.horizon, "reached")
+        rows = np.flatnonzero(reached["action_mask"])
+        assert rows.size and np.array_equal(reached["target"][rows, :6], timeline.state[tick + rows + 1, :6])
+        assert np.array_equal(reached["target"][:, 6:], commanded["target"][:, 6:])  # gripper command, wrench
+        # the same masks (a perturbed target's pose is not a label either), and the last tick has no next pose
+        assert np.array_equal(reached["action_mask"], commanded["action_mask"] & (tick + np.arange(50) + 1 <= last))
+    assert not np.array_equal(reached["target"][:, :6], commanded["target"][:, :6])
+    with pytest.raises(ValueError, match="action_target"):
+        sample_window(timeline, 0, CONFIG.horizon, "planned")
+
+
 def test_the_log_time_not_the_header_stamp_decides_which_target_was_applied(tmp_path):
     episode, timeline = _cut(tmp_path, BagSpec(target_lag_s=0.05))
     sample = sample_window(timeline, int(timeline.accepted[5]), CONFIG.horizon)
