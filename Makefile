@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install run lint test test-quick bench check demos train train-ablations evaluate clean
+.PHONY: install run lint test test-quick bench check demos takeover train train-ablations evaluate clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -49,6 +49,16 @@ JOBS ?= 2
 demos: $(STAMP)
 	$(VENV)/bin/facet0 demos record --task all --episodes $(DEMO_EPISODES) --seed 0 --perturb 0.2 --jobs $(JOBS) -o $(DEMOS)
 	$(VENV)/bin/facet0 dataset build $(DEMOS) -o $(DATASET)
+	$(VENV)/bin/facet0 dataset info $(DATASET)
+
+# DAgger-style takeover episodes (docs/data.md): the shipped learned policy TAKEOVER_POLICY drives in windows of
+# each episode, the expert takes over after each; seeds from 20000, then the dataset rebuilt from both folders.
+TAKEOVER ?= data/takeover
+TAKEOVER_EPISODES ?= 40
+TAKEOVER_POLICY ?= align
+takeover: $(STAMP)
+	$(VENV)/bin/facet0 demos record --task all --episodes $(TAKEOVER_EPISODES) --seed 20000 --takeover $(TAKEOVER_POLICY) --jobs $(JOBS) -o $(TAKEOVER)
+	$(VENV)/bin/facet0 dataset build $(DEMOS) $(TAKEOVER) -o $(DATASET)
 	$(VENV)/bin/facet0 dataset info $(DATASET)
 
 # The learned policies (docs/policy.md): each model trained from $(DATASET) into $(TRAIN_RUNS)/NAME (rerun to
