@@ -19,6 +19,9 @@ DEFAULT_POLICY = "scripted"  # what the commands run without --policy (flipped t
 DEFAULT_LEARNED = "align"  # the policy "learned" stands for
 BUILD_HINT = "build it with `make train`"
 SLOTS = ("coarse", "refinement")
+# s each learned coarse chunk runs before the next: replaced at every 10 Hz decision, the chunks' slow first rows
+# stalled the arm above the part in closed loop (docs/policy.md)
+LEARNED_EXECUTION_HORIZON_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -32,6 +35,8 @@ class PolicyPreset:
             checkpoint folder's name (under :func:`checkpoints_dir`) or a path.
         description: one line for listings.
         alias_of: the preset this name stands for ("" for none); an alias carries its target's slots.
+        execution_horizon_s: s each coarse chunk runs before the next replaces it (the coarse node's
+            ``execution_horizon_s``; 0: a new chunk at every decision).
     """
 
     name: str
@@ -41,6 +46,7 @@ class PolicyPreset:
     refinement_checkpoint: str
     description: str
     alias_of: str = ""
+    execution_horizon_s: float = 0.0
 
     def __post_init__(self) -> None:
         for field in ("name", "coarse_backend", "refinement_backend"):
@@ -54,6 +60,7 @@ class ResolvedPolicy:
 
     Args:
         name: the name asked for; alias_of: the preset it stands for ("" when it is one itself).
+        execution_horizon_s: s each coarse chunk runs before the next replaces it.
     """
 
     name: str
@@ -63,6 +70,7 @@ class ResolvedPolicy:
     refinement_backend: str
     refinement_checkpoint: str
     description: str = ""
+    execution_horizon_s: float = 0.0
 
     @property
     def label(self) -> str:
@@ -85,17 +93,20 @@ def _alias(name: str, target: PolicyPreset, description: str) -> PolicyPreset:
 
 def _presets() -> Registry[PolicyPreset]:
     registry: Registry[PolicyPreset] = Registry("policy")
+    learned = {"execution_horizon_s": LEARNED_EXECUTION_HORIZON_S}
     for preset in (
         PolicyPreset("scripted", "scripted", "", "scripted", "",
                      "the force-aware scripted expert in both slots (privileged /sim/expert_view)"),
         PolicyPreset("align", "flow", "align_coarse", "flow-refine", "align_refine",
-                     "the learned coarse flow policy and the learned refinement"),
+                     "the learned coarse flow policy and the learned refinement", **learned),
         PolicyPreset("align-coarse-only", "flow", "align_coarse", "passthrough", "",
-                     "ablation: the learned coarse policy, its chunk passed through unrefined"),
+                     "ablation: the learned coarse policy, its chunk passed through unrefined", **learned),
         PolicyPreset("align-action-only", "flow", "action_only_coarse", "flow-refine", "align_refine",
-                     "ablation: a coarse policy trained on the action columns only, then the learned refinement"),
+                     "ablation: a coarse policy trained on the action columns only, then the learned refinement",
+                     **learned),
         PolicyPreset("align-wrench-input", "flow", "wrench_input_coarse", "flow-refine", "align_refine",
-                     "ablation: a coarse policy given the wrench history as input, then the learned refinement"),
+                     "ablation: a coarse policy given the wrench history as input, then the learned refinement",
+                     **learned),
     ):
         registry.register(preset.name, preset)
     registry.register("learned", _alias("learned", registry.get(DEFAULT_LEARNED),
@@ -167,7 +178,7 @@ def resolve_policy(name: str, checkpoint: str | None = None,
     return ResolvedPolicy(name=preset.name, alias_of=preset.alias_of,
                           coarse_backend=preset.coarse_backend, coarse_checkpoint=values["coarse"],
                           refinement_backend=preset.refinement_backend, refinement_checkpoint=values["refinement"],
-                          description=preset.description)
+                          description=preset.description, execution_horizon_s=preset.execution_horizon_s)
 
 
 def _learned_names() -> str:

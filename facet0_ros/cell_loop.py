@@ -146,6 +146,7 @@ class PolicySlot:
         """As a deactivate/activate between trials: the backend's state and the streamed inputs are forgotten."""
         self.parts.backend.reset()
         self.parts.assembler.clear()
+        self.parts.core.reset()
         self.grid.restart(now_s)
 
 
@@ -328,7 +329,7 @@ class CellLoop:
     def _coarse_decision(self, now: float) -> None:
         decision = self.coarse.parts.core.step(self.coarse.assembler.build(now))
         if decision.chunk is None:
-            self.coarse.holds += 1
+            self.coarse.holds += decision.holds
             return
         self._record(COARSE_CHUNK, lambda: to_msg(encode_chunk(decision.chunk), stamp=time_msg(decision.stamp_s)),
                      now)

@@ -60,14 +60,23 @@ class PolicyDecision:
     Args:
         chunk: (H, 13) the chunk to publish, None when the node holds.
         stamp_s: s, the due time of row 0 (the header stamp).
-        mode: "infer" (coarse), "refine" or "pass_through" (refinement), "hold".
-        reason: why the node holds ("" otherwise).
+        mode: "infer" (coarse), "refine" or "pass_through" (refinement), "hold", or "execute" (no new chunk:
+            the one in force runs on, within the coarse policy's execution horizon; not a hold).
+        reason: why the node holds or executes ("" otherwise).
     """
 
     chunk: np.ndarray | None
     stamp_s: float
     mode: str
     reason: str = ""
+
+    @property
+    def holds(self) -> bool:
+        """No chunk because an input or the backend is missing (an "execute" decision is not a hold)."""
+        return self.chunk is None and self.mode != EXECUTE
+
+
+EXECUTE = "execute"
 
 
 def hold(observation: PolicyObservation, reason: str) -> PolicyDecision:
@@ -236,9 +245,10 @@ class PolicyNode(DriverNode):
     def _step(self, now_s: float) -> None:
         decision = self._decide(now_s)
         self.last_decision = decision
-        if decision.chunk is None:
+        if decision.holds:
             self.holds += 1
             self.get_logger().warning(f"holding: {decision.reason}", throttle_duration_sec=1.0)
+        if decision.chunk is None:
             return
         self._publisher.publish(to_msg(encode_chunk(decision.chunk), stamp=time_msg(decision.stamp_s)))
         self.published += 1
@@ -266,6 +276,7 @@ class PolicyNode(DriverNode):
         if self.backend is not None:
             self.backend.reset()
             self.assembler.clear()
+            self.core.reset()
         self.last_decision = None
 
     def _cleanup(self) -> None:

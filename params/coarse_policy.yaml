@@ -15,3 +15,4 @@ coarse_policy:
     contact_force_n: 1.0  # [N] scripted backend: a measured force at or above this is contact (the predicted wrench is then the reaction to the sub-goal's setpoint)
     autostart: true  # configure and activate at start-up (no lifecycle manager needed)
     image_max_age_s: 0.2  # [s] a camera view whose latest frame is older than this is stale: the node holds
+    execution_horizon_s: 0.0  # [s] a new chunk only once the one in force has run this long (0: a new chunk at every decision); a learned chunk's first rows carry little motion, and replaced at 10 Hz they can stall the arm

@@ -1,4 +1,5 @@
-"""coarse_policy parameters: the shared policy parameters, its 5–10 Hz rate and the camera frame age."""
+"""coarse_policy parameters: the shared policy parameters, its 5–10 Hz rate, the camera frame age and the
+execution horizon."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -13,3 +14,7 @@ class CoarsePolicyConfig(PolicyNodeConfig):
 
     image_max_age_s: float = param(0.2, "a camera view whose latest frame is older than this is stale: the node "
                                         "holds", unit="s", range=(0.02, 5.0))
+    execution_horizon_s: float = param(0.0, "a new chunk only once the one in force has run this long (0: a new "
+                                            "chunk at every decision); a learned chunk's first rows carry little "
+                                            "motion, and replaced at 10 Hz they can stall the arm", unit="s",
+                                       range=(0.0, 2.0))

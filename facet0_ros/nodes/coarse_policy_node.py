@@ -3,7 +3,9 @@ history.
 
 Core (:class:`CoarsePolicyCore`, no rclpy): holds (no chunk) while a camera view is stale, the
 kinematic state is stale or no sub-goal is known, else asks the backend for a chunk stamped at the
-decision time. Node (:class:`CoarsePolicyNode`): subscribes the three camera views,
+decision time; with an ``execution_horizon_s``, a decision within that long of the last chunk keeps
+it running (mode "execute": no chunk, not a hold), as a chunked policy executes several rows of each
+chunk before it re-plans. Node (:class:`CoarsePolicyNode`): subscribes the three camera views,
 ``/task/instruction``, ``/task/subgoal``, ``/arm/ee_pose``, ``/gripper/state``, ``/ft/wrench`` (and
 ``/sim/expert_view`` for a privileged backend), publishes ``/policy/coarse_chunk``.
 """
@@ -25,7 +27,14 @@ from facet0_ros.observation import (
     ObservationConfig,
 )
 from facet0_ros.params import schema_of
-from facet0_ros.policy_node import PolicyDecision, PolicyNode, hold, infer_or_hold, observation_config
+from facet0_ros.policy_node import (
+    EXECUTE,
+    PolicyDecision,
+    PolicyNode,
+    hold,
+    infer_or_hold,
+    observation_config,
+)
 from facet0_ros.wire import COARSE_CHUNK, INSTRUCTION
 from facet0_ros.wire.camera import image_topic
 
@@ -33,6 +42,7 @@ NODE_NAME = "coarse_policy"
 IMAGE_TOPICS = tuple(image_topic(view) for view in VIEWS)
 
 SCHEMA = schema_of(NODE_NAME, CoarsePolicyConfig)
+EPSILON_S = 1e-6  # a decision due exactly at the horizon's end (up to float error) publishes
 
 
 class CoarsePolicyCore:
@@ -46,9 +56,15 @@ class CoarsePolicyCore:
     def __init__(self, config: CoarsePolicyConfig, backend: Policy) -> None:
         self.config = config
         self.backend = backend
+        self._chunk_s = -math.inf  # the stamp of the last chunk published
+
+    def reset(self) -> None:
+        """A new trial: the next decision publishes whatever the execution horizon."""
+        self._chunk_s = -math.inf
 
     def step(self, observation: PolicyObservation) -> PolicyDecision:
-        """Hold on a stale view, stale state or no sub-goal; else the backend's chunk."""
+        """Hold on a stale view, stale state or no sub-goal; within the execution horizon of the last chunk
+        keep it ("execute", no chunk, not a hold); else the backend's chunk."""
         stale = observation.stale_views()
         if stale:
             ages = ", ".join(f"{v} {observation.image_age_s[v]:.3g} s" if math.isfinite(observation.image_age_s[v])
@@ -58,7 +74,13 @@ class CoarsePolicyCore:
             return hold(observation, f"kinematic state stale (> {self.config.state_max_age_s} s) or missing")
         if observation.subgoal is None:
             return hold(observation, "no sub-goal yet")
-        return infer_or_hold(self.backend, observation, self.config.horizon, "infer")
+        if observation.time_s - self._chunk_s < self.config.execution_horizon_s - EPSILON_S:
+            return PolicyDecision(None, observation.time_s, EXECUTE,
+                                  f"the chunk of {self._chunk_s:.3f} s runs for {self.config.execution_horizon_s} s")
+        decision = infer_or_hold(self.backend, observation, self.config.horizon, "infer")
+        if decision.chunk is not None:
+            self._chunk_s = decision.stamp_s
+        return decision
 
 
 class CoarsePolicyNode(PolicyNode):

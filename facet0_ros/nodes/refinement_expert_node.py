@@ -67,6 +67,9 @@ class RefinementCore:
         self.backend = backend
         self.row_period_s = row_period_s or load_contract().chunk_layout.row_period_s
 
+    def reset(self) -> None:
+        """A new trial: nothing to forget (every decision reads only its observation and the coarse chunk)."""
+
     def advanced(self, coarse: StampedChunk | None, now_s: float) -> StampedChunk | None:
         """The coarse chunk with its elapsed rows dropped, re-stamped; None if missing or stale."""
         if coarse is None or now_s - coarse.stamp_s > self.config.coarse_max_age_s:

@@ -17,6 +17,7 @@ from facet0_policy.interface import BackendConfig, BackendRegistry, MissingInput
 from facet0_policy.passthrough import PASSTHROUGH, PassThroughBackend
 from facet0_policy.presets import (
     DEFAULT_LEARNED,
+    LEARNED_EXECUTION_HORIZON_S,
     POLICIES,
     checkpoints_dir,
     require_backends,
@@ -121,6 +122,9 @@ def test_the_cell_params_take_both_slots_from_the_policy(shipped) -> None:
     assert (params.refinement_expert.backend, params.refinement_expert.checkpoint) == ("passthrough", "")
     assert params.refinement_expert.rate_hz == shipped_params.refinement_expert.rate_hz  # nothing else changes
     assert params.safety_operator == shipped_params.safety_operator
+    # a learned policy runs each coarse chunk for its execution horizon; the scripted expert re-plans every decision
+    assert params.coarse_policy.execution_horizon_s == LEARNED_EXECUTION_HORIZON_S > 0.0
+    assert shipped_params.with_policy(resolve_policy("scripted")).coarse_policy.execution_horizon_s == 0.0
 
 
 def test_the_checkpoints_folder_is_package_data_of_facet0_policy() -> None:

@@ -2,6 +2,7 @@
 the backend, checkpoint and device parameters both policy nodes pass into the BackendConfig."""
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from pathlib import Path
 
@@ -32,6 +33,7 @@ from facet0_ros.policy_backend import ScriptedBackend
 from facet0_ros.wire import decode_chunk
 from facet0_sim.expert import ScriptedExpert
 from facet0_sim.fixtures import make_fixture
+from facet0_sim.tasks import TASKS
 
 NODE = "coarse_policy"
 
@@ -101,6 +103,38 @@ def test_publishes_the_experts_chunks_at_its_rate(ros, rate_hz: float) -> None:
     assert chunk.shape == (50, 13) and np.allclose(chunk[:, :7], expected)
     assert np.all(chunk[:, 7:] == 0.0)  # free space: no wrench expected
     assert node.active and node.holds == 0
+
+
+def test_an_execution_horizon_runs_each_chunk_that_long_without_counting_holds(ros) -> None:
+    node = ros.add(CoarsePolicyNode(context=ros.context, parameter_overrides={**SIM_TIME, "rate_hz": 10.0,
+                                                                             "execution_horizon_s": 0.5}))
+    chunks = ros.collect("/policy/coarse_chunk")
+    inputs = PolicyInputs(ros)
+    inputs.wait_for()
+    inputs.set_subgoal(0)
+    inputs.advance(0.3)
+    first = len(chunks)
+    inputs.advance(2.0)
+    stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in chunks[first:]])
+    assert abs(len(stamps) - 4) <= 1 and np.allclose(np.diff(stamps), 0.5, atol=0.011)  # one chunk per 0.5 s
+    assert node.holds == 0 and node.last_decision.mode in ("execute", "infer")  # decisions in between: not holds
+    node.trigger_deactivate()
+    node.trigger_activate()  # a new trial: the next decision publishes at once
+    count = len(chunks)
+    inputs.advance(0.15)
+    assert len(chunks) == count + 1
+
+
+def test_the_core_keeps_the_chunk_in_force_within_its_horizon_and_forgets_it_on_reset() -> None:
+    core = CoarsePolicyCore(CoarsePolicyConfig(execution_horizon_s=0.3), ZeroPolicy(BackendConfig()))
+    fresh = dataclasses.replace(_observation(0.05), subgoal=TASKS.get("ram").subgoals[0], subgoal_index=0)
+    decisions = [core.step(dataclasses.replace(fresh, time_s=2.0 + 0.1 * i)) for i in range(7)]
+    assert [d.mode for d in decisions] == ["infer", "execute", "execute", "infer", "execute", "execute", "infer"]
+    assert not any(d.holds for d in decisions) and all(d.chunk is None for d in decisions if d.mode == "execute")
+    core.reset()
+    assert core.step(dataclasses.replace(fresh, time_s=2.65)).mode == "infer"
+    stale = core.step(dataclasses.replace(fresh, time_s=2.7, state_valid=False))
+    assert stale.holds and stale.mode == "hold"  # a missing input is a hold, whatever the horizon
 
 
 def test_holds_on_stale_images_and_warns(ros) -> None:
