@@ -9,7 +9,7 @@ model:
   layers: 2
   channels: [24, 48, 64, 96]
   grid: 3
-  coarse_noise: 0.5
+  coarse_noise: 1.0         # simulated coarse error, in per-row std units (a row-0 std is 7-18 mm)
 steps: 6000
 batch_size: 32
 lr: 3.0e-4
