@@ -71,6 +71,15 @@ class PerturbationConfig:
         return dict(self.bounds)[phase]
 
 
+def select_subgoals(draws: np.ndarray, eligible: np.ndarray, probability: float) -> np.ndarray:
+    """(N,) bool: the eligible sub-goals whose draw in [0, 1) is below ``probability``, and the eligible one with
+    the lowest draw when that leaves none (an episode always has one, if any is eligible)."""
+    selected = eligible & (draws < probability)
+    if eligible.any() and not selected.any():
+        selected[np.flatnonzero(eligible)[np.argmin(draws[eligible])]] = True
+    return selected
+
+
 def offset_target(rows: np.ndarray, offset: np.ndarray) -> np.ndarray:
     """(N, >=6) rows with the translation added and the rotation composed in the base frame (exp(r) R)."""
     out = np.array(rows, dtype=float)
@@ -104,9 +113,7 @@ class RecoveryPerturbation:
         rng = np.random.default_rng([seed, 0x0DA27])
         self._draws = rng.random((len(self.spec.subgoals), 9))
         eligible = np.array([goal.verb in PHASE_OF_VERB for goal in self.spec.subgoals])
-        self._selected = eligible & (self._draws[:, 0] < self.config.probability)
-        if eligible.any() and not self._selected.any():
-            self._selected[np.flatnonzero(eligible)[np.argmin(self._draws[eligible, 0])]] = True
+        self._selected = select_subgoals(self._draws[:, 0], eligible, self.config.probability)
         self._subgoal = -1
         self._window: Perturbation | None = None
         self._pending: tuple[float, float, np.ndarray] | None = None  # (start, end, offset) drawn for this goal

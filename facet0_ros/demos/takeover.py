@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from facet0_policy.interface import BackendConfig, BackendEntry, BackendRegistry, Policy, PolicyObservation
+from facet0_ros.demos.perturbation import select_subgoals
 from facet0_ros.wire import Perturbation
 from facet0_sim.tasks.spec import TaskSpec
 
@@ -78,9 +79,7 @@ class TakeoverSchedule:
         rng = np.random.default_rng([seed, 0x7A4E0])
         self._draws = rng.random((len(self.spec.subgoals), 3))
         eligible = np.array([goal.verb in self.config.verbs for goal in self.spec.subgoals])
-        self._selected = eligible & (self._draws[:, 0] < self.config.probability)
-        if eligible.any() and not self._selected.any():
-            self._selected[np.flatnonzero(eligible)[np.argmin(self._draws[eligible, 0])]] = True
+        self._selected = select_subgoals(self._draws[:, 0], eligible, self.config.probability)
         self._subgoal = -1
         self._window: Perturbation | None = None
         self._announced: Perturbation | None = None
