@@ -220,8 +220,8 @@ class Trainer:
                               per_row=self.config.per_row_stats, action_target=self.config.action_target)
 
     def _load_start(self, folder: Path, fine_tune: bool) -> Normalizer:
-        """The weights of ``folder`` loaded; its statistics, or (fine-tuning from stats of the other layout than
-        ``per_row_stats`` asks for) freshly fitted ones."""
+        """The weights of ``folder`` loaded; its statistics, or freshly fitted ones when fine-tuning from stats of
+        another layout (``per_row_stats``) or pose (``action_target``) than the config asks for."""
         checkpoint = load_checkpoint(folder, kind=self.config.kind, required_stats=REQUIRED_STATS,
                                      expect={k: list(v) if isinstance(v, tuple) else v
                                              for k, v in self.model_config.to_dict().items()
@@ -297,8 +297,7 @@ class Trainer:
         else:
             output = self.model(batch, self.model.corrupt(batch["target"]))
         stats = self.normalizer.stats["relative_chunk"]
-        std = torch.tensor(np.array(stats.std[..., :3] if stats.std.ndim == 1 else stats.std[:10, :3]),
-                           dtype=output.dtype)
+        std = torch.tensor(np.atleast_2d(stats.std)[:10, :3], dtype=output.dtype)  # pooled (1, 3) or per row
         error = (output[:, :10, :3] - batch["target"][:, :10, :3]) * std
         mask = batch["action_mask"][:, :10]
         return float(error.norm(dim=-1)[mask].mean() * 1e3) if mask.any() else math.nan
