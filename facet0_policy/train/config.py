@@ -52,6 +52,11 @@ class TrainConfig:
             (16,) (see facet0_policy.data.transforms.fit_normalizer).
         action_target: "commanded" (the executed target) or "reached" (the TCP pose it led to) as the
             pose of a target row (facet0_policy.data.sampling.sample_window).
+        state_noise_m: m, std of a Gaussian offset added (per axis, clipped at 3 std) to the TCP position a
+            training sample's state reads; the relative target follows it, so the sample says how to get back
+            to the demonstrated path from a pose the demonstrations never visited (0: off). The images are
+            not shifted: the model learns to read where the goal is from them and from the task.
+        state_noise_probability: the share of training samples that get the offset.
     """
 
     kind: str
@@ -76,6 +81,8 @@ class TrainConfig:
     normalizer_samples: int = 20000
     per_row_stats: bool = True
     action_target: str = "commanded"
+    state_noise_m: float = 0.0
+    state_noise_probability: float = 0.5
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -91,6 +98,8 @@ class TrainConfig:
             _check(name, getattr(self, name), 1e-8, 1.0)
         _check("weight_decay", self.weight_decay, 0.0, 1.0)
         _check("grad_clip", self.grad_clip, 1e-6, 1e6)
+        _check("state_noise_m", self.state_noise_m, 0.0, 0.1)
+        _check("state_noise_probability", self.state_noise_probability, 0.0, 1.0)
         unknown = sorted(set(self.mixture) - set(TIERS))
         if unknown:
             raise ValueError(f"TrainConfig.mixture: unknown tier(s) {unknown}, allowed {TIERS}")

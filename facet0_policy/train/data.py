@@ -2,10 +2,12 @@
 per-sample weights (:func:`mixture_weights`)."""
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+import torch
 from torch.utils.data import Dataset
 
 from facet0_policy.data.loader import SampleDataset, to_tensors
@@ -15,6 +17,30 @@ from facet0_policy.model.inputs import sample_features
 from facet0_policy.model.vocab import Tokenizer
 from facet0_policy.train.config import TIERS
 from facet0_sim.tasks.spec import CONTACT_CRITICAL_VERBS
+
+
+@dataclass(frozen=True)
+class StateNoise:
+    """A Gaussian offset on the TCP position of a sample's state (TrainConfig.state_noise_m).
+
+    Drawn from torch's generator, which the DataLoader seeds per worker from the training seed.
+
+    Args:
+        std_m: m, the offset's std per axis (clipped at 3 std).
+        probability: the share of samples that get one.
+    """
+
+    std_m: float
+    probability: float
+
+    def __call__(self, state: np.ndarray) -> np.ndarray:
+        """(7,) ``state`` with the offset added to [x y z] (a copy), or ``state`` itself when not drawn."""
+        if self.std_m <= 0.0 or float(torch.rand(())) >= self.probability:
+            return state
+        offset = (torch.randn(3, dtype=torch.float64) * self.std_m).clamp(-3 * self.std_m, 3 * self.std_m)
+        noisy = state.copy()
+        noisy[:3] += offset.numpy()
+        return noisy
 
 
 class ModelSamples(Dataset):
@@ -28,12 +54,16 @@ class ModelSamples(Dataset):
         tokenizer: over the model's vocabulary.
         lengths: instruction_length, max_subgoals, answer_length of the model.
         action_target: what a target row's pose is (facet0_policy.data.sampling.sample_window).
+        state_noise: the offset on the state's position (the state input and the relative target both read
+            the offset position), or None.
     """
 
     def __init__(self, root: Path, split: str, config: EncoderConfig, normalizer: Normalizer, tokenizer: Tokenizer,
-                 lengths: Mapping[str, int], action_target: str = "commanded") -> None:
+                 lengths: Mapping[str, int], action_target: str = "commanded",
+                 state_noise: StateNoise | None = None) -> None:
         self.samples = SampleDataset(root, split, images=False, action_target=action_target)
         self.config, self.normalizer, self.tokenizer, self.lengths = config, normalizer, tokenizer, dict(lengths)
+        self.state_noise = state_noise
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -42,6 +72,8 @@ class ModelSamples(Dataset):
         sample = self.samples.sample(index)
         episode, tick = self.samples.locate(index)
         sample["images"] = {v: episode.image_at(v, tick) for v in self.config.views}
+        if self.state_noise is not None:
+            sample["state"] = self.state_noise(sample["state"])
         return to_tensors(sample_features(self.config, self.normalizer, self.tokenizer, sample, **self.lengths))
 
 

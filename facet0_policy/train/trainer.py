@@ -39,7 +39,7 @@ from facet0_policy.model.inputs import REQUIRED_STATS
 from facet0_policy.model.refinement import RefinementModel
 from facet0_policy.model.vocab import Tokenizer, task_vocabulary
 from facet0_policy.train.config import TrainConfig
-from facet0_policy.train.data import ModelSamples, mixture_weights, sample_tiers
+from facet0_policy.train.data import ModelSamples, StateNoise, mixture_weights, sample_tiers
 
 _LOG = logging.getLogger("facet0.train")
 LOG_FILE = "train_log.csv"
@@ -204,8 +204,10 @@ class Trainer:
         if start == resume and (self.output / RESUME_DIR / "resume.json").exists():
             self.step = load_optimizers(self.output / RESUME_DIR, self.optimizers)
         lengths = {k: getattr(self.model_config, k) for k in _LENGTH_FIELDS if hasattr(self.model_config, k)}
+        noise = StateNoise(config.state_noise_m, config.state_noise_probability) if config.state_noise_m else None
         self.train_set, self.val_set = (ModelSamples(self.dataset, split, self.model_config, self.normalizer,
-                                                     self.tokenizer, lengths, config.action_target)
+                                                     self.tokenizer, lengths, config.action_target,
+                                                     noise if split == "train" else None)
                                         for split in ("train", "val"))
         if len(self.train_set) == 0:
             raise ValueError(f"{self.dataset}: the train split has no samples")

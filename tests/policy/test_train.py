@@ -10,14 +10,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 import yaml
 from tiny_policy import tiny_config, tiny_dataset
 
 from facet0_policy.checkpoint import load_checkpoint
 from facet0_policy.data.loader import SampleDataset
 from facet0_policy.train.config import TrainConfig
-from facet0_policy.train.data import mixture_weights, sample_tiers
-from facet0_policy.train.trainer import LOG_FILE, branches, learning_rate
+from facet0_policy.train.data import ModelSamples, StateNoise, mixture_weights, sample_tiers
+from facet0_policy.train.trainer import LOG_FILE, Trainer, branches, learning_rate
 from facet0_ros.cli import main as facet0
 
 
@@ -137,3 +138,30 @@ def test_the_shipped_training_configs_load_and_build_their_model(name: str) -> N
     model = build_model(model_config(config, SampleConfig()))
     size_mb = sum(p.numel() for p in model.parameters()) * 4 / 1e6
     assert size_mb < 10.0, size_mb  # the shipped checkpoints stay well under 30 MB together
+
+
+def test_state_noise_offsets_the_state_and_the_relative_target_together(tmp_path, dataset) -> None:
+    config = TrainConfig.from_dict({**tiny_config("coarse", 2).to_dict(), "state_noise_m": 0.02,
+                                    "state_noise_probability": 1.0})
+    trainer = Trainer(config, dataset, tmp_path / "run", progress=False)
+    assert trainer.train_set.state_noise == StateNoise(0.02, 1.0) and trainer.val_set.state_noise is None
+    clean = ModelSamples(dataset, "train", trainer.model_config, trainer.normalizer, trainer.tokenizer,
+                         trainer.train_set.lengths)
+    stats = trainer.normalizer.stats
+    torch.manual_seed(3)
+    offsets = []
+    for index in range(0, len(clean), max(1, len(clean) // 12)):
+        noisy, plain = trainer.train_set[index], clean[index]
+        state_shift = ((noisy["state"][:3] - plain["state"][:3]).numpy() * stats["kinematic_state"].std[:3])
+        row_std = stats["relative_chunk"].std[..., :3] * np.ones((noisy["target"].shape[0], 1))
+        target_shift = (noisy["target"][:, :3] - plain["target"][:, :3]).numpy() * row_std
+        mask = plain["action_mask"].numpy()
+        np.testing.assert_allclose(target_shift[mask], np.broadcast_to(-state_shift, target_shift[mask].shape),
+                                   atol=1e-5)  # the absolute target stays where it was
+        assert torch.equal(noisy["images"], plain["images"]) and torch.equal(noisy["state"][3:], plain["state"][3:])
+        offsets.append(state_shift)
+    offsets = np.array(offsets)
+    assert np.all(np.abs(offsets) <= 0.06 + 1e-6) and 0.005 < offsets.std() < 0.04
+    assert np.array_equal(StateNoise(0.02, 0.0)(np.ones(7)), np.ones(7))  # probability 0: untouched
+    with pytest.raises(ValueError, match=r"TrainConfig.state_noise_m = 0.5, allowed \[0.0, 0.1\]"):
+        TrainConfig(kind="coarse", state_noise_m=0.5)
