@@ -210,6 +210,12 @@ class TopicWatch:
     def _count(self, name: str) -> None:
         self.counts[name] += 1
 
+    def close(self, node: Any) -> None:
+        """Destroy the subscriptions: once the cell is up, their ~1,500 messages a second are only load."""
+        for subscription in self._subscriptions:
+            node.destroy_subscription(subscription)
+        self._subscriptions = []
+
     def silent(self) -> list[str]:
         """The watched topics that have not delivered a message yet."""
         return [name for name, count in self.counts.items() if count == 0]
@@ -409,7 +415,10 @@ def run_realtime(options: RunOptions, run_dir: Path, description: Path | None = 
     context = Context()
     rclpy.init(context=context)
     node = rclpy.create_node("run_client", context=context)
-    executor = make_executor(context)
+    # Not the EventsExecutor: it queues one event per message without bound, so a client that falls behind
+    # its subscriptions gets a service answer only after the whole backlog (seen: start_trial unanswered for
+    # 10 s on a loaded machine); a wait set drops what the readers' depth does not hold.
+    executor = make_executor(context, "single")
     executor.add_node(node)
     client = TrialClient(node)
     watch = TopicWatch(node, pre_trial_topics())
@@ -418,6 +427,7 @@ def run_realtime(options: RunOptions, run_dir: Path, description: Path | None = 
     launcher.start()
     try:
         wait_until_ready(client, watch, [n.name for n in cell.nodes], spin_until, say=say)
+        watch.close(node)
         return _run_trials(client, options.trials, spin_until, options.trial_timeout_s,
                            _bag_factory(context, run_dir, options.record))
     finally:

@@ -5,10 +5,13 @@ import os
 import subprocess
 import sys
 import threading
+import time
 
 import pytest
 import rclpy
+from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
 
 from facet0_ros.executors import executor_kind, make_executor, spin
 from facet0_ros.lifecycle import apply_realtime_priority
@@ -37,6 +40,67 @@ def test_spin_dispatches_until_stopped(ros, kind) -> None:
     executor.shutdown()
     node.destroy_node()
     assert stop.is_set() and 10 <= count <= 60
+
+
+@pytest.mark.parametrize("kind", ["events", "single"])
+def test_a_service_answer_waits_behind_the_events_executors_backlog_not_behind_a_wait_set(ros, kind) -> None:
+    """Why a process that waits on a service (facet0 run's client) spins the SingleThreadedExecutor: when the
+    callbacks fall behind a stream, the EventsExecutor queues one event per arriving message, past what the
+    reader's depth keeps, and serves the answer after all of them; a wait set offers each ready entity once
+    per pass, so the answer comes within a pass."""
+    server = rclpy.create_node("backlog_server", context=ros.context)
+    server.create_service(Trigger, "/backlog_probe/trigger", lambda request, response: response)
+    publisher = server.create_publisher(Float64, "/backlog_probe", QoSProfile(depth=10))
+    server_executor = make_executor(ros.context, "single")
+    server_executor.add_node(server)
+    stop = threading.Event()
+    threads = [threading.Thread(target=spin, args=(server_executor, ros.context, stop), daemon=True),
+               threading.Thread(target=_flood, args=(publisher, stop), daemon=True)]
+    client_node = rclpy.create_node("backlog_client", context=ros.context)
+    received: list[float] = []
+
+    def slow_callback(msg: Float64) -> None:  # 200 messages a second at most: the stream comes faster
+        received.append(msg.data)
+        time.sleep(0.005)
+
+    client_node.create_subscription(Float64, "/backlog_probe", slow_callback, QoSProfile(depth=10))
+    client = client_node.create_client(Trigger, "/backlog_probe/trigger")
+    executor = make_executor(ros.context, kind)
+    executor.add_node(client_node)
+    try:
+        for thread in threads:
+            thread.start()
+        deadline = time.monotonic() + 10.0
+        while not (client.service_is_ready() and received) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        flooded = time.monotonic() + 1.0
+        while time.monotonic() < flooded:
+            executor.spin_once(timeout_sec=0.05)
+        count = len(received)
+        future = client.call_async(Trigger.Request())
+        deadline = time.monotonic() + 60.0
+        while not future.done() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert future.done()
+        before_answer = len(received) - count
+    finally:
+        stop.set()
+        for thread in threads:
+            thread.join(5.0)
+        server_executor.shutdown()
+        executor.shutdown()
+        client_node.destroy_node()
+        server.destroy_node()
+    if kind == "events":
+        assert before_answer >= 50  # the backlog went first
+    else:
+        assert before_answer <= 20  # a message a pass, and the answer within a few passes
+
+
+def _flood(publisher, stop: threading.Event) -> None:
+    while not stop.is_set():
+        publisher.publish(Float64(data=1.0))
+        time.sleep(0.001)
 
 
 def test_realtime_priority_zero_keeps_the_normal_scheduler() -> None:

@@ -17,6 +17,7 @@ from facet0_ros.launch.launcher import load_cell_description
 from facet0_ros.run import (
     ControllerFigures,
     RunOptions,
+    TopicWatch,
     TrialOutcome,
     format_table,
     realtime_description,
@@ -24,7 +25,7 @@ from facet0_ros.run import (
     run,
 )
 from facet0_ros.share import params_dir
-from facet0_ros.wire import SubgoalResult, SubgoalStats, TrialMetrics, TrialRecord
+from facet0_ros.wire import INSTRUCTION, SubgoalResult, SubgoalStats, TrialMetrics, TrialRecord
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -118,3 +119,22 @@ def test_the_realtime_description_gives_the_policy_nodes_the_presets_backends_an
     assert refinement["rate_hz"] == shipped_rate["refinement_expert"]["ros__parameters"]["rate_hz"]  # the rest kept
     table = format_table(results_summary(options, [_outcome(True, 4.0, 12.0)]))
     assert f"policy learned -> align (coarse checkpoint {mine}, refinement checkpoint " in table
+
+
+def test_the_topic_watch_counts_until_the_cell_is_up_then_unsubscribes(ros):
+    import rclpy  # noqa: PLC0415 (ROS only in this module's ROS tests)
+    from std_msgs.msg import String  # noqa: PLC0415 (ROS only in this module's ROS tests)
+
+    node = ros.add(rclpy.create_node("watch_probe", context=ros.context))
+    watch = TopicWatch(node, [INSTRUCTION])
+    assert watch.silent() == [INSTRUCTION]
+    assert ros.wait_for_subscribers(INSTRUCTION)
+    ros.publish(INSTRUCTION, String(data="pick up the RAM and install it"))
+    assert ros.spin_until(lambda: not watch.silent())
+    subscribed = len(list(node.subscriptions))
+    watch.close(node)
+    assert len(list(node.subscriptions)) == subscribed - 1
+    count = watch.counts[INSTRUCTION]
+    ros.publish(INSTRUCTION, String(data="again"))
+    ros.spin_for(0.3)
+    assert watch.counts[INSTRUCTION] == count
