@@ -59,6 +59,7 @@ from facet0_sim.tasks import TASKS
 MODES = ("realtime", "lockstep")
 DIAGNOSTICS = "/diagnostics"
 _CONTROLLER = "hybrid_controller"
+_SUPERVISOR = "task_supervisor"
 # Nodes whose topics flow before any trial starts (the chunks and sub-goals flow only during a trial).
 _PRE_TRIAL_PUBLISHERS = ("arm_driver", "ft_driver", "camera_driver")
 STARTUP_TIMEOUT_S = 120.0  # covers a cold machine: first imports, EGL and shared memory set-up
@@ -269,7 +270,7 @@ def _run_trials(client: TrialClient, trials: int, spin_until: Callable[[Callable
     ``wait_ready`` waits for the graph (default: spin_until). A CellFailure raised on the way carries
     the trials completed before it."""
     if not (wait_ready or spin_until)(client.ready, 30.0):
-        raise RuntimeError(f"{START_SERVICE} did not come up within 30 s")
+        raise CellFailure(f"{START_SERVICE} did not come up within 30 s", _SUPERVISOR)
     outcomes: list[TrialOutcome] = []
     trial = 0
     try:
@@ -279,7 +280,7 @@ def _run_trials(client: TrialClient, trials: int, spin_until: Callable[[Callable
                 count = len(client.results)
                 start_trial(client, spin_until, trial)
                 if not spin_until(lambda: len(client.results) > count, timeout_s + 30.0):
-                    raise RuntimeError(f"trial {trial}: no result within {timeout_s + 30.0} s")
+                    raise CellFailure(f"trial {trial}: no result within {timeout_s + 30.0} s", _SUPERVISOR)
                 spin_until(lambda: False, 1.0)  # let the controller's next diagnostics arrive (published at 1 Hz)
             finally:
                 if bag is not None:
@@ -298,14 +299,14 @@ def start_trial(client: TrialClient, spin_until: Callable[[Callable[[], bool], f
     for _ in range(attempts):
         client.start()
         if not spin_until(client.start_answered, 10.0):
-            raise RuntimeError(f"{START_SERVICE} did not answer within 10 s")
+            raise CellFailure(f"{START_SERVICE} did not answer within 10 s", _SUPERVISOR)
         error = client.start_error()
         if error is None:
             return
         if "not available" not in error:
-            raise RuntimeError(f"the supervisor refused trial {trial}: {error}")
+            raise CellFailure(f"the supervisor refused trial {trial}: {error}", _SUPERVISOR)
         spin_until(lambda: False, 0.5)
-    raise RuntimeError(f"the supervisor could not start trial {trial}: {error}")
+    raise CellFailure(f"the supervisor could not start trial {trial}: {error}", _SUPERVISOR)
 
 
 def _bag_factory(context_or_node: Any, run_dir: Path, enabled: bool) -> Callable[[int], Any] | None:

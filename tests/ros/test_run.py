@@ -15,10 +15,12 @@ from facet0_policy import presets
 from facet0_policy.presets import resolve_policy
 from facet0_ros.launch.launcher import load_cell_description
 from facet0_ros.run import (
+    CellFailure,
     ControllerFigures,
     RunOptions,
     TopicWatch,
     TrialOutcome,
+    _run_trials,
     format_table,
     realtime_description,
     results_summary,
@@ -138,3 +140,37 @@ def test_the_topic_watch_counts_until_the_cell_is_up_then_unsubscribes(ros):
     ros.publish(INSTRUCTION, String(data="again"))
     ros.spin_for(0.3)
     assert watch.counts[INSTRUCTION] == count
+
+
+class _SilentSecondStart:
+    """A TrialClient double: the first start is answered and its trial ends with a result; the next is not."""
+
+    def __init__(self, record: TrialRecord) -> None:
+        self.results: list[TrialRecord] = []
+        self._record, self._starts = record, 0
+
+    def ready(self) -> bool:
+        return True
+
+    def start(self) -> None:
+        self._starts += 1
+        if self._starts == 1:
+            self.results.append(self._record)
+
+    def start_answered(self) -> bool:
+        return self._starts == 1
+
+    def start_error(self) -> None:
+        return None
+
+    def figures(self) -> ControllerFigures:
+        return ControllerFigures()
+
+
+def test_an_unanswered_start_ends_the_run_as_a_cell_failure_with_the_trials_before_it():
+    record = _outcome(True, 10.0, 14.0).record
+    client = _SilentSecondStart(record)
+    with pytest.raises(CellFailure, match="start_trial did not answer within 10 s") as caught:
+        _run_trials(client, 3, lambda predicate, seconds: predicate(), 5.0, None)
+    assert caught.value.node == "task_supervisor" and caught.value.trial == 2
+    assert [o.record for o in caught.value.outcomes] == [record]
