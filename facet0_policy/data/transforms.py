@@ -22,6 +22,7 @@ import numpy as np
 
 from facet0_policy.interface import EXECUTABLE_COLUMNS, FieldStats, Normalizer, exp3, log3
 
+OFFSET_PART = slice(0, 3)  # the position offset p_k - p_t
 ACTION_PART = slice(0, 10)  # relative columns of the action: offset 3, rotation 6, gripper 1
 WRENCH_PART = slice(10, 16)
 
@@ -102,7 +103,8 @@ def denormalize_chunk(normalizer: Normalizer, state: np.ndarray, output: np.ndar
 
 
 def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, seed: int = 0,
-                   per_row: bool = True, min_row_samples: int = 100, action_target: str = "commanded") -> Normalizer:
+                   per_row: bool = True, min_row_samples: int = 100, action_target: str = "commanded",
+                   centre_offsets: bool = True) -> Normalizer:
     """Stats of the state, the valid wrench history and the valid relative target entries of a split.
 
     Args:
@@ -116,6 +118,9 @@ def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, s
             scaled by its own spread.
         min_row_samples: a row with fewer valid entries keeps the pooled stats.
         action_target: what a target row's pose is (facet0_policy.data.sampling.sample_window).
+        centre_offsets: the position offsets centred on their mean; False: scaled about 0 (their RMS), so
+            the normalised 0 a model falls back on where it is unsure means "stay", not the data's mean
+            motion (which is 2-7 mm forward and 4-12 mm down in the rows a 0.5 s horizon executes).
     """
     from facet0_policy.data.loader import SampleDataset  # noqa: PLC0415 (torch, only when a normalizer is fitted)
 
@@ -133,6 +138,8 @@ def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, s
     chunk = _chunk_stats(targets, action_mask, wrench_mask)
     if per_row:
         chunk = FieldStats(*_per_row(targets, action_mask, wrench_mask, chunk, min_row_samples))
+    if not centre_offsets:
+        chunk = offsets_about_zero(chunk)
     return Normalizer({"kinematic_state": FieldStats.from_samples(states),
                        "wrench_history": FieldStats.from_samples(history), "relative_chunk": chunk})
 
@@ -142,6 +149,20 @@ def _chunk_stats(targets: np.ndarray, action_mask: np.ndarray, wrench_mask: np.n
     actions = FieldStats.from_samples(targets[action_mask][:, ACTION_PART])
     wrenches = FieldStats.from_samples(targets[wrench_mask][:, WRENCH_PART])
     return FieldStats(np.concatenate([actions.mean, wrenches.mean]), np.concatenate([actions.std, wrenches.std]))
+
+
+def offsets_about_zero(stats: FieldStats) -> FieldStats:
+    """``stats`` of the relative chunk with the position offsets' mean moved to 0 and their std widened to the
+    RMS about 0 (same spread of the data, other origin)."""
+    mean, std = stats.mean.copy(), stats.std.copy()
+    std[..., OFFSET_PART] = np.sqrt(std[..., OFFSET_PART] ** 2 + mean[..., OFFSET_PART] ** 2)
+    mean[..., OFFSET_PART] = 0.0
+    return FieldStats(mean, std)
+
+
+def offsets_centred(stats: FieldStats) -> bool:
+    """Whether the relative chunk's position offsets are centred on their mean (see :func:`offsets_about_zero`)."""
+    return bool(np.any(stats.mean[..., OFFSET_PART] != 0.0))
 
 
 ROW_STD_FLOOR = 0.1  # a row's std is at least this fraction of the pooled one: a column constant in one row

@@ -52,6 +52,8 @@ class TrainConfig:
             (16,) (see facet0_policy.data.transforms.fit_normalizer).
         action_target: "commanded" (the executed target) or "reached" (the TCP pose it led to) as the
             pose of a target row (facet0_policy.data.sampling.sample_window).
+        centre_offsets: the relative chunk's position offsets normalised about their mean (True) or about 0,
+            "stay" (False; facet0_policy.data.transforms.fit_normalizer).
         state_noise_m: m, std of a Gaussian offset added (per axis, clipped at 3 std) to the TCP position a
             training sample's state reads; the relative target follows it, so the sample says how to get back
             to the demonstrated path from a pose the demonstrations never visited (0: off). The images are
@@ -81,6 +83,7 @@ class TrainConfig:
     normalizer_samples: int = 20000
     per_row_stats: bool = True
     action_target: str = "commanded"
+    centre_offsets: bool = True
     state_noise_m: float = 0.0
     state_noise_probability: float = 0.5
 

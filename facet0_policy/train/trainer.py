@@ -31,7 +31,7 @@ from torch.utils.data import DataLoader, WeightedRandomSampler
 from facet0_policy.checkpoint import load_checkpoint, save_checkpoint
 from facet0_policy.data.config import SampleConfig
 from facet0_policy.data.store import Manifest
-from facet0_policy.data.transforms import fit_normalizer
+from facet0_policy.data.transforms import fit_normalizer, offsets_centred
 from facet0_policy.interface import Normalizer
 from facet0_policy.model.coarse import CoarsePolicyModel
 from facet0_policy.model.config import CoarseModelConfig, RefinementModelConfig
@@ -219,22 +219,26 @@ class Trainer:
 
     def _fit_normalizer(self) -> Normalizer:
         return fit_normalizer(self.dataset, "train", self.config.normalizer_samples, self.config.seed,
-                              per_row=self.config.per_row_stats, action_target=self.config.action_target)
+                              per_row=self.config.per_row_stats, action_target=self.config.action_target,
+                              centre_offsets=self.config.centre_offsets)
 
     def _load_start(self, folder: Path, fine_tune: bool) -> Normalizer:
         """The weights of ``folder`` loaded; its statistics, or freshly fitted ones when fine-tuning from stats of
-        another layout (``per_row_stats``) or pose (``action_target``) than the config asks for."""
+        another layout (``per_row_stats``), pose (``action_target``) or offset origin (``centre_offsets``) than
+        the config asks for."""
         checkpoint = load_checkpoint(folder, kind=self.config.kind, required_stats=REQUIRED_STATS,
                                      expect={k: list(v) if isinstance(v, tuple) else v
                                              for k, v in self.model_config.to_dict().items()
                                              if k in ("columns", "horizon", "history_length", "views", "vocabulary")})
         self.model.load_state_dict(checkpoint.state_dict)
-        trained = ("per row" if checkpoint.normalizer.stats["relative_chunk"].mean.ndim == 2 else "pooled",
-                   checkpoint.train_config.get("action_target", "commanded"))
-        wanted = ("per row" if self.config.per_row_stats else "pooled", self.config.action_target)
+        chunk = checkpoint.normalizer.stats["relative_chunk"]
+        trained = ("per row" if chunk.mean.ndim == 2 else "pooled", checkpoint.train_config.get("action_target",
+                   "commanded"), "mean" if offsets_centred(chunk) else "zero")
+        wanted = ("per row" if self.config.per_row_stats else "pooled", self.config.action_target,
+                  "mean" if self.config.centre_offsets else "zero")
         if fine_tune and trained != wanted:
-            _LOG.info("%s: its chunk stats are %s of the %s pose, the config asks for %s of the %s pose: fitting "
-                      "them again", folder, *trained, *wanted)
+            _LOG.info("%s: its chunk stats are %s of the %s pose with the offsets about their %s, the config asks "
+                      "for %s of the %s pose about their %s: fitting them again", folder, *trained, *wanted)
             return self._fit_normalizer()
         return checkpoint.normalizer
 

@@ -18,6 +18,7 @@ from facet0_policy.data.transforms import (
     absolute_chunk,
     denormalize_chunk,
     fit_normalizer,
+    offsets_centred,
     relative_chunk,
 )
 from facet0_policy.interface import FieldStats, Normalizer, exp3
@@ -237,3 +238,19 @@ def test_the_chunk_stats_per_row_are_each_rows_valid_entries_and_pooled_ones_poo
     scarce = np.flatnonzero(masks.sum(axis=0) < 40)
     assert scarce.size
     assert np.allclose(per_row.mean[scarce, :10], pooled.mean[:10])  # too few valid entries: the pooled stats
+
+
+def test_offsets_about_zero_keep_the_spread_and_move_only_the_position_offsets_origin(tmp_path):
+    _dataset(tmp_path, {"ram_000001": BagSpec(), "ram_000002": BagSpec(seed=3, wrench_gap=(1.0, 1.4))})
+    centred = fit_normalizer(tmp_path / "ds", "all").stats["relative_chunk"]
+    about_zero = fit_normalizer(tmp_path / "ds", "all", centre_offsets=False)
+    stats = about_zero.stats["relative_chunk"]
+    assert offsets_centred(centred) and not offsets_centred(stats)
+    assert np.all(stats.mean[:, :3] == 0.0) and np.array_equal(stats.mean[:, 3:], centred.mean[:, 3:])
+    assert np.allclose(stats.std[:, :3] ** 2, centred.std[:, :3] ** 2 + centred.mean[:, :3] ** 2)
+    assert np.array_equal(stats.std[:, 3:], centred.std[:, 3:])
+    state = SampleDataset(tmp_path / "ds", "all", images=False).sample(3)["state"]
+    stay = np.concatenate([np.tile(state[:6], (50, 1)), np.zeros((50, 7))], axis=1)  # every row: where the arm is
+    normalised = about_zero.normalize("relative_chunk", relative_chunk(state, stay))
+    assert np.all(normalised[:, :3] == 0.0)  # a normalised 0 means "stay"
+    assert np.allclose(denormalize_chunk(about_zero, state, normalised), stay, atol=1e-9)
