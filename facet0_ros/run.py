@@ -212,7 +212,7 @@ class TopicWatch:
         self.counts[name] += 1
 
     def close(self, node: Any) -> None:
-        """Destroy the subscriptions: once the cell is up, their ~1,500 messages a second are only load."""
+        """Destroy the subscriptions: once the cell is up, their ~900 messages a second are only load."""
         for subscription in self._subscriptions:
             node.destroy_subscription(subscription)
         self._subscriptions = []
