@@ -172,6 +172,14 @@ def load_optimizers(folder: Path, optimizers_: dict[str, torch.optim.Optimizer])
 
 
 # ----- the loop -----
+def _layout(per_row: bool) -> str:
+    return "per row" if per_row else "pooled"
+
+
+def _origin(centred: bool) -> str:
+    return "mean" if centred else "zero"
+
+
 class Trainer:
     """One training run into ``output`` (see the module docstring).
 
@@ -232,10 +240,9 @@ class Trainer:
                                              if k in ("columns", "horizon", "history_length", "views", "vocabulary")})
         self.model.load_state_dict(checkpoint.state_dict)
         chunk = checkpoint.normalizer.stats["relative_chunk"]
-        trained = ("per row" if chunk.mean.ndim == 2 else "pooled", checkpoint.train_config.get("action_target",
-                   "commanded"), "mean" if offsets_centred(chunk) else "zero")
-        wanted = ("per row" if self.config.per_row_stats else "pooled", self.config.action_target,
-                  "mean" if self.config.centre_offsets else "zero")
+        trained = (_layout(chunk.mean.ndim == 2), checkpoint.train_config.get("action_target", "commanded"),
+                   _origin(offsets_centred(chunk)))
+        wanted = (_layout(self.config.per_row_stats), self.config.action_target, _origin(self.config.centre_offsets))
         if fine_tune and trained != wanted:
             _LOG.info("%s: its chunk stats are %s of the %s pose with the offsets about their %s, the config asks "
                       "for %s of the %s pose about their %s: fitting them again", folder, *trained, *wanted)
