@@ -63,21 +63,30 @@ takeover: $(STAMP)
 
 # The learned policies (docs/policy.md): each model trained from $(DATASET) into $(TRAIN_RUNS)/NAME (rerun to
 # resume), then its checkpoint copied into the package (facet0_policy/checkpoints/NAME), where --policy finds it.
-# `make train` builds the shipped pair (align); `make train-ablations` the two controls of the evaluation.
+# `make train` builds the shipped pair (align) in the two stages it shipped from: pooled statistics first, then
+# per-row from those weights (about 2 h 30 min on one core); `make train-ablations` the two controls of the
+# evaluation and the joint model at their budget (joint_scratch, not shipped).
 TRAIN_RUNS ?= runs/train
 TRAIN_DEVICE ?= cpu
+ABLATION_STEPS ?= 6000  # the ablations' budget (params/train/*_only_coarse.yaml, *_input_coarse.yaml)
 CHECKPOINTS := facet0_policy/checkpoints
+define train_run
+	$(VENV)/bin/facet0 train $(1) --dataset $(DATASET) --config params/train/$(2).yaml -o $(TRAIN_RUNS)/$(3) --device $(TRAIN_DEVICE) $(4)
+endef
 define train_model
-	$(VENV)/bin/facet0 train $(1) --dataset $(DATASET) --config params/train/$(2).yaml -o $(TRAIN_RUNS)/$(2) --device $(TRAIN_DEVICE)
+	$(call train_run,$(1),$(2),$(2),$(3))
 	rm -rf $(CHECKPOINTS)/$(2) && mkdir -p $(CHECKPOINTS) && cp -r $(TRAIN_RUNS)/$(2)/checkpoint $(CHECKPOINTS)/$(2)
 endef
 train: $(STAMP)
-	$(call train_model,coarse,align_coarse)
-	$(call train_model,refinement,align_refine)
+	$(call train_run,coarse,align_coarse_stage1,align_coarse_stage1)
+	$(call train_model,coarse,align_coarse,--init $(TRAIN_RUNS)/align_coarse_stage1/checkpoint)
+	$(call train_run,refinement,align_refine_stage1,align_refine_stage1)
+	$(call train_model,refinement,align_refine,--init $(TRAIN_RUNS)/align_refine_stage1/checkpoint)
 
 train-ablations: $(STAMP)
 	$(call train_model,coarse,action_only_coarse)
 	$(call train_model,coarse,wrench_input_coarse)
+	$(call train_run,coarse,align_coarse,joint_scratch,--steps $(ABLATION_STEPS))
 
 # The evaluation table of docs/policy.md: every policy on held-out seeds (from 100000), resumable.
 evaluate: $(STAMP)

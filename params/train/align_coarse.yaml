@@ -1,5 +1,7 @@
 # The coarse policy of `align` (the Facet-0 model: wrench history in, joint action–wrench target).
-# facet0 train coarse --dataset data/dataset --config params/train/align_coarse.yaml -o runs/train/align_coarse
+# The second stage (`make train`), from the first's weights, its statistics fitted again per row:
+# facet0 train coarse --dataset data/dataset --config params/train/align_coarse.yaml \
+#     --init runs/train/align_coarse_stage1/checkpoint -o runs/train/align_coarse
 kind: coarse
 model:
   variant: joint
@@ -10,7 +12,7 @@ model:
   grid: 3
   flow_steps: 10
   lambda_pre: 0.1
-steps: 10000
+steps: 12000
 batch_size: 32
 lr: 3.0e-4
 semantic_lr: 3.0e-4

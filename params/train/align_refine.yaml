@@ -1,6 +1,8 @@
 # The refinement expert of `align`: a direct correction of the coarse chunk from the wrist view,
 # trained on the contact-critical samples (align, place, push, press) and the recovery episodes.
-# facet0 train refinement --dataset data/dataset --config params/train/align_refine.yaml -o runs/train/align_refine
+# The second stage (`make train`), from the first's weights, its statistics fitted again per row:
+# facet0 train refinement --dataset data/dataset --config params/train/align_refine.yaml \
+#     --init runs/train/align_refine_stage1/checkpoint -o runs/train/align_refine
 kind: refinement
 model:
   views: [wrist]
@@ -10,7 +12,7 @@ model:
   channels: [24, 48, 64, 96]
   grid: 3
   coarse_noise: 1.0         # simulated coarse error, in per-row std units (a row-0 std is 7-18 mm)
-steps: 6000
+steps: 8000
 batch_size: 32
 lr: 3.0e-4
 warmup_steps: 300

@@ -1,4 +1,4 @@
-# Ablation: the coarse policy with variant wrench_input (same data and budget as align_coarse).
+# Ablation: the coarse policy with variant wrench_input (same data and budget as joint_scratch: align_coarse.yaml from scratch at 6,000 updates).
 # facet0 train coarse --dataset data/dataset --config params/train/wrench_input_coarse.yaml -o runs/train/wrench_input_coarse
 kind: coarse
 model:
@@ -10,7 +10,7 @@ model:
   grid: 3
   flow_steps: 10
   lambda_pre: 0.1
-steps: 10000
+steps: 6000
 batch_size: 32
 lr: 3.0e-4
 semantic_lr: 3.0e-4

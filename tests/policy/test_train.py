@@ -128,16 +128,28 @@ def test_two_gloo_processes_under_torchrun_train_one_model(tmp_path, dataset) ->
     assert [int(r["step"]) for r in _log(run)] == [5, 6]  # one log: rank 0 writes it
 
 
-@pytest.mark.parametrize("name", ["align_coarse", "align_refine", "action_only_coarse", "wrench_input_coarse"])
+@pytest.mark.parametrize("name", ["align_coarse_stage1", "align_coarse", "align_refine_stage1", "align_refine",
+                                  "action_only_coarse", "wrench_input_coarse"])
 def test_the_shipped_training_configs_load_and_build_their_model(name: str) -> None:
     from facet0_policy.data.config import SampleConfig  # noqa: PLC0415 (only this test)
     from facet0_policy.train.trainer import build_model, model_config  # noqa: PLC0415 (as above)
 
     config = TrainConfig.load(Path(__file__).resolve().parents[2] / "params" / "train" / f"{name}.yaml")
-    assert config.kind == ("refinement" if name.endswith("refine") else "coarse")
+    assert config.kind == ("refinement" if "refine" in name else "coarse")
     model = build_model(model_config(config, SampleConfig()))
     size_mb = sum(p.numel() for p in model.parameters()) * 4 / 1e6
     assert size_mb < 10.0, size_mb  # the shipped checkpoints stay well under 30 MB together
+
+
+@pytest.mark.parametrize("model", ["align_coarse", "align_refine"])
+def test_the_two_stages_of_make_train_differ_in_the_statistics_layout_the_budget_and_the_coarse_error(model) -> None:
+    folder = Path(__file__).resolve().parents[2] / "params" / "train"
+    first, second = (TrainConfig.load(folder / f"{model}{stage}.yaml").to_dict() for stage in ("_stage1", ""))
+    assert (first["per_row_stats"], second["per_row_stats"]) == (False, True)
+    assert {k for k in first if first[k] != second[k]} == {"per_row_stats", "steps"} | (
+        {"model"} if model == "align_refine" else set())
+    if model == "align_refine":  # the simulated coarse error is in std units, and a pooled std is wider
+        assert {k for k in first["model"] if first["model"][k] != second["model"][k]} == {"coarse_noise"}
 
 
 def test_state_noise_offsets_the_state_and_the_relative_target_together(tmp_path, dataset) -> None:
