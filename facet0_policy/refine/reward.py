@@ -1,0 +1,118 @@
+"""The per-step reward of value-guided refinement (the paper's Eq. reward, "Interaction Valuation").
+
+    r_t = Omega_t (1 + beta [1 - dt / T_max]_+) - alpha [||w_t||_phi - 1]_+
+
+Omega_t is 1 on the step a sub-goal completes (the judge's verdict turns complete), dt the time spent in that
+sub-goal, T_max its budget (per verb, ``params/refine/reward.yaml``), and ||w_t||_phi the contact force over the
+limit of the sub-goal in force, so that any value above 1 is a violation. The cell's judge gives one envelope per
+sub-goal (its ``f_max`` on the force magnitude: what ``/task/judge`` calls ``wrench_norm`` and ``violation``),
+not one per axis and phase; the normalised wrench here is that ratio.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from facet0_policy.fields import check_known_fields
+
+
+def _check(name: str, value: Any, low: float, high: float) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value)
+                                                                             and low <= value <= high):
+        raise ValueError(f"RewardConfig.{name} = {value!r}, allowed [{low}, {high}]")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """The exchange rates of the reward and the sub-goals' time budgets.
+
+    Args:
+        alpha: reward lost per unit of normalised force above the limit, per step, [0, 100].
+        beta: bonus for completing a sub-goal at once (falling linearly to 0 at T_max), [0, 10].
+        t_max_s: s, the time budget of each sub-goal verb, (0, 600].
+    """
+
+    alpha: float = 1.0
+    beta: float = 0.5
+    t_max_s: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        _check("alpha", self.alpha, 0.0, 100.0)
+        _check("beta", self.beta, 0.0, 10.0)
+        for verb, budget in self.t_max_s.items():
+            if isinstance(budget, bool) or not isinstance(budget, (int, float)) or not (
+                    math.isfinite(budget) and 0.0 < budget <= 600.0):
+                raise ValueError(f"RewardConfig.t_max_s[{verb!r}] = {budget!r} s, allowed (0, 600]")
+
+    def budget(self, verb: str) -> float:
+        """T_max of ``verb`` in s; a KeyError naming the verbs the config has."""
+        if verb not in self.t_max_s:
+            raise KeyError(f"RewardConfig.t_max_s has no budget for sub-goal {verb!r}; it has {sorted(self.t_max_s)}")
+        return float(self.t_max_s[verb])
+
+    @classmethod
+    def load(cls, path: Path) -> RewardConfig:
+        """The config in the YAML file ``path`` (``params/refine/reward.yaml``)."""
+        with open(path, encoding="utf-8") as stream:
+            raw = yaml.safe_load(stream) or {}
+        if not isinstance(raw, dict):
+            raise ValueError(f"{path}: expected a mapping of RewardConfig fields")
+        check_known_fields(cls, raw, str(path))
+        return cls(**raw)
+
+
+@dataclass(frozen=True)
+class JudgeTrace:
+    """The judge's verdicts of one rollout, one row per step (``/task/judge`` on the rollout's timeline).
+
+    Args:
+        time_s: (T,) s since the trial's start, increasing.
+        subgoal_index: (T,) the sub-goal in force (== len(verbs) once the chain is done).
+        subgoal_complete: (T,) the sub-goal in force is complete.
+        normalized_wrench: (T,) contact force / f_max of the sub-goal in force (> 1 is a violation).
+        verbs: the chain's sub-goal verbs, in order.
+    """
+
+    time_s: np.ndarray
+    subgoal_index: np.ndarray
+    subgoal_complete: np.ndarray
+    normalized_wrench: np.ndarray
+    verbs: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        lengths = {len(self.time_s), len(self.subgoal_index), len(self.subgoal_complete), len(self.normalized_wrench)}
+        if len(lengths) != 1:
+            raise ValueError(f"JudgeTrace: the per-step arrays differ in length ({sorted(lengths)})")
+        if np.any(np.diff(self.time_s) <= 0):
+            raise ValueError("JudgeTrace.time_s must increase")
+        if not np.all(np.isfinite(self.normalized_wrench)) or np.any(self.normalized_wrench < 0):
+            raise ValueError("JudgeTrace.normalized_wrench must be finite and >= 0")
+
+    def completions(self) -> np.ndarray:
+        """Omega_t: (T,) True on the first step each sub-goal's verdict reads complete."""
+        complete = np.asarray(self.subgoal_complete, bool)
+        index = np.asarray(self.subgoal_index)
+        before = np.concatenate([[False], complete[:-1]]) & (np.concatenate([[-1], index[:-1]]) == index)
+        return complete & ~before & (index < len(self.verbs))
+
+    def time_in_subgoal(self) -> np.ndarray:
+        """dt: (T,) s since the sub-goal in force came in force (the first step it was in force)."""
+        index = np.asarray(self.subgoal_index)
+        starts = np.flatnonzero(np.concatenate([[True], index[1:] != index[:-1]]))
+        start_of_step = starts[np.searchsorted(starts, np.arange(len(index)), side="right") - 1]
+        return self.time_s - self.time_s[start_of_step]
+
+
+def step_rewards(trace: JudgeTrace, config: RewardConfig) -> np.ndarray:
+    """r_t of every step of ``trace``: (T,) float."""
+    omega = trace.completions()
+    budgets = np.array([config.budget(trace.verbs[i]) if i < len(trace.verbs) else np.inf
+                        for i in np.asarray(trace.subgoal_index)])
+    speed = np.clip(1.0 - trace.time_in_subgoal() / budgets, 0.0, None)
+    progress = np.where(omega, 1.0 + config.beta * speed, 0.0)
+    return progress - config.alpha * np.clip(np.asarray(trace.normalized_wrench, float) - 1.0, 0.0, None)

@@ -1,0 +1,102 @@
+"""The step reward on hand-made judge traces, and contact-selective credit on synthetic rollouts."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from facet0_policy.refine.credit import contact_intensity, credit_scores, positive_labels
+from facet0_policy.refine.reward import JudgeTrace, RewardConfig, step_rewards
+from facet0_sim.tasks import TASKS
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = RewardConfig(alpha=2.0, beta=0.5, t_max_s={"pick": 4.0, "align": 2.0})
+
+
+def trace(index, complete, wrench=None, verbs=("pick", "align"), dt=0.5) -> JudgeTrace:
+    index = np.asarray(index)
+    return JudgeTrace(np.arange(len(index)) * dt, index, np.asarray(complete, bool),
+                      np.zeros(len(index)) if wrench is None else np.asarray(wrench, float), verbs)
+
+
+def test_a_sub_goal_earns_its_reward_once_on_the_step_it_completes_more_when_sooner() -> None:
+    # pick completes 2 s in (half its 4 s budget); align completes 3 s in, past its 2 s budget
+    t = trace([0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 2], [0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 1, 1])
+    rewards = step_rewards(t, CONFIG)
+    assert rewards[4] == pytest.approx(1.0 + 0.5 * 0.5) and rewards[11] == pytest.approx(1.0)
+    assert np.count_nonzero(rewards) == 2 and rewards.sum() == pytest.approx(2.25)
+
+
+def test_a_verdict_that_stays_complete_is_not_paid_again() -> None:
+    t = trace([0, 0, 0, 0, 1], [0, 1, 1, 1, 0])  # the supervisor advances three steps late
+    assert np.flatnonzero(step_rewards(t, CONFIG)).tolist() == [1]
+
+
+def test_force_past_the_limit_costs_alpha_per_unit_per_step_and_below_it_nothing() -> None:
+    t = trace([0, 0, 0, 0], [0, 0, 0, 0], wrench=[0.5, 1.0, 1.25, 2.0])
+    assert step_rewards(t, CONFIG).tolist() == pytest.approx([0.0, 0.0, -0.5, -2.0])
+
+
+def test_forcing_a_completion_earns_less_than_completing_cleanly() -> None:
+    clean = trace([0, 0, 1], [0, 1, 0], wrench=[0.4, 0.8, 0.0])
+    forced = trace([0, 0, 1], [0, 1, 0], wrench=[1.4, 1.8, 0.0])
+    assert step_rewards(forced, CONFIG).sum() < step_rewards(clean, CONFIG).sum() - 2.0
+
+
+def test_a_sub_goal_without_a_budget_and_bad_config_values_are_named() -> None:
+    with pytest.raises(KeyError, match="'press'.*'align', 'pick'"):
+        step_rewards(trace([0, 0], [0, 1], verbs=("press",)), CONFIG)
+    with pytest.raises(ValueError, match=r"RewardConfig.alpha = -1.0, allowed \[0.0, 100.0\]"):
+        RewardConfig(alpha=-1.0)
+    with pytest.raises(ValueError, match=r"t_max_s\['hold'\] = 0.0 s, allowed \(0, 600\]"):
+        RewardConfig(t_max_s={"hold": 0.0})
+    with pytest.raises(ValueError, match="must increase"):
+        JudgeTrace(np.zeros(2), np.zeros(2, int), np.zeros(2, bool), np.zeros(2), ("pick",))
+
+
+def test_the_shipped_reward_config_budgets_every_verb_of_every_task(tmp_path) -> None:
+    config = RewardConfig.load(REPO / "params" / "refine" / "reward.yaml")
+    for name in TASKS.names():
+        for goal in TASKS.get(name).subgoals:
+            assert config.budget(goal.verb) > 0
+    (tmp_path / "bad.yaml").write_text("alpha: 1.0\ngamma: 0.9\n")
+    with pytest.raises(ValueError, match=r"unknown field\(s\) \['gamma'\]"):
+        RewardConfig.load(tmp_path / "bad.yaml")
+
+
+def test_contact_intensity_rises_at_a_contact_onset_above_sensor_noise_and_stays_in_0_1() -> None:
+    rng = np.random.default_rng(0)
+    wrench = rng.normal(0.0, 0.05, (200, 6))
+    wrench[120:, 2] += np.arange(80) * 1.0  # a press ramps up by 1 N a step from step 120
+    intensity = contact_intensity(wrench, window=5, saturation=1.0)
+    assert 0.0 <= intensity.min() and intensity.max() <= 1.0
+    assert intensity[10:115].max() < 0.4 < 0.8 < intensity[125:].min()
+    causal = contact_intensity(wrench[:121], window=5, saturation=1.0)
+    assert np.array_equal(causal, intensity[:121])  # no step reads the future
+
+
+def test_credit_is_the_undiscounted_n_step_reward_plus_the_value_gain() -> None:
+    rewards = np.array([0.0, 1.0, 0.0, 0.0, 2.0])
+    values = np.array([1.0, 0.5, 0.5, 0.25, 0.0])
+    scores = credit_scores(rewards, values, horizon=2, terminal=True)
+    assert scores.tolist() == pytest.approx([1.0 + 0.5 - 1.0, 1.0 + 0.25 - 0.5, 0.0 + 0.0 - 0.5,
+                                             2.0 + 0.0 - 0.25, 2.0 + 0.0 - 0.0])
+    truncated = credit_scores(rewards, values, horizon=2, terminal=False)
+    assert truncated[-1] == pytest.approx(2.0 + values[-1] - values[-1])
+
+
+def test_positive_labels_are_drawn_within_each_regime_where_a_global_threshold_takes_only_free_space() -> None:
+    # 900 free-space frames making fast visible progress, 100 contact frames whose credit is small in absolute
+    # terms but spread: a global top 20 % is all free space
+    rng = np.random.default_rng(1)
+    in_contact = np.zeros(1000, bool)
+    in_contact[900:] = True
+    scores = np.where(in_contact, rng.normal(0.0, 0.05, 1000), rng.normal(1.0, 0.2, 1000))
+    global_top = scores >= np.quantile(scores, 0.8)
+    assert not np.any(global_top & in_contact)
+    labels = positive_labels(scores, in_contact, rate=0.2)
+    assert labels.mean() == pytest.approx(0.2)
+    assert labels[in_contact].mean() == pytest.approx(0.2) and labels[~in_contact].mean() == pytest.approx(0.2)
+    contact_scores = scores[in_contact]
+    assert contact_scores[labels[in_contact]].min() >= contact_scores[~labels[in_contact]].max()
