@@ -26,6 +26,7 @@ from facet0_ros.wire import (
     PERTURBATION,
     SUBGOAL,
     TRIAL,
+    JudgeVerdict,
     Perturbation,
     decode_judge,
     decode_perturbation,
@@ -79,12 +80,13 @@ class Stream:
 
 @dataclass(frozen=True)
 class SubgoalMark:
-    """A ``/task/subgoal`` message: when it was logged (s), its index, verb and instruction."""
+    """A ``/task/subgoal`` message: when it was logged (s), its index, verb, instruction and force limit (N)."""
 
     time_s: float
     index: int
     verb: str
     instruction: str
+    f_max: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,7 +104,8 @@ class Episode:
         wrench: (N, 6) N, N·m of ``/ft/wrench`` (header stamps, as recorded: the ring drops bad samples later).
         targets: (N, 7) executed targets of ``/safety/target`` (log times: when each was applied).
         subgoals: the sub-goal messages, in log order.
-        judge_s, judge_phase, judge_contact: ``/task/judge`` log times, contact phase and contact flag.
+        judge_s, judges: ``/task/judge`` log times and verdicts (``judge_phase``, ``judge_contact``: their
+            contact phases and contact flags).
         perturbations: the recovery windows of ``/demo/perturbation`` (none in a plain run).
         dropped: topic -> messages that failed to convert (non-finite pose, wrong encoding...).
     """
@@ -121,10 +124,17 @@ class Episode:
     targets: Stream
     subgoals: tuple[SubgoalMark, ...]
     judge_s: np.ndarray
-    judge_phase: tuple[str, ...]
-    judge_contact: np.ndarray
+    judges: tuple[JudgeVerdict, ...]
     perturbations: tuple[Perturbation, ...] = ()
     dropped: Mapping[str, int] = field(default_factory=dict)
+
+    @property
+    def judge_phase(self) -> tuple[str, ...]:
+        return tuple(j.phase for j in self.judges)
+
+    @property
+    def judge_contact(self) -> np.ndarray:
+        return np.array([j.contact for j in self.judges], bool)
 
 
 def decompress_frame(blob: bytes, shape: tuple[int, int, int]) -> np.ndarray:
@@ -328,7 +338,7 @@ def _episode(name: str, c: _Collector) -> Episode:
         start_s=start_s, stop_s=stop_s, frames={v: _frames(rows) for v, rows in c.frames.items()},
         state=Stream(pose.stamps_s, state), gripper=_stream(c.rows[GRIPPER], 1), wrench=_stream(c.rows[WRENCH], 6),
         targets=_stream(c.rows[TARGET], 7),
-        subgoals=tuple(SubgoalMark(t, s.index, s.subgoal.verb, s.subgoal.instruction) for t, s in c.rows[SUBGOAL]),
-        judge_s=np.array([t for t, _ in judges], dtype=np.float64),
-        judge_phase=tuple(j.phase for _, j in judges), judge_contact=np.array([j.contact for _, j in judges], bool),
+        subgoals=tuple(SubgoalMark(t, s.index, s.subgoal.verb, s.subgoal.instruction, s.subgoal.f_max)
+                       for t, s in c.rows[SUBGOAL]),
+        judge_s=np.array([t for t, _ in judges], dtype=np.float64), judges=tuple(j for _, j in judges),
         perturbations=tuple(p for _, p in c.rows[PERTURBATION]), dropped=dict(c.dropped))

@@ -88,8 +88,8 @@ class JudgeTrace:
         lengths = {len(self.time_s), len(self.subgoal_index), len(self.subgoal_complete), len(self.normalized_wrench)}
         if len(lengths) != 1:
             raise ValueError(f"JudgeTrace: the per-step arrays differ in length ({sorted(lengths)})")
-        if np.any(np.diff(self.time_s) <= 0):
-            raise ValueError("JudgeTrace.time_s must increase")
+        if np.any(np.diff(self.time_s) < 0):
+            raise ValueError("JudgeTrace.time_s must not decrease")
         if not np.all(np.isfinite(self.normalized_wrench)) or np.any(self.normalized_wrench < 0):
             raise ValueError("JudgeTrace.normalized_wrench must be finite and >= 0")
 
@@ -108,11 +108,25 @@ class JudgeTrace:
         return self.time_s - self.time_s[start_of_step]
 
 
-def step_rewards(trace: JudgeTrace, config: RewardConfig) -> np.ndarray:
-    """r_t of every step of ``trace``: (T,) float."""
+def step_rewards(trace: JudgeTrace, config: RewardConfig, tick_times_s: np.ndarray | None = None) -> np.ndarray:
+    """r_t: (T,) float, on the verdicts' own steps, or on the ticks ``tick_times_s`` (increasing, s).
+
+    On ticks, a verdict counts at the first tick at or after it (verdicts past the last tick are dropped): a tick
+    earns every completion since the tick before it, and loses alpha times the worst excess force among them, so
+    the reward does not grow with the judge's publication rate.
+    """
     omega = trace.completions()
     budgets = np.array([config.budget(trace.verbs[i]) if i < len(trace.verbs) else np.inf
                         for i in np.asarray(trace.subgoal_index)])
     speed = np.clip(1.0 - trace.time_in_subgoal() / budgets, 0.0, None)
     progress = np.where(omega, 1.0 + config.beta * speed, 0.0)
-    return progress - config.alpha * np.clip(np.asarray(trace.normalized_wrench, float) - 1.0, 0.0, None)
+    excess = np.clip(np.asarray(trace.normalized_wrench, float) - 1.0, 0.0, None)
+    if tick_times_s is None:
+        return progress - config.alpha * excess
+    ticks = np.asarray(tick_times_s, float)
+    slot = np.searchsorted(ticks, trace.time_s, side="left")
+    inside = slot < len(ticks)
+    earned, worst = np.zeros(len(ticks)), np.zeros(len(ticks))
+    np.add.at(earned, slot[inside], progress[inside])
+    np.maximum.at(worst, slot[inside], excess[inside])
+    return earned - config.alpha * worst

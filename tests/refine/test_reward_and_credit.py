@@ -51,8 +51,8 @@ def test_a_sub_goal_without_a_budget_and_bad_config_values_are_named() -> None:
         RewardConfig(alpha=-1.0)
     with pytest.raises(ValueError, match=r"t_max_s\['hold'\] = 0.0 s, allowed \(0, 600\]"):
         RewardConfig(t_max_s={"hold": 0.0})
-    with pytest.raises(ValueError, match="must increase"):
-        JudgeTrace(np.zeros(2), np.zeros(2, int), np.zeros(2, bool), np.zeros(2), ("pick",))
+    with pytest.raises(ValueError, match="must not decrease"):
+        JudgeTrace(np.array([1.0, 0.5]), np.zeros(2, int), np.zeros(2, bool), np.zeros(2), ("pick",))
 
 
 def test_the_shipped_reward_config_budgets_every_verb_of_every_task(tmp_path) -> None:
@@ -100,3 +100,27 @@ def test_positive_labels_are_drawn_within_each_regime_where_a_global_threshold_t
     assert labels[in_contact].mean() == pytest.approx(0.2) and labels[~in_contact].mean() == pytest.approx(0.2)
     contact_scores = scores[in_contact]
     assert contact_scores[labels[in_contact]].min() >= contact_scores[~labels[in_contact]].max()
+
+
+@pytest.mark.slow
+def test_a_recorded_trials_rewards_pay_each_completed_sub_goal_once_as_its_duration_says(tmp_path) -> None:
+    from facet0_policy.data.bag import read_episode  # noqa: PLC0415 (only this test)
+    from facet0_policy.data.config import SampleConfig  # noqa: PLC0415 (as above)
+    from facet0_policy.data.sampling import cut_episode  # noqa: PLC0415 (as above)
+    from facet0_policy.refine.labels import episode_rewards, judge_trace  # noqa: PLC0415 (as above)
+    from facet0_ros.demos.record import PLAIN, EpisodePlan, record_batch  # noqa: PLC0415 (as above)
+
+    (outcome,) = record_batch([EpisodePlan("ram", 3, False)], str(tmp_path), PLAIN, max_trial_time=9.0)
+    episode = read_episode(tmp_path / outcome.name)
+    marks = sorted(episode.subgoals, key=lambda m: m.time_s)
+    assert [m.index for m in marks] == list(range(len(marks))) and len(marks) >= 3  # pick and hold within 9 s
+    timeline = cut_episode(episode, SampleConfig.from_params())
+    config = RewardConfig.load(REPO / "params" / "refine" / "reward.yaml")
+    rewards = episode_rewards(episode, timeline.tick_time(np.arange(timeline.ticks)), config)
+    paid = rewards[rewards > 0]
+    assert len(paid) == len(marks) - 1 and np.all(rewards >= 0)  # each advance follows one completion; no force
+    durations = [after.time_s - before.time_s for before, after in zip(marks, marks[1:])]
+    expected = [1.0 + config.beta * max(0.0, 1.0 - d / config.budget(m.verb)) for m, d in zip(marks, durations)]
+    assert paid.tolist() == pytest.approx(expected, abs=0.01)
+    chain = tuple(g.verb for g in TASKS.get("ram").subgoals)
+    assert judge_trace(episode).verbs == chain[:len(marks)]  # the sub-goals the trial reached
