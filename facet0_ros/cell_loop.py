@@ -45,18 +45,18 @@ from facet0_ros.wire import (
     EXPERT_VIEW,
     INSTRUCTION,
     JUDGE,
-    PERTURBATION,
     REFINED_CHUNK,
     SUBGOAL,
     TASK_FRAMES,
     TRIAL,
+    Intervention,
     Perturbation,
     SubgoalCommand,
     TrialRecord,
     encode_chunk,
     encode_expert_view,
     encode_judge,
-    encode_perturbation,
+    encode_mark,
     encode_target,
     encode_task_frames,
 )
@@ -121,12 +121,14 @@ class MessageSink(Protocol):
 
 
 class ChunkPerturbation(Protocol):
-    """Offsets the refined chunk on its way to the safety operator (recovery demonstrations)."""
+    """Sits between the refined chunk and the safety operator: offsets it (recovery demonstrations) or marks who
+    drove (takeover episodes, interventions)."""
 
     def reset(self, seed: int) -> None: ...
 
-    def apply(self, chunk: np.ndarray, now_s: float, subgoal_index: int) -> tuple[np.ndarray, Perturbation | None]:
-        """The chunk to execute, and the mark of a perturbation window that starts now (None otherwise)."""
+    def apply(self, chunk: np.ndarray, now_s: float, subgoal_index: int
+              ) -> tuple[np.ndarray, Perturbation | Intervention | None]:
+        """The chunk to execute, and a mark to publish now (``/demo/perturbation`` or ``/demo/intervention``)."""
 
 
 class PolicySlot:
@@ -348,7 +350,8 @@ class CellLoop:
         if self.perturbation is not None:
             chunk, mark = self.perturbation.apply(chunk, now, self.sim.subgoal_index)
             if mark is not None:
-                self._publish(PERTURBATION, to_msg(encode_perturbation(mark)), now)
+                topic, fields = encode_mark(mark)
+                self._publish(topic, to_msg(fields), now)
         if self.safety.set_chunk(chunk, decision.stamp_s):
             self._safety_step(now)
 

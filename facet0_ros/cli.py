@@ -19,6 +19,7 @@ COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("run", "facet0_ros.run"),
     ("params", "facet0_ros.config.cli"),
     ("demos", "facet0_ros.demos.cli"),
+    ("rollouts", "facet0_ros.demos.rollouts"),
     ("dataset", "facet0_policy.data.cli"),
     ("train", "facet0_policy.train.cli"),
 )

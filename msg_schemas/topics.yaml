@@ -209,6 +209,18 @@ topics:
       values: [start_s, end_s, offset, subgoal_index]
       encoding: "start_s, end_s the cell's clock (s, the clock of every stamp and log time; a target applied at t with start_s <= t < end_s is perturbed), float repr; offset six floats x y z (m) rx ry rz (rad) added to each target before the safety operator bounds it"
     description: a recovery demonstration's perturbation window (codec Perturbation in facet0_ros/wire/demo.py, written by facet0 demos record --perturb); the dataset masks the perturbed rows out of the action target and keeps the recovery
+  - name: /demo/intervention
+    type: diagnostic_msgs/msg/DiagnosticStatus
+    rate_hz: 0   # once when the supervisor hands back (or the trial ends under it); only in rollouts with --intervene
+    qos: event
+    publisher: rollouts
+    layout:
+      name: intervention
+      message: the verb of the sub-goal in force when the supervisor took over
+      hardware_id: rollouts
+      values: [start_s, end_s, subgoal_index, reason]
+      encoding: "start_s, end_s the cell's clock (s; a target applied at t with start_s <= t < end_s is the supervisor's), float repr; reason: stalled | off_axis_force | lateral_error (the envelope the rollout left)"
+    description: a policy rollout's intervention, the supervisor (the scripted expert standing in for a person) driving the arm (codec Intervention in facet0_ros/wire/demo.py, written by facet0 rollouts collect --intervene; the envelope in facet0_ros/demos/intervention.py)
   - name: /sim/expert_view
     type: std_msgs/msg/Float64MultiArray
     rate_hz: 20

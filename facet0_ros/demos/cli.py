@@ -111,11 +111,16 @@ def record_job(job: tuple[tuple[EpisodePlan, ...], str, str, str, float]) -> lis
 
 
 def run_record(args: argparse.Namespace) -> int:
-    tasks = args.task
     problem = _check(args)
     if problem:
         print(f"facet0 demos record: error: {problem}", file=sys.stderr)
         return 2
+    return record_plans(plan_episodes(args.task, args.episodes, args.seed, args.perturb, args.takeover), args)
+
+
+def record_plans(plans: Sequence[EpisodePlan], args: argparse.Namespace, unit: str = "demos") -> int:
+    """Record the episodes of ``plans`` not in ``args.output`` yet (its mode, jobs, Ray, batch, params, timeout);
+    a summary table at the end; 130 on Ctrl-C, the unfinished bags removed."""
     from facet0_ros.workers import run_jobs  # noqa: PLC0415 (multiprocessing and Ray: only when recording)
 
     out_dir = args.output
@@ -124,11 +129,11 @@ def run_record(args: argparse.Namespace) -> int:
     if removed:
         print(f"removed {len(removed)} unfinished bag(s) of an interrupted recording: {', '.join(removed)}",
               file=sys.stderr)
-    todo, done = pending(plan_episodes(tasks, args.episodes, args.seed, args.perturb, args.takeover), out_dir)
+    todo, done = pending(plans, out_dir)
     print(f"{len(done)} of {len(todo) + len(done)} episodes already recorded in {out_dir}; recording {len(todo)} "
           f"({args.mode}, {'Ray ' + args.ray if args.ray else f'{args.jobs} job(s)'})", file=sys.stderr)
     jobs = [(batch, str(out_dir), args.mode, args.params_dir, args.timeout) for batch in batches(todo, args.batch)]
-    progress = _Progress(len(todo))
+    progress = _Progress(len(todo), unit)
     recorded: list[EpisodeOutcome] = []
     try:
         for outcomes in run_jobs(record_job, jobs, args.jobs, args.ray):
@@ -149,10 +154,10 @@ def run_record(args: argparse.Namespace) -> int:
 class _Progress:
     """A progress bar of episodes with the successes and the rate in episodes per wall minute."""
 
-    def __init__(self, total: int) -> None:
+    def __init__(self, total: int, unit: str = "demos") -> None:
         from tqdm import tqdm  # noqa: PLC0415 (only while recording)
 
-        self._bar = tqdm(total=total, unit="ep", desc="demos", file=sys.stderr, dynamic_ncols=True)
+        self._bar = tqdm(total=total, unit="ep", desc=unit, file=sys.stderr, dynamic_ncols=True)
         self._start = time.monotonic()
         self.successes = 0
 
@@ -171,18 +176,23 @@ class _Progress:
 
 
 def summary_table(outcomes: Sequence[EpisodeOutcome], elapsed_s: float, recorded: Sequence[EpisodeOutcome]) -> str:
-    """Per task: episodes, successes, recovery episodes (and their successes), sim time and size."""
+    """Per task: episodes, successes, recovery episodes (and their successes), sim time and size; for rollouts
+    also the episodes with an intervention, and the interventions and those whose sub-goal was completed."""
+    rollouts = any(o.rollout for o in outcomes)
     header = (f"{'task':<6} {'episodes':>8} {'success':>8} {'recovery':>8} {'recov ok':>8} {'sim s':>7} "
-              f"{'MB/ep':>6} {'GB':>6}")
+              f"{'MB/ep':>6} {'GB':>6}" + (f" {'interv ep':>9} {'interv':>6} {'sub-goal ok':>11}" if rollouts else ""))
     lines = [header, "-" * len(header)]
     tasks = Counter(o.task for o in outcomes)
     for task in tasks:
         mine = [o for o in outcomes if o.task == task]
         recovery = [o for o in mine if o.perturbed]
         size = sum(o.bag_bytes for o in mine)
+        marks = [m for o in mine for m in o.interventions]
+        extra = (f" {sum(bool(o.interventions) for o in mine):>9} {len(marks):>6} "
+                 f"{sum(m['completed'] for m in marks):>11}") if rollouts else ""
         lines.append(f"{task:<6} {len(mine):>8} {sum(o.success for o in mine):>8} {len(recovery):>8} "
                      f"{sum(o.success for o in recovery):>8} {sum(o.sim_time_s for o in mine) / len(mine):>7.1f} "
-                     f"{size / len(mine) / 1e6:>6.2f} {size / 1e9:>6.2f}")
+                     f"{size / len(mine) / 1e6:>6.2f} {size / 1e9:>6.2f}{extra}")
     if recorded:
         lines.append(f"recorded {len(recorded)} episode(s) this run in {elapsed_s / 60.0:.1f} min: "
                      f"{len(recorded) / max(elapsed_s, 1e-9) * 60.0:.2f} episodes per wall minute")

@@ -10,6 +10,7 @@ the same however it is scheduled (one process, worker processes or a Ray cluster
 """
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
@@ -19,7 +20,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Sequence
 
-from facet0_ros.wire import PERTURBATION, TASK_FRAMES
+from facet0_ros.wire import INTERVENTION, PERTURBATION, TASK_FRAMES
 
 PLAIN, LOCKSTEP = "plain", "lockstep"
 MODES = (PLAIN, LOCKSTEP)
@@ -31,7 +32,7 @@ CAMERA_TOPICS = tuple(f"/camera/{view}/{kind}" for view in ("scene_left", "scene
 # labels and the trial's outcome (the policy chunks, commands and diagnostics are left out).
 DEMO_TOPICS = (*CAMERA_TOPICS, "/joint_states", "/arm/ee_pose", "/gripper/state", "/ft/wrench", "/safety/target",
                "/safety/events", "/task/instruction", "/task/subgoal", "/task/judge", "/task/trial", TASK_FRAMES,
-               PERTURBATION)
+               PERTURBATION, INTERVENTION)
 
 
 @dataclass(frozen=True)
@@ -44,12 +45,17 @@ class EpisodePlan:
         perturbed: a recovery episode (perturbations of the executed target).
         takeover: a learned policy's name (facet0_policy.presets) that drives in windows of the episode
             before the expert takes over (facet0_ros.demos.takeover); "" for none.
+        rollout: a learned policy's name that drives the whole episode (a policy rollout; "" for the expert).
+        intervene: in a rollout, the supervisor takes over where the rollout leaves a sub-goal's envelope
+            (facet0_ros.demos.intervention).
     """
 
     task: str
     seed: int
     perturbed: bool
     takeover: str = ""
+    rollout: str = ""
+    intervene: bool = False
 
     @property
     def name(self) -> str:
@@ -72,6 +78,8 @@ class EpisodeOutcome:
     wall_time_s: float
     bag_bytes: int
     takeover: str = ""
+    rollout: str = ""
+    interventions: tuple[dict[str, Any], ...] = ()  # each: start_s, end_s, subgoal_index, verb, reason, completed
 
     @classmethod
     def read(cls, bag_dir: Path) -> EpisodeOutcome:
@@ -117,7 +125,8 @@ def _directory_bytes(path: Path) -> int:
 def _finish(plan: EpisodePlan, partial: Path, outcome: dict[str, Any]) -> EpisodeOutcome:
     """Write episode.json into the complete bag and move it to its final name (atomic on one filesystem)."""
     record = EpisodeOutcome(name=plan.name, task=plan.task, seed=plan.seed, perturbed=plan.perturbed,
-                            takeover=plan.takeover, bag_bytes=_directory_bytes(partial), **outcome)
+                            takeover=plan.takeover, rollout=plan.rollout, bag_bytes=_directory_bytes(partial),
+                            **outcome)
     (partial / EPISODE_FILE).write_text(json.dumps(asdict(record), indent=1) + "\n", encoding="utf-8")
     final = partial.parent.parent / plan.name
     if final.exists():  # a stale bag without its episode.json: replaced
@@ -134,40 +143,58 @@ class PlainRecorder:
         params_dir: the params folder (default: the shipped params/).
         max_trial_time: s of sim time before a trial ends as failed.
         takeover: a learned policy's name: every episode is a takeover episode of it ("" for none).
+        rollout: a learned policy's name: every episode is a rollout of it ("" for the expert's episodes).
+        intervene: in a rollout, the supervisor takes over where it leaves a sub-goal's envelope.
     """
 
-    def __init__(self, task: str, params_dir: str = "", max_trial_time: float = 40.0, takeover: str = "") -> None:
+    def __init__(self, task: str, params_dir: str = "", max_trial_time: float = 40.0, takeover: str = "",
+                 rollout: str = "", intervene: bool = False) -> None:
         from facet0_ros.cell_loop import CellLoop, LoopConfig  # noqa: PLC0415 (the sim loads mujoco: only in a worker)
         from facet0_ros.config.cell import CellParams  # noqa: PLC0415 (with the loop)
 
-        self.task = task
+        self.task, self.kind, self.params_dir = task, (takeover, rollout, intervene), params_dir
         params = CellParams.load(params_dir or None)
-        self.takeover, backends = None, None
-        if takeover:
-            from facet0_policy.interface import default_backends  # noqa: PLC0415 (with the loop)
+        self.switch, backends = None, None
+        if takeover or rollout:
             from facet0_policy.presets import resolve_policy  # noqa: PLC0415 (with the loop)
-            from facet0_ros.demos import takeover as switch  # noqa: PLC0415 (with the loop)
-            from facet0_sim.tasks import TASKS  # noqa: PLC0415 (mujoco: only in a worker)
 
-            self.takeover = switch.TakeoverSchedule(TASKS.get(task))
-            backends = switch.takeover_backends(default_backends(), resolve_policy(takeover), self.takeover)
-            params = params.for_task(task, coarse_policy=switch.TAKEOVER_COARSE,
-                                     refinement_expert=switch.TAKEOVER_REFINEMENT)
+            policy = resolve_policy(takeover or rollout)
+            if rollout:
+                params = params.with_policy(policy)
+            if takeover or intervene:
+                params, backends = self._switched(task, params, policy, takeover)
         self.loop = CellLoop(task, LoopConfig(max_trial_time=max_trial_time), params, backends=backends)
+
+    def _switched(self, task: str, params: Any, policy: Any, takeover: str) -> tuple[Any, Any]:
+        """The params and backends of the expert switched with ``policy`` (takeover windows or interventions)."""
+        from facet0_policy.interface import default_backends  # noqa: PLC0415 (with the loop)
+        from facet0_ros.demos import intervention  # noqa: PLC0415 (with the loop)
+        from facet0_ros.demos import takeover as switch  # noqa: PLC0415 (with the loop)
+        from facet0_sim.tasks import TASKS  # noqa: PLC0415 (mujoco: only in a worker)
+
+        spec = TASKS.get(task)
+        self.switch = switch.TakeoverSchedule(spec) if takeover else intervention.InterventionSupervisor(
+            spec, intervention.InterventionConfig.load(intervention.config_path(self.params_dir)))
+        params = dataclasses.replace(params, **{node: dataclasses.replace(getattr(params, node), checkpoint="")
+                                                for node in ("coarse_policy", "refinement_expert")})
+        params = params.for_task(task, coarse_policy=switch.TAKEOVER_COARSE,
+                                 refinement_expert=switch.TAKEOVER_REFINEMENT)
+        return params, switch.takeover_backends(default_backends(), policy, self.switch)
 
     def record(self, plan: EpisodePlan, out_dir: Path) -> EpisodeOutcome:
         from facet0_ros.bag.sink import MessageBag  # noqa: PLC0415 (rclpy serialization: only in a worker)
         from facet0_ros.demos.perturbation import RecoveryPerturbation  # noqa: PLC0415 (pinocchio: only in a worker)
 
-        if bool(plan.takeover) != (self.takeover is not None):
-            raise ValueError(f"{plan.name}: takeover {plan.takeover!r}, but this recorder was built "
-                             f"{'with' if self.takeover else 'without'} a takeover policy")
+        if (plan.takeover, plan.rollout, plan.intervene) != self.kind:
+            raise ValueError(f"{plan.name}: takeover {plan.takeover!r}, rollout {plan.rollout!r}, intervene "
+                             f"{plan.intervene}, but this recorder was built for {self.kind}")
         partial = _fresh(out_dir / PARTIAL_DIR / plan.name)
         bag = MessageBag(partial, DEMO_TOPICS, _custom_data(plan, PLAIN))
-        perturbation = self.takeover or (RecoveryPerturbation(self.loop.spec) if plan.perturbed else None)
+        perturbation = self.switch or (RecoveryPerturbation(self.loop.spec) if plan.perturbed else None)
         self.loop.sink, self.loop.perturbation = bag, perturbation
         try:
             report = self.loop.run_trial(plan.seed)
+            interventions = self._finish_interventions(bag, report)
         except BaseException:
             bag.abandon()
             raise
@@ -176,8 +203,25 @@ class PlainRecorder:
         bag.close()
         return _finish(plan, partial, {
             "mode": PLAIN, "success": bool(report.result.success), "reason": report.record.reason,
-            "perturbations": len(perturbation.marks) if perturbation else 0, "sim_time_s": report.sim_time,
-            "wall_time_s": report.wall_time})
+            "perturbations": len(perturbation.marks) if perturbation and not interventions else 0,
+            "sim_time_s": report.sim_time,
+            "wall_time_s": report.wall_time, "interventions": interventions})
+
+    def _finish_interventions(self, bag: Any, report: Any) -> tuple[dict[str, Any], ...]:
+        """An intervention running at the trial's end written to the bag; every one with whether its sub-goal
+        was completed (the success filter)."""
+        from facet0_ros.demos.intervention import InterventionSupervisor  # noqa: PLC0415 (with the loop)
+        from facet0_ros.messages import to_msg  # noqa: PLC0415 (rclpy messages: only in a worker)
+        from facet0_ros.wire import encode_intervention  # noqa: PLC0415 (as above)
+
+        if not isinstance(self.switch, InterventionSupervisor):
+            return ()
+        now = self.loop.clock_s
+        self.switch.finish(now)
+        for mark in self.switch.drain():
+            bag.write(INTERVENTION, to_msg(encode_intervention(mark)), now)
+        completed = [s.completed for s in report.subgoals]
+        return tuple({**asdict(m), "completed": bool(completed[m.subgoal_index])} for m in self.switch.marks)
 
     def close(self) -> None:
         self.loop.close()
@@ -186,8 +230,8 @@ class PlainRecorder:
 def record_lockstep(plan: EpisodePlan, out_dir: Path, params_dir: str = "", max_trial_time: float = 40.0
                     ) -> EpisodeOutcome:
     """One episode through the lockstep ROS graph, recorded by the recorder node (as ``facet0 run`` records)."""
-    if plan.perturbed or plan.takeover:
-        raise ValueError(f"{plan.name}: recovery perturbations and takeovers run in the plain loop only "
+    if plan.perturbed or plan.takeover or plan.rollout:
+        raise ValueError(f"{plan.name}: recovery perturbations, takeovers and rollouts run in the plain loop only "
                          "(--mode plain)")
     import rclpy  # noqa: PLC0415 (ROS only for a lockstep episode)
 
@@ -238,7 +282,8 @@ def _fresh(path: Path) -> Path:
 
 def _custom_data(plan: EpisodePlan, mode: str) -> dict[str, str]:
     return {"facet0_episode": plan.name, "facet0_task": plan.task, "facet0_seed": str(plan.seed),
-            "facet0_perturbed": str(plan.perturbed).lower(), "facet0_mode": mode, "facet0_takeover": plan.takeover}
+            "facet0_perturbed": str(plan.perturbed).lower(), "facet0_mode": mode, "facet0_takeover": plan.takeover,
+            "facet0_rollout": plan.rollout, "facet0_intervene": str(plan.intervene).lower()}
 
 
 def record_batch(plans: Sequence[EpisodePlan], out_dir: str, mode: str, params_dir: str = "",
@@ -249,7 +294,8 @@ def record_batch(plans: Sequence[EpisodePlan], out_dir: str, mode: str, params_d
         for plan in plans:
             yield record_lockstep(plan, out, params_dir, max_trial_time)
         return
-    recorder = PlainRecorder(plans[0].task, params_dir, max_trial_time, plans[0].takeover)
+    first = plans[0]
+    recorder = PlainRecorder(first.task, params_dir, max_trial_time, first.takeover, first.rollout, first.intervene)
     try:
         for plan in plans:
             yield recorder.record(plan, out)

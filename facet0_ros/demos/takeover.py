@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -85,6 +85,10 @@ class TakeoverSchedule:
         self._announced: Perturbation | None = None
         self.marks = []
 
+    def learned_drives_at(self, observation: PolicyObservation) -> bool:
+        """:meth:`learned_drives` at the observation's time and sub-goal (the :class:`TakeoverBackend`'s question)."""
+        return self.learned_drives(observation.time_s, observation.subgoal_index)
+
     def learned_drives(self, now_s: float, subgoal_index: int) -> bool:
         """Whether the learned policy's chunk is the one executed at ``now_s`` (opens a window when one is due)."""
         if subgoal_index != self._subgoal and subgoal_index >= 0:
@@ -115,17 +119,25 @@ class TakeoverSchedule:
                                     self.spec.subgoals[index].verb)
 
 
+class Switch(Protocol):
+    """Who drives at an observation: a takeover episode's windows, a rollout's supervisor (both slots share one)."""
+
+    def learned_drives_at(self, observation: PolicyObservation) -> bool: ...
+
+
 class TakeoverBackend:
-    """One slot's switch: the expert decides every time; inside a window the learned backend's chunk is returned.
+    """One slot's switch between the expert and a learned backend: the expert decides every time (its plan stays
+    current, so it takes over without a stale waypoint); the learned chunk is returned where ``switch`` says so.
 
     Args:
         expert: the scripted backend (reads the privileged view).
         learned: the learned backend (its observation carries no privileged view).
-        schedule: the episode's windows, shared by both slots.
+        switch: the episode's windows (:class:`TakeoverSchedule`) or supervisor
+            (:class:`facet0_ros.demos.intervention.InterventionSupervisor`), shared by both slots.
     """
 
-    def __init__(self, expert: Policy, learned: Policy, schedule: TakeoverSchedule) -> None:
-        self.expert, self.learned, self.schedule = expert, learned, schedule
+    def __init__(self, expert: Policy, learned: Policy, switch: Switch) -> None:
+        self.expert, self.learned, self.switch = expert, learned, switch
 
     def reset(self) -> None:
         self.expert.reset()
@@ -133,14 +145,14 @@ class TakeoverBackend:
 
     def infer(self, observation: PolicyObservation) -> np.ndarray:
         chunk = self.expert.infer(observation)
-        if self.schedule.learned_drives(observation.time_s, observation.subgoal_index):
+        if self.switch.learned_drives_at(observation):
             return self.learned.infer(dataclasses.replace(observation, privileged=None))
         return chunk
 
 
-def takeover_backends(registry: BackendRegistry, policy: Any, schedule: TakeoverSchedule) -> BackendRegistry:
+def takeover_backends(registry: BackendRegistry, policy: Any, schedule: Switch) -> BackendRegistry:
     """A registry with :data:`TAKEOVER_COARSE` and :data:`TAKEOVER_REFINEMENT`: the expert switched with the
-    slots of ``policy`` (a ``ResolvedPolicy``: its backends and checkpoints) under ``schedule``."""
+    slots of ``policy`` (a ``ResolvedPolicy``: its backends and checkpoints) by ``schedule``."""
     takeover = BackendRegistry(entry_points=[])
 
     def entry(expert: str, learned: str, checkpoint: str) -> BackendEntry:
@@ -148,7 +160,8 @@ def takeover_backends(registry: BackendRegistry, policy: Any, schedule: Takeover
             return TakeoverBackend(registry.make(expert, config),
                                    registry.make(learned, dataclasses.replace(config, checkpoint=checkpoint)),
                                    schedule)
-        return BackendEntry(make, privileged=True, description=f"{expert}, and {learned} in takeover windows")
+        return BackendEntry(make, privileged=True,
+                            description=f"{expert}, switched with {learned} (takeover windows or interventions)")
 
     takeover.register(TAKEOVER_COARSE, entry("scripted", policy.coarse_backend, policy.coarse_checkpoint))
     takeover.register(TAKEOVER_REFINEMENT, entry("scripted", policy.refinement_backend,

@@ -13,7 +13,18 @@ from facet0_ros.wire.chunk import (
     encode_chunk,
     encode_target,
 )
-from facet0_ros.wire.demo import PERTURBATION, Perturbation, decode_perturbation, encode_perturbation
+from facet0_ros.wire.demo import (
+    INTERVENTION,
+    INTERVENTION_REASONS,
+    PERTURBATION,
+    Intervention,
+    Perturbation,
+    decode_intervention,
+    decode_perturbation,
+    encode_intervention,
+    encode_mark,
+    encode_perturbation,
+)
 from facet0_ros.wire.expert import (
     EXPERT_VIEW,
     ExpertView,
@@ -71,6 +82,7 @@ from facet0_ros.wire.task import (
 
 __all__ = [
     "ABORT_SERVICE", "COARSE_CHUNK", "PERTURBATION", "Perturbation", "decode_perturbation", "encode_perturbation",
+    "INTERVENTION", "INTERVENTION_REASONS", "Intervention", "decode_intervention", "encode_intervention", "encode_mark",
     "REFINED_CHUNK", "EXPERT_VIEW", "INSTRUCTION", "JUDGE", "RESET_SERVICE",
     "START_SERVICE", "SUBGOAL",
     "STOP_RESET_SERVICE", "STOP_SERVICE", "STOP_STATE", "TARE_SERVICE", "TASK_FRAMES", "TRIAL", "TRIAL_EVENTS",

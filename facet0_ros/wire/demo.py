@@ -1,4 +1,5 @@
-"""Recovery-demonstration marks, ``/demo/perturbation`` (diagnostic_msgs/DiagnosticStatus, event).
+"""Demonstration and rollout marks: ``/demo/perturbation`` and ``/demo/intervention`` (diagnostic_msgs/
+DiagnosticStatus, event).
 
 A recovery demonstration (``facet0 demos record --perturb P``) offsets the executed target for a
 bounded window; the mark says which targets were perturbed so that a dataset masks them out of the
@@ -7,6 +8,11 @@ action target and keeps the recovery that follows. Layout in ``msg_schemas/topic
 ``start_s`` and ``end_s`` (the cell's clock, the same clock as every header stamp and log time; a
 target applied at t with start_s <= t < end_s is perturbed), ``offset`` (six floats: x y z m, rx ry
 rz rad, added to each target before the safety operator bounds it) and ``subgoal_index``.
+
+An intervention (``facet0 rollouts collect --intervene``) is a segment of a policy rollout in which the
+supervisor (the scripted expert standing in for a person) drove the arm: name ``intervention``, hardware_id
+``rollouts``, message the sub-goal verb, values ``start_s``, ``end_s`` (the cell's clock; a target applied at
+t with start_s <= t < end_s is the supervisor's), ``subgoal_index`` and ``reason`` (the envelope it left).
 """
 from __future__ import annotations
 
@@ -27,6 +33,9 @@ from facet0_ros.wire.fields import (
 
 PERTURBATION = "/demo/perturbation"
 PERTURBATION_NAME = "perturbation"
+INTERVENTION = "/demo/intervention"
+INTERVENTION_NAME = "intervention"
+INTERVENTION_REASONS = ("stalled", "off_axis_force", "lateral_error")
 
 
 @dataclass(frozen=True)
@@ -77,3 +86,57 @@ def decode_perturbation(msg: Any) -> Perturbation:
                         offset=tuple(float(v) for v in offset),
                         subgoal_index=parse_int(require(values, "subgoal_index", PERTURBATION), "subgoal_index"),
                         verb=msg.message)
+
+
+@dataclass(frozen=True)
+class Intervention:
+    """One segment of a rollout in which the supervisor drove the arm.
+
+    Args:
+        start_s: s, the first instant the supervisor's targets are applied.
+        end_s: s, the instant it handed back (exclusive), > start_s.
+        subgoal_index: the sub-goal in force when it took over.
+        verb: that sub-goal's verb.
+        reason: the envelope the rollout left, one of INTERVENTION_REASONS.
+    """
+
+    start_s: float
+    end_s: float
+    subgoal_index: int
+    verb: str
+    reason: str
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.start_s) and np.isfinite(self.end_s) and self.end_s > self.start_s):
+            raise ValueError(f"Intervention: segment [{self.start_s}, {self.end_s}) must be finite and non-empty")
+        if self.reason not in INTERVENTION_REASONS:
+            raise ValueError(f"Intervention.reason = {self.reason!r}, allowed {INTERVENTION_REASONS}")
+
+    def covers(self, time_s: float | np.ndarray) -> bool | np.ndarray:
+        """Whether a target applied at ``time_s`` is the supervisor's."""
+        return (self.start_s <= time_s) & (time_s < self.end_s)
+
+
+def encode_intervention(mark: Intervention) -> StatusFields:
+    """``/demo/intervention``: one message when the supervisor hands back (or the trial ends under it)."""
+    values = {"start_s": format_value(float(mark.start_s)), "end_s": format_value(float(mark.end_s)),
+              "subgoal_index": format_value(int(mark.subgoal_index)), "reason": mark.reason}
+    return StatusFields(INTERVENTION_NAME, mark.verb, "rollouts", values)
+
+
+def decode_intervention(msg: Any) -> Intervention:
+    """Decode ``/demo/intervention``; ValueError naming the bad value."""
+    if msg.name != INTERVENTION_NAME:
+        raise ValueError(f"{INTERVENTION}: name {msg.name!r}, expected {INTERVENTION_NAME!r}")
+    values = status_values(msg)
+    return Intervention(start_s=parse_float(require(values, "start_s", INTERVENTION), "start_s"),
+                        end_s=parse_float(require(values, "end_s", INTERVENTION), "end_s"),
+                        subgoal_index=parse_int(require(values, "subgoal_index", INTERVENTION), "subgoal_index"),
+                        verb=msg.message, reason=require(values, "reason", INTERVENTION))
+
+
+def encode_mark(mark: Perturbation | Intervention) -> tuple[str, StatusFields]:
+    """(topic, fields) of a demonstration's or rollout's mark."""
+    if isinstance(mark, Intervention):
+        return INTERVENTION, encode_intervention(mark)
+    return PERTURBATION, encode_perturbation(mark)

@@ -21,7 +21,7 @@ from facet0_ros.share import params_dir
 
 # Topics that only appear with events (trial start, interventions), only in lockstep or only in recovery demos.
 _EVENT_OR_LOCKSTEP = {"/clock", "/safety/events", "/task/trial", "/task/instruction", "/task/subgoal",
-                      "/sim/task_frames", "/demo/perturbation"}
+                      "/sim/task_frames", "/demo/perturbation", "/demo/intervention"}
 WINDOW_S = 4.0
 SIM_STATE_RATE_HZ = 200.0  # the sim serves a new device state once per control period: no topic exceeds it
 

@@ -1,0 +1,84 @@
+"""``facet0 rollouts collect``: a learned policy's rollouts, one bag per episode, optionally with interventions.
+
+The bags have the layout of the demonstrations (``facet0 demos record``: ``<task>_<seed>/`` with its
+``episode.json``), through the same plain-Python loop of the nodes' cores, in parallel and resumable. With
+``--intervene`` the scripted expert supervises: it takes over where the rollout leaves a sub-goal's envelope
+and hands back after recovering (``facet0_ros.demos.intervention``, ``params/rollouts/intervention.yaml``);
+each intervention is marked on ``/demo/intervention`` and listed in ``episode.json`` with whether its
+sub-goal was completed.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from facet0_ros.demos.cli import EVALUATION_SEEDS_FROM, MAX_EPISODES, record_plans
+from facet0_ros.demos.record import PLAIN, EpisodePlan
+from facet0_ros.tooling import int_in_range, task_selection
+from facet0_sim.tasks import TASKS
+
+DEFAULT_SEED = 50_000  # rollout seeds: above the demonstrations' (0) and takeovers' (20000), below evaluation's
+
+
+def add_parser(subparsers: Any) -> None:
+    rollouts = subparsers.add_parser("rollouts", help="record a learned policy's rollouts as bags",
+                                     description="Policy rollouts for value-guided refinement, one bag per episode.")
+    commands = rollouts.add_subparsers(dest="rollouts_command", metavar="COMMAND", required=True)
+    collect = commands.add_parser(
+        "collect", help="record rollouts of a learned policy, optionally supervised",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Record rollouts of a learned policy through the cell's own cores, one bag per episode in the "
+                    "layout of `facet0 demos record` (<task>_<seed>/ and its episode.json). With --intervene the "
+                    "scripted expert supervises: it takes over where the rollout leaves a sub-goal's envelope "
+                    "(params/rollouts/intervention.yaml) and hands back after recovering; each intervention is "
+                    "marked on /demo/intervention and listed in episode.json with whether its sub-goal was "
+                    "completed. Rerunning the same command resumes.",
+        epilog="example: facet0 rollouts collect --policy learned --task all --episodes 40 --intervene "
+               "--jobs 2 -o data/rollouts")
+    collect.add_argument("--policy", default="learned", help="a learned policy's name (default: learned)")
+    collect.add_argument("--task", type=task_selection, required=True, help=f"one of {', '.join(TASKS.names())} or all")
+    collect.add_argument("--episodes", type=int_in_range("--episodes", 1, MAX_EPISODES), required=True,
+                         help="episodes per task; episode i has seed SEED + i")
+    collect.add_argument("--seed", type=int_in_range("--seed", 0, EVALUATION_SEEDS_FROM - 1), default=DEFAULT_SEED,
+                         help=f"seed of each task's first episode, [0, {EVALUATION_SEEDS_FROM - 1}] "
+                              f"(default {DEFAULT_SEED}; evaluation seeds start at {EVALUATION_SEEDS_FROM})")
+    collect.add_argument("--intervene", action="store_true",
+                         help="the scripted expert takes over where the rollout leaves a sub-goal's envelope")
+    collect.add_argument("--jobs", type=int_in_range("--jobs", 1, 256), default=1, help="worker processes (default: 1)")
+    collect.add_argument("--ray", metavar="ADDRESS", default=None,
+                         help="run the episodes as Ray tasks at ADDRESS ('local': a local instance); the ray extra")
+    collect.add_argument("--batch", type=int_in_range("--batch", 1, 1000), default=4,
+                         help="episodes per worker job (one cell is built per job; default: 4)")
+    collect.add_argument("--timeout", type=float, default=40.0, help="s of sim time before a trial fails (default 40)")
+    collect.add_argument("--params-dir", default="", help="folder of params files (default: the shipped params/)")
+    collect.add_argument("-o", "--output", required=True, type=Path, help="folder the episode bags go in")
+    collect.set_defaults(func=run_collect, mode=PLAIN)
+
+
+def _check(args: argparse.Namespace) -> str | None:
+    if args.seed + args.episodes > EVALUATION_SEEDS_FROM:
+        return (f"--seed {args.seed} + --episodes {args.episodes} reaches the evaluation seeds (from "
+                f"{EVALUATION_SEEDS_FROM}); rollout seeds must stay below them")
+    if not 1.0 <= args.timeout <= 600.0:
+        return f"--timeout = {args.timeout} s out of range [1, 600]"
+    from facet0_policy.presets import resolve_policy  # noqa: PLC0415 (the presets: only when collecting)
+
+    try:
+        policy = resolve_policy(args.policy)
+    except (KeyError, FileNotFoundError, ValueError) as error:
+        return f"--policy {args.policy!r}: {error.args[0] if error.args else error}"
+    if not policy.coarse_checkpoint:
+        return f"--policy {args.policy!r}: not a learned policy (its coarse slot has no checkpoint)"
+    return None
+
+
+def run_collect(args: argparse.Namespace) -> int:
+    problem = _check(args)
+    if problem:
+        print(f"facet0 rollouts collect: error: {problem}", file=sys.stderr)
+        return 2
+    plans = [EpisodePlan(task, args.seed + i, False, rollout=args.policy, intervene=args.intervene)
+             for task in args.task for i in range(args.episodes)]
+    return record_plans(plans, args, unit="rollouts")
