@@ -22,12 +22,15 @@ from mcap.reader import SeekingReader
 from facet0_policy.interface import VIEWS, kinematic_state, quaternion_matrix
 from facet0_ros.wire import (
     INSTRUCTION,
+    INTERVENTION,
     JUDGE,
     PERTURBATION,
     SUBGOAL,
     TRIAL,
+    Intervention,
     JudgeVerdict,
     Perturbation,
+    decode_intervention,
     decode_judge,
     decode_perturbation,
     decode_subgoal,
@@ -37,7 +40,7 @@ from facet0_ros.wire import (
 from facet0_sim.gripper import opening_fraction
 
 POSE, GRIPPER, WRENCH, TARGET = "/arm/ee_pose", "/gripper/state", "/ft/wrench", "/safety/target"
-OPTIONAL_TOPICS = (JUDGE, PERTURBATION)
+OPTIONAL_TOPICS = (JUDGE, PERTURBATION, INTERVENTION)
 FRAME_COMPRESSION_LEVEL = 3  # zstd: ~2 KB a 96x96 frame, ~25 us to decompress
 # What a damaged MCAP file raises while it is read: bad records, short reads, bad compression.
 _READ_ERRORS: tuple[type[BaseException], ...] = (McapError, EOFError, ValueError, KeyError, IndexError,
@@ -107,6 +110,7 @@ class Episode:
         judge_s, judges: ``/task/judge`` log times and verdicts (``judge_phase``, ``judge_contact``: their
             contact phases and contact flags).
         perturbations: the recovery windows of ``/demo/perturbation`` (none in a plain run).
+        interventions: the supervisor's segments of ``/demo/intervention`` (rollouts with interventions only).
         dropped: topic -> messages that failed to convert (non-finite pose, wrong encoding...).
     """
 
@@ -126,6 +130,7 @@ class Episode:
     judge_s: np.ndarray
     judges: tuple[JudgeVerdict, ...]
     perturbations: tuple[Perturbation, ...] = ()
+    interventions: tuple[Intervention, ...] = ()
     dropped: Mapping[str, int] = field(default_factory=dict)
 
     @property
@@ -182,6 +187,7 @@ class _Collector:
             SUBGOAL: self._event(SUBGOAL, decode_subgoal), TRIAL: self._event(TRIAL, decode_trial_event),
             INSTRUCTION: self._event(INSTRUCTION, lambda m: str(m.data)), JUDGE: self._event(JUDGE, decode_judge),
             PERTURBATION: self._event(PERTURBATION, decode_perturbation),
+            INTERVENTION: self._event(INTERVENTION, decode_intervention),
         }
 
     def add(self, topic: str, log_s: float, raw: Callable[[], Any]) -> None:
@@ -341,4 +347,5 @@ def _episode(name: str, c: _Collector) -> Episode:
         subgoals=tuple(SubgoalMark(t, s.index, s.subgoal.verb, s.subgoal.instruction, s.subgoal.f_max)
                        for t, s in c.rows[SUBGOAL]),
         judge_s=np.array([t for t, _ in judges], dtype=np.float64), judges=tuple(j for _, j in judges),
-        perturbations=tuple(p for _, p in c.rows[PERTURBATION]), dropped=dict(c.dropped))
+        perturbations=tuple(p for _, p in c.rows[PERTURBATION]),
+        interventions=tuple(m for _, m in c.rows[INTERVENTION]), dropped=dict(c.dropped))

@@ -12,7 +12,54 @@ Three steps, each a pure function of one rollout's arrays:
 """
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
 import numpy as np
+import yaml
+
+from facet0_policy.fields import check_known_fields
+
+
+@dataclass(frozen=True)
+class CreditConfig:
+    """The contact intensity, the regime, the credit horizon and the positive rate (``params/refine/credit.yaml``).
+
+    Args:
+        intensity_window: ticks of the causal average, [1, 100].
+        intensity_saturation_n: N per tick of smoothed change at full intensity, (0, 1000].
+        contact_threshold: c_t at or above it is the contact regime, [0, 1].
+        credit_horizon: N of delta_t^(N), ticks, [1, 49] (below the chunk horizon H = 50).
+        positive_rate: the share of positive frames within each regime, (0, 1].
+    """
+
+    intensity_window: int = 3
+    intensity_saturation_n: float = 5.0
+    contact_threshold: float = 0.2
+    credit_horizon: int = 10
+    positive_rate: float = 0.2
+
+    def __post_init__(self) -> None:
+        for name, low, high in (("intensity_window", 1, 100), ("intensity_saturation_n", 1e-6, 1000.0),
+                                ("contact_threshold", 0.0, 1.0), ("credit_horizon", 1, 49),
+                                ("positive_rate", 1e-6, 1.0)):
+            value: Any = getattr(self, name)
+            integral = name in ("intensity_window", "credit_horizon")
+            if isinstance(value, bool) or not isinstance(value, int if integral else (int, float)) or not (
+                    math.isfinite(value) and low <= value <= high):
+                raise ValueError(f"CreditConfig.{name} = {value!r}, allowed [{low}, {high}]")
+
+    @classmethod
+    def load(cls, path: Path) -> CreditConfig:
+        """The config in the YAML file ``path`` (``params/refine/credit.yaml``)."""
+        with open(path, encoding="utf-8") as stream:
+            raw = yaml.safe_load(stream) or {}
+        if not isinstance(raw, dict):
+            raise ValueError(f"{path}: expected a mapping of CreditConfig fields")
+        check_known_fields(cls, raw, str(path))
+        return cls(**raw)
 
 
 def contact_intensity(wrench: np.ndarray, window: int, saturation: float) -> np.ndarray:

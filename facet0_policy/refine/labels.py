@@ -1,9 +1,14 @@
-"""A recorded rollout's judge trace and step rewards, from its bag (``facet0_policy.data.bag.Episode``)."""
+"""A recorded rollout's labels on its data timeline, from its bag (``facet0_policy.data.bag.Episode``): the judge
+trace, the step rewards, the contact regime and intensity, and which ticks the supervisor drove."""
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
 from facet0_policy.data.bag import Episode
+from facet0_policy.data.sampling import Timeline
+from facet0_policy.refine.credit import CreditConfig, contact_intensity
 from facet0_policy.refine.reward import JudgeTrace, RewardConfig, step_rewards
 
 
@@ -24,3 +29,41 @@ def judge_trace(episode: Episode) -> JudgeTrace:
 def episode_rewards(episode: Episode, tick_times_s: np.ndarray, config: RewardConfig) -> np.ndarray:
     """r_t of the episode on the ticks ``tick_times_s`` (log times, s: those of its dataset timeline)."""
     return step_rewards(judge_trace(episode), config, tick_times_s)
+
+
+@dataclass(frozen=True, eq=False)
+class EpisodeLabels:
+    """One episode's labels, one row per tick of its timeline.
+
+    Args:
+        rewards: (T,) r_t.
+        intensity: (T,) c_t in [0, 1] from the wrist wrench (``contact_intensity``).
+        in_contact: (T,) the regime rho_t: c_t at or above the config's threshold (the paper's rule; the judge's
+            contact flag also counts a part resting on its feeder).
+        intervened: (T,) the tick falls in a supervisor's segment (``/demo/intervention``).
+        terminal: the trial ended in a terminal state (its chain complete); a timeout is a truncation.
+    """
+
+    rewards: np.ndarray
+    intensity: np.ndarray
+    in_contact: np.ndarray
+    intervened: np.ndarray
+    terminal: bool
+
+    @property
+    def episode_return(self) -> float:
+        return float(self.rewards.sum())
+
+
+def label_episode(episode: Episode, timeline: Timeline, reward: RewardConfig, credit: CreditConfig
+                  ) -> EpisodeLabels:
+    """The labels of ``episode`` on ``timeline`` (its ``cut_episode``)."""
+    ticks = timeline.tick_time(np.arange(timeline.ticks))
+    wrench = timeline.wrench[timeline.history_length - 1:]
+    intensity = contact_intensity(wrench, credit.intensity_window, credit.intensity_saturation_n)
+    intervened = np.zeros(timeline.ticks, bool)
+    for segment in episode.interventions:
+        intervened |= segment.covers(ticks)
+    return EpisodeLabels(rewards=episode_rewards(episode, ticks, reward), intensity=intensity,
+                         in_contact=intensity >= credit.contact_threshold, intervened=intervened,
+                         terminal=bool(episode.success))

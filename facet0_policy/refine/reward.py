@@ -111,9 +111,10 @@ class JudgeTrace:
 def step_rewards(trace: JudgeTrace, config: RewardConfig, tick_times_s: np.ndarray | None = None) -> np.ndarray:
     """r_t: (T,) float, on the verdicts' own steps, or on the ticks ``tick_times_s`` (increasing, s).
 
-    On ticks, a verdict counts at the first tick at or after it (verdicts past the last tick are dropped): a tick
-    earns every completion since the tick before it, and loses alpha times the worst excess force among them, so
-    the reward does not grow with the judge's publication rate.
+    On ticks, a verdict counts at the first tick at or after it (past the last tick: at the last, where the
+    chain's final completion falls as the trial stops): a tick earns every completion since the tick before it,
+    and loses alpha times the worst excess force among them, so the reward does not grow with the judge's
+    publication rate.
     """
     omega = trace.completions()
     budgets = np.array([config.budget(trace.verbs[i]) if i < len(trace.verbs) else np.inf
@@ -124,9 +125,8 @@ def step_rewards(trace: JudgeTrace, config: RewardConfig, tick_times_s: np.ndarr
     if tick_times_s is None:
         return progress - config.alpha * excess
     ticks = np.asarray(tick_times_s, float)
-    slot = np.searchsorted(ticks, trace.time_s, side="left")
-    inside = slot < len(ticks)
+    slot = np.minimum(np.searchsorted(ticks, trace.time_s, side="left"), len(ticks) - 1)
     earned, worst = np.zeros(len(ticks)), np.zeros(len(ticks))
-    np.add.at(earned, slot[inside], progress[inside])
-    np.maximum.at(worst, slot[inside], excess[inside])
+    np.add.at(earned, slot, progress)
+    np.maximum.at(worst, slot, excess)
     return earned - config.alpha * worst

@@ -12,7 +12,12 @@ import pytest
 import yaml
 
 from facet0_policy.data.bag import read_episode
+from facet0_policy.data.config import SampleConfig
+from facet0_policy.data.sampling import cut_episode
 from facet0_policy.interface import VIEWS, PolicyObservation, exp3
+from facet0_policy.refine.credit import CreditConfig
+from facet0_policy.refine.labels import label_episode
+from facet0_policy.refine.reward import RewardConfig
 from facet0_ros.bag import BagReader
 from facet0_ros.demos.intervention import (
     InterventionConfig,
@@ -126,6 +131,7 @@ def _collect(*args: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(480)  # a whole-cell recording with the learned policy: 8 s of sim time in the plain loop
 def test_a_supervised_rollout_marks_each_intervention_in_its_bag_and_episode_json(tmp_path: Path) -> None:
     params = tmp_path / "params"
     shutil.copytree(params_dir(), params)
@@ -140,10 +146,18 @@ def test_a_supervised_rollout_marks_each_intervention_in_its_bag_and_episode_jso
     outcome = EpisodeOutcome.read(bag)
     marks = [decode_intervention(d) for m, d in BagReader(bag).decoded() if m.topic == "/demo/intervention"]
     assert outcome.rollout == "align" and len(marks) == len(outcome.interventions) >= 1
-    first, pick_from = marks[0], read_episode(bag).subgoals[0].time_s
+    episode = read_episode(bag)
+    first, pick_from = marks[0], episode.subgoals[0].time_s
     # the stall clock runs from the sub-goal's first decision: the policy decides once its wrench history is full
     assert (first.verb, first.reason) == ("pick", "stalled") and 1.0 <= first.start_s - pick_from <= 1.7
     assert outcome.interventions[0]["completed"] is True  # the supervisor completed the pick
+    assert episode.interventions == tuple(marks)
+    timeline = cut_episode(episode, SampleConfig.from_params())
+    ticks = timeline.tick_time(np.arange(timeline.ticks))
+    labels = label_episode(episode, timeline, RewardConfig.load(params / "refine" / "reward.yaml"),
+                           CreditConfig.load(params / "refine" / "credit.yaml"))
+    inside = np.any([(ticks >= m.start_s) & (ticks < m.end_s) for m in marks], axis=0)
+    assert labels.intervened.any() and np.array_equal(labels.intervened, inside)
     assert "interv ep" in result.stdout and "rollouts" in result.stderr
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from facet0_policy.refine.credit import contact_intensity, credit_scores, positive_labels
+from facet0_policy.refine.credit import CreditConfig, contact_intensity, credit_scores, positive_labels
 from facet0_policy.refine.reward import JudgeTrace, RewardConfig, step_rewards
 from facet0_sim.tasks import TASKS
 
@@ -65,6 +65,15 @@ def test_the_shipped_reward_config_budgets_every_verb_of_every_task(tmp_path) ->
         RewardConfig.load(tmp_path / "bad.yaml")
 
 
+def test_the_shipped_credit_config_loads_and_bad_values_are_named() -> None:
+    config = CreditConfig.load(REPO / "params" / "refine" / "credit.yaml")
+    assert config.credit_horizon < 50 and 0.0 < config.positive_rate <= 1.0
+    with pytest.raises(ValueError, match=r"CreditConfig.credit_horizon = 50, allowed \[1, 49\]"):
+        CreditConfig(credit_horizon=50)
+    with pytest.raises(ValueError, match=r"CreditConfig.intensity_window = 2.5"):
+        CreditConfig(intensity_window=2.5)
+
+
 def test_contact_intensity_rises_at_a_contact_onset_above_sensor_noise_and_stays_in_0_1() -> None:
     rng = np.random.default_rng(0)
     wrench = rng.normal(0.0, 0.05, (200, 6))
@@ -103,11 +112,12 @@ def test_positive_labels_are_drawn_within_each_regime_where_a_global_threshold_t
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(480)  # a whole-cell recording: 9 s of sim time in the plain loop
 def test_a_recorded_trials_rewards_pay_each_completed_sub_goal_once_as_its_duration_says(tmp_path) -> None:
     from facet0_policy.data.bag import read_episode  # noqa: PLC0415 (only this test)
     from facet0_policy.data.config import SampleConfig  # noqa: PLC0415 (as above)
     from facet0_policy.data.sampling import cut_episode  # noqa: PLC0415 (as above)
-    from facet0_policy.refine.labels import episode_rewards, judge_trace  # noqa: PLC0415 (as above)
+    from facet0_policy.refine.labels import episode_rewards, judge_trace, label_episode  # noqa: PLC0415 (as above)
     from facet0_ros.demos.record import PLAIN, EpisodePlan, record_batch  # noqa: PLC0415 (as above)
 
     (outcome,) = record_batch([EpisodePlan("ram", 3, False)], str(tmp_path), PLAIN, max_trial_time=9.0)
@@ -124,3 +134,7 @@ def test_a_recorded_trials_rewards_pay_each_completed_sub_goal_once_as_its_durat
     assert paid.tolist() == pytest.approx(expected, abs=0.01)
     chain = tuple(g.verb for g in TASKS.get("ram").subgoals)
     assert judge_trace(episode).verbs == chain[:len(marks)]  # the sub-goals the trial reached
+    labels = label_episode(episode, timeline, config, CreditConfig.load(REPO / "params" / "refine" / "credit.yaml"))
+    assert labels.rewards.tolist() == rewards.tolist() and len(labels.intensity) == timeline.ticks
+    assert not labels.terminal and not labels.intervened.any()  # a 9 s trial times out; the expert drove all along
+    assert 0.0 < labels.in_contact.mean() < 0.5  # decisive contact is a minority of the ticks
