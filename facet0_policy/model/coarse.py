@@ -139,6 +139,15 @@ class CoarsePolicyModel(nn.Module):
         return Context(keys_values, torch.cat([valid, torch.ones(valid.shape[0], n, dtype=torch.bool,
                                                                  device=valid.device)], 1))
 
+    @staticmethod
+    def representation(context: Context) -> Tensor:
+        """h^c: (B, width), the last depth's values of the context (the views, the instruction and the condition
+        tokens) averaged over its valid tokens; what the Action–Wrench critic reads (``facet0_policy.refine``)."""
+        values = context.keys_values[-1][1]  # (B, heads, M, width / heads)
+        tokens = values.transpose(1, 2).flatten(2)  # (B, M, width)
+        weights = context.valid.to(tokens.dtype)[..., None]
+        return (tokens * weights).sum(1) / weights.sum(1).clamp(min=1.0)
+
     def velocity(self, x: Tensor, tau: Tensor, context: Context) -> Tensor:
         """v_theta(X_tau, tau | h): (B, H, C) -> (B, H, C)."""
         time = time_embedding(tau, self.config.width)[:, None].expand(-1, x.shape[1], -1)

@@ -84,6 +84,22 @@ def test_the_context_is_encoded_once_per_decision_and_rows_see_each_other() -> N
     assert not torch.allclose(model.velocity(x, tau, context)[:, 0], model.velocity(moved, tau, context)[:, 0])
 
 
+@torch.no_grad()
+def test_the_representation_the_critic_reads_holds_scene_state_and_wrench_and_skips_instruction_padding() -> None:
+    model, batch = _model(), _batch()
+    h = model.representation(model.context(batch))
+    assert h.shape == (3, 32)
+    for key in ("images", "state", "wrench_history"):
+        other = torch.randint(0, 256, batch[key].shape, dtype=torch.uint8) if key == "images" else \
+            torch.randn(batch[key].shape)
+        assert not torch.allclose(h, model.representation(model.context({**batch, key: other}))), key
+    short = {**batch, "instruction": batch["instruction"].clone()}
+    short["instruction"][:, 6:] = 0
+    before = model.representation(model.context(short))
+    model.word_embedding.weight[0] = 100.0  # the padding's embedding: not part of h
+    assert torch.allclose(before, model.representation(model.context(short)), atol=1e-6)
+
+
 @pytest.mark.parametrize("variant, reads_wrench, width", [("joint", True, 16), ("wrench_input", True, 10),
                                                           ("action_only", False, 10)])
 @torch.no_grad()
