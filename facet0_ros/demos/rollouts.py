@@ -14,6 +14,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from facet0_ros.demos.cli import EVALUATION_SEEDS_FROM, MAX_EPISODES, record_plans
 from facet0_ros.demos.record import PLAIN, EpisodePlan
 from facet0_ros.tooling import int_in_range, task_selection
@@ -55,6 +57,14 @@ def add_parser(subparsers: Any) -> None:
     collect.add_argument("--params-dir", default="", help="folder of params files (default: the shipped params/)")
     collect.add_argument("-o", "--output", required=True, type=Path, help="folder the episode bags go in")
     collect.set_defaults(func=run_collect, mode=PLAIN)
+    label = commands.add_parser(
+        "label", help="the judge's labels of recorded episodes: returns, contact, supervised share",
+        description="Label every episode bag in a folder (rollouts or demonstrations) on its data timeline: the "
+                    "step reward r_t (params/refine/reward.yaml), the contact regime from the wrist wrench "
+                    "(params/refine/credit.yaml) and the ticks the supervisor drove; print them per task.")
+    label.add_argument("folder", type=Path, help="a folder of episode bags (facet0 rollouts collect, demos record)")
+    label.add_argument("--params-dir", default="", help="folder of params files (default: the shipped params/)")
+    label.set_defaults(func=run_label)
 
 
 def _check(args: argparse.Namespace) -> str | None:
@@ -82,3 +92,34 @@ def run_collect(args: argparse.Namespace) -> int:
     plans = [EpisodePlan(task, args.seed + i, False, rollout=args.policy, intervene=args.intervene)
              for task in args.task for i in range(args.episodes)]
     return record_plans(plans, args, unit="rollouts")
+
+
+def run_label(args: argparse.Namespace) -> int:
+    from facet0_policy.data.bag import read_episode  # noqa: PLC0415 (bags and the dataset code: only when labelling)
+    from facet0_policy.data.config import SampleConfig  # noqa: PLC0415 (as above)
+    from facet0_policy.data.sampling import cut_episode  # noqa: PLC0415 (as above)
+    from facet0_policy.refine.credit import CreditConfig  # noqa: PLC0415 (as above)
+    from facet0_policy.refine.labels import label_episode  # noqa: PLC0415 (as above)
+    from facet0_policy.refine.reward import RewardConfig  # noqa: PLC0415 (as above)
+    from facet0_ros.demos.record import EPISODE_FILE  # noqa: PLC0415 (as above)
+    from facet0_ros.share import params_dir  # noqa: PLC0415 (as above)
+
+    folder = Path(args.params_dir) if args.params_dir else params_dir()
+    reward = RewardConfig.load(folder / "refine" / "reward.yaml")
+    credit = CreditConfig.load(folder / "refine" / "credit.yaml")
+    bags = sorted(p for p in args.folder.iterdir() if (p / EPISODE_FILE).is_file()) if args.folder.is_dir() else []
+    if not bags:
+        print(f"facet0 rollouts label: error: no episode bags (with {EPISODE_FILE}) in {args.folder}", file=sys.stderr)
+        return 2
+    rows: dict[str, list[tuple[bool, float, float, float]]] = {}
+    for bag in bags:
+        episode = read_episode(bag)
+        labels = label_episode(episode, cut_episode(episode, SampleConfig.from_params()), reward, credit)
+        rows.setdefault(episode.task, []).append((episode.success, labels.episode_return,
+                                                  float(labels.in_contact.mean()), float(labels.intervened.mean())))
+    print(f"{'task':<6} {'episodes':>8} {'success':>8} {'return':>8} {'contact %':>9} {'supervised %':>12}")
+    for task, values in rows.items():
+        success, returns, contact, supervised = (np.array(column, float) for column in zip(*values))
+        print(f"{task:<6} {len(values):>8} {int(success.sum()):>8} {returns.mean():>8.2f} {100 * contact.mean():>9.1f} "
+              f"{100 * supervised.mean():>12.1f}")
+    return 0

@@ -158,6 +158,12 @@ def test_a_supervised_rollout_marks_each_intervention_in_its_bag_and_episode_jso
                            CreditConfig.load(params / "refine" / "credit.yaml"))
     inside = np.any([(ticks >= m.start_s) & (ticks < m.end_s) for m in marks], axis=0)
     assert labels.intervened.any() and np.array_equal(labels.intervened, inside)
+    table = subprocess.run([sys.executable, "-m", "facet0_ros.cli", "rollouts", "label", str(tmp_path / "rollouts"),
+                            "--params-dir", str(params)], capture_output=True, text=True, timeout=300)
+    assert table.returncode == 0, table.stderr
+    row = table.stdout.splitlines()[1].split()
+    assert row[:3] == ["ram", "1", "0"] and float(row[3]) == pytest.approx(labels.episode_return, abs=0.01)
+    assert float(row[5]) == pytest.approx(100 * inside.mean(), abs=0.1)
     assert "interv ep" in result.stdout and "rollouts" in result.stderr
 
 
