@@ -12,15 +12,12 @@ Three steps, each a pure function of one rollout's arrays:
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
-import yaml
 
-from facet0_policy.fields import check_known_fields
+from facet0_policy.fields import check_range, load_yaml_config
 
 
 @dataclass(frozen=True)
@@ -45,21 +42,13 @@ class CreditConfig:
         for name, low, high in (("intensity_window", 1, 100), ("intensity_saturation_n", 1e-6, 1000.0),
                                 ("contact_threshold", 0.0, 1.0), ("credit_horizon", 1, 49),
                                 ("positive_rate", 1e-6, 1.0)):
-            value: Any = getattr(self, name)
-            integral = name in ("intensity_window", "credit_horizon")
-            if isinstance(value, bool) or not isinstance(value, int if integral else (int, float)) or not (
-                    math.isfinite(value) and low <= value <= high):
-                raise ValueError(f"CreditConfig.{name} = {value!r}, allowed [{low}, {high}]")
+            check_range("CreditConfig", name, getattr(self, name), low, high,
+                        integral=name in ("intensity_window", "credit_horizon"))
 
     @classmethod
     def load(cls, path: Path) -> CreditConfig:
         """The config in the YAML file ``path`` (``params/refine/credit.yaml``)."""
-        with open(path, encoding="utf-8") as stream:
-            raw = yaml.safe_load(stream) or {}
-        if not isinstance(raw, dict):
-            raise ValueError(f"{path}: expected a mapping of CreditConfig fields")
-        check_known_fields(cls, raw, str(path))
-        return cls(**raw)
+        return load_yaml_config(cls, path)
 
 
 def contact_intensity(wrench: np.ndarray, window: int, saturation: float) -> np.ndarray:

@@ -10,21 +10,13 @@ not one per axis and phase; the normalised wrench here is that ratio.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Mapping
 
 import numpy as np
-import yaml
 
-from facet0_policy.fields import check_known_fields
-
-
-def _check(name: str, value: Any, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value)
-                                                                             and low <= value <= high):
-        raise ValueError(f"RewardConfig.{name} = {value!r}, allowed [{low}, {high}]")
+from facet0_policy.fields import check_range, load_yaml_config
 
 
 @dataclass(frozen=True)
@@ -34,7 +26,7 @@ class RewardConfig:
     Args:
         alpha: reward lost per unit of normalised force above the limit, per step, [0, 100].
         beta: bonus for completing a sub-goal at once (falling linearly to 0 at T_max), [0, 10].
-        t_max_s: s, the time budget of each sub-goal verb, (0, 600].
+        t_max_s: s, the time budget of each sub-goal verb, [0.01, 600].
     """
 
     alpha: float = 1.0
@@ -42,12 +34,10 @@ class RewardConfig:
     t_max_s: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        _check("alpha", self.alpha, 0.0, 100.0)
-        _check("beta", self.beta, 0.0, 10.0)
+        check_range("RewardConfig", "alpha", self.alpha, 0.0, 100.0)
+        check_range("RewardConfig", "beta", self.beta, 0.0, 10.0)
         for verb, budget in self.t_max_s.items():
-            if isinstance(budget, bool) or not isinstance(budget, (int, float)) or not (
-                    math.isfinite(budget) and 0.0 < budget <= 600.0):
-                raise ValueError(f"RewardConfig.t_max_s[{verb!r}] = {budget!r} s, allowed (0, 600]")
+            check_range("RewardConfig", f"t_max_s[{verb!r}]", budget, 0.01, 600.0)
 
     def budget(self, verb: str) -> float:
         """T_max of ``verb`` in s; a KeyError naming the verbs the config has."""
@@ -58,12 +48,7 @@ class RewardConfig:
     @classmethod
     def load(cls, path: Path) -> RewardConfig:
         """The config in the YAML file ``path`` (``params/refine/reward.yaml``)."""
-        with open(path, encoding="utf-8") as stream:
-            raw = yaml.safe_load(stream) or {}
-        if not isinstance(raw, dict):
-            raise ValueError(f"{path}: expected a mapping of RewardConfig fields")
-        check_known_fields(cls, raw, str(path))
-        return cls(**raw)
+        return load_yaml_config(cls, path)
 
 
 @dataclass(frozen=True)

@@ -69,16 +69,22 @@ def add_parser(subparsers: Any) -> None:
     record.add_argument("--mode", choices=MODES, default=PLAIN,
                         help="plain: the plain-Python loop of the nodes' cores, no DDS (fast); lockstep: the ROS "
                              "graph in one process, recorded by the recorder node (default: plain)")
-    record.add_argument("--jobs", type=int_in_range("--jobs", 1, 256), default=1, help="worker processes (default: 1)")
-    record.add_argument("--ray", metavar="ADDRESS", default=None,
+    add_recording_arguments(record)
+    record.set_defaults(func=run_record)
+
+
+def add_recording_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options every episode recording shares (``demos record``, ``rollouts collect``): where and how many
+    at once."""
+    parser.add_argument("--jobs", type=int_in_range("--jobs", 1, 256), default=1, help="worker processes (default: 1)")
+    parser.add_argument("--ray", metavar="ADDRESS", default=None,
                         help="run the episodes as tasks on a Ray cluster at ADDRESS ('local': a local instance); "
                              "needs the ray extra; the output folder must be shared by the cluster's machines")
-    record.add_argument("--batch", type=int_in_range("--batch", 1, 1000), default=4,
+    parser.add_argument("--batch", type=int_in_range("--batch", 1, 1000), default=4,
                         help="episodes per worker job (one cell is built per job; default: 4)")
-    record.add_argument("--timeout", type=float, default=40.0, help="s of sim time before a trial fails (default 40)")
-    record.add_argument("--params-dir", default="", help="folder of params files (default: the shipped params/)")
-    record.add_argument("-o", "--output", required=True, type=Path, help="folder the episode bags go in")
-    record.set_defaults(func=run_record)
+    parser.add_argument("--timeout", type=float, default=40.0, help="s of sim time before a trial fails (default 40)")
+    parser.add_argument("--params-dir", default="", help="folder of params files (default: the shipped params/)")
+    parser.add_argument("-o", "--output", required=True, type=Path, help="folder the episode bags go in")
 
 
 def _check(args: argparse.Namespace) -> str | None:

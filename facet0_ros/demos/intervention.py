@@ -18,27 +18,19 @@ recorded after the trial (the paper's success filter, in the episode's ``episode
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-import yaml
 
-from facet0_policy.fields import check_known_fields
+from facet0_policy.fields import check_range, load_yaml_config
 from facet0_policy.interface import PolicyObservation, exp3
 from facet0_ros.share import params_dir as shipped_params_dir
 from facet0_ros.wire import Intervention
 from facet0_sim.tasks.spec import TaskSpec
 
 INTERVENTION_FILE = Path("rollouts") / "intervention.yaml"
-
-
-def _check(name: str, value: Any, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value)
-                                                                             and low <= value <= high):
-        raise ValueError(f"InterventionConfig.{name} = {value!r}, allowed [{low}, {high}]")
 
 
 @dataclass(frozen=True)
@@ -64,12 +56,10 @@ class InterventionConfig:
 
     def __post_init__(self) -> None:
         for verb, budget in self.stall_s.items():
-            _check(f"stall_s[{verb!r}]", budget, 0.5, 600.0)
-        _check("off_axis_fraction", self.off_axis_fraction, 0.05, 1.0)
-        _check("lateral_error_m", self.lateral_error_m, 1e-4, 0.01)
-        _check("near_entrance_m", self.near_entrance_m, 0.0, 0.05)
-        _check("near_axis_m", self.near_axis_m, 1e-3, 0.1)
-        _check("recover_s", self.recover_s, 0.0, 30.0)
+            check_range("InterventionConfig", f"stall_s[{verb!r}]", budget, 0.5, 600.0)
+        for name, low, high in (("off_axis_fraction", 0.05, 1.0), ("lateral_error_m", 1e-4, 0.01),
+                                ("near_entrance_m", 0.0, 0.05), ("near_axis_m", 1e-3, 0.1), ("recover_s", 0.0, 30.0)):
+            check_range("InterventionConfig", name, getattr(self, name), low, high)
 
     def stall_budget(self, verb: str) -> float:
         if verb not in self.stall_s:
@@ -79,13 +69,7 @@ class InterventionConfig:
     @classmethod
     def load(cls, path: Path | None = None) -> InterventionConfig:
         """The config in ``path`` (default: the shipped ``params/rollouts/intervention.yaml``)."""
-        path = path or config_path("")
-        with open(path, encoding="utf-8") as stream:
-            raw = yaml.safe_load(stream) or {}
-        if not isinstance(raw, dict):
-            raise ValueError(f"{path}: expected a mapping of InterventionConfig fields")
-        check_known_fields(cls, raw, str(path))
-        return cls(**raw)
+        return load_yaml_config(cls, path or config_path(""))
 
 
 def config_path(params_dir: str) -> Path:

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from facet0_ros.demos.cli import EVALUATION_SEEDS_FROM, MAX_EPISODES, record_plans
+from facet0_ros.demos.cli import EVALUATION_SEEDS_FROM, MAX_EPISODES, add_recording_arguments, record_plans
 from facet0_ros.demos.record import PLAIN, EpisodePlan
 from facet0_ros.tooling import int_in_range, task_selection
 from facet0_sim.tasks import TASKS
@@ -48,14 +48,7 @@ def add_parser(subparsers: Any) -> None:
                               f"(default {DEFAULT_SEED}; evaluation seeds start at {EVALUATION_SEEDS_FROM})")
     collect.add_argument("--intervene", action="store_true",
                          help="the scripted expert takes over where the rollout leaves a sub-goal's envelope")
-    collect.add_argument("--jobs", type=int_in_range("--jobs", 1, 256), default=1, help="worker processes (default: 1)")
-    collect.add_argument("--ray", metavar="ADDRESS", default=None,
-                         help="run the episodes as Ray tasks at ADDRESS ('local': a local instance); the ray extra")
-    collect.add_argument("--batch", type=int_in_range("--batch", 1, 1000), default=4,
-                         help="episodes per worker job (one cell is built per job; default: 4)")
-    collect.add_argument("--timeout", type=float, default=40.0, help="s of sim time before a trial fails (default 40)")
-    collect.add_argument("--params-dir", default="", help="folder of params files (default: the shipped params/)")
-    collect.add_argument("-o", "--output", required=True, type=Path, help="folder the episode bags go in")
+    add_recording_arguments(collect)
     collect.set_defaults(func=run_collect, mode=PLAIN)
     label = commands.add_parser(
         "label", help="the judge's labels of recorded episodes: returns, contact, supervised share",

@@ -49,7 +49,7 @@ def test_a_sub_goal_without_a_budget_and_bad_config_values_are_named() -> None:
         step_rewards(trace([0, 0], [0, 1], verbs=("press",)), CONFIG)
     with pytest.raises(ValueError, match=r"RewardConfig.alpha = -1.0, allowed \[0.0, 100.0\]"):
         RewardConfig(alpha=-1.0)
-    with pytest.raises(ValueError, match=r"t_max_s\['hold'\] = 0.0 s, allowed \(0, 600\]"):
+    with pytest.raises(ValueError, match=r"RewardConfig.t_max_s\['hold'\] = 0.0, allowed \[0.01, 600.0\]"):
         RewardConfig(t_max_s={"hold": 0.0})
     with pytest.raises(ValueError, match="must not decrease"):
         JudgeTrace(np.array([1.0, 0.5]), np.zeros(2, int), np.zeros(2, bool), np.zeros(2), ("pick",))
