@@ -6,11 +6,10 @@ length, the image size, the views and the vocabulary) is checked against the cel
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from typing import Any, Self
 
-from facet0_policy.fields import check_known_fields
+from facet0_policy.fields import check_known_fields, check_range
 from facet0_policy.interface import CHUNK_COLUMNS, HORIZON, VIEWS
 
 VARIANTS = ("joint", "wrench_input", "action_only")  # the Facet-0 model and the paper's two controls
@@ -18,11 +17,6 @@ DEPENDS_ON = ("columns", "horizon", "history_length", "image_size", "views", "vo
 RELATIVE_WIDTH = 16  # a relative chunk row: offset 3, 6-D rotation 6, gripper 1, wrench 6
 ACTION_WIDTH = 10
 STATE_FEATURES = 10  # position 3, 6-D rotation 6, gripper 1
-
-
-def _check_range(owner: str, name: str, value: float, low: float, high: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and low <= value <= high):
-        raise ValueError(f"{owner}.{name} = {value!r}, allowed [{low}, {high}]")
 
 
 @dataclass(frozen=True)
@@ -54,12 +48,12 @@ class EncoderConfig:
     grid: int = 3
 
     def check(self, owner: str) -> None:
-        _check_range(owner, "horizon", self.horizon, 1, 1000)
-        _check_range(owner, "history_length", self.history_length, 1, 100)
-        _check_range(owner, "image_size", self.image_size, 16, 512)
-        _check_range(owner, "width", self.width, 8, 2048)
-        _check_range(owner, "heads", self.heads, 1, 64)
-        _check_range(owner, "grid", self.grid, 1, 16)
+        check_range(owner, "horizon", self.horizon, 1, 1000)
+        check_range(owner, "history_length", self.history_length, 1, 100)
+        check_range(owner, "image_size", self.image_size, 16, 512)
+        check_range(owner, "width", self.width, 8, 2048)
+        check_range(owner, "heads", self.heads, 1, 64)
+        check_range(owner, "grid", self.grid, 1, 16)
         if self.width % self.heads:
             raise ValueError(f"{owner}.width = {self.width} is not a multiple of heads = {self.heads}")
         if len(self.channels) != 4 or min(self.channels) < 1:
@@ -122,16 +116,16 @@ class CoarseModelConfig(EncoderConfig, _Stored):
 
     def __post_init__(self) -> None:
         self.check("CoarseModelConfig")
-        _check_range("CoarseModelConfig", "inference_noise", self.inference_noise, 0.0, 1.0)
+        check_range("CoarseModelConfig", "inference_noise", self.inference_noise, 0.0, 1.0)
         if self.variant not in VARIANTS:
             raise ValueError(f"CoarseModelConfig.variant = {self.variant!r}, allowed {VARIANTS}")
-        _check_range("CoarseModelConfig", "prefix_layers", self.prefix_layers, 1, 48)
-        _check_range("CoarseModelConfig", "flow_steps", self.flow_steps, 1, 1000)
-        _check_range("CoarseModelConfig", "lambda_pre", self.lambda_pre, 0.0, 100.0)
-        _check_range("CoarseModelConfig", "tau_alpha", self.tau_alpha, 0.01, 100.0)
-        _check_range("CoarseModelConfig", "tau_beta", self.tau_beta, 0.01, 100.0)
-        _check_range("CoarseModelConfig", "instruction_length", self.instruction_length, 1, 256)
-        _check_range("CoarseModelConfig", "answer_length", self.answer_length, 4, 256)
+        check_range("CoarseModelConfig", "prefix_layers", self.prefix_layers, 1, 48)
+        check_range("CoarseModelConfig", "flow_steps", self.flow_steps, 1, 1000)
+        check_range("CoarseModelConfig", "lambda_pre", self.lambda_pre, 0.0, 100.0)
+        check_range("CoarseModelConfig", "tau_alpha", self.tau_alpha, 0.01, 100.0)
+        check_range("CoarseModelConfig", "tau_beta", self.tau_beta, 0.01, 100.0)
+        check_range("CoarseModelConfig", "instruction_length", self.instruction_length, 1, 256)
+        check_range("CoarseModelConfig", "answer_length", self.answer_length, 4, 256)
 
     @property
     def wrench_input(self) -> bool:
@@ -161,5 +155,5 @@ class RefinementModelConfig(EncoderConfig, _Stored):
 
     def __post_init__(self) -> None:
         self.check("RefinementModelConfig")
-        _check_range("RefinementModelConfig", "layers", self.layers, 1, 48)
-        _check_range("RefinementModelConfig", "coarse_noise", self.coarse_noise, 0.0, 10.0)
+        check_range("RefinementModelConfig", "layers", self.layers, 1, 48)
+        check_range("RefinementModelConfig", "coarse_noise", self.coarse_noise, 0.0, 10.0)

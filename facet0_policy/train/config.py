@@ -4,24 +4,17 @@ vocabulary and the dataset-derived fields filled in by the trainer)."""
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
 import yaml
 
-from facet0_policy.fields import check_known_fields
+from facet0_policy.fields import check_known_fields, check_range
 
 KINDS = ("coarse", "refinement")
 ACTION_TARGETS = ("commanded", "reached")  # as facet0_policy.data.sampling (which loads the task suite: not here)
 TIERS = ("fundamental", "precision", "recovery")  # the mixture pyramid's tiers
-
-
-def _check(name: str, value: Any, low: float, high: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value)
-                                                                             and low <= value <= high):
-        raise ValueError(f"TrainConfig.{name} = {value!r}, allowed [{low}, {high}]")
 
 
 @dataclass(frozen=True)
@@ -96,18 +89,18 @@ class TrainConfig:
                                 ("warmup_steps", 0, 10**8), ("val_every", 1, 10**8), ("val_batches", 1, 10**5),
                                 ("checkpoint_every", 1, 10**8), ("seed", 0, 2**31 - 1), ("threads", 0, 1024),
                                 ("workers", 0, 64), ("normalizer_samples", 1, 10**8)):
-            _check(name, getattr(self, name), low, high)
+            check_range("TrainConfig", name, getattr(self, name), low, high)
         for name in ("lr", "semantic_lr"):
-            _check(name, getattr(self, name), 1e-8, 1.0)
-        _check("weight_decay", self.weight_decay, 0.0, 1.0)
-        _check("grad_clip", self.grad_clip, 1e-6, 1e6)
-        _check("state_noise_m", self.state_noise_m, 0.0, 0.1)
-        _check("state_noise_probability", self.state_noise_probability, 0.0, 1.0)
+            check_range("TrainConfig", name, getattr(self, name), 1e-8, 1.0)
+        check_range("TrainConfig", "weight_decay", self.weight_decay, 0.0, 1.0)
+        check_range("TrainConfig", "grad_clip", self.grad_clip, 1e-6, 1e6)
+        check_range("TrainConfig", "state_noise_m", self.state_noise_m, 0.0, 0.1)
+        check_range("TrainConfig", "state_noise_probability", self.state_noise_probability, 0.0, 1.0)
         unknown = sorted(set(self.mixture) - set(TIERS))
         if unknown:
             raise ValueError(f"TrainConfig.mixture: unknown tier(s) {unknown}, allowed {TIERS}")
         for tier, weight in self.mixture.items():
-            _check(f"mixture.{tier}", weight, 0.0, 1e6)
+            check_range("TrainConfig", f"mixture.{tier}", weight, 0.0, 1e6)
         if not any(self.mixture.get(t, 0.0) > 0 for t in TIERS):
             raise ValueError(f"TrainConfig.mixture = {dict(self.mixture)}: at least one tier needs a weight > 0")
         object.__setattr__(self, "model", dict(self.model))

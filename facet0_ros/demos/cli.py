@@ -96,17 +96,23 @@ def _check(args: argparse.Namespace) -> str | None:
                 "policy slots)")
     if args.takeover and args.perturb > 0.0:
         return "--takeover and --perturb exclude each other: an episode is one or the other"
-    if args.takeover:
-        from facet0_policy.presets import resolve_policy  # noqa: PLC0415 (the presets: only for a takeover)
-
-        try:
-            policy = resolve_policy(args.takeover)
-        except (KeyError, FileNotFoundError, ValueError) as error:
-            return f"--takeover {args.takeover!r}: {error.args[0] if error.args else error}"
-        if not policy.coarse_checkpoint:
-            return f"--takeover {args.takeover!r}: not a learned policy (its coarse slot has no checkpoint)"
+    if args.takeover and (problem := learned_policy_problem("--takeover", args.takeover)):
+        return problem
     if not 1.0 <= args.timeout <= 600.0:
         return f"--timeout = {args.timeout} s out of range [1, 600]"
+    return None
+
+
+def learned_policy_problem(option: str, name: str) -> str | None:
+    """Why the policy ``name`` given as ``option`` cannot drive a recording (unknown, no weights, not learned)."""
+    from facet0_policy.presets import resolve_policy  # noqa: PLC0415 (the presets: only for a learned policy)
+
+    try:
+        policy = resolve_policy(name)
+    except (KeyError, FileNotFoundError, ValueError) as error:
+        return f"{option} {name!r}: {error.args[0] if error.args else error}"
+    if not policy.coarse_checkpoint:
+        return f"{option} {name!r}: not a learned policy (its coarse slot has no checkpoint)"
     return None
 
 

@@ -16,7 +16,13 @@ from typing import Any
 
 import numpy as np
 
-from facet0_ros.demos.cli import EVALUATION_SEEDS_FROM, MAX_EPISODES, add_recording_arguments, record_plans
+from facet0_ros.demos.cli import (
+    EVALUATION_SEEDS_FROM,
+    MAX_EPISODES,
+    add_recording_arguments,
+    learned_policy_problem,
+    record_plans,
+)
 from facet0_ros.demos.record import PLAIN, EpisodePlan
 from facet0_ros.tooling import int_in_range, task_selection
 from facet0_sim.tasks import TASKS
@@ -66,15 +72,7 @@ def _check(args: argparse.Namespace) -> str | None:
                 f"{EVALUATION_SEEDS_FROM}); rollout seeds must stay below them")
     if not 1.0 <= args.timeout <= 600.0:
         return f"--timeout = {args.timeout} s out of range [1, 600]"
-    from facet0_policy.presets import resolve_policy  # noqa: PLC0415 (the presets: only when collecting)
-
-    try:
-        policy = resolve_policy(args.policy)
-    except (KeyError, FileNotFoundError, ValueError) as error:
-        return f"--policy {args.policy!r}: {error.args[0] if error.args else error}"
-    if not policy.coarse_checkpoint:
-        return f"--policy {args.policy!r}: not a learned policy (its coarse slot has no checkpoint)"
-    return None
+    return learned_policy_problem("--policy", args.policy)
 
 
 def run_collect(args: argparse.Namespace) -> int:
