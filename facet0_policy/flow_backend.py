@@ -27,11 +27,11 @@ from facet0_policy.interface import (
     MissingInput,
     PolicyObservation,
 )
-from facet0_policy.model.coarse import CoarsePolicyModel
+from facet0_policy.model.coarse import CoarsePolicyModel, Guidance
 from facet0_policy.model.config import CoarseModelConfig, RefinementModelConfig
 from facet0_policy.model.inputs import REQUIRED_STATS, observation_features
 from facet0_policy.model.refinement import RefinementModel
-from facet0_policy.model.vocab import Tokenizer
+from facet0_policy.model.vocab import POSITIVE_TAG, Tokenizer, tagged
 
 INFERENCE_THREADS = 1
 _LOG = logging.getLogger("facet0.policy")
@@ -96,18 +96,29 @@ class _LearnedBackend:
 
 
 class FlowBackend(_LearnedBackend):
-    """The coarse policy: the observation encoded once, then ``flow_steps`` Euler steps of the action expert."""
+    """The coarse policy: the observation encoded once, then ``flow_steps`` Euler steps of the action expert (with
+    ``guidance_scale`` > 0, each step runs both branches of classifier-free guidance in one batch)."""
 
     kind = "coarse"
 
     def __init__(self, config: BackendConfig) -> None:
         super().__init__(config, CoarsePolicyModel, CoarseModelConfig)
+        self.guidance_scale = config.guidance_scale
+        if self.guidance_scale > 0 and POSITIVE_TAG not in self.model_config.vocabulary:
+            raise ValueError(f"guidance_scale = {self.guidance_scale}: checkpoint {config.checkpoint} was not trained "
+                             f"with the positive tag {POSITIVE_TAG!r} (value refinement, `facet0 refine`); set "
+                             "guidance_scale: 0.0 for it")
         warm_up(self)
 
     def infer(self, observation: PolicyObservation) -> np.ndarray:
+        batch = self._batch(observation)
+        guidance = None
+        if self.guidance_scale > 0:
+            ids = self.tokenizer.encode(tagged(observation.instruction), self.model_config.instruction_length)
+            guidance = Guidance(torch.from_numpy(ids)[None].to(self.device), self.guidance_scale)
         with torch.inference_mode():
-            output = self.model.sample(self._batch(observation), generator=self.generator,
-                                       noise_scale=self.model_config.inference_noise)
+            output = self.model.sample(batch, generator=self.generator, noise_scale=self.model_config.inference_noise,
+                                       guidance=guidance)
         chunk = self._absolute(observation, output)
         if not self.model_config.wrench_target:
             chunk[:, WRENCH_COLUMNS] = 0.0  # an ablation predicts no wrench: the column is zero, not a guess

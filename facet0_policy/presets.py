@@ -37,6 +37,7 @@ class PolicyPreset:
         alias_of: the preset this name stands for ("" for none); an alias carries its target's slots.
         execution_horizon_s: s each coarse chunk runs before the next replaces it (the coarse node's
             ``execution_horizon_s``; 0: a new chunk at every decision).
+        guidance_scale: s of classifier-free guidance (the coarse node's ``guidance_scale``; 0: unguided).
     """
 
     name: str
@@ -47,6 +48,7 @@ class PolicyPreset:
     description: str
     alias_of: str = ""
     execution_horizon_s: float = 0.0
+    guidance_scale: float = 0.0
 
     def __post_init__(self) -> None:
         for field in ("name", "coarse_backend", "refinement_backend"):
@@ -61,6 +63,7 @@ class ResolvedPolicy:
     Args:
         name: the name asked for; alias_of: the preset it stands for ("" when it is one itself).
         execution_horizon_s: s each coarse chunk runs before the next replaces it.
+        guidance_scale: s of classifier-free guidance of the coarse policy (0: unguided).
     """
 
     name: str
@@ -71,11 +74,13 @@ class ResolvedPolicy:
     refinement_checkpoint: str
     description: str = ""
     execution_horizon_s: float = 0.0
+    guidance_scale: float = 0.0
 
     @property
     def label(self) -> str:
-        """The name as reports print it: ``learned -> align`` for an alias."""
-        return f"{self.name} -> {self.alias_of}" if self.alias_of else self.name
+        """The name as reports print it: ``learned -> align`` for an alias, `` (s = 1.5)`` for a guided one."""
+        name = f"{self.name} -> {self.alias_of}" if self.alias_of else self.name
+        return f"{name} (s = {self.guidance_scale:g})" if self.guidance_scale else name
 
     def backends(self) -> dict[str, str]:
         """Slot -> backend name."""
@@ -178,7 +183,8 @@ def resolve_policy(name: str, checkpoint: str | None = None,
     return ResolvedPolicy(name=preset.name, alias_of=preset.alias_of,
                           coarse_backend=preset.coarse_backend, coarse_checkpoint=values["coarse"],
                           refinement_backend=preset.refinement_backend, refinement_checkpoint=values["refinement"],
-                          description=preset.description, execution_horizon_s=preset.execution_horizon_s)
+                          description=preset.description, execution_horizon_s=preset.execution_horizon_s,
+                          guidance_scale=preset.guidance_scale)
 
 
 def _learned_names() -> str:

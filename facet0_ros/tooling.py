@@ -4,6 +4,7 @@ confidence interval, a tool's own ROS session, spinning a node for a while, mess
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import signal
@@ -92,6 +93,9 @@ def add_policy_arguments(parser: argparse.ArgumentParser) -> None:
                              "shipped checkpoint's name)")
     parser.add_argument("--refinement-checkpoint", default=None, metavar="DIR",
                         help="the refinement slot's checkpoint folder instead of the policy's own")
+    parser.add_argument("--guidance-scale", type=float, default=None, metavar="S",
+                        help="classifier-free guidance scale of a value-refined coarse policy, [0, 10], instead "
+                             "of the policy's own (0: unguided)")
 
 
 def policy_from_args(args: argparse.Namespace, registered: Any = None) -> ResolvedPolicy:
@@ -106,6 +110,11 @@ def policy_from_args(args: argparse.Namespace, registered: Any = None) -> Resolv
             weights, a checkpoint that is not there, a backend no package registers (one line each).
     """
     policy = resolve_policy(args.policy, args.checkpoint, args.refinement_checkpoint)
+    scale = getattr(args, "guidance_scale", None)
+    if scale is not None:
+        if not (math.isfinite(scale) and 0.0 <= scale <= 10.0):
+            raise ValueError(f"--guidance-scale {scale}: allowed [0, 10]")
+        policy = dataclasses.replace(policy, guidance_scale=scale)
     if registered is None:
         from facet0_policy.interface import default_backends  # noqa: PLC0415 (reads the entry points: only when a command runs)
 

@@ -16,3 +16,4 @@ coarse_policy:
     autostart: true  # configure and activate at start-up (no lifecycle manager needed)
     image_max_age_s: 0.2  # [s] a camera view whose latest frame is older than this is stale: the node holds
     execution_horizon_s: 0.0  # [s] a new chunk only once the one in force has run this long (0: a new chunk at every decision); a learned chunk's first rows carry little motion, and replaced at 10 Hz they can stall the arm
+    guidance_scale: 0.0  # s of classifier-free guidance of a value-refined flow policy: the chunk's flow follows v_u + s (v_c - v_u), two branches per step (0: the unguided policy exactly, one branch)

@@ -60,6 +60,8 @@ class BackendConfig:
         contact_force_n: N, a measured force at or above this counts as contact, (0, 100].
         checkpoint: path of a learned backend's checkpoint ("" for none); a non-empty path must exist.
         device: where a learned backend runs: one of DEVICES, or "cuda:N" for one GPU.
+        guidance_scale: s of classifier-free guidance for a value-refined coarse policy, [0, 10] (0: the
+            unguided policy exactly; > 0 needs a checkpoint trained with the positive tag).
     """
 
     task: str = "ram"
@@ -68,6 +70,7 @@ class BackendConfig:
     contact_force_n: float = 1.0
     checkpoint: str = ""
     device: str = "cpu"
+    guidance_scale: float = 0.0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.task, str) and self.task):
@@ -80,6 +83,8 @@ class BackendConfig:
             raise ValueError(f"BackendConfig.contact_force_n = {self.contact_force_n} N, allowed (0, 100]")
         if self.checkpoint and not Path(self.checkpoint).exists():
             raise ValueError(f"BackendConfig.checkpoint = {self.checkpoint!r}: no such file or directory")
+        if not (math.isfinite(self.guidance_scale) and 0.0 <= self.guidance_scale <= 10.0):
+            raise ValueError(f"BackendConfig.guidance_scale = {self.guidance_scale}, allowed [0, 10]")
         if not (isinstance(self.device, str) and is_device(self.device)):
             raise ValueError(f"BackendConfig.device = {self.device!r}, allowed {list(DEVICES)} or 'cuda:N'")
 

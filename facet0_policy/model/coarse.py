@@ -36,6 +36,23 @@ class Context:
     keys_values: list[tuple[Tensor, Tensor]]
     valid: Tensor  # (B, M) bool, the context tokens that may be attended (instruction padding is not)
 
+    def repeat(self, count: int) -> Context:
+        """Each decision's context ``count`` times in a row (B * count): for several flows from one encoding."""
+        return Context([(k.repeat_interleave(count, 0), v.repeat_interleave(count, 0)) for k, v in self.keys_values],
+                       self.valid.repeat_interleave(count, 0))
+
+
+@dataclass(frozen=True)
+class Guidance:
+    """Classifier-free guidance at inference: the instruction with the positive tag, and the scale s >= 0."""
+
+    instruction: Tensor  # (B, L) token ids of the tagged instruction (facet0_policy.model.vocab.tagged)
+    scale: float
+
+    def combine(self, unconditional: Tensor, conditional: Tensor) -> Tensor:
+        """v_u + s (v_c - v_u)."""
+        return unconditional + self.scale * (conditional - unconditional)
+
 
 def _kv_cat(a: tuple[Tensor, Tensor], b: tuple[Tensor, Tensor]) -> tuple[Tensor, Tensor]:
     return torch.cat([a[0], b[0]], 2), torch.cat([a[1], b[1]], 2)
@@ -172,17 +189,19 @@ class CoarsePolicyModel(nn.Module):
 
     # ----- losses -----
     def action_wrench_loss(self, batch: Batch, generator: torch.Generator | None = None) -> tuple[Tensor, dict]:
-        """L_AW = L_act + lambda_pre L_wr (each normalised by its own mask sum) and its parts (floats)."""
+        """L_AW = L_act + lambda_pre L_wr (each normalised by its own mask sum) and its parts (floats); a batch's
+        ``weight`` (B,), where present, scales each sample's terms."""
         target = batch["target"][..., : self.chunk_width]
         tau = sample_tau(target.shape[0], self.config.tau_alpha, self.config.tau_beta, generator, target.device)
         noise = torch.randn(target.shape, generator=generator, device=target.device, dtype=target.dtype)
         x, u = interpolate(target, noise, tau)
         v = self.velocity(x, tau, self.context(batch))
-        l_act = masked_mse(v[..., :ACTION_WIDTH], u[..., :ACTION_WIDTH], batch["action_mask"])
+        weight = batch.get("weight")  # (B,) 1 + lambda c_t in value refinement (facet0_policy.refine)
+        l_act = masked_mse(v[..., :ACTION_WIDTH], u[..., :ACTION_WIDTH], batch["action_mask"], weight)
         parts = {"action": float(l_act.detach())}
         if not self.config.wrench_target:
             return l_act, parts
-        l_wr = masked_mse(v[..., ACTION_WIDTH:], u[..., ACTION_WIDTH:], batch["wrench_mask"])
+        l_wr = masked_mse(v[..., ACTION_WIDTH:], u[..., ACTION_WIDTH:], batch["wrench_mask"], weight)
         parts["wrench"] = float(l_wr.detach())
         return l_act + self.config.lambda_pre * l_wr, parts
 
@@ -200,14 +219,29 @@ class CoarsePolicyModel(nn.Module):
     # ----- inference -----
     @torch.no_grad()
     def sample(self, batch: Batch, steps: int | None = None, generator: torch.Generator | None = None,
-               noise_scale: float = 1.0) -> Tensor:
+               noise_scale: float = 1.0, guidance: Guidance | None = None) -> Tensor:
         """(B, H, 16) normalised relative chunks integrated from ``noise_scale`` times Gaussian noise; the wrench
-        columns are 0 for a model without a wrench target."""
-        context = self.context(batch)
+        columns are 0 for a model without a wrench target.
+
+        With ``guidance`` of scale s > 0, each flow step follows classifier-free guidance,
+        v = v_u + s (v_c - v_u): v_u reads ``batch`` (the untagged instruction), v_c the tagged instruction, both
+        in one batch of 2B. Without it, or at s = 0, the conditional branch is not computed at all: the
+        unconditional policy exactly.
+        """
         b = batch["state"].shape[0]
         noise = noise_scale * torch.randn(b, self.config.horizon, self.chunk_width, generator=generator,
                                           device=batch["state"].device)
-        y = euler_integrate(lambda x, tau: self.velocity(x, tau, context), noise, steps or self.config.flow_steps)
+        guided = guidance is not None and guidance.scale != 0.0
+        if guided:
+            batch = {k: torch.cat([v, guidance.instruction if k == "instruction" else v]) for k, v in batch.items()}
+        context = self.context(batch)
+
+        def velocity(x: Tensor, tau: Tensor) -> Tensor:
+            if not guided:
+                return self.velocity(x, tau, context)
+            return guidance.combine(*self.velocity(x.repeat(2, 1, 1), tau.repeat(2), context).chunk(2))
+
+        y = euler_integrate(velocity, noise, steps or self.config.flow_steps)
         if self.chunk_width < RELATIVE_WIDTH:
             y = torch.cat([y, torch.zeros(*y.shape[:2], RELATIVE_WIDTH - self.chunk_width, device=y.device)], -1)
         return y

@@ -26,16 +26,19 @@ def interpolate(target: Tensor, noise: Tensor, tau: Tensor) -> tuple[Tensor, Ten
     return (1.0 - t) * target + t * noise, noise - target
 
 
-def masked_mse(prediction: Tensor, target: Tensor, mask: Tensor) -> Tensor:
+def masked_mse(prediction: Tensor, target: Tensor, mask: Tensor, weight: Tensor | None = None) -> Tensor:
     """Mean squared error over the rows where ``mask`` holds, normalised by that mask's own sum.
 
     Args:
         prediction, target: (B, H, C).
         mask: (B, H) bool.
+        weight: (B,) a per-sample factor on its rows' errors (value refinement's 1 + lambda c_t), or None; the
+            normaliser stays the mask's sum, so the loss is the expectation of the weighted loss.
     """
     per_row = (prediction - target).pow(2).mean(-1)
-    weights = mask.to(per_row.dtype)
-    return (per_row * weights).sum() / weights.sum().clamp(min=1.0)
+    valid = mask.to(per_row.dtype)
+    weighted = valid if weight is None else valid * weight[:, None].to(per_row.dtype)
+    return (per_row * weighted).sum() / valid.sum().clamp(min=1.0)
 
 
 def euler_integrate(velocity: Callable[[Tensor, Tensor], Tensor], noise: Tensor, steps: int) -> Tensor:

@@ -11,6 +11,9 @@ import numpy as np
 
 PAD, BOS, EOS, UNK, Q_CURRENT, Q_NEXT = "<pad>", "<bos>", "<eos>", "<unk>", "<q_current>", "<q_next>"
 SPECIAL_TOKENS = (PAD, BOS, EOS, UNK, Q_CURRENT, Q_NEXT)
+# Value refinement's positive-interaction label b_t, appended to the instruction as a literal word (the paper's
+# "prompt-level conditioning"); a vocabulary has it only once a refinement has trained it (guided_vocabulary).
+POSITIVE_TAG = "<positive>"
 
 
 def words(text: str) -> list[str]:
@@ -36,6 +39,16 @@ def task_vocabulary() -> tuple[str, ...]:
     return build_vocabulary(texts)
 
 
+def guided_vocabulary(vocabulary: Sequence[str]) -> tuple[str, ...]:
+    """``vocabulary`` with POSITIVE_TAG appended (unchanged if it has it): the ids of every other word stay."""
+    return tuple(vocabulary) if POSITIVE_TAG in vocabulary else (*vocabulary, POSITIVE_TAG)
+
+
+def tagged(instruction: str) -> str:
+    """The instruction of the guided branch: ``instruction`` with the positive tag appended."""
+    return f"{instruction} {POSITIVE_TAG}"
+
+
 class Tokenizer:
     """Words <-> ids over a fixed vocabulary; unknown words map to ``<unk>``.
 
@@ -56,8 +69,12 @@ class Tokenizer:
         return [self.index.get(w, self.index[UNK]) for w in words(text)]
 
     def encode(self, text: str, length: int) -> np.ndarray:
-        """(length,) int64, the words of ``text`` padded (or cut) to ``length``."""
-        return pad(self.ids(text), length)
+        """(length,) int64, the words of ``text`` padded (or cut) to ``length``; a trailing POSITIVE_TAG is never
+        the word cut (it replaces the last word that fits)."""
+        ids = self.ids(text)
+        if len(ids) > length and words(text)[-1] == POSITIVE_TAG:
+            ids = ids[: length - 1] + ids[-1:]
+        return pad(ids, length)
 
     def answer(self, current: str, following: str, length: int) -> np.ndarray:
         """(length,) int64, the answer sequence ``<bos> <q_current> current <q_next> next <eos>``, padded."""

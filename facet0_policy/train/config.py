@@ -52,6 +52,9 @@ class TrainConfig:
             to the demonstrated path from a pose the demonstrations never visited (0: off). The images are
             not shifted: the model learns to read where the goal is from them and from the task.
         state_noise_probability: the share of training samples that get the offset.
+        tag_probability: value refinement only (a run given per-sample labels): the share of a positive frame's
+            draws that carry the positive tag in its instruction (the guided branch); its other draws and every
+            other frame train the unguided branch, so that branch sees the whole data distribution.
     """
 
     kind: str
@@ -79,6 +82,7 @@ class TrainConfig:
     centre_offsets: bool = True
     state_noise_m: float = 0.0
     state_noise_probability: float = 0.5
+    tag_probability: float = 0.5
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -96,6 +100,7 @@ class TrainConfig:
         check_range("TrainConfig", "grad_clip", self.grad_clip, 1e-6, 1e6)
         check_range("TrainConfig", "state_noise_m", self.state_noise_m, 0.0, 0.1)
         check_range("TrainConfig", "state_noise_probability", self.state_noise_probability, 0.0, 1.0)
+        check_range("TrainConfig", "tag_probability", self.tag_probability, 0.0, 1.0)
         unknown = sorted(set(self.mixture) - set(TIERS))
         if unknown:
             raise ValueError(f"TrainConfig.mixture: unknown tier(s) {unknown}, allowed {TIERS}")

@@ -14,7 +14,7 @@ from facet0_policy.data.loader import SampleDataset, to_tensors
 from facet0_policy.interface import Normalizer
 from facet0_policy.model.config import EncoderConfig
 from facet0_policy.model.inputs import sample_features
-from facet0_policy.model.vocab import Tokenizer
+from facet0_policy.model.vocab import Tokenizer, tagged
 from facet0_policy.train.config import TIERS
 from facet0_sim.tasks.spec import CONTACT_CRITICAL_VERBS
 
@@ -43,6 +43,38 @@ class StateNoise:
         return noisy
 
 
+@dataclass(frozen=True)
+class SampleLabels:
+    """Value refinement's per-tick labels of a dataset's episodes, by episode id, on each episode's timeline ticks.
+
+    Args:
+        positive: episode id -> (T,) bool, b_t: the frame trains the guided branch (its instruction tagged).
+        weight: episode id -> (T,) float, the sample's loss factor (1 + lambda c_t; AWR's advantage weight).
+    """
+
+    positive: Mapping[str, np.ndarray]
+    weight: Mapping[str, np.ndarray]
+
+    def save(self, path: Path) -> None:
+        arrays = {f"positive/{k}": np.asarray(v, bool) for k, v in self.positive.items()}
+        arrays.update({f"weight/{k}": np.asarray(v, np.float32) for k, v in self.weight.items()})
+        np.savez_compressed(path, **arrays)
+
+    @classmethod
+    def load(cls, path: Path) -> SampleLabels:
+        with np.load(path) as arrays:
+            split = {kind: {name.split("/", 1)[1]: arrays[name] for name in arrays.files
+                            if name.startswith(f"{kind}/")} for kind in ("positive", "weight")}
+        return cls(**split)
+
+    def at(self, episode: str, tick: int) -> tuple[bool, float]:
+        """(b_t, weight) of ``episode``'s tick (KeyError naming an episode the labels do not cover)."""
+        if episode not in self.weight:
+            raise KeyError(f"value-refinement labels: no labels for episode {episode!r} "
+                           f"({len(self.weight)} episodes labelled); label the dataset it was built from")
+        return bool(self.positive[episode][tick]), float(self.weight[episode][tick])
+
+
 class ModelSamples(Dataset):
     """One split of a dataset as model inputs and targets (tensors), decoding only the views the model reads.
 
@@ -56,14 +88,18 @@ class ModelSamples(Dataset):
         action_target: what a target row's pose is (facet0_policy.data.sampling.sample_window).
         state_noise: the offset on the state's position (the state input and the relative target both read
             the offset position), or None.
+        labels: value refinement's labels (each sample then has a ``weight``, and a positive one its instruction
+            tagged with probability ``tag_probability``), or None.
     """
 
     def __init__(self, root: Path, split: str, config: EncoderConfig, normalizer: Normalizer, tokenizer: Tokenizer,
                  lengths: Mapping[str, int], action_target: str = "commanded",
-                 state_noise: StateNoise | None = None) -> None:
+                 state_noise: StateNoise | None = None, labels: SampleLabels | None = None,
+                 tag_probability: float = 0.5) -> None:
         self.samples = SampleDataset(root, split, images=False, action_target=action_target)
         self.config, self.normalizer, self.tokenizer, self.lengths = config, normalizer, tokenizer, dict(lengths)
         self.state_noise = state_noise
+        self.labels, self.tag_probability = labels, tag_probability
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -74,7 +110,15 @@ class ModelSamples(Dataset):
         sample["images"] = {v: episode.image_at(v, tick) for v in self.config.views}
         if self.state_noise is not None:
             sample["state"] = self.state_noise(sample["state"])
-        return to_tensors(sample_features(self.config, self.normalizer, self.tokenizer, sample, **self.lengths))
+        weight = None
+        if self.labels is not None:
+            positive, weight = self.labels.at(episode.id, tick)
+            if positive and float(torch.rand(())) < self.tag_probability:
+                sample["instruction"] = tagged(sample["instruction"])
+        features = sample_features(self.config, self.normalizer, self.tokenizer, sample, **self.lengths)
+        if weight is not None:
+            features["weight"] = np.array(weight, np.float32)
+        return to_tensors(features)
 
 
 def sample_tiers(samples: SampleDataset) -> np.ndarray:

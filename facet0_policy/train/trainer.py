@@ -28,7 +28,7 @@ from safetensors.torch import load_file, save_file
 from torch import Tensor, nn
 from torch.utils.data import DataLoader, WeightedRandomSampler
 
-from facet0_policy.checkpoint import load_checkpoint, save_checkpoint
+from facet0_policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from facet0_policy.data.config import SampleConfig
 from facet0_policy.data.store import Manifest
 from facet0_policy.data.transforms import fit_normalizer, offsets_centred
@@ -37,9 +37,9 @@ from facet0_policy.model.coarse import CoarsePolicyModel
 from facet0_policy.model.config import CoarseModelConfig, RefinementModelConfig
 from facet0_policy.model.inputs import REQUIRED_STATS
 from facet0_policy.model.refinement import RefinementModel
-from facet0_policy.model.vocab import Tokenizer, task_vocabulary
+from facet0_policy.model.vocab import Tokenizer, guided_vocabulary, task_vocabulary
 from facet0_policy.train.config import TrainConfig
-from facet0_policy.train.data import ModelSamples, StateNoise, mixture_weights, sample_tiers
+from facet0_policy.train.data import ModelSamples, SampleLabels, StateNoise, mixture_weights, sample_tiers
 
 _LOG = logging.getLogger("facet0.train")
 LOG_FILE = "train_log.csv"
@@ -49,6 +49,8 @@ RESUME_DIR = "resume"
 LOG_FIELDS = ("step", "wall_s", "steps_per_s", "lr", "train_action", "train_wrench", "train_semantic",
               "val_action", "val_wrench", "val_semantic", "val_answer_accuracy", "val_position_mm")
 _LENGTH_FIELDS = ("instruction_length", "max_subgoals", "answer_length")
+# the coarse model's tensors with one row per vocabulary word (grown when a fine-tune adds a word: the tag)
+VOCABULARY_ROWS = ("word_embedding.weight", "answer_out.weight", "answer_out.bias")
 
 
 @dataclass(frozen=True)
@@ -72,9 +74,12 @@ class Distributed:
         return Distributed(torch.distributed.get_rank(), world)
 
 
-def model_config(config: TrainConfig, dataset: SampleConfig) -> CoarseModelConfig | RefinementModelConfig:
-    """The model configuration: the train config's ``model`` fields with the dataset's layout and the vocabulary."""
-    fields = {"vocabulary": task_vocabulary(), "horizon": dataset.horizon, "history_length": dataset.history_length,
+def model_config(config: TrainConfig, dataset: SampleConfig, guided: bool = False
+                 ) -> CoarseModelConfig | RefinementModelConfig:
+    """The model configuration: the train config's ``model`` fields with the dataset's layout and the vocabulary
+    (with the positive tag when ``guided``: value refinement)."""
+    vocabulary = guided_vocabulary(task_vocabulary()) if guided else task_vocabulary()
+    fields = {"vocabulary": vocabulary, "horizon": dataset.horizon, "history_length": dataset.history_length,
               **config.model}
     if config.kind == "coarse":
         fields.setdefault("views", dataset.views)
@@ -190,17 +195,21 @@ class Trainer:
         device: "cpu", "cuda" or "cuda:N".
         init: a checkpoint folder whose weights and statistics start the run (fine-tuning), or None.
         progress: draw a progress bar (rank 0).
+        labels: value refinement's per-sample weights and positive labels (coarse only; the vocabulary then
+            gains the positive tag), or None for plain imitation.
     """
 
     def __init__(self, config: TrainConfig, dataset: Path, output: Path, device: str = "cpu",
-                 init: Path | None = None, progress: bool = True) -> None:
+                 init: Path | None = None, progress: bool = True, labels: SampleLabels | None = None) -> None:
         self.config, self.dataset, self.output = config, Path(dataset), Path(output)
         self.device = torch.device(device)
         self.progress = progress
         torch.set_num_threads(config.threads or os.cpu_count() or 1)
         self.dist = Distributed.from_env(self.device)
         manifest = Manifest.load(self.dataset)
-        self.model_config = model_config(config, manifest.config)
+        if labels is not None and config.kind != "coarse":
+            raise ValueError(f"value-refinement labels train the coarse model, not a {config.kind} one")
+        self.model_config = model_config(config, manifest.config, guided=labels is not None)
         self.tokenizer = Tokenizer(self.model_config.vocabulary)
         resume = self.output / CHECKPOINT_DIR
         start = resume if (resume / "checkpoint.json").exists() else init
@@ -215,7 +224,8 @@ class Trainer:
         noise = StateNoise(config.state_noise_m, config.state_noise_probability) if config.state_noise_m else None
         self.train_set, self.val_set = (ModelSamples(self.dataset, split, self.model_config, self.normalizer,
                                                      self.tokenizer, lengths, config.action_target,
-                                                     noise if split == "train" else None)
+                                                     noise if split == "train" else None, labels,
+                                                     config.tag_probability)
                                         for split in ("train", "val"))
         if len(self.train_set) == 0:
             raise ValueError(f"{self.dataset}: the train split has no samples")
@@ -237,8 +247,9 @@ class Trainer:
         checkpoint = load_checkpoint(folder, kind=self.config.kind, required_stats=REQUIRED_STATS,
                                      expect={k: list(v) if isinstance(v, tuple) else v
                                              for k, v in self.model_config.to_dict().items()
-                                             if k in ("columns", "horizon", "history_length", "views", "vocabulary")})
-        self.model.load_state_dict(checkpoint.state_dict)
+                                             if k in ("columns", "horizon", "history_length", "views")})
+        self.model.load_state_dict(self._grown(checkpoint.state_dict,
+                                               tuple(checkpoint.model_config.get("vocabulary", ())), folder))
         chunk = checkpoint.normalizer.stats["relative_chunk"]
         trained = (_layout(chunk.mean.ndim == 2), checkpoint.train_config.get("action_target", "commanded"),
                    _origin(offsets_centred(chunk)))
@@ -248,6 +259,27 @@ class Trainer:
                       "for %s of the %s pose about their %s: fitting them again", folder, *trained, *wanted)
             return self._fit_normalizer()
         return checkpoint.normalizer
+
+    def _grown(self, state: dict[str, Tensor], vocabulary: tuple[str, ...], folder: Path) -> dict[str, Tensor]:
+        """``state`` with its per-word rows moved to this model's vocabulary, a word it lacks (the tag) keeping
+        its fresh initialisation; CheckpointError where the checkpoint has a word this vocabulary lacks."""
+        wanted = self.model_config.vocabulary
+        if vocabulary == wanted:
+            return state
+        lost = [w for w in vocabulary if w not in wanted]
+        if lost or not vocabulary:
+            raise CheckpointError(f"{folder}: model_config.vocabulary has {len(vocabulary)} words, {lost or 'none'} "
+                                  f"of them not in this run's vocabulary of {len(wanted)}: the model would lose them")
+        rows = torch.tensor([wanted.index(w) for w in vocabulary])
+        fresh, state = self.model.state_dict(), dict(state)
+        for key in VOCABULARY_ROWS:
+            if key in state:
+                grown = fresh[key].clone()
+                grown[rows] = state[key]
+                state[key] = grown
+        _LOG.info("%s: vocabulary of %d words grown to %d (%s)", folder, len(vocabulary), len(wanted),
+                  ", ".join(w for w in wanted if w not in vocabulary))
+        return state
 
     def batches(self) -> Iterator[dict[str, Tensor]]:
         """Training batches drawn under the mixture pyramid, seeded by the seed, the rank and the step."""

@@ -77,10 +77,11 @@ class CellParams:
 
 def policy_parameters(policy: ResolvedPolicy) -> dict[str, dict[str, Any]]:
     """The policy nodes' parameters a named policy sets: node -> {"backend", "checkpoint"} (and the coarse node's
-    "execution_horizon_s"). Every mode takes
+    "execution_horizon_s" and "guidance_scale"). Every mode takes
     them from here: the plain loop (:meth:`CellParams.with_policy`), lockstep and realtime (node overrides)."""
     return {"coarse_policy": {"backend": policy.coarse_backend, "checkpoint": policy.coarse_checkpoint,
-                              "execution_horizon_s": policy.execution_horizon_s},
+                              "execution_horizon_s": policy.execution_horizon_s,
+                              "guidance_scale": policy.guidance_scale},
             "refinement_expert": {"backend": policy.refinement_backend, "checkpoint": policy.refinement_checkpoint}}
 
 

@@ -1,9 +1,11 @@
-"""coarse_policy parameters: the shared policy parameters, its 5–10 Hz rate, the camera frame age and the
-execution horizon."""
+"""coarse_policy parameters: the shared policy parameters, its 5–10 Hz rate, the camera frame age, the
+execution horizon and the guidance scale."""
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
+from facet0_policy.interface import BackendConfig
 from facet0_ros.config.policy import PolicyNodeConfig
 from facet0_ros.params import param
 
@@ -18,3 +20,9 @@ class CoarsePolicyConfig(PolicyNodeConfig):
                                             "chunk at every decision); a learned chunk's first rows carry little "
                                             "motion, and replaced at 10 Hz they can stall the arm", unit="s",
                                        range=(0.0, 2.0))
+    guidance_scale: float = param(0.0, "s of classifier-free guidance of a value-refined flow policy: the chunk's "
+                                       "flow follows v_u + s (v_c - v_u), two branches per step (0: the unguided "
+                                       "policy exactly, one branch)", range=(0.0, 10.0))
+
+    def backend_config(self) -> BackendConfig:
+        return dataclasses.replace(super().backend_config(), guidance_scale=self.guidance_scale)

@@ -2,6 +2,7 @@
 backend, and the Wilson interval the reports print."""
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import subprocess
@@ -25,7 +26,7 @@ from facet0_policy.presets import (
     resolve_policy,
 )
 from facet0_ros.config.cell import CellParams
-from facet0_ros.tooling import format_rate, wilson_interval
+from facet0_ros.tooling import format_rate, policy_from_args, wilson_interval
 from facet0_sim.tasks import TASKS
 
 REPO = Path(__file__).resolve().parents[2]
@@ -125,6 +126,17 @@ def test_the_cell_params_take_both_slots_from_the_policy(shipped) -> None:
     # a learned policy runs each coarse chunk for its execution horizon; the scripted expert re-plans every decision
     assert params.coarse_policy.execution_horizon_s == LEARNED_EXECUTION_HORIZON_S > 0.0
     assert shipped_params.with_policy(resolve_policy("scripted")).coarse_policy.execution_horizon_s == 0.0
+
+
+def test_a_guidance_scale_reaches_the_coarse_node_and_the_label_and_is_checked(shipped) -> None:
+    args = argparse.Namespace(policy="align", checkpoint=None, refinement_checkpoint=None, guidance_scale=1.5)
+    policy = policy_from_args(args, registered=("flow", "flow-refine"))
+    assert policy.guidance_scale == 1.5 and policy.label == "align (s = 1.5)"
+    params = CellParams.load().with_policy(policy)
+    assert params.coarse_policy.guidance_scale == 1.5 and params.coarse_policy.backend_config().guidance_scale == 1.5
+    assert CellParams.load().with_policy(resolve_policy("align")).coarse_policy.guidance_scale == 0.0
+    with pytest.raises(ValueError, match="--guidance-scale 11.0: allowed"):
+        policy_from_args(argparse.Namespace(**{**vars(args), "guidance_scale": 11.0}), registered=("flow",))
 
 
 def test_the_checkpoints_folder_is_package_data_of_facet0_policy() -> None:
