@@ -20,6 +20,7 @@ COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("params", "facet0_ros.config.cli"),
     ("demos", "facet0_ros.demos.cli"),
     ("rollouts", "facet0_ros.demos.rollouts"),
+    ("refine", "facet0_ros.refine"),
     ("dataset", "facet0_policy.data.cli"),
     ("train", "facet0_policy.train.cli"),
 )

@@ -1,11 +1,13 @@
 """The distributional Action–Wrench critic Z_psi(h, Y) (the paper's "Interaction Valuation" and its appendix).
 
-Z_psi reads the semantic–contact representation h of an observation and a whole proposal Y = [A | W_hat]
-(H x 13: the action chunk and the wrench it is expected to cause) and predicts the distribution of the return of
-executing it, as a categorical distribution over fixed atoms (C51, Bellemare et al. 2017); its mean is
-Q_psi = E[Z_psi], and V_psi(h) is the mean of Q over the policy's own proposals. Four auxiliary heads share the
-trunk: the near-future wrench, the contact intensity c_t, the within-contact progress and a success-ranking
-logit, so that observations that agree on progress but disagree on contact are apart in the trunk.
+Z_psi reads the semantic–contact representation h of an observation and a whole proposal Y = [A | W_hat] (the
+action chunk and the wrench it is expected to cause, as the coarse policy generates it: the normalised relative
+chunk, H x 16, the seven action columns in their continuous form of ten and the six wrench columns) and
+predicts the distribution of the return of executing it, as a categorical distribution over fixed atoms (C51,
+Bellemare et al. 2017); its mean is Q_psi = E[Z_psi], and V_psi(h) is the mean of Q over the policy's own
+proposals. Four auxiliary heads share the trunk: the near-future wrench, the contact intensity c_t, the chain's
+progress and a success-ranking logit, so that observations that agree on progress but disagree on contact are
+apart in the trunk.
 ``read_wrench=False`` is the baseline critic that sees the action columns only (vision and state).
 
 Training is distributional TD on stored rollouts (:func:`distributional_td_loss`): the target
@@ -19,9 +21,10 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
+from facet0_policy.model.config import ACTION_WIDTH, RELATIVE_WIDTH
 from facet0_policy.model.layers import mlp
 
-ACTION_COLUMNS, PROPOSAL_COLUMNS = 7, 13
+ACTION_COLUMNS, PROPOSAL_COLUMNS = ACTION_WIDTH, RELATIVE_WIDTH
 
 
 @dataclass(frozen=True)
@@ -83,7 +86,7 @@ class ActionWrenchCritic(nn.Module):
         self.register_buffer("support", torch.linspace(config.v_min, config.v_max, config.atoms), persistent=False)
 
     def forward(self, representation: Tensor, proposal: Tensor) -> CriticOutput:
-        """``representation`` (B, D), ``proposal`` (B, H, 13): the critic's output for each pair."""
+        """``representation`` (B, D), ``proposal`` (B, H, 16): the critic's output for each pair."""
         chunk = proposal[..., : self.config.columns].flatten(1)
         trunk = self.trunk(torch.cat([self.representation_in(representation), self.proposal_in(chunk)], -1))
         aux = self.aux_head(trunk)
@@ -95,7 +98,7 @@ class ActionWrenchCritic(nn.Module):
         return F.softmax(self(representation, proposal).logits, -1) @ self.support
 
     def value(self, representation: Tensor, proposals: Tensor) -> Tensor:
-        """V_psi(h): (B,), the mean of Q over ``proposals`` (B, K, H, 13), the policy's own for each h."""
+        """V_psi(h): (B,), the mean of Q over ``proposals`` (B, K, H, 16), the policy's own for each h."""
         b, k = proposals.shape[:2]
         flat = representation[:, None].expand(-1, k, -1).flatten(0, 1)
         return self.q(flat, proposals.flatten(0, 1)).view(b, k).mean(1)

@@ -9,7 +9,7 @@ import numpy as np
 from facet0_policy.data.bag import Episode
 from facet0_policy.data.sampling import Timeline
 from facet0_policy.refine.credit import CreditConfig, contact_intensity
-from facet0_policy.refine.reward import JudgeTrace, RewardConfig, step_rewards
+from facet0_policy.refine.reward import JudgeTrace, RewardConfig, chain_progress, step_rewards
 
 
 def judge_trace(episode: Episode) -> JudgeTrace:
@@ -42,6 +42,7 @@ class EpisodeLabels:
             contact flag also counts a part resting on its feeder).
         intervened: (T,) the tick falls in a supervisor's segment (``/demo/intervention``).
         terminal: the trial ended in a terminal state (its chain complete); a timeout is a truncation.
+        progress: (T,) the share of the sub-goal chain complete at the tick (the critic's progress head).
     """
 
     rewards: np.ndarray
@@ -49,6 +50,13 @@ class EpisodeLabels:
     in_contact: np.ndarray
     intervened: np.ndarray
     terminal: bool
+    progress: np.ndarray
+
+    @property
+    def subgoal_reached(self) -> np.ndarray:
+        """(T,) bool: the sub-goal in force at the tick is completed later in the episode (the success ranking's
+        label: it tells a frame on the way to a completion from one that stalls, where the whole trial fails)."""
+        return self.progress < self.progress[-1] if len(self.progress) else np.zeros(0, bool)
 
     @property
     def episode_return(self) -> float:
@@ -64,6 +72,7 @@ def label_episode(episode: Episode, timeline: Timeline, reward: RewardConfig, cr
     intervened = np.zeros(timeline.ticks, bool)
     for segment in episode.interventions:
         intervened |= segment.covers(ticks)
-    return EpisodeLabels(rewards=episode_rewards(episode, ticks, reward), intensity=intensity,
+    trace = judge_trace(episode)
+    return EpisodeLabels(rewards=step_rewards(trace, reward, ticks), intensity=intensity,
                          in_contact=intensity >= credit.contact_threshold, intervened=intervened,
-                         terminal=bool(episode.success))
+                         terminal=bool(episode.success), progress=chain_progress(trace, ticks))

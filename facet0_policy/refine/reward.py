@@ -110,8 +110,22 @@ def step_rewards(trace: JudgeTrace, config: RewardConfig, tick_times_s: np.ndarr
     if tick_times_s is None:
         return progress - config.alpha * excess
     ticks = np.asarray(tick_times_s, float)
-    slot = np.minimum(np.searchsorted(ticks, trace.time_s, side="left"), len(ticks) - 1)
+    slot = tick_slots(trace, ticks)
     earned, worst = np.zeros(len(ticks)), np.zeros(len(ticks))
     np.add.at(earned, slot, progress)
     np.maximum.at(worst, slot, excess)
     return earned - config.alpha * worst
+
+
+def tick_slots(trace: JudgeTrace, tick_times_s: np.ndarray) -> np.ndarray:
+    """(steps,) the tick each verdict counts at: the first at or after it (past the last tick: the last)."""
+    ticks = np.asarray(tick_times_s, float)
+    return np.minimum(np.searchsorted(ticks, trace.time_s, side="left"), len(ticks) - 1)
+
+
+def chain_progress(trace: JudgeTrace, tick_times_s: np.ndarray) -> np.ndarray:
+    """(T,) the share of the sub-goal chain complete at each tick, in [0, 1] (verdicts counted as step_rewards
+    counts them)."""
+    done = np.zeros(len(tick_times_s))
+    np.add.at(done, tick_slots(trace, tick_times_s), trace.completions().astype(float))
+    return np.cumsum(done) / max(len(trace.verbs), 1)

@@ -48,6 +48,9 @@ class EpisodePlan:
         rollout: a learned policy's name that drives the whole episode (a policy rollout; "" for the expert).
         intervene: in a rollout, the supervisor takes over where the rollout leaves a sub-goal's envelope
             (facet0_ros.demos.intervention).
+        checkpoint: the rollout policy's coarse checkpoint instead of its preset's ("": the preset's; a round of
+            ``facet0 refine`` rolls out the previous round's).
+        guidance_scale: the rollout's coarse guidance scale instead of its preset's (None: the preset's).
     """
 
     task: str
@@ -56,6 +59,13 @@ class EpisodePlan:
     takeover: str = ""
     rollout: str = ""
     intervene: bool = False
+    checkpoint: str = ""
+    guidance_scale: float | None = None
+
+    @property
+    def kind(self) -> tuple[str, str, bool, str, float | None]:
+        """What a recorder is built for: takeover, rollout, intervene, checkpoint, guidance_scale."""
+        return self.takeover, self.rollout, self.intervene, self.checkpoint, self.guidance_scale
 
     @property
     def name(self) -> str:
@@ -145,20 +155,26 @@ class PlainRecorder:
         takeover: a learned policy's name: every episode is a takeover episode of it ("" for none).
         rollout: a learned policy's name: every episode is a rollout of it ("" for the expert's episodes).
         intervene: in a rollout, the supervisor takes over where it leaves a sub-goal's envelope.
+        checkpoint, guidance_scale: the rollout policy's coarse checkpoint and guidance scale instead of its
+            preset's ("", None: the preset's).
     """
 
     def __init__(self, task: str, params_dir: str = "", max_trial_time: float = 40.0, takeover: str = "",
-                 rollout: str = "", intervene: bool = False) -> None:
+                 rollout: str = "", intervene: bool = False, checkpoint: str = "",
+                 guidance_scale: float | None = None) -> None:
         from facet0_ros.cell_loop import CellLoop, LoopConfig  # noqa: PLC0415 (the sim loads mujoco: only in a worker)
         from facet0_ros.config.cell import CellParams  # noqa: PLC0415 (with the loop)
 
-        self.task, self.kind, self.params_dir = task, (takeover, rollout, intervene), params_dir
+        self.task, self.params_dir = task, params_dir
+        self.kind = (takeover, rollout, intervene, checkpoint, guidance_scale)
         params = CellParams.load(params_dir or None)
         self.switch, backends = None, None
         if takeover or rollout:
             from facet0_policy.presets import resolve_policy  # noqa: PLC0415 (with the loop)
 
-            policy = resolve_policy(takeover or rollout)
+            policy = resolve_policy(takeover or rollout, checkpoint=checkpoint or None)
+            if guidance_scale is not None:
+                policy = dataclasses.replace(policy, guidance_scale=guidance_scale)
             if rollout:
                 params = params.with_policy(policy)
             if takeover or intervene:
@@ -185,9 +201,9 @@ class PlainRecorder:
         from facet0_ros.bag.sink import MessageBag  # noqa: PLC0415 (rclpy serialization: only in a worker)
         from facet0_ros.demos.perturbation import RecoveryPerturbation  # noqa: PLC0415 (pinocchio: only in a worker)
 
-        if (plan.takeover, plan.rollout, plan.intervene) != self.kind:
-            raise ValueError(f"{plan.name}: takeover {plan.takeover!r}, rollout {plan.rollout!r}, intervene "
-                             f"{plan.intervene}, but this recorder was built for {self.kind}")
+        if plan.kind != self.kind:
+            raise ValueError(f"{plan.name}: (takeover, rollout, intervene, checkpoint, guidance_scale) = {plan.kind}, "
+                             f"but this recorder was built for {self.kind}")
         partial = _fresh(out_dir / PARTIAL_DIR / plan.name)
         bag = MessageBag(partial, DEMO_TOPICS, _custom_data(plan, PLAIN))
         perturbation = self.switch or (RecoveryPerturbation(self.loop.spec) if plan.perturbed else None)
@@ -295,7 +311,7 @@ def record_batch(plans: Sequence[EpisodePlan], out_dir: str, mode: str, params_d
             yield record_lockstep(plan, out, params_dir, max_trial_time)
         return
     first = plans[0]
-    recorder = PlainRecorder(first.task, params_dir, max_trial_time, first.takeover, first.rollout, first.intervene)
+    recorder = PlainRecorder(first.task, params_dir, max_trial_time, *first.kind)
     try:
         for plan in plans:
             yield recorder.record(plan, out)

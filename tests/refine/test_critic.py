@@ -7,7 +7,13 @@ import copy
 import pytest
 import torch
 
-from facet0_policy.refine.critic import ActionWrenchCritic, CriticConfig, distributional_td_loss, project_distribution
+from facet0_policy.refine.critic import (
+    ACTION_COLUMNS,
+    ActionWrenchCritic,
+    CriticConfig,
+    distributional_td_loss,
+    project_distribution,
+)
 
 
 @pytest.fixture(autouse=True)
@@ -53,14 +59,14 @@ def test_a_return_that_splits_into_success_and_failure_keeps_both_modes() -> Non
     config = CriticConfig(representation_width=2, horizon=2, width=32, atoms=25, v_min=-1.0, v_max=11.0)
     critic = ActionWrenchCritic(config)
     h = torch.eye(2)
-    proposal = torch.zeros(64, 2, 13)
+    proposal = torch.zeros(64, 2, 16)
 
     def draw():
         which = torch.randint(0, 2, (64,))  # state 0: success (10) or failure (0) by a coin; state 1: always 4
         rewards = torch.where(which == 0, 10.0 * torch.randint(0, 2, (64,)).float(), torch.full((64,), 4.0))
         return h[which], proposal, rewards, torch.ones(64, dtype=torch.bool), h[which], proposal
 
-    _train(critic, draw, 400, gamma=0.9)
+    _train(critic, draw, 800, gamma=0.9)
     with torch.no_grad():
         probs = torch.softmax(critic(h, proposal[:2]).logits, -1)
         q = critic.q(h, proposal[:2])
@@ -76,7 +82,7 @@ def test_td_bootstraps_through_a_non_terminal_step_and_stops_at_a_terminal_one()
     config = CriticConfig(representation_width=2, horizon=2, width=32, atoms=41, v_min=-1.0, v_max=4.0)
     critic = ActionWrenchCritic(config)
     h0, h1 = torch.tensor([[1.0, 0.0]]), torch.tensor([[0.0, 1.0]])
-    proposal = torch.zeros(32, 2, 13)
+    proposal = torch.zeros(32, 2, 16)
 
     def draw():  # s0 -(r=1)-> s1 -(r=2, terminal)
         first = torch.arange(32) % 2 == 0
@@ -92,14 +98,14 @@ def test_td_bootstraps_through_a_non_terminal_step_and_stops_at_a_terminal_one()
 def test_the_baseline_critic_does_not_read_the_wrench_columns_and_the_value_averages_the_proposals() -> None:
     torch.manual_seed(2)
     h = torch.randn(3, 8)
-    proposal = torch.randn(3, 5, 13)
+    proposal = torch.randn(3, 5, 16)
     other_wrench = proposal.clone()
-    other_wrench[..., 7:] += 1.0
+    other_wrench[..., ACTION_COLUMNS:] += 1.0
     joint, vision = (ActionWrenchCritic(CriticConfig(8, horizon=5, width=16, read_wrench=r)) for r in (True, False))
     with torch.no_grad():
         assert not torch.allclose(joint.q(h, proposal), joint.q(h, other_wrench))
         assert torch.allclose(vision.q(h, proposal), vision.q(h, other_wrench))
-        proposals = torch.stack([proposal, other_wrench], 1)  # (B, K = 2, H, 13)
+        proposals = torch.stack([proposal, other_wrench], 1)  # (B, K = 2, H, 16)
         expected = (joint.q(h, proposal) + joint.q(h, other_wrench)) / 2
         assert torch.allclose(joint.value(h, proposals), expected, atol=1e-6)
         out = joint(h, proposal)
