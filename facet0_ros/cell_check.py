@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import statistics
@@ -69,6 +70,9 @@ def add_parser(subparsers: Any) -> None:
                        help="worker processes (default: 1)")
     add_policy_arguments(check)
     check.add_argument("--json", action="store_true", help="print one JSON object per task on stdout")
+    check.add_argument("--fixture-params", type=Path, default=None, metavar="FILE",
+                       help="YAML of fixture overrides, an unseen part (e.g. params/adapt/ram_unseen.yaml): "
+                            "cell_sim's fixture_params_file")
     check.add_argument("--trials-json", type=Path, metavar="FILE",
                        help="also write every trial's report (result, sub-goals, jump, latency) to FILE")
     check.set_defaults(func=run_check)
@@ -77,7 +81,7 @@ def add_parser(subparsers: Any) -> None:
     evaluate.add_parser(commands)
 
 
-Job = tuple[str, tuple[int, ...], ResolvedPolicy]  # task, seeds, policy
+Job = tuple[str, tuple[int, ...], ResolvedPolicy, str]  # task, seeds, policy, fixture params file ("": the task's)
 
 
 def _run_trials(job: Job) -> list[dict]:
@@ -86,8 +90,11 @@ def _run_trials(job: Job) -> list[dict]:
     from facet0_ros.cell_loop import CellLoop  # noqa: PLC0415 (the loop loads the sim, mujoco: only when a check runs, not for facet0 --help)
     from facet0_ros.config.cell import CellParams  # noqa: PLC0415 (with the loop)
 
-    task, seeds, policy = job
-    loop = CellLoop(task, params=CellParams.load().with_policy(policy))
+    task, seeds, policy, fixture = job
+    params = CellParams.load().with_policy(policy)
+    if fixture:
+        params = dataclasses.replace(params, cell_sim=dataclasses.replace(params.cell_sim, fixture_params_file=fixture))
+    loop = CellLoop(task, params=params)
     try:
         return [_report_dict(loop.run_trial(seed)) for seed in seeds]
     finally:
@@ -143,16 +150,12 @@ def run_check(args: argparse.Namespace) -> int:
         print(f"facet0 cell check: error: {error.args[0] if error.args else error}", file=sys.stderr)
         return 2
     tasks = args.task
-    seeds = tuple(range(args.seed, args.seed + args.trials))
-    jobs = [(task, seeds[i:i + JOB_TRIALS], policy) for task in tasks for i in range(0, len(seeds), JOB_TRIALS)]
-    by_task: dict[str, list[dict]] = {task: [] for task in tasks}
-    progress = _Progress(len(tasks) * len(seeds))
-    from facet0_ros.workers import run_jobs  # noqa: PLC0415 (multiprocessing: only when a check runs)
-
-    for task, reports in run_jobs(_run_job, jobs, args.jobs):
-        by_task[task].extend(reports)
-        progress.update(task, reports)
-    summaries = [summarise(task, sorted(by_task[task], key=lambda r: r["seed"]), policy) for task in tasks]
+    fixture = str(args.fixture_params.resolve()) if args.fixture_params else ""
+    if fixture and not args.fixture_params.is_file():
+        print(f"facet0 cell check: error: --fixture-params {args.fixture_params}: no such file", file=sys.stderr)
+        return 2
+    by_task = run_trials(policy, tasks, tuple(range(args.seed, args.seed + args.trials)), args.jobs, fixture)
+    summaries = [summarise(task, by_task[task], policy) for task in tasks]
     if args.trials_json:
         args.trials_json.write_text(json.dumps({"policy": policy.report_fields(), "trials": by_task}, indent=1),
                                     encoding="utf-8")
@@ -162,6 +165,23 @@ def run_check(args: argparse.Namespace) -> int:
     else:
         print(format_table(summaries))
     return 0
+
+
+def run_trials(policy: ResolvedPolicy, tasks: Sequence[str], seeds: Sequence[int], jobs: int,
+               fixture_params: str = "") -> dict[str, list[dict]]:
+    """Task -> the reports of its trials (by seed) under ``policy``, in ``jobs`` worker processes, with a progress
+    line per finished batch; ``fixture_params`` a YAML of fixture overrides (an unseen part; "" for none)."""
+    from facet0_ros.workers import run_jobs  # noqa: PLC0415 (multiprocessing: only when a check runs)
+
+    seeds = tuple(seeds)
+    work = [(task, seeds[i:i + JOB_TRIALS], policy, fixture_params) for task in tasks
+            for i in range(0, len(seeds), JOB_TRIALS)]
+    by_task: dict[str, list[dict]] = {task: [] for task in tasks}
+    progress = _Progress(len(tasks) * len(seeds))
+    for task, reports in run_jobs(_run_job, work, jobs):
+        by_task[task].extend(reports)
+        progress.update(task, reports)
+    return {task: sorted(reports, key=lambda r: r["seed"]) for task, reports in by_task.items()}
 
 
 def _run_job(job: Job) -> tuple[str, list[dict]]:

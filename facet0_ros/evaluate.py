@@ -77,7 +77,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
             for i in range(0, len(seeds), JOB_TRIALS):
                 batch = tuple(seeds[i:i + JOB_TRIALS])
                 if not _batch_file(args.output, name, task, batch[0]).exists():
-                    jobs.append((name, (task, batch, policy)))
+                    jobs.append((name, (task, batch, policy, "")))
     print(f"[cell evaluate] {len(jobs)} batch(es) of up to {JOB_TRIALS} trials to run", file=sys.stderr)
     for done, (name, task, reports) in enumerate(run_jobs(_evaluate_job, jobs, args.jobs), 1):
         first = min(r["seed"] for r in reports)

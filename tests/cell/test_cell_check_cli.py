@@ -19,6 +19,9 @@ from facet0_policy.presets import resolve_policy
 from facet0_ros import cli, workers
 from facet0_ros.cell_check import TaskSummary, format_table, summarise
 from facet0_ros.policy_backend import SCRIPTED
+from facet0_ros.share import params_dir
+from facet0_sim.tasks.params import load_fixture_params
+from facet0_sim.tasks.ram import DEFAULT_PARAMS
 
 
 def _report(seed: int, success: bool, verbs: tuple[str, ...], completed: int) -> dict:
@@ -104,6 +107,17 @@ def test_a_policy_whose_backend_is_not_installed_fails_naming_the_backend(capsys
     assert cli.main(["cell", "check", "--policy", "learned"]) == 2
     assert re.search(r"policy 'learned -> align': the coarse slot's backend 'flow' is not registered "
                      r"\(registered: .*scripted", capsys.readouterr().err)
+
+
+def test_an_unseen_part_file_is_checked_before_any_trial_and_loads_on_the_tasks_defaults(capsys, no_trials,
+                                                                                          tmp_path) -> None:
+    assert cli.main(["cell", "check", "--fixture-params", str(tmp_path / "nope.yaml")]) == 2
+    err = capsys.readouterr().err
+    assert "--fixture-params" in err and "no such file" in err
+    unseen = load_fixture_params(params_dir() / "adapt" / "ram_unseen.yaml", DEFAULT_PARAMS)
+    assert unseen.part_mass != DEFAULT_PARAMS.part_mass and unseen.latch_thresholds != DEFAULT_PARAMS.latch_thresholds
+    assert unseen.part_friction != DEFAULT_PARAMS.part_friction
+    assert unseen.latch_stiffness != DEFAULT_PARAMS.latch_stiffness
 
 
 def test_json_output_is_one_object_per_task_naming_the_policy(capsys) -> None:
