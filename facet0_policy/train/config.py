@@ -55,6 +55,9 @@ class TrainConfig:
         tag_probability: value refinement only (a run given per-sample labels): the share of a positive frame's
             draws that carry the positive tag in its instruction (the guided branch); its other draws and every
             other frame train the unguided branch, so that branch sees the whole data distribution.
+        target_clip: a target row whose normalised action (or wrench) columns reach beyond this many standard
+            deviations does not train them (its mask is cleared); 0: none. Rollouts, unlike demonstrations,
+            hold rows far off the statistics the model was fitted on (a target pressed into contact, a handover).
     """
 
     kind: str
@@ -83,6 +86,7 @@ class TrainConfig:
     state_noise_m: float = 0.0
     state_noise_probability: float = 0.5
     tag_probability: float = 0.5
+    target_clip: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -101,6 +105,7 @@ class TrainConfig:
         check_range("TrainConfig", "state_noise_m", self.state_noise_m, 0.0, 0.1)
         check_range("TrainConfig", "state_noise_probability", self.state_noise_probability, 0.0, 1.0)
         check_range("TrainConfig", "tag_probability", self.tag_probability, 0.0, 1.0)
+        check_range("TrainConfig", "target_clip", self.target_clip, 0.0, 1000.0)
         unknown = sorted(set(self.mixture) - set(TIERS))
         if unknown:
             raise ValueError(f"TrainConfig.mixture: unknown tier(s) {unknown}, allowed {TIERS}")

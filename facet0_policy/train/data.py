@@ -12,7 +12,7 @@ from torch.utils.data import Dataset
 
 from facet0_policy.data.loader import SampleDataset, to_tensors
 from facet0_policy.interface import Normalizer
-from facet0_policy.model.config import EncoderConfig
+from facet0_policy.model.config import ACTION_WIDTH, EncoderConfig
 from facet0_policy.model.inputs import sample_features
 from facet0_policy.model.vocab import Tokenizer, tagged
 from facet0_policy.train.config import TIERS
@@ -90,16 +90,18 @@ class ModelSamples(Dataset):
             the offset position), or None.
         labels: value refinement's labels (each sample then has a ``weight``, and a positive one its instruction
             tagged with probability ``tag_probability``), or None.
+        target_clip: rows whose normalised action (wrench) columns reach beyond it train no action (wrench)
+            term; 0: none (TrainConfig.target_clip).
     """
 
     def __init__(self, root: Path, split: str, config: EncoderConfig, normalizer: Normalizer, tokenizer: Tokenizer,
                  lengths: Mapping[str, int], action_target: str = "commanded",
                  state_noise: StateNoise | None = None, labels: SampleLabels | None = None,
-                 tag_probability: float = 0.5) -> None:
+                 tag_probability: float = 0.5, target_clip: float = 0.0) -> None:
         self.samples = SampleDataset(root, split, images=False, action_target=action_target)
         self.config, self.normalizer, self.tokenizer, self.lengths = config, normalizer, tokenizer, dict(lengths)
         self.state_noise = state_noise
-        self.labels, self.tag_probability = labels, tag_probability
+        self.labels, self.tag_probability, self.target_clip = labels, tag_probability, target_clip
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -116,9 +118,19 @@ class ModelSamples(Dataset):
             if positive and float(torch.rand(())) < self.tag_probability:
                 sample["instruction"] = tagged(sample["instruction"])
         features = sample_features(self.config, self.normalizer, self.tokenizer, sample, **self.lengths)
+        if self.target_clip > 0:
+            clip_rows(features, self.target_clip)
         if weight is not None:
             features["weight"] = np.array(weight, np.float32)
         return to_tensors(features)
+
+
+def clip_rows(features: dict[str, np.ndarray], clip: float) -> None:
+    """Clear the action (wrench) mask of the target rows whose normalised action (wrench) columns reach beyond
+    ``clip``, in place."""
+    target = np.abs(features["target"])
+    features["action_mask"] = features["action_mask"] & (target[:, :ACTION_WIDTH].max(1) <= clip)
+    features["wrench_mask"] = features["wrench_mask"] & (target[:, ACTION_WIDTH:].max(1) <= clip)
 
 
 def sample_tiers(samples: SampleDataset) -> np.ndarray:

@@ -225,7 +225,7 @@ class Trainer:
         self.train_set, self.val_set = (ModelSamples(self.dataset, split, self.model_config, self.normalizer,
                                                      self.tokenizer, lengths, config.action_target,
                                                      noise if split == "train" else None, labels,
-                                                     config.tag_probability)
+                                                     config.tag_probability, config.target_clip)
                                         for split in ("train", "val"))
         if len(self.train_set) == 0:
             raise ValueError(f"{self.dataset}: the train split has no samples")

@@ -17,7 +17,7 @@ from tiny_policy import tiny_config, tiny_dataset
 from facet0_policy.checkpoint import load_checkpoint
 from facet0_policy.data.loader import SampleDataset
 from facet0_policy.train.config import TrainConfig
-from facet0_policy.train.data import ModelSamples, StateNoise, mixture_weights, sample_tiers
+from facet0_policy.train.data import ModelSamples, StateNoise, clip_rows, mixture_weights, sample_tiers
 from facet0_policy.train.trainer import LOG_FILE, Trainer, branches, learning_rate
 from facet0_ros.cli import main as facet0
 
@@ -177,3 +177,15 @@ def test_state_noise_offsets_the_state_and_the_relative_target_together(tmp_path
     assert np.array_equal(StateNoise(0.02, 0.0)(np.ones(7)), np.ones(7))  # probability 0: untouched
     with pytest.raises(ValueError, match=r"TrainConfig.state_noise_m = 0.5, allowed \[0.0, 0.1\]"):
         TrainConfig(kind="coarse", state_noise_m=0.5)
+
+
+def test_target_rows_beyond_the_clip_train_neither_their_action_nor_their_wrench() -> None:
+    target = np.zeros((4, 16), np.float32)
+    target[1, 2] = 12.0  # an action column far off the statistics
+    target[2, 12] = -11.0  # a wrench column
+    target[3, :] = 9.9
+    features = {"target": target, "action_mask": np.array([True, True, True, False]),
+                "wrench_mask": np.ones(4, bool)}
+    clip_rows(features, 10.0)
+    assert features["action_mask"].tolist() == [True, False, True, False]  # row 3 stays masked as it was
+    assert features["wrench_mask"].tolist() == [True, True, False, True]
