@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install run lint test test-quick bench check demos takeover train train-ablations evaluate clean
+.PHONY: install run lint test test-quick bench check demos takeover train train-ablations refine evaluate clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -87,6 +87,27 @@ train-ablations: $(STAMP)
 	$(call train_model,coarse,action_only_coarse)
 	$(call train_model,coarse,wrench_input_coarse)
 	$(call train_run,coarse,align_coarse,joint_scratch,--steps $(ABLATION_STEPS))
+
+# Value-guided refinement (docs/refinement.md): one round of supervised rollouts of the shipped `align`, shared by the
+# method and its two baselines on the same rollouts, each refined into $(REFINE_RUNS)/VARIANT and evaluated on
+# REFINE_EVAL trials per task, then the refined coarse checkpoints copied into the package (rl_coarse,
+# rl_awr_coarse, rl_vision_critic_coarse: the presets rl, rl-awr, rl-vision-critic). Resumable; about 2 h on 2 cores.
+ROLLOUTS ?= data/rollouts
+REFINE_RUNS ?= runs/refine
+REFINE_EPISODES ?= 16
+REFINE_EVAL ?= 10
+REFINE_SEED := 50000
+refine: $(STAMP)
+	$(VENV)/bin/facet0 rollouts collect --policy align --task all --episodes $(REFINE_EPISODES) --seed $(REFINE_SEED) \
+		--intervene --timeout 30 --jobs $(JOBS) -o $(ROLLOUTS)/round0
+	for variant in credit awr vision-critic; do \
+		mkdir -p $(REFINE_RUNS)/$$variant/round_0 && ln -sfn $(abspath $(ROLLOUTS))/round0 $(REFINE_RUNS)/$$variant/round_0/rollouts && \
+		$(VENV)/bin/facet0 refine --policy align --task all --rounds 1 --episodes $(REFINE_EPISODES) --seed $(REFINE_SEED) \
+			--timeout 30 --variant $$variant --eval-trials $(REFINE_EVAL) --jobs $(JOBS) -o $(REFINE_RUNS)/$$variant || exit 1; \
+	done
+	for pair in credit:rl_coarse awr:rl_awr_coarse vision-critic:rl_vision_critic_coarse; do \
+		rm -rf $(CHECKPOINTS)/$${pair#*:} && cp -r $(REFINE_RUNS)/$${pair%%:*}/round_0/policy/checkpoint $(CHECKPOINTS)/$${pair#*:}; \
+	done
 
 # The evaluation table of docs/policy.md: every policy on held-out seeds (from 100000), resumable.
 evaluate: $(STAMP)

@@ -26,6 +26,7 @@ from facet0_policy.refine.update import UpdateConfig, sample_labels
 from facet0_policy.refine.value import CriticTrainConfig, critic_loss, tensors
 from facet0_policy.train.data import SampleLabels
 from facet0_policy.train.trainer import Trainer
+from facet0_ros.cli import main as facet0
 from facet0_ros.share import params_dir
 
 REFINE_PARAMS = params_dir() / "refine"
@@ -190,3 +191,13 @@ def test_a_whole_round_on_synthetic_rollouts_refines_the_policy_and_resumes(tiny
     stamp = (tmp_path / "round_0" / "critic" / "critic.safetensors").stat().st_mtime_ns
     assert refine_round(tmp_path / "round_0", [tiny["bags"]], tiny["coarse"], configs, progress=False) == refined
     assert (tmp_path / "round_0" / "critic" / "critic.safetensors").stat().st_mtime_ns == stamp  # resumed, not redone
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--policy", "scripted"], "not a learned policy"),
+    (["--policy", "align", "--seed", "99990"], "reaches the evaluation seeds"),
+])
+def test_facet0_refine_refuses_a_bad_start_before_recording_anything(argv, message, tmp_path, capsys) -> None:
+    code = facet0(["refine", "--task", "ram", "--episodes", "4", "--rounds", "3", *argv, "-o", str(tmp_path / "out")])
+    assert code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
