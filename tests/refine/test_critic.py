@@ -16,15 +16,6 @@ from facet0_policy.refine.critic import (
 )
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Small models on shared cores: one torch thread (two oversubscribe a loaded machine many times over)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def test_the_projection_keeps_the_mass_moves_the_mean_and_clips_at_the_support() -> None:
     support = torch.linspace(-1.0, 11.0, 25)
     probs = torch.softmax(torch.randn(4, 25, generator=torch.Generator().manual_seed(0)), -1)

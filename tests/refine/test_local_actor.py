@@ -26,14 +26,6 @@ SMALL = LocalActorConfig(representation_width=8, facet_width=4, embedding_width=
                          lr=1e-3)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def _inputs(b: int, scale: float = 1.0, seed: int = 0) -> ActorInput:
     g = torch.Generator().manual_seed(seed)
     return ActorInput(*(scale * torch.randn(b, n, generator=g) for n in (4, 7, 6, 7)))

@@ -32,15 +32,6 @@ from facet0_ros.share import params_dir
 REFINE_PARAMS = params_dir() / "refine"
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Small models: one torch thread (two beside other work on two cores run many times slower)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("refine")
