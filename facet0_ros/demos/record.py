@@ -51,6 +51,8 @@ class EpisodePlan:
         checkpoint: the rollout policy's coarse checkpoint instead of its preset's ("": the preset's; a round of
             ``facet0 refine`` rolls out the previous round's).
         guidance_scale: the rollout's coarse guidance scale instead of its preset's (None: the preset's).
+        refinement: (backend, checkpoint) of the rollout's refinement slot instead of its preset's (() for the
+            preset's; ``facet0 adapt`` runs the local actor there).
     """
 
     task: str
@@ -61,11 +63,12 @@ class EpisodePlan:
     intervene: bool = False
     checkpoint: str = ""
     guidance_scale: float | None = None
+    refinement: tuple[str, str] = ()
 
     @property
-    def kind(self) -> tuple[str, str, bool, str, float | None]:
-        """What a recorder is built for: takeover, rollout, intervene, checkpoint, guidance_scale."""
-        return self.takeover, self.rollout, self.intervene, self.checkpoint, self.guidance_scale
+    def kind(self) -> tuple[str, str, bool, str, float | None, tuple[str, str]]:
+        """What a recorder is built for: takeover, rollout, intervene, checkpoint, guidance_scale, refinement."""
+        return self.takeover, self.rollout, self.intervene, self.checkpoint, self.guidance_scale, self.refinement
 
     @property
     def name(self) -> str:
@@ -155,18 +158,18 @@ class PlainRecorder:
         takeover: a learned policy's name: every episode is a takeover episode of it ("" for none).
         rollout: a learned policy's name: every episode is a rollout of it ("" for the expert's episodes).
         intervene: in a rollout, the supervisor takes over where it leaves a sub-goal's envelope.
-        checkpoint, guidance_scale: the rollout policy's coarse checkpoint and guidance scale instead of its
-            preset's ("", None: the preset's).
+        checkpoint, guidance_scale, refinement: the rollout policy's coarse checkpoint, guidance scale and
+            refinement (backend, checkpoint) instead of its preset's ("", None, (): the preset's).
     """
 
     def __init__(self, task: str, params_dir: str = "", max_trial_time: float = 40.0, takeover: str = "",
                  rollout: str = "", intervene: bool = False, checkpoint: str = "",
-                 guidance_scale: float | None = None) -> None:
+                 guidance_scale: float | None = None, refinement: tuple[str, str] = ()) -> None:
         from facet0_ros.cell_loop import CellLoop, LoopConfig  # noqa: PLC0415 (the sim loads mujoco: only in a worker)
         from facet0_ros.config.cell import CellParams  # noqa: PLC0415 (with the loop)
 
         self.task, self.params_dir = task, params_dir
-        self.kind = (takeover, rollout, intervene, checkpoint, guidance_scale)
+        self.kind = (takeover, rollout, intervene, checkpoint, guidance_scale, tuple(refinement))
         params = CellParams.load(params_dir or None)
         self.switch, backends = None, None
         if takeover or rollout:
@@ -175,6 +178,9 @@ class PlainRecorder:
             policy = resolve_policy(takeover or rollout, checkpoint=checkpoint or None)
             if guidance_scale is not None:
                 policy = dataclasses.replace(policy, guidance_scale=guidance_scale)
+            if refinement:
+                policy = dataclasses.replace(policy, refinement_backend=refinement[0],
+                                             refinement_checkpoint=refinement[1])
             if rollout:
                 params = params.with_policy(policy)
             if takeover or intervene:
@@ -202,8 +208,8 @@ class PlainRecorder:
         from facet0_ros.demos.perturbation import RecoveryPerturbation  # noqa: PLC0415 (pinocchio: only in a worker)
 
         if plan.kind != self.kind:
-            raise ValueError(f"{plan.name}: (takeover, rollout, intervene, checkpoint, guidance_scale) = {plan.kind}, "
-                             f"but this recorder was built for {self.kind}")
+            raise ValueError(f"{plan.name}: (takeover, rollout, intervene, checkpoint, guidance_scale, refinement) = "
+                             f"{plan.kind}, but this recorder was built for {self.kind}")
         partial = _fresh(out_dir / PARTIAL_DIR / plan.name)
         bag = MessageBag(partial, DEMO_TOPICS, _custom_data(plan, PLAIN))
         perturbation = self.switch or (RecoveryPerturbation(self.loop.spec) if plan.perturbed else None)
