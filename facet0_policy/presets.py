@@ -22,6 +22,7 @@ SLOTS = ("coarse", "refinement")
 # s each learned coarse chunk runs before the next: replaced at every 10 Hz decision, the chunks' slow first rows
 # stalled the arm above the part in closed loop (docs/policy.md)
 LEARNED_EXECUTION_HORIZON_S = 0.5
+RL_GUIDANCE_SCALE = 1.0  # s the value-refined policies run at (params/refine/update.yaml's guidance_scale)
 
 
 @dataclass(frozen=True)
@@ -112,6 +113,14 @@ def _presets() -> Registry[PolicyPreset]:
         PolicyPreset("align-wrench-input", "flow", "wrench_input_coarse", "flow-refine", "align_refine",
                      "ablation: a coarse policy given the wrench history as input, then the learned refinement",
                      **learned),
+        PolicyPreset("rl", "flow", "rl_coarse", "flow-refine", "align_refine",
+                     "align after a round of value-guided refinement (contact-selective credit, guided at s = 1)",
+                     **learned, guidance_scale=RL_GUIDANCE_SCALE),
+        PolicyPreset("rl-awr", "flow", "rl_awr_coarse", "flow-refine", "align_refine",
+                     "baseline: align refined on the same rollouts by advantage-weighted regression", **learned),
+        PolicyPreset("rl-vision-critic", "flow", "rl_vision_critic_coarse", "flow-refine", "align_refine",
+                     "baseline: as rl, its critic reading vision and state but not the wrench columns",
+                     **learned, guidance_scale=RL_GUIDANCE_SCALE),
     ):
         registry.register(preset.name, preset)
     registry.register("learned", _alias("learned", registry.get(DEFAULT_LEARNED),

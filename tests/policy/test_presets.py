@@ -44,7 +44,9 @@ def shipped(tmp_path, monkeypatch) -> Path:
 
 def test_every_preset_names_its_slots() -> None:
     assert set(POLICIES.names()) == {"scripted", "align", "align-coarse-only", "align-action-only",
-                                     "align-wrench-input", "learned"}
+                                     "align-wrench-input", "rl", "rl-awr", "rl-vision-critic", "learned"}
+    assert POLICIES.get("rl").guidance_scale == POLICIES.get("rl-vision-critic").guidance_scale > 0.0
+    assert POLICIES.get("rl-awr").guidance_scale == 0.0  # AWR trains no guided branch
     scripted = POLICIES.get("scripted")
     assert (scripted.coarse_backend, scripted.coarse_checkpoint, scripted.refinement_backend,
             scripted.refinement_checkpoint) == ("scripted", "", "scripted", "")
@@ -220,3 +222,10 @@ def test_wilson_interval_narrows_with_trials_and_refuses_bad_counts() -> None:
 def test_resolved_policies_are_frozen() -> None:
     with pytest.raises(dataclasses.FrozenInstanceError):
         resolve_policy("scripted").coarse_backend = "flow"
+
+
+def test_the_refined_presets_run_at_the_guidance_scale_their_update_trained_for() -> None:
+    from facet0_policy.refine.update import UpdateConfig  # noqa: PLC0415 (the refinement configs: this test only)
+    from facet0_ros.share import params_dir  # noqa: PLC0415 (as above)
+
+    assert UpdateConfig.load(params_dir() / "refine" / "update.yaml").guidance_scale == presets.RL_GUIDANCE_SCALE
