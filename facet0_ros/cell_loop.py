@@ -34,7 +34,7 @@ from facet0_ros.nodes.cell_sim_node import CellSimCore, PublishGrid
 from facet0_ros.nodes.coarse_policy_node import CoarsePolicyCore
 from facet0_ros.nodes.ft_driver_node import FTDriverCore, wrench_msg
 from facet0_ros.nodes.hybrid_controller_node import ControllerLoop
-from facet0_ros.nodes.refinement_expert_node import REFINEMENT_VIEW, RefinementCore, StampedChunk
+from facet0_ros.nodes.refinement_expert_node import RefinementCore, StampedChunk, refinement_views
 from facet0_ros.nodes.safety_operator_node import ChunkExecutor, events_to_msg, measured_state
 from facet0_ros.nodes.task_supervisor_node import SupervisorActions, TaskSupervisorCore, supervisor_messages
 from facet0_ros.observation import VIEWS, time_msg
@@ -324,7 +324,7 @@ class CellLoop:
             self._publish(info_topic(view), camera_info_msg(self.camera.intrinsics(view, width, height), width,
                                                             height, stamp, frame_id), now)
             self.coarse.assembler.on_image(view, msg)
-            if view == REFINEMENT_VIEW:
+            if view in refinement_views(self.refinement.parts.entry):
                 self.refinement.assembler.on_image(view, msg)
 
     # -- policies and safety ----------------------------------------------------------------------

@@ -15,6 +15,8 @@ from facet0_policy.data.config import SampleConfig
 
 IMAGE_SIZE = 16
 TINY_MODEL = {"image_size": IMAGE_SIZE, "width": 16, "heads": 2, "channels": [4, 4, 8, 8], "grid": 2}
+TINY_ACTOR_FIELDS = {"representation_width": 16, "facet_width": 4, "embedding_width": 16, "hidden": 16,
+                     "critic_hidden": 16}
 TINY_TRAINING = {"batch_size": 4, "warmup_steps": 2, "val_every": 5, "val_batches": 1, "checkpoint_every": 5,
                  "threads": 1, "workers": 0, "normalizer_samples": 100}
 
@@ -43,3 +45,34 @@ def train_tiny(dataset: Path, output: Path, kind: str, steps: int = 10, **model:
     from facet0_policy.train.trainer import Trainer  # noqa: PLC0415 (torch: only the learned tests)
 
     return Trainer(tiny_config(kind, steps, **model), dataset, output, progress=False).run()
+
+
+def tiny_adaptation_data(dataset: Path, coarse: Path):
+    """The local actor's data of ``dataset``'s episodes as demonstrations, under the tiny coarse model ``coarse``."""
+    from facet0_policy.adapt.data import build_adaptation_data  # noqa: PLC0415 (torch: only the learned tests)
+    from facet0_policy.checkpoint import load_checkpoint  # noqa: PLC0415 (as above)
+    from facet0_policy.refine.credit import CreditConfig  # noqa: PLC0415 (as above)
+    from facet0_policy.refine.reward import RewardConfig  # noqa: PLC0415 (as above)
+    from facet0_ros.share import params_dir  # noqa: PLC0415 (as above)
+
+    refine = params_dir() / "refine"
+    return build_adaptation_data(dataset, load_checkpoint(coarse), RewardConfig.load(refine / "reward.yaml"),
+                                 CreditConfig.load(refine / "credit.yaml"), demonstrations=True)
+
+
+def tiny_adapted_actor(root: Path, updates: int = 10) -> Path:
+    """An adapted actor's folder (``facet0 adapt``'s format) fitted for ``updates`` on synthetic demonstrations."""
+    from facet0_policy.adapt.actor import LocalActor, LocalActorConfig  # noqa: PLC0415 (torch: learned tests only)
+    from facet0_policy.adapt.data import action_box  # noqa: PLC0415 (as above)
+    from facet0_policy.adapt.train import AdaptedActor, load_learner, train_actor, train_bottleneck  # noqa: PLC0415
+
+    dataset = tiny_dataset(root)
+    coarse = train_tiny(dataset, root / "coarse", "coarse", steps=2)
+    data = tiny_adaptation_data(dataset, coarse)
+    config = LocalActorConfig(**TINY_ACTOR_FIELDS)
+    adapted = AdaptedActor(config, train_bottleneck(data.representation, config, steps=20), LocalActor(config),
+                           *action_box(data.applied), coarse_checkpoint=str(coarse))
+    learner = load_learner(root / "none", adapted)
+    train_actor(data, adapted, learner, updates=updates, batch_size=16)
+    adapted.save(root / "adapted", learner)
+    return root / "adapted"

@@ -74,4 +74,5 @@ def _row(values: np.ndarray) -> torch.Tensor:
 
 
 LOCAL_ACTOR = BackendEntry(LocalActorBackend, description="the adapted local actor in the refinement slot: one "
-                                                          "bounded absolute target per decision (needs `checkpoint`)")
+                                                          "bounded absolute target per decision (needs `checkpoint`)",
+                           views=("scene_left", "scene_right", "wrist"))  # h^c: the coarse model's views

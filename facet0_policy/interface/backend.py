@@ -104,11 +104,14 @@ class BackendEntry:
         privileged: the backend reads the sim's privileged ``/sim/expert_view`` (the node then
             subscribes it and fills ``observation.privileged``); a learned backend never does.
         description: one line for listings.
+        views: camera views the backend reads in the refinement slot besides the wrist view (the refinement
+            node subscribes them; e.g. the local actor, which encodes the coarse model's three views).
     """
 
     factory: Callable[[BackendConfig], Policy]
     privileged: bool = False
     description: str = ""
+    views: tuple[str, ...] = ()
 
 
 def _backend_entry(loaded: Any) -> BackendEntry:

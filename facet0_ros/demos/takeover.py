@@ -160,7 +160,7 @@ def takeover_backends(registry: BackendRegistry, policy: Any, schedule: Switch) 
             return TakeoverBackend(registry.make(expert, config),
                                    registry.make(learned, dataclasses.replace(config, checkpoint=checkpoint)),
                                    schedule)
-        return BackendEntry(make, privileged=True,
+        return BackendEntry(make, privileged=True, views=registry.get(learned).views,
                             description=f"{expert}, switched with {learned} (takeover windows or interventions)")
 
     takeover.register(TAKEOVER_COARSE, entry("scripted", policy.coarse_backend, policy.coarse_checkpoint))

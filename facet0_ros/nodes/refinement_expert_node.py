@@ -10,8 +10,9 @@ dropped, the last row is repeated to keep H rows and the header is re-stamped wi
 the new row 0; it holds
 if the coarse chunk is missing or older than ``coarse_max_age_s``. Node
 (:class:`RefinementExpertNode`): subscribes ``/policy/coarse_chunk``, ``/arm/ee_pose``,
-``/gripper/state``, ``/ft/wrench``, ``/task/subgoal``, ``/camera/wrist/image_raw`` (and
-``/sim/expert_view`` for a privileged backend), publishes ``/policy/refined_chunk``.
+``/gripper/state``, ``/ft/wrench``, ``/task/subgoal``, ``/camera/wrist/image_raw`` (and the other views a
+backend declares, ``BackendEntry.views``: the local actor's; ``/sim/expert_view`` for a privileged backend),
+publishes ``/policy/refined_chunk``.
 """
 from __future__ import annotations
 
@@ -22,7 +23,14 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from facet0_policy.interface import BackendRegistry, Policy, PolicyObservation, advance_chunk, elapsed_rows
+from facet0_policy.interface import (
+    BackendEntry,
+    BackendRegistry,
+    Policy,
+    PolicyObservation,
+    advance_chunk,
+    elapsed_rows,
+)
 from facet0_ros.config.refinement_expert import RefinementConfig
 from facet0_ros.contract import load_contract
 from facet0_ros.lifecycle import run_node
@@ -40,6 +48,11 @@ from facet0_ros.wire.camera import image_topic
 
 NODE_NAME = "refinement_expert"
 REFINEMENT_VIEW = "wrist"  # the view the refinement node subscribes (a learned refinement encodes it itself)
+
+
+def refinement_views(entry: BackendEntry | None) -> tuple[str, ...]:
+    """The camera views the refinement slot subscribes for its backend: the wrist view and those it declares."""
+    return tuple(dict.fromkeys((REFINEMENT_VIEW, *(entry.views if entry is not None else ()))))
 
 SCHEMA = schema_of(NODE_NAME, RefinementConfig)
 
@@ -126,8 +139,9 @@ class RefinementExpertNode(PolicyNode):
         return observation_config(config, image_max_age_s=config.image_max_age_s)
 
     def _subscribe_extra(self, config: RefinementConfig) -> list[Any]:
-        wrist = self._input(image_topic(REFINEMENT_VIEW), lambda msg: self.assembler.on_image(REFINEMENT_VIEW, msg))
-        return [self._input(COARSE_CHUNK, self._on_coarse_chunk, config.coarse_max_age_s), wrist]
+        cameras = [self._input(image_topic(view), lambda msg, v=view: self.assembler.on_image(v, msg))
+                   for view in refinement_views(self.backend_entry)]
+        return [self._input(COARSE_CHUNK, self._on_coarse_chunk, config.coarse_max_age_s), *cameras]
 
     def _extra_inputs(self, config: RefinementConfig) -> Mapping[str, float]:
         return {COARSE_CHUNK: config.coarse_max_age_s}

@@ -8,21 +8,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tiny_policy import IMAGE_SIZE, tiny_dataset, train_tiny
+from tiny_policy import IMAGE_SIZE, TINY_ACTOR_FIELDS, tiny_adaptation_data, tiny_dataset, train_tiny
 
 from facet0_policy.adapt.actor import LocalActor, LocalActorConfig
-from facet0_policy.adapt.data import POSITION_MARGIN_M, AdaptationData, action_box, build_adaptation_data
+from facet0_policy.adapt.data import POSITION_MARGIN_M, AdaptationData, action_box
 from facet0_policy.adapt.train import AdaptedActor, load_learner, train_actor, train_bottleneck
 from facet0_policy.checkpoint import load_checkpoint
 from facet0_policy.data.loader import SampleDataset
 from facet0_policy.interface import BackendConfig, MissingInput, PolicyObservation, data_ticks, make_backend
-from facet0_policy.refine.credit import CreditConfig
-from facet0_policy.refine.reward import RewardConfig
 from facet0_ros.cli import main as facet0
 from facet0_ros.share import params_dir
 from facet0_sim.tasks import TASKS
 
-CONFIG = LocalActorConfig(representation_width=16, facet_width=4, embedding_width=16, hidden=16, critic_hidden=16)
+CONFIG = LocalActorConfig(**TINY_ACTOR_FIELDS)
 
 
 @pytest.fixture(scope="module")
@@ -30,10 +28,7 @@ def demos(tmp_path_factory) -> dict:
     root = tmp_path_factory.mktemp("adapt")
     dataset = tiny_dataset(root)
     coarse = train_tiny(dataset, root / "coarse", "coarse", steps=2)
-    refine = params_dir() / "refine"
-    data = build_adaptation_data(dataset, load_checkpoint(coarse), RewardConfig.load(refine / "reward.yaml"),
-                                 CreditConfig.load(refine / "credit.yaml"), demonstrations=True)
-    return {"root": root, "dataset": dataset, "coarse": coarse, "data": data}
+    return {"root": root, "dataset": dataset, "coarse": coarse, "data": tiny_adaptation_data(dataset, coarse)}
 
 
 def test_every_accepted_tick_is_a_row_with_its_applied_target_and_the_next_one(demos) -> None:
