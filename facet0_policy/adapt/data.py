@@ -25,7 +25,7 @@ from facet0_policy.model.vocab import Tokenizer
 from facet0_policy.refine.credit import CreditConfig
 from facet0_policy.refine.labels import label_episode
 from facet0_policy.refine.reward import RewardConfig
-from facet0_policy.refine.transitions import coarse_model, encode
+from facet0_policy.refine.transitions import NpzRecord, coarse_model, encode
 from facet0_policy.train.data import ModelSamples
 
 # the task action space M_T: position and gripper; the rotation follows the frozen reference (the tool's rotation
@@ -35,7 +35,7 @@ POSITION_MARGIN_M = 0.01  # the box: the demonstrations' applied targets, widene
 
 
 @dataclass(eq=False)
-class AdaptationData:
+class AdaptationData(NpzRecord):
     """One row per accepted tick (N rows)."""
 
     representation: np.ndarray  # (N, D) h^c
@@ -51,17 +51,6 @@ class AdaptationData:
 
     def __len__(self) -> int:
         return len(self.reward)
-
-    def save(self, path: Path) -> None:
-        temporary = Path(path).with_name(f".tmp-{Path(path).name}")
-        with open(temporary, "wb") as stream:
-            np.savez(stream, **{f.name: getattr(self, f.name) for f in fields(self)})
-        temporary.replace(path)
-
-    @classmethod
-    def load(cls, path: Path) -> AdaptationData:
-        with np.load(path) as arrays:
-            return cls(**{f.name: arrays[f.name] for f in fields(cls)})
 
     @classmethod
     def concatenate(cls, parts: list[AdaptationData]) -> AdaptationData:

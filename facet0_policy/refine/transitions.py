@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Self
 
 import numpy as np
 import torch
@@ -31,8 +31,25 @@ from facet0_policy.train.data import ModelSamples
 _LENGTHS = ("instruction_length", "max_subgoals", "answer_length")
 
 
+class NpzRecord:
+    """A dataclass of arrays saved as one .npz, written to a temporary name and renamed (a crash leaves no
+    half-written cache)."""
+
+    def save(self, path: Path) -> None:
+        path = Path(path)
+        temporary = path.with_name(f".tmp-{path.name}")
+        with open(temporary, "wb") as stream:
+            np.savez(stream, **{f.name: getattr(self, f.name) for f in fields(self)})
+        temporary.replace(path)
+
+    @classmethod
+    def load(cls, path: Path) -> Self:
+        with np.load(path) as arrays:
+            return cls(**{f.name: arrays[f.name] for f in fields(cls)})
+
+
 @dataclass(eq=False)
-class Transitions:
+class Transitions(NpzRecord):
     """One row per decision tick of a rollout dataset (N rows over E episodes).
 
     ``next_row`` is the row of the episode's next decision (-1 for the last); ``done`` marks the last decision of a
@@ -59,19 +76,6 @@ class Transitions:
 
     def __len__(self) -> int:
         return len(self.tick)
-
-    def save(self, path: Path) -> None:
-        """One .npz (written to a temporary name, then renamed: a crash leaves no half-written cache)."""
-        path = Path(path)
-        temporary = path.with_name(f".tmp-{path.name}")
-        with open(temporary, "wb") as stream:
-            np.savez(stream, **{f.name: getattr(self, f.name) for f in fields(self)})
-        temporary.replace(path)
-
-    @classmethod
-    def load(cls, path: Path) -> Transitions:
-        with np.load(path) as arrays:
-            return cls(**{f.name: arrays[f.name] for f in fields(cls)})
 
     def rows_of(self, episode: int) -> np.ndarray:
         return np.flatnonzero(self.episode == episode)
