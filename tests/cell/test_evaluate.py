@@ -9,7 +9,8 @@ from facet0_ros import cli, evaluate
 
 def _fake_job(calls: list):
     def run_job(job):
-        task, seeds, policy = job
+        task, seeds, policy, fixture = job
+        assert fixture == ""  # no unseen part: the task's own fixture
         calls.append((policy.name, task, seeds))
         reports = [{"seed": s, "result": {"success": s % 2 == 0, "violation": False, "peak_off_axis_force": 1.0,
                                            "placement_error_mm": 0.02, "cycle_time": 12.0 if s % 2 == 0 else math.nan},
