@@ -56,6 +56,7 @@ def deviations(times: np.ndarray, rows: np.ndarray, other_times: np.ndarray, oth
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(480)  # two whole-cell recordings, lockstep's the slow one: 214 s on this machine, idle
 def test_the_same_seed_records_the_same_episode_in_plain_and_lockstep(tmp_path: Path) -> None:
     plan = EpisodePlan("ram", 0, perturbed=False)
     outcomes = {mode: next(record_batch([plan], str(tmp_path / mode), mode)) for mode in (PLAIN, LOCKSTEP)}

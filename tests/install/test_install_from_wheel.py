@@ -44,6 +44,7 @@ def _venv_on_top_of_this_one(path: Path) -> Path:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(480)  # a wheel built and a fresh venv installed: 221 s on this machine, idle, on 2026-12-20
 def test_a_wheel_installed_into_a_fresh_venv_runs_a_lockstep_trial_from_another_folder(tmp_path: Path) -> None:
     sources = _copy_sources(tmp_path / "src")
     wheels = tmp_path / "wheels"
