@@ -17,7 +17,7 @@ from facet0_ros.observation import (
     WrenchToArray,
     time_msg,
 )
-from facet0_ros.wire import ExpertView, SubgoalCommand, encode_expert_view
+from facet0_ros.wire import ExpertView, SubgoalCommand, encode_chunk, encode_expert_view
 from facet0_ros.wire.camera import image_topic
 from facet0_sim.expert import ExpertObservation
 from facet0_sim.tasks import TASKS
@@ -86,6 +86,12 @@ class PolicyInputs:
 
     def publish(self, topic: str, msg: Any) -> None:
         self.ros.publish(topic, msg)
+
+    def feed_coarse(self, chunk: np.ndarray, count: int = 5, period_s: float = 0.1) -> None:
+        """Publish ``chunk`` on /policy/coarse_chunk ``count`` times, stamped now, advancing ``period_s`` after each."""
+        for _ in range(count):
+            self.publish("/policy/coarse_chunk", to_msg(encode_chunk(chunk), time_msg(self.now)))
+            self.advance(period_s)
 
     def wait_for(self, node_count: int = 1, privileged: bool = True) -> None:
         """Until every input topic has matched ``node_count`` subscriptions (``/sim/expert_view`` only if

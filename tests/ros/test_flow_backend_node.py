@@ -13,11 +13,10 @@ from tiny_policy import IMAGE_SIZE, tiny_dataset, train_tiny
 from facet0_policy.checkpoint import CheckpointError
 from facet0_policy.flow_backend import warm_up
 from facet0_policy.interface import BackendConfig, make_backend
-from facet0_ros.messages import to_msg
 from facet0_ros.nodes.coarse_policy_node import CoarsePolicyNode
 from facet0_ros.nodes.refinement_expert_node import RefinementExpertNode
-from facet0_ros.observation import stamp_seconds, time_msg
-from facet0_ros.wire import decode_chunk, encode_chunk
+from facet0_ros.observation import stamp_seconds
+from facet0_ros.wire import decode_chunk
 
 
 @pytest.fixture(scope="module")
@@ -59,9 +58,7 @@ def test_the_refinement_node_refines_near_contact_with_a_flow_refine_checkpoint(
     inputs.set_subgoal(2)  # align: contact-critical
     inputs.advance(0.2)
     coarse = np.tile(np.array([0.4, 0.0, 0.2, np.pi, 0.0, 0.0, 1.0, 0, 0, -2.0, 0, 0, 0]), (50, 1))
-    for _ in range(5):
-        inputs.publish("/policy/coarse_chunk", to_msg(encode_chunk(coarse), time_msg(inputs.now)))
-        inputs.advance(0.1)
+    inputs.feed_coarse(coarse)
     assert refined and node.last_decision.mode == "refine", node.last_decision
     for msg in refined:
         chunk = decode_chunk(msg)

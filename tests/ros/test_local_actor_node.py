@@ -7,10 +7,8 @@ import pytest
 from policy_helpers import SIM_TIME, PolicyInputs
 from tiny_policy import IMAGE_SIZE, tiny_adapted_actor
 
-from facet0_ros.messages import to_msg
 from facet0_ros.nodes.refinement_expert_node import REFINEMENT_VIEW, RefinementExpertNode, refinement_views
-from facet0_ros.observation import time_msg
-from facet0_ros.wire import decode_chunk, encode_chunk
+from facet0_ros.wire import decode_chunk
 
 
 @pytest.fixture(scope="module")
@@ -28,9 +26,7 @@ def test_the_refinement_node_feeds_the_local_actor_every_view_it_encodes(ros, ad
     inputs.set_subgoal(2)  # align: contact-critical, the refinement slot is active
     inputs.advance(0.2)
     coarse = np.tile(np.array([0.4, 0.0, 0.2, np.pi, 0.0, 0.0, 1.0, 0, 0, -2.0, 0, 0, 0]), (50, 1))
-    for _ in range(5):
-        inputs.publish("/policy/coarse_chunk", to_msg(encode_chunk(coarse), time_msg(inputs.now)))
-        inputs.advance(0.1)
+    inputs.feed_coarse(coarse)
     assert refined and node.last_decision.mode == "refine", node.last_decision
     chunk = decode_chunk(refined[-1])
     assert (chunk == chunk[0]).all() and np.allclose(chunk[0, 3:6], coarse[0, 3:6])
