@@ -21,8 +21,11 @@ install: $(STAMP)
 # The policy `make run` runs, by name (facet0_policy/presets.py; `make run POLICY=align CHECKPOINT=DIR`).
 POLICY ?= scripted
 CHECKPOINT ?=
+# lockstep: the nine nodes on sim time, right on any machine; MODE=realtime paces them to the wall clock,
+# which needs a machine that holds the 200 Hz chain (docs/runtime.md).
+MODE ?= lockstep
 run: $(STAMP)
-	$(VENV)/bin/facet0 run --task ram --trials 1 --mode realtime --policy $(POLICY)$(if $(CHECKPOINT), --checkpoint $(CHECKPOINT))
+	$(VENV)/bin/facet0 run --task ram --trials 1 --mode $(MODE) --policy $(POLICY)$(if $(CHECKPOINT), --checkpoint $(CHECKPOINT))
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -60,6 +60,9 @@ MODES = ("realtime", "lockstep")
 DIAGNOSTICS = "/diagnostics"
 _CONTROLLER = "hybrid_controller"
 _SUPERVISOR = "task_supervisor"
+_SIM = "cell_sim"
+# Below this mean realtime factor a realtime trial did not run on the wall clock the nodes' timing assumes.
+REALTIME_FACTOR_HELD = 0.95
 # Nodes whose topics flow before any trial starts (the chunks and sub-goals flow only during a trial).
 _PRE_TRIAL_PUBLISHERS = ("arm_driver", "ft_driver", "camera_driver")
 STARTUP_TIMEOUT_S = 120.0  # covers a cold machine: first imports, EGL and shared memory set-up
@@ -101,6 +104,9 @@ class RunOptions:
         record: record each trial to a bag; trial_timeout_s: [1, 600] s.
         runs_dir: where ``<timestamp>/`` is created.
         policy: what the policy nodes run (facet0_policy.presets.resolve_policy; default: DEFAULT_POLICY).
+        realtime_priority: realtime mode: the control chain's nodes run under SCHED_FIFO at the priority
+            their params give; False runs every node under the normal scheduler (on a machine that
+            cannot hold the 200 Hz chain, SCHED_FIFO starves the policy nodes; docs/runtime.md).
     """
 
     task: str = "ram"
@@ -111,6 +117,7 @@ class RunOptions:
     trial_timeout_s: float = 40.0
     runs_dir: Path = Path("runs")
     policy: ResolvedPolicy = field(default_factory=lambda: resolve_policy(DEFAULT_POLICY))
+    realtime_priority: bool = True
 
     def __post_init__(self) -> None:
         TASKS.get(self.task)  # KeyError: unknown task 'x' (known: ...); did you mean ...?
@@ -126,12 +133,14 @@ class RunOptions:
 
 @dataclass
 class ControllerFigures:
-    """The controller's diagnostics at the end of a trial (s; NaN when none arrived)."""
+    """The controller's diagnostics at the end of a trial (s; NaN when none arrived), and the mean of the
+    sim's realtime factor reported during it."""
 
     command_latency_p50_s: float = math.nan
     control_period_p50_s: float = math.nan
     control_period_p99_s: float = math.nan
     control_deadline_misses: int = 0
+    realtime_factor: float = math.nan
 
 
 @dataclass
@@ -154,6 +163,7 @@ class TrialClient:
         self.results: list[TrialRecord] = []
         self.controller = ControllerFigures()
         self._misses_at_start = 0
+        self._realtime_factors: list[float] = []
         self._client = topics.create_client(node, START_SERVICE)
         topics.create_subscription(node, TRIAL, self._on_trial)
         topics.create_subscription(node, DIAGNOSTICS, self._on_diagnostics)
@@ -165,6 +175,7 @@ class TrialClient:
 
     def start(self) -> None:
         self._misses_at_start = self.controller.control_deadline_misses
+        self._realtime_factors = []
         self._future = self._client.call_async(Trigger.Request())
 
     def start_answered(self) -> bool:
@@ -179,6 +190,7 @@ class TrialClient:
         """The controller's figures, deadline misses counted since the last start()."""
         figures = ControllerFigures(**asdict(self.controller))
         figures.control_deadline_misses -= self._misses_at_start
+        figures.realtime_factor = _mean(self._realtime_factors)
         return figures
 
     def _on_trial(self, msg: Any) -> None:
@@ -188,6 +200,8 @@ class TrialClient:
     def _on_diagnostics(self, msg: Any) -> None:
         for status in msg.status:
             self.reporting_nodes.add(status.name)
+            if status.name == _SIM:
+                self._realtime_factors.append(float(status_values(status).get("realtime_factor", "nan")))
             if status.name == _CONTROLLER:
                 values = status_values(status)
                 self.controller = ControllerFigures(
@@ -349,7 +363,8 @@ def run_lockstep(options: RunOptions, run_dir: Path) -> list[TrialOutcome]:
 
 def realtime_description(options: RunOptions, work_dir: Path, description: Path, segment: str) -> Path:
     """A copy of the cell description whose params carry the run's options (task, seed, timeout, the policy
-    nodes' backend and checkpoint) and a shared-memory segment of its own."""
+    nodes' backend and checkpoint, ``realtime_priority: 0`` for every node when the run asks for no
+    SCHED_FIFO) and a shared-memory segment of its own."""
     work_dir = work_dir.resolve()  # the copy names its params files absolutely: a relative run dir doubled
     with open(description, encoding="utf-8") as stream:
         raw = yaml.safe_load(stream)
@@ -363,10 +378,16 @@ def realtime_description(options: RunOptions, work_dir: Path, description: Path,
         params = entry.get("params_file")
         if params is not None and not Path(params).is_absolute():
             entry["params_file"] = str(description.resolve().parent.parent / params)
-        if entry["name"] in overrides:
-            with open(entry["params_file"], encoding="utf-8") as stream:
-                values = yaml.safe_load(stream)
-            values[entry["name"]]["ros__parameters"].update(overrides[entry["name"]])
+        if params is None:
+            continue
+        with open(entry["params_file"], encoding="utf-8") as stream:
+            values = yaml.safe_load(stream)
+        node_params = values[entry["name"]]["ros__parameters"]
+        node_overrides = dict(overrides.get(entry["name"], {}))
+        if not options.realtime_priority and "realtime_priority" in node_params:
+            node_overrides["realtime_priority"] = 0
+        if node_overrides:
+            node_params.update(node_overrides)
             path = work_dir / f"{entry['name']}.yaml"
             path.write_text(yaml.safe_dump(values), encoding="utf-8")
             entry["params_file"] = str(path)
@@ -474,6 +495,7 @@ def results_summary(options: RunOptions, outcomes: Sequence[TrialOutcome]) -> di
         "control_period_p50_ms": 1e3 * _mean([o.controller.control_period_p50_s for o in outcomes]),
         "control_period_p99_ms": 1e3 * _mean([o.controller.control_period_p99_s for o in outcomes]),
         "control_deadline_misses": sum(o.controller.control_deadline_misses for o in outcomes),
+        "realtime_factor": _mean([o.controller.realtime_factor for o in outcomes]),
     }
     trials = [{**asdict(o.record), "controller": asdict(o.controller)} for o in outcomes]
     return {"task": task, "subgoals": subgoals, "trials": trials}
@@ -497,6 +519,17 @@ def format_table(summary: Mapping[str, Any]) -> str:
         f"{t['control_period_p50_ms']:>7.2f}/{t['control_period_p99_ms']:<8.2f} {t['control_deadline_misses']:>7d}",
     ]
     return "\n".join(lines)
+
+
+def realtime_warning(summary: Mapping[str, Any]) -> str | None:
+    """A warning when a realtime run's sim fell behind the wall clock (None otherwise)."""
+    task = summary["task"]
+    factor = task["realtime_factor"]
+    if task["mode"] != "realtime" or not factor < REALTIME_FACTOR_HELD:  # NaN: no report, nothing to judge
+        return None
+    return (f"WARNING: the sim ran at {factor:.2f} x realtime (below {REALTIME_FACTOR_HELD}): this machine did not "
+            f"hold the 200 Hz chain ({task['control_deadline_misses']} missed control deadlines), so these results "
+            f"are not those of a realtime cell; --mode lockstep runs the same nodes on sim time")
 
 
 def run(options: RunOptions, json_output: bool = False, stdout: Any = sys.stdout) -> int:
@@ -528,6 +561,9 @@ def run(options: RunOptions, json_output: bool = False, stdout: Any = sys.stdout
         stdout.write(json.dumps(summary, default=str) + "\n")
     else:
         stdout.write(f"{table}\n\nwritten to {run_dir}/results.txt and results.json\n")
+    warning = realtime_warning(summary)
+    if warning:
+        say(warning)
     return 0
 
 
@@ -549,7 +585,7 @@ def _command(args: argparse.Namespace) -> int:
     try:
         options = RunOptions(task=args.task, trials=args.trials, mode=args.mode, seed=args.seed,
                              record=not args.no_record, trial_timeout_s=args.timeout, runs_dir=Path(args.runs_dir),
-                             policy=policy_from_args(args))
+                             policy=policy_from_args(args), realtime_priority=not args.no_realtime_priority)
     except USER_ERRORS as error:
         print(f"facet0 run: {error.args[0]}", file=sys.stderr)
         return 2
@@ -568,6 +604,9 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
     parser.add_argument("--no-record", action="store_true", help="do not record the trials to bags")
     parser.add_argument("--runs-dir", default="runs", help="folder the run's <timestamp>/ goes in")
+    parser.add_argument("--no-realtime-priority", action="store_true",
+                        help="realtime: run every node under the normal scheduler, not the control chain under "
+                             "SCHED_FIFO (a machine that cannot hold the 200 Hz chain otherwise starves the policies)")
     parser.set_defaults(func=_command)
 
 

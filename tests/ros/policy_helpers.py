@@ -80,6 +80,7 @@ class PolicyInputs:
         self.force_n = 0.0  # along tool z, what the wrench stream reads
         self._next_frame = self.now
         self._image = np.full((*image_size, 3), 90, np.uint8)
+        self._clock_seen = ros.collect("/clock")  # the probe's own ticks: the barrier of each step
 
     def set_subgoal(self, index: int) -> None:
         self.ros.publish("/task/subgoal", StatusToSubgoal(self.task).to_msg(command(self.task, index)))
@@ -101,12 +102,17 @@ class PolicyInputs:
             assert self.ros.wait_for_subscribers(topic, node_count), topic
 
     def advance(self, seconds: float) -> None:
-        """Advance sim time by ``seconds``, publishing the inputs at their rates and spinning in between."""
+        """Advance sim time by ``seconds``: each step publishes the inputs stamped with the new time, then the
+        tick, and spins until the tick is back (on a loaded machine a fixed spin fell steps behind, and the
+        node judged its inputs stale)."""
         for _ in range(int(round(seconds / self.step_s))):
             self.now = round(self.now + self.step_s, 9)
-            self.ros.publish("/clock", Clock(clock=time_msg(self.now)))
             self._publish_inputs()
-            self.ros.spin_for(0.005)  # every message of this step delivered before the next tick
+            tick = Clock(clock=time_msg(self.now))
+            self.ros.publish("/clock", tick)
+            assert self.ros.spin_until(lambda t=tick.clock: bool(self._clock_seen) and self._clock_seen[-1].clock == t,
+                                       10.0), f"the /clock tick {self.now} s never came back"
+            self.ros.spin_for(0.005)  # the node's callbacks and the timer the tick made due
 
     def _publish_inputs(self) -> None:
         scene, now = self.scene, self.now

@@ -111,6 +111,12 @@ def test_a_node_that_cannot_attach_ends_the_run_at_once_naming_it(tmp_path):
     assert took < 30.0  # without the check it ran out the 40 s trial timeout; measured here: about 5 s
 
 
+# Every node under the normal scheduler: on a machine too slow to hold the 200 Hz chain, SCHED_FIFO gave the
+# chain both cores and the coarse policy never reported at start-up (seen on a 2-core CI machine). These tests
+# are about failures and shutdown, not the schedule.
+REALTIME = ["--mode", "realtime", "--no-realtime-priority"]
+
+
 def _start(tmp_path: Path, command: list[str]) -> subprocess.Popen:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
@@ -121,21 +127,20 @@ def _start(tmp_path: Path, command: list[str]) -> subprocess.Popen:
 # a driver, and the policy whose chunks the safety operator follows
 @pytest.mark.parametrize("victim", ["arm_driver", "refinement_expert"])
 def test_a_node_killed_mid_trial_ends_the_run_non_zero_naming_it_and_the_bag_opens(tmp_path, victim):
-    run = _start(tmp_path, [*FACET0, "run", "--task", "ram", "--mode", "realtime", "--runs-dir", str(tmp_path)])
+    # A trial timeout far beyond the wait below: a run that waited for the trial to end would not exit in time.
+    run = _start(tmp_path, [*FACET0, "run", "--task", "ram", *REALTIME, "--timeout", "600",
+                            "--runs-dir", str(tmp_path)])
     try:
         _wait_for_line(run, "cell ready", 120.0)
         time.sleep(3.0)  # the trial is under way
         nodes = _children(run.pid)
         os.kill(_node_pid(run.pid, victim), signal.SIGKILL)
-        killed = time.monotonic()
-        _, err = run.communicate(timeout=60.0)
-        ended_after = time.monotonic() - killed
+        _, err = run.communicate(timeout=90.0)
     finally:
         if run.poll() is None:
             os.killpg(run.pid, signal.SIGKILL)
     assert run.returncode == 1, err[-3000:]
     assert f"node {victim} died (signal SIGKILL)" in err and "during trial 1" in err
-    assert ended_after < 20.0  # it went on for 35 s and exited 0 before
     run_dir = next(tmp_path.glob("2*"))
     error = json.loads((run_dir / "results.json").read_text())["error"]
     assert error["node"] == victim and error["exit_code"] == -signal.SIGKILL and error["trial"] == 1
@@ -149,11 +154,12 @@ def test_a_node_killed_mid_trial_ends_the_run_non_zero_naming_it_and_the_bag_ope
 def test_sigkill_of_the_launcher_leaves_no_node_and_no_segment(tmp_path, command):
     segment = f"facet0_kill_{os.getpid()}_{command}"
     if command == "launch":
-        cell = realtime_description(RunOptions(mode="realtime"), tmp_path, params_dir() / "cell.yaml", segment)
+        options = RunOptions(mode="realtime", realtime_priority=False)
+        cell = realtime_description(options, tmp_path, params_dir() / "cell.yaml", segment)
         launcher = _start(tmp_path, [*FACET0, "launch", str(cell)])
         ready = lambda: os.path.exists(f"/dev/shm/{segment}") and len(_children(launcher.pid)) == 9  # noqa: E731
     else:
-        launcher = _start(tmp_path, [*FACET0, "run", "--task", "ram", "--mode", "realtime", "--no-record",
+        launcher = _start(tmp_path, [*FACET0, "run", "--task", "ram", *REALTIME, "--no-record",
                                      "--runs-dir", str(tmp_path)])
         _wait_for_line(launcher, "cell ready", 120.0)
         ready = lambda: True  # noqa: E731

@@ -91,8 +91,8 @@ def test_publishes_the_experts_chunks_at_its_rate(ros, rate_hz: float) -> None:
     inputs = PolicyInputs(ros)
     inputs.wait_for()
     inputs.set_subgoal(0)
-    inputs.advance(0.3)  # inputs and the sub-goal arrive
-    first = len(chunks)
+    inputs.advance(0.3)  # inputs and the sub-goal arrive (a decision before they do holds)
+    first, holds_before = len(chunks), node.holds
     inputs.advance(2.0)
     published = chunks[first:]
     assert abs(len(published) - 2.0 * rate_hz) <= 1, len(published)
@@ -102,7 +102,7 @@ def test_publishes_the_experts_chunks_at_its_rate(ros, rate_hz: float) -> None:
     chunk = decode_chunk(published[-1])
     assert chunk.shape == (50, 13) and np.allclose(chunk[:, :7], expected)
     assert np.all(chunk[:, 7:] == 0.0)  # free space: no wrench expected
-    assert node.active and node.holds == 0
+    assert node.active and node.holds == holds_before
 
 
 def test_an_execution_horizon_runs_each_chunk_that_long_without_counting_holds(ros) -> None:
@@ -113,11 +113,11 @@ def test_an_execution_horizon_runs_each_chunk_that_long_without_counting_holds(r
     inputs.wait_for()
     inputs.set_subgoal(0)
     inputs.advance(0.3)
-    first = len(chunks)
+    first, holds_before = len(chunks), node.holds
     inputs.advance(2.0)
     stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in chunks[first:]])
     assert abs(len(stamps) - 4) <= 1 and np.allclose(np.diff(stamps), 0.5, atol=0.011)  # one chunk per 0.5 s
-    assert node.holds == 0 and node.last_decision.mode in ("execute", "infer")  # decisions in between: not holds
+    assert node.holds == holds_before and node.last_decision.mode in ("execute", "infer")  # between chunks: no hold
     node.trigger_deactivate()
     node.trigger_activate()  # a new trial: the next decision publishes at once
     count = len(chunks)

@@ -29,9 +29,11 @@ SIM_STATE_RATE_HZ = 200.0  # the sim serves a new device state once per control 
 @pytest.mark.slow
 def test_every_contract_topic_at_its_rate_and_a_clean_shutdown(tmp_path, ros):
     segment = f"facet0_smoke_{os.getpid()}"
-    description = load_cell_description(realtime_description(
-        RunOptions(task="ram", mode="realtime", trial_timeout_s=30.0), tmp_path, params_dir() / "cell.yaml",
-        segment))
+    # The normal scheduler for every node: on a machine too slow to hold the 200 Hz chain, SCHED_FIFO gives the
+    # chain both cores and the coarse policy published nothing in the window (seen on a 2-core CI machine).
+    # This test is about the topics and the shutdown; bench_cell measures the schedule.
+    options = RunOptions(task="ram", mode="realtime", trial_timeout_s=30.0, realtime_priority=False)
+    description = load_cell_description(realtime_description(options, tmp_path, params_dir() / "cell.yaml", segment))
     log = open(tmp_path / "cell.log", "w", encoding="utf-8")
     launcher = Launcher(description, output=log)
     counts: dict[str, list[float]] = {}

@@ -23,6 +23,7 @@ from facet0_ros.run import (
     _run_trials,
     format_table,
     realtime_description,
+    realtime_warning,
     results_summary,
     run,
 )
@@ -97,6 +98,33 @@ def test_the_realtime_description_of_a_relative_run_dir_loads_from_any_directory
     assert all(f.is_absolute() and f.exists() for f in files.values())
     sim = yaml.safe_load(files["cell_sim"].read_text())["cell_sim"]["ros__parameters"]
     assert (sim["task"], sim["base_seed"], sim["device_segment"]) == ("disk", 7, "facet0_test_seg")
+
+
+@pytest.mark.parametrize("realtime_priority", [True, False])
+def test_the_realtime_description_keeps_sched_fifo_for_the_control_chain_unless_asked_not_to(tmp_path,
+                                                                                          realtime_priority):
+    options = RunOptions(task="ram", mode="realtime", realtime_priority=realtime_priority)
+    cell = load_cell_description(realtime_description(options, tmp_path, params_dir() / "cell.yaml", "seg"))
+    priorities = {node.name: yaml.safe_load(Path(node.params_file).read_text())[node.name]["ros__parameters"]
+                  .get("realtime_priority") for node in cell.nodes}
+    declared = {name: p for name, p in priorities.items() if p is not None}
+    assert set(declared) == {"cell_sim", "arm_driver", "ft_driver", "hybrid_controller"}
+    if realtime_priority:
+        assert declared == {"cell_sim": 60, "arm_driver": 70, "ft_driver": 70, "hybrid_controller": 70}
+    else:
+        assert set(declared.values()) == {0}
+
+
+def test_a_realtime_run_whose_sim_fell_behind_the_wall_clock_says_so():
+    def summary(mode: str, factor: float) -> dict:
+        outcome = _outcome(True, 4.0, 12.0)
+        outcome.controller.realtime_factor = factor
+        return results_summary(RunOptions(task="ram", mode=mode), [outcome])
+
+    assert "the sim ran at 0.62 x realtime" in realtime_warning(summary("realtime", 0.62))
+    assert realtime_warning(summary("realtime", 0.99)) is None
+    assert realtime_warning(summary("realtime", math.nan)) is None  # the sim never reported
+    assert realtime_warning(summary("lockstep", 0.1)) is None  # sim time: the wall clock does not matter
 
 
 def test_the_realtime_description_gives_the_policy_nodes_the_presets_backends_and_checkpoints(tmp_path, monkeypatch):
