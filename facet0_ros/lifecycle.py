@@ -11,6 +11,7 @@ the body of every driver's ``main()``.
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import threading
 import time
@@ -21,6 +22,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.signals import SignalHandlerOptions
 
 from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor, now_seconds
 from facet0_ros.executors import make_executor, spin
@@ -284,6 +286,26 @@ def attach_with_retry(attach_devices: Callable[[str], Any], segment: str, timeou
             sleep(_ATTACH_RETRY_S)
 
 
+def stop_on_signals(signals: Sequence[signal.Signals] = (signal.SIGINT, signal.SIGTERM)) -> threading.Event:
+    """An event the first of ``signals`` sets; a second one raises KeyboardInterrupt (a shutdown that hangs).
+
+    rclpy's own handler shuts the context down at once, under a callback still running: the callback's
+    next publish or log then fails ("publisher's context is invalid") and the EventsExecutor can raise
+    from ``spin_once``. With this event the spin loop ends between callbacks, and the node shuts down in
+    order.
+    """
+    stop = threading.Event()
+
+    def handle(signum: int, frame: Any) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    for sig in signals:
+        signal.signal(sig, handle)
+    return stop
+
+
 def run_node(
     schema: ParamSchema,
     build: Callable[..., Any],
@@ -315,7 +337,8 @@ def run_node(
         print(f"{schema.node_name}: parameter 'device_backend': {error.args[0]}", file=sys.stderr)
         return 2
     apply_realtime_priority(values.get("realtime_priority", 0), schema.node_name)
-    rclpy.init(args=args)
+    stop = stop_on_signals()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     devices = None if attach is None else attach_with_retry(
         attach, values["device_segment"], values["device_attach_timeout_s"], schema.node_name)
     try:
@@ -328,7 +351,7 @@ def run_node(
     executor = make_executor()
     executor.add_node(node)
     try:
-        spin(executor)
+        spin(executor, stop=stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

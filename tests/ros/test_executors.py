@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -116,3 +117,50 @@ def test_realtime_priority_sets_sched_fifo_or_warns_when_refused() -> None:
     assert applied == fifo  # applied exactly when the process runs under SCHED_FIFO
     if applied == "False":
         assert "realtime_priority 10 refused" in result.stderr
+
+
+def test_the_first_stop_signal_sets_the_event_and_a_second_interrupts() -> None:
+    code = ("import os, signal; from facet0_ros.lifecycle import stop_on_signals; stop = stop_on_signals(); "
+            "os.kill(os.getpid(), signal.SIGTERM); print(stop.is_set())\n"
+            "try:\n    os.kill(os.getpid(), signal.SIGINT)\nexcept KeyboardInterrupt:\n    print('interrupted')")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert result.stdout.split() == ["True", "interrupted"], result.stderr
+
+
+# A node process whose timer callback is 1 s long: the signal arrives in the middle of it.
+_SLOW_CALLBACK_NODE = """
+import sys, time
+import rclpy
+from std_msgs.msg import Float64
+from facet0_ros.lifecycle import run_node
+from facet0_ros.nodes.task_supervisor_node import SCHEMA
+
+def build():
+    node = rclpy.create_node("slow_callback")
+    publisher = node.create_publisher(Float64, "slow_callback_out", 1)
+    def callback():
+        print("callback started", flush=True)
+        time.sleep(1.0)
+        publisher.publish(Float64(data=1.0))
+        print("callback done", flush=True)
+    node.create_timer(0.1, callback)
+    return node
+
+sys.exit(run_node(SCHEMA, build, args=["slow_callback"]))
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_stop_signal_ends_a_node_process_between_callbacks_with_exit_code_zero(sig) -> None:
+    node = subprocess.Popen([sys.executable, "-c", _SLOW_CALLBACK_NODE], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        assert node.stdout.readline().strip() == "callback started"
+        node.send_signal(sig)
+        output, _ = node.communicate(timeout=30.0)
+    finally:
+        if node.poll() is None:
+            node.kill()
+    # rclpy's own handler shut the context down under the running callback: its publish raised, exit code 1
+    assert node.returncode == 0, output
+    assert output.startswith("callback done") and "Traceback" not in output, output
