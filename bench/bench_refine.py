@@ -69,9 +69,11 @@ def coarse_decisions() -> list[tuple[str, float, str]]:
              "wrench_history_mask": torch.ones(1, config.history_length, dtype=torch.bool),
              "subgoal": torch.tensor([1]), "verb": torch.tensor([2]), "instruction": torch.randint(1, 20, (1, 12))}
     guidance = Guidance(batch["instruction"].clone(), 1.0)
-    with torch.inference_mode():
-        plain = time_us(lambda _: model.sample(batch, noise_scale=0.0), 40, 5)
-        guided = time_us(lambda _: model.sample(batch, noise_scale=0.0, guidance=guidance), 40, 5)
+    calls = (lambda: model.sample(batch, noise_scale=0.0),
+             lambda: model.sample(batch, noise_scale=0.0, guidance=guidance))
+    with torch.inference_mode():  # interleaved: measured one after the other, the first ran while torch warmed up
+        times = time_us(lambda i: calls[i % 2](), 80, 10)
+    plain, guided = times[0::2], times[1::2]
     return [("coarse decision, unguided, p50", float(np.percentile(plain, 50)) / 1e3, "ms"),
             ("coarse decision, unguided, p99", float(np.percentile(plain, 99)) / 1e3, "ms"),
             ("coarse decision, CFG (two branches), p50", float(np.percentile(guided, 50)) / 1e3, "ms"),
