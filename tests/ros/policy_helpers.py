@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 from rosgraph_msgs.msg import Clock
 
+from facet0_ros.lockstep import spin_until_idle
 from facet0_ros.messages import to_msg
 from facet0_ros.observation import (
     VIEWS,
@@ -80,7 +81,6 @@ class PolicyInputs:
         self.force_n = 0.0  # along tool z, what the wrench stream reads
         self._next_frame = self.now
         self._image = np.full((*image_size, 3), 90, np.uint8)
-        self._clock_seen = ros.collect("/clock")  # the probe's own ticks: the barrier of each step
 
     def set_subgoal(self, index: int) -> None:
         self.ros.publish("/task/subgoal", StatusToSubgoal(self.task).to_msg(command(self.task, index)))
@@ -103,16 +103,19 @@ class PolicyInputs:
 
     def advance(self, seconds: float) -> None:
         """Advance sim time by ``seconds``: each step publishes the inputs stamped with the new time, then the
-        tick, and spins until the tick is back (on a loaded machine a fixed spin fell steps behind, and the
-        node judged its inputs stale)."""
+        tick; spins until every sim-time node's clock reads the tick, then until no callback is ready (the
+        timers the tick made due). A fixed 5 ms spin fell behind on a loaded machine: the node judged its
+        inputs stale, or its loop skipped a period and its diagnostics warned of a low rate."""
         for _ in range(int(round(seconds / self.step_s))):
             self.now = round(self.now + self.step_s, 9)
             self._publish_inputs()
             tick = Clock(clock=time_msg(self.now))
             self.ros.publish("/clock", tick)
-            assert self.ros.spin_until(lambda t=tick.clock: bool(self._clock_seen) and self._clock_seen[-1].clock == t,
-                                       10.0), f"the /clock tick {self.now} s never came back"
-            self.ros.spin_for(0.005)  # the node's callbacks and the timer the tick made due
+            tick_ns = tick.clock.sec * 1_000_000_000 + tick.clock.nanosec
+            nodes = [n for n in self.ros.nodes if n.get_parameter("use_sim_time").value]
+            assert self.ros.spin_until(lambda: all(n.get_clock().now().nanoseconds >= tick_ns for n in nodes),
+                                       10.0), f"the /clock tick {self.now} s never reached the nodes"
+            spin_until_idle(self.ros.executor)
 
     def _publish_inputs(self) -> None:
         scene, now = self.scene, self.now
