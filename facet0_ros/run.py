@@ -200,10 +200,12 @@ class TrialClient:
     def _on_diagnostics(self, msg: Any) -> None:
         for status in msg.status:
             self.reporting_nodes.add(status.name)
+            if status.name not in (_SIM, _CONTROLLER):
+                continue
+            values = status_values(status)
             if status.name == _SIM:
-                self._realtime_factors.append(float(status_values(status).get("realtime_factor", "nan")))
-            if status.name == _CONTROLLER:
-                values = status_values(status)
+                self._realtime_factors.append(float(values.get("realtime_factor", "nan")))
+            else:
                 self.controller = ControllerFigures(
                     float(values.get("command_latency_p50_s", "nan")), float(values.get("control_period_p50_s", "nan")),
                     float(values.get("control_period_p99_s", "nan")), int(values.get("control_deadline_misses", "0")))

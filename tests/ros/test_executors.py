@@ -127,7 +127,8 @@ def test_the_first_stop_signal_sets_the_event_and_a_second_interrupts() -> None:
     assert result.stdout.split() == ["True", "interrupted"], result.stderr
 
 
-# A node process whose timer callback is 1 s long: the signal arrives in the middle of it.
+# A node process whose timer callback is 1 s long: the signal arrives in the middle of it. run_node checks the
+# command line against a schema; any node's serves, the command line carries no parameters.
 _SLOW_CALLBACK_NODE = """
 import sys, time
 import rclpy
