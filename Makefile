@@ -3,7 +3,11 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-export MUJOCO_GL ?= egl
+# Headless camera rendering unless another GL back-end is named; mujoco takes an empty MUJOCO_GL as GLFW (a display).
+ifeq ($(strip $(MUJOCO_GL)),)
+override MUJOCO_GL := egl
+endif
+export MUJOCO_GL
 export PYTHONUNBUFFERED := 1
 
 .PHONY: install run lint test test-quick bench check demos takeover train train-ablations refine evaluate clean

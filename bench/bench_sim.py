@@ -1,14 +1,15 @@
 """Sim benchmarks: physics speed with the arm pressing on the chassis, three-view render time, kinematics.
 
-facet0_sim is imported inside the functions: mujoco picks its GL backend when first imported, and
+facet0_sim's cell is imported inside the functions: mujoco picks its GL backend when first imported, and
 run() makes headless EGL the default before that happens.
 """
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
+
+from facet0_sim.headless import use_headless_gl
 
 PRESS_DEPTH = 0.01  # m below the chassis surface: the joint PD presses the fingertips onto the plate
 PD_STIFFNESS = np.array([400.0, 400.0, 400.0, 400.0, 120.0, 120.0, 120.0])  # N·m/rad
@@ -84,5 +85,5 @@ def _kinematics_figures(repeats: int = 2000) -> list[tuple[str, float, str]]:
 
 def run() -> list[tuple[str, float, str]]:
     """Figures: (name, value, unit/target)."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    use_headless_gl()
     return _physics_figures() + _render_figures() + _kinematics_figures()

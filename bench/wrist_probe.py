@@ -26,12 +26,13 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+from facet0_sim.headless import use_headless_gl
 
 RESOLUTIONS = (96, 128)  # px, square wrist views compared
 TASKS = ("ram", "cpu", "gpu")
@@ -199,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.frames < 10 * len(TASKS):
         parser.error(f"--frames = {args.frames} must be at least {10 * len(TASKS)}")
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    use_headless_gl()
     import torch  # noqa: PLC0415
 
     torch.set_num_threads(args.threads)

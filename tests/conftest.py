@@ -15,7 +15,9 @@ import sys
 import pytest
 from _pytest.runner import runtestprotocol
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from facet0_sim.headless import use_headless_gl
+
+use_headless_gl()
 
 pytest_plugins = ("ros_harness",)
 

@@ -1,10 +1,11 @@
 """Shared sim fixtures: the arm kinematics and a cell with the peg test fixture (see sim_helpers)."""
 from __future__ import annotations
 
-import os
 from typing import Iterator
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; mujoco picks its GL backend on import
+from facet0_sim.headless import use_headless_gl
+
+use_headless_gl()  # mujoco picks its GL backend on import
 
 import pytest  # noqa: E402
 from sim_helpers import PegFixture  # noqa: E402
