@@ -12,6 +12,8 @@ from facet0_ros.message_guard import rejection_log
 from facet0_ros.topics import create_publisher
 
 DIAGNOSTICS_TOPIC = "/diagnostics"
+# The status value a node publishes while a device fault keeps it deactivated (facet0_ros.lifecycle).
+DEVICE_FAULT_KEY = "device_fault"
 # Achieved rate below this fraction of the expected rate raises WARN.
 RATE_WARN_FRACTION = 0.9
 

@@ -24,7 +24,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
 
-from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor, now_seconds
+from facet0_ros.diagnostics import DEVICE_FAULT_KEY, DiagnosticsPublisher, RateMonitor, now_seconds
 from facet0_ros.executors import make_executor, spin
 from facet0_ros.params import ParameterError, ParamSchema, check_node_args
 from facet0_ros.ros_params import LiveConfig, declare_parameters, overrides_to_parameters
@@ -112,6 +112,10 @@ class DriverNode(LifecycleNode, metaclass=ABCMeta):
         """What makes ``/diagnostics`` ERROR now ("" for none): the last device fault; a node adds its own."""
         return self._fault
 
+    def _status_values(self) -> dict[str, Any]:
+        # A latched fault left the node inactive until someone reactivates it: a run cannot go on without it.
+        return {**self._diagnostic_values(), **({DEVICE_FAULT_KEY: self._fault} if self._fault else {})}
+
     def _on_config_change(self, config: Any) -> None:
         """A live parameter change was applied (the base already holds the new config)."""
 
@@ -157,8 +161,7 @@ class DriverNode(LifecycleNode, metaclass=ABCMeta):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         config = self.config
         self.monitor = RateMonitor(getattr(config, self._rate_param), self._monitored_inputs(config))
-        self._diagnostics = DiagnosticsPublisher(self, self.monitor, self._diagnostic_fault,
-                                                 self._diagnostic_values)
+        self._diagnostics = DiagnosticsPublisher(self, self.monitor, self._diagnostic_fault, self._status_values)
         self._configure(config)
         return super().on_configure(state)
 

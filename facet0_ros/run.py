@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -36,6 +35,7 @@ from facet0_ros.bag.errors import BagError
 from facet0_ros.bag.recorder import Recorder
 from facet0_ros.config.cell import policy_parameters
 from facet0_ros.contract import load_contract
+from facet0_ros.diagnostics import DEVICE_FAULT_KEY
 from facet0_ros.domain import DomainBusy, choose_domain
 from facet0_ros.launch.launcher import Launcher, NodeDeath, load_cell_description
 from facet0_ros.share import params_dir
@@ -54,6 +54,7 @@ from facet0_ros.wire import (
     decode_trial_record,
     status_values,
 )
+from facet0_sim.headless import use_headless_gl
 from facet0_sim.tasks import TASKS
 
 MODES = ("realtime", "lockstep")
@@ -169,6 +170,7 @@ class TrialClient:
         topics.create_subscription(node, DIAGNOSTICS, self._on_diagnostics)
         self._future: Any = None
         self.reporting_nodes: set[str] = set()
+        self.device_faults: dict[str, str] = {}  # node -> the fault that deactivated it
 
     def ready(self) -> bool:
         return self._client.service_is_ready()
@@ -200,15 +202,26 @@ class TrialClient:
     def _on_diagnostics(self, msg: Any) -> None:
         for status in msg.status:
             self.reporting_nodes.add(status.name)
-            if status.name not in (_SIM, _CONTROLLER):
-                continue
             values = status_values(status)
+            if DEVICE_FAULT_KEY in values:
+                self.device_faults[status.name] = values[DEVICE_FAULT_KEY]
+            else:  # reactivated
+                self.device_faults.pop(status.name, None)
             if status.name == _SIM:
                 self._realtime_factors.append(float(values.get("realtime_factor", "nan")))
-            else:
+            elif status.name == _CONTROLLER:
                 self.controller = ControllerFigures(
                     float(values.get("command_latency_p50_s", "nan")), float(values.get("control_period_p50_s", "nan")),
                     float(values.get("control_period_p99_s", "nan")), int(values.get("control_deadline_misses", "0")))
+
+
+
+
+def device_fault_failure(device_faults: Mapping[str, str], when: str) -> CellFailure:
+    """The CellFailure naming the first node of ``device_faults`` (node -> the fault that deactivated it, not empty);
+    ``when``: "trial 2", "start-up"."""
+    node, fault = next(iter(device_faults.items()))
+    return CellFailure(f"{when}: {node} deactivated on a device fault: {fault}", node)
 
 
 class TopicWatch:
@@ -262,9 +275,11 @@ def wait_until_ready(client: TrialClient, watch: TopicWatch, nodes: Sequence[str
         absent += [f"topic {name}" for name in watch.silent()]
         return absent + ([] if client.ready() else [f"service {START_SERVICE}"])
 
-    if not spin_until(lambda: not missing(), timeout_s):
+    if not spin_until(lambda: not missing() or client.device_faults, timeout_s):
         culprit = next(iter(silent_nodes()), "")
         raise CellFailure(f"the cell was not ready after {timeout_s:g} s; missing: {', '.join(missing())}", culprit)
+    if client.device_faults:
+        raise device_fault_failure(client.device_faults, "start-up")
     waited = time.monotonic() - start
     say(f"cell ready after {waited:.1f} s: {len(nodes)} nodes reporting, {len(watch.counts)} topics flowing, "
         f"{START_SERVICE} answering")
@@ -295,8 +310,10 @@ def _run_trials(client: TrialClient, trials: int, spin_until: Callable[[Callable
             try:
                 count = len(client.results)
                 start_trial(client, spin_until, trial)
-                if not spin_until(lambda: len(client.results) > count, timeout_s + 30.0):
+                if not spin_until(lambda: len(client.results) > count or client.device_faults, timeout_s + 30.0):
                     raise CellFailure(f"trial {trial}: no result within {timeout_s + 30.0} s", _SUPERVISOR)
+                if len(client.results) == count:  # what ended the wait: a node left inactive by a device fault
+                    raise device_fault_failure(client.device_faults, f"trial {trial}")
                 spin_until(lambda: False, 1.0)  # let the controller's next diagnostics arrive (published at 1 Hz)
             finally:
                 if bag is not None:
@@ -536,7 +553,7 @@ def realtime_warning(summary: Mapping[str, Any]) -> str | None:
 
 def run(options: RunOptions, json_output: bool = False, stdout: Any = sys.stdout) -> int:
     """Run the trials, write ``results.txt`` / ``results.json`` next to the run's log, print the results."""
-    os.environ.setdefault("MUJOCO_GL", "egl")  # the camera driver renders headless
+    use_headless_gl()  # the camera driver renders headless
 
     def say(line: str) -> None:
         print(f"facet0 run: {line}", file=sys.stderr, flush=True)

@@ -17,6 +17,7 @@ from facet0_ros.nodes.arm_driver_node import (
     ArmDriverNode,
     CommandRejected,
 )
+from facet0_ros.run import TrialClient
 from facet0_sim.devices.inprocess import in_process_devices
 from facet0_sim.devices.shm.clients import attach_cell_devices
 from facet0_sim.devices.shm.server import ShmCellServer
@@ -147,6 +148,9 @@ def test_device_fault_deactivates_and_reports(ros, cell, run_cell) -> None:
     node = ros.add(ArmDriverNode(FailingArm(), devices.gripper, KINEMATICS, context=ros.context))
     assert run_cell(ros, cell, 1.0, until=lambda: not node.active)
     assert "arm link lost" in node.fault
+    client = TrialClient(ros.probe)  # what facet0 run reads: a deactivated node ends the run instead of a timeout
+    assert ros.spin_until(lambda: "arm_driver" in client.device_faults, 5.0)
+    assert client.device_faults["arm_driver"] == node.fault
 
 
 def test_live_timeout_change(ros, arm_node) -> None:

@@ -175,6 +175,7 @@ class _SilentSecondStart:
 
     def __init__(self, record: TrialRecord) -> None:
         self.results: list[TrialRecord] = []
+        self.device_faults: dict[str, str] = {}
         self._record, self._starts = record, 0
 
     def ready(self) -> bool:
@@ -193,6 +194,27 @@ class _SilentSecondStart:
 
     def figures(self) -> ControllerFigures:
         return ControllerFigures()
+
+
+class _FaultInSecondTrial(_SilentSecondStart):
+    """Both starts are answered; in the second trial the camera driver reports a device fault, and no result comes."""
+
+    def start(self) -> None:
+        super().start()
+        if self._starts == 2:
+            self.device_faults["camera_driver"] = "RuntimeError: gladLoadGL error"
+
+    def start_answered(self) -> bool:
+        return True
+
+
+def test_a_device_fault_ends_the_run_at_once_naming_the_node_with_the_trials_before_it():
+    record = _outcome(True, 10.0, 14.0).record
+    with pytest.raises(CellFailure, match="trial 2: camera_driver deactivated on a device fault: Runtime") as caught:
+        # spin_until(predicate, s) -> predicate(): what the wait sees at once; without the fault it would time out
+        _run_trials(_FaultInSecondTrial(record), 3, lambda predicate, seconds: predicate(), 400.0, None)
+    assert caught.value.node == "camera_driver" and caught.value.trial == 2
+    assert [o.record for o in caught.value.outcomes] == [record]
 
 
 def test_an_unanswered_start_ends_the_run_as_a_cell_failure_with_the_trials_before_it():
