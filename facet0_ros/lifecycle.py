@@ -28,6 +28,7 @@ from facet0_ros.diagnostics import DEVICE_FAULT_KEY, DiagnosticsPublisher, RateM
 from facet0_ros.executors import make_executor, spin
 from facet0_ros.params import ParameterError, ParamSchema, check_node_args
 from facet0_ros.ros_params import LiveConfig, declare_parameters, overrides_to_parameters
+from facet0_ros.topics import WithoutQosEventHandlers
 from facet0_sim.devices.backends import default_device_backends
 
 _ATTACH_RETRY_S = 0.25
@@ -43,7 +44,7 @@ def stamp_msg(node: Any, stamp_source: str, device_stamp_s: float) -> Any:
     return node.get_clock().now().to_msg()
 
 
-class DriverNode(LifecycleNode, metaclass=ABCMeta):
+class DriverNode(WithoutQosEventHandlers, LifecycleNode, metaclass=ABCMeta):
     """A lifecycle node around a device: unconfigured -> inactive -> active, deactivated on a device fault.
 
     Args:

@@ -3,9 +3,37 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.lifecycle import LifecycleNode
+
 from facet0_ros.contract import Contract, TopicSpec, import_message_type, load_contract
 from facet0_ros.message_guard import guard
 from facet0_ros.qos import profile
+
+
+class WithoutQosEventHandlers:
+    """A mixin for the cell's nodes (before Node or LifecycleNode in the bases): their publishers and subscriptions,
+    /parameter_events' included, get no QoS event handlers unless a caller passes ``event_callbacks``.
+
+    rclpy gives every publisher and subscription default handlers that warn of a peer with incompatible QoS; each
+    is a waitable in every wait of the executor (170 in the lockstep cell, more than half of its wall time). The
+    cell's endpoints all take their QoS from the contract, so an incompatibility can only involve an outside tool,
+    and the tool's own default handlers report it (ros2 topic, facet0 topic).
+    """
+
+    def create_publisher(self, *args: Any, event_callbacks: Any = None, **kwargs: Any) -> Any:
+        return super().create_publisher(
+            *args, event_callbacks=event_callbacks or PublisherEventCallbacks(use_default_callbacks=False), **kwargs)
+
+    def create_lifecycle_publisher(self, *args: Any, event_callbacks: Any = None, **kwargs: Any) -> Any:
+        """(On a LifecycleNode only: rclpy's calls Node.create_publisher, past the override above.)"""
+        return super().create_lifecycle_publisher(
+            *args, event_callbacks=event_callbacks or PublisherEventCallbacks(use_default_callbacks=False), **kwargs)
+
+    def create_subscription(self, *args: Any, event_callbacks: Any = None, **kwargs: Any) -> Any:
+        return super().create_subscription(
+            *args, event_callbacks=event_callbacks or SubscriptionEventCallbacks(use_default_callbacks=False),
+            **kwargs)
 
 
 def topic_spec(topic_name: str, contract: Contract | None = None) -> TopicSpec:
@@ -26,7 +54,7 @@ def create_publisher(
     """
     spec = topic_spec(topic_name, contract)
     if managed is None:
-        managed = hasattr(node, "create_lifecycle_publisher")
+        managed = isinstance(node, LifecycleNode)
     factory = node.create_lifecycle_publisher if managed else node.create_publisher
     return factory(spec.msg_class(), spec.name, profile(spec.qos))
 

@@ -221,7 +221,7 @@ class CellSimCore:
         self.cell.close()
 
 
-class CellSimNode(Node):
+class CellSimNode(topics.WithoutQosEventHandlers, Node):
     """cell_sim as a plain rclpy node (see the module docstring).
 
     Args:
