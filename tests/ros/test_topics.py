@@ -34,6 +34,30 @@ def test_lifecycle_node_gets_managed_publishers(ros) -> None:
     assert not isinstance(topics.create_publisher(node, "/diagnostics", managed=False), LifecyclePublisher)
 
 
+class _QuietLifecycleNode(topics.WithoutQosEventHandlers, LifecycleNode):
+    pass
+
+
+def test_the_cells_nodes_carry_no_qos_event_handlers_and_still_deliver(ros) -> None:
+    plain = ros.add(LifecycleNode("default_events", context=ros.context))
+    topics.create_publisher(plain, "/ft/wrench")
+    assert list(plain.waitables)  # rclpy's default: handlers in every wait of the executor
+    quiet = ros.add(_QuietLifecycleNode("quiet_events", context=ros.context))
+    publisher = topics.create_publisher(quiet, "/ft/wrench")
+    received: list = []
+    topics.create_subscription(quiet, "/ft/wrench", received.append)
+    topics.create_publisher(quiet, "/diagnostics", managed=False)
+    assert isinstance(publisher, LifecyclePublisher)
+    assert list(quiet.waitables) == []  # /parameter_events' publisher included
+    quiet.trigger_configure()
+    quiet.trigger_activate()
+    assert ros.spin_until(lambda: publisher.get_subscription_count() > 0)
+    msg = WrenchStamped()
+    msg.header.frame_id, msg.wrench.force.z = "ft_sensor", -3.0
+    publisher.publish(msg)
+    assert ros.spin_until(lambda: received) and received[0].wrench.force.z == -3.0
+
+
 def test_unknown_topic_names_the_contract() -> None:
     with pytest.raises(KeyError, match="/ft/wrenchh.*topics.yaml"):
         topics.topic_spec("/ft/wrenchh")
