@@ -66,10 +66,12 @@ def test_a_wheel_installed_into_a_fresh_venv_runs_a_lockstep_trial_from_another_
     venv = str(tmp_path / "venv")
     assert all(line.startswith(venv) for line in where), where
     facet0 = tmp_path / "venv" / "bin" / "facet0"
+    # A 5 s trial: the install is under test, not the trial's outcome (a whole RAM trial is 30 s of sim time).
     result = subprocess.run([str(facet0), "run", "--task", "ram", "--trials", "1", "--mode", "lockstep",
-                             "--json", "--runs-dir", str(elsewhere / "runs")],
+                             "--timeout", "5", "--json", "--runs-dir", str(elsewhere / "runs")],
                             cwd=elsewhere, env=env, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads(result.stdout)
     assert summary["task"]["trials"] == 1 and "error" not in summary
+    assert summary["trials"][0]["reason"] == "timeout"
     assert list((elsewhere / "runs").rglob("*.mcap")), "no bag was recorded"
