@@ -35,7 +35,7 @@ def test_lifecycle_node_gets_managed_publishers(ros) -> None:
 
 
 class _QuietLifecycleNode(topics.WithoutQosEventHandlers, LifecycleNode):
-    pass
+    """A lifecycle node built as the cell's are."""
 
 
 def test_the_cells_nodes_carry_no_qos_event_handlers_and_still_deliver(ros) -> None:
