@@ -215,8 +215,6 @@ class TrialClient:
                     float(values.get("control_period_p99_s", "nan")), int(values.get("control_deadline_misses", "0")))
 
 
-
-
 def device_fault_failure(device_faults: Mapping[str, str], when: str) -> CellFailure:
     """The CellFailure naming the first node of ``device_faults`` (node -> the fault that deactivated it, not empty);
     ``when``: "trial 2", "start-up"."""
