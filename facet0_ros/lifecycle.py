@@ -26,6 +26,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from facet0_ros.diagnostics import DEVICE_FAULT_KEY, DiagnosticsPublisher, RateMonitor, now_seconds
 from facet0_ros.executors import make_executor, spin
+from facet0_ros.isolation import remote_services
 from facet0_ros.params import ParameterError, ParamSchema, check_node_args
 from facet0_ros.ros_params import LiveConfig, declare_parameters, overrides_to_parameters
 from facet0_ros.topics import WithoutQosEventHandlers
@@ -68,7 +69,9 @@ class DriverNode(WithoutQosEventHandlers, LifecycleNode, metaclass=ABCMeta):
     ) -> None:
         overrides = dict(parameter_overrides or {})
         schema.validate(overrides, source="parameter_overrides")
-        super().__init__(node_name, context=context, parameter_overrides=overrides_to_parameters(overrides))
+        services = remote_services(context)
+        super().__init__(node_name, context=context, parameter_overrides=overrides_to_parameters(overrides),
+                         start_parameter_services=services, enable_communication_interface=services)
         declare_parameters(self, schema)
         self._rate_param = rate_param
         self.live = LiveConfig(self, schema, config_type, on_change=self._on_config_change)

@@ -6,23 +6,22 @@ a fresh wait), then step the cell one control period and publish ``/clock``. Eve
 so its timers follow ``/clock``; the drivers use in-process devices on the sim's own ``Cell`` (no shared memory);
 publish-to-subscription delivery inside one context is synchronous, so the order of callbacks, and with it a seeded
 run, is the same bit for bit on every run. The context uses ``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` semantics only for
-its own participant: nothing from other processes on the machine reaches it (see :func:`isolated_context`).
+its own participant: nothing from other processes on the machine reaches it (see
+:func:`facet0_ros.isolation.isolated_context`).
 """
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-import rclpy
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor, TimeoutException
 
 from facet0_policy.presets import ResolvedPolicy, resolve_policy
 from facet0_ros.cell_loop import LoopConfig
 from facet0_ros.config.cell import file_values, policy_parameters
+from facet0_ros.isolation import isolated_context
 from facet0_ros.nodes.arm_driver_node import ArmDriverNode
 from facet0_ros.nodes.camera_driver_node import CameraDriverNode
 from facet0_ros.nodes.cell_sim_node import CellSimNode, CellStep
@@ -73,26 +72,6 @@ class LockstepConfig:
             raise ValueError(f"LockstepConfig.base_seed = {self.base_seed}, allowed [0, 2147483647]")
         if not 1.0 <= self.trial_timeout_s <= 600.0:
             raise ValueError(f"LockstepConfig.trial_timeout_s = {self.trial_timeout_s} s, allowed [1, 600]")
-
-
-def isolated_context(domain_id: int | None = None) -> Any:
-    """A fresh, initialised rclpy Context whose participant does not discover other processes.
-
-    Args:
-        domain_id: the ROS domain (default: ROS_DOMAIN_ID or 0); irrelevant to isolation, kept for tools.
-    """
-    previous = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"  # read once, when the participant is created
-    try:
-        context = Context()
-        domain = int(os.environ.get("ROS_DOMAIN_ID", "0")) if domain_id is None else domain_id
-        rclpy.init(context=context, domain_id=domain)
-    finally:
-        if previous is None:
-            os.environ.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
-        else:
-            os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = previous
-    return context
 
 
 def ordered_executor(context: Any) -> Any:

@@ -30,6 +30,7 @@ from facet0_ros import topics
 from facet0_ros.config.cell_sim import CellSimConfig
 from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor
 from facet0_ros.expert_view import view_of_fixture
+from facet0_ros.isolation import remote_services
 from facet0_ros.lifecycle import run_node
 from facet0_ros.messages import to_msg
 from facet0_ros.params import schema_of
@@ -234,7 +235,8 @@ class CellSimNode(topics.WithoutQosEventHandlers, Node):
                  cell_config: CellConfig | None = None) -> None:
         overrides = dict(parameter_overrides or {})
         SCHEMA.validate(overrides, source="parameter_overrides")
-        super().__init__(NODE_NAME, context=context, parameter_overrides=overrides_to_parameters(overrides))
+        super().__init__(NODE_NAME, context=context, parameter_overrides=overrides_to_parameters(overrides),
+                         start_parameter_services=remote_services(context))
         declare_parameters(self, SCHEMA)
         self.live = LiveConfig(self, SCHEMA, CellSimConfig, on_change=self._on_config_change)
         config = self.live.config

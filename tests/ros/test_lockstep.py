@@ -12,6 +12,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from facet0_ros import expert_view, topics
 from facet0_ros.lockstep import LockstepCell, LockstepConfig, spin_until_idle
 from facet0_ros.messages import to_msg
+from facet0_ros.nodes.hybrid_controller_node import HybridControllerNode
 from facet0_ros.wire import decode_expert_view, decode_subgoal, decode_trial_record, encode_chunk
 from facet0_sim.expert import ScriptedExpert
 from facet0_sim.fixtures import make_fixture
@@ -100,6 +101,21 @@ def test_the_timers_follow_the_clock_and_the_drivers_run_at_the_control_rate():
         assert cell.time_s == pytest.approx(0.5)
         np.testing.assert_allclose(np.diff(stamps), 0.005, atol=1e-9)  # one sample per control period
         assert len(joints) == 99
+
+
+def test_the_isolated_cell_starts_no_parameter_or_lifecycle_services_and_live_parameters_still_apply(ros):
+    remote = ("/get_parameters", "/set_parameters", "/change_state", "/get_state")
+    harness_node = ros.add(HybridControllerNode(context=ros.context))  # a context other processes can reach
+    assert any(s.srv_name.endswith(remote) for s in harness_node.services)
+    with LockstepCell(LockstepConfig(task="ram", cameras=False, policy_nodes=False)) as cell:
+        offered = {name: [s.srv_name for s in node.services] for name, node in cell.nodes.items()}
+        assert not [n for names in offered.values() for n in names if n.endswith(remote)], offered
+        assert "/task_supervisor/start_trial" in offered["task_supervisor"]  # the contract's services stay
+        controller = cell.nodes["hybrid_controller"]
+        assert controller.set_parameters([Parameter("force_kp", value=1.5)])[0].successful
+        assert controller.core.controller.config.force_kp == 1.5
+        cell.run_for(0.05)
+        assert controller.active
 
 
 @pytest.mark.slow
