@@ -15,10 +15,11 @@ class WithoutQosEventHandlers:
     """A mixin for the cell's nodes (before Node or LifecycleNode in the bases): their publishers and subscriptions,
     /parameter_events' included, get no QoS event handlers unless a caller passes ``event_callbacks``.
 
-    rclpy gives every publisher and subscription default handlers that warn of a peer with incompatible QoS; each
-    is a waitable in every wait of the executor (170 in the lockstep cell, more than half of its wall time). The
-    cell's endpoints all take their QoS from the contract, so an incompatibility can only involve an outside tool,
-    and the tool's own default handlers report it (ros2 topic, facet0 topic).
+    rclpy gives every publisher and subscription default handlers that warn of a peer with incompatible QoS; each is
+    a waitable in every wait of the executor (170 in the lockstep cell: about 40 % of its wall time, 18-20 ms per
+    control period with them against 11-12 ms without, bench_cell). The cell's endpoints all take their QoS from the
+    contract, so an incompatibility can only involve an outside tool, and the tool's own default handlers report it
+    (ros2 topic, facet0 topic).
     """
 
     def create_publisher(self, *args: Any, event_callbacks: Any = None, **kwargs: Any) -> Any:
