@@ -23,6 +23,8 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 
+from facet0_ros.signals import StopRequest
+
 EXECUTOR_ENV = "FACET0_EXECUTOR"
 EXECUTOR_KINDS = ("events", "single")
 _SPIN_TIMEOUT_S = 0.1
@@ -49,7 +51,7 @@ def make_executor(context: Any = None, kind: str | None = None) -> Any:
     return SingleThreadedExecutor(context=context)
 
 
-def spin(executor: Any, context: Any = None, stop: threading.Event | None = None) -> None:
+def spin(executor: Any, context: Any = None, stop: StopRequest | threading.Event | None = None) -> None:
     """Dispatch callbacks until ``context`` shuts down (or ``stop`` is set).
 
     Raises:

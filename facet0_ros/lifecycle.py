@@ -11,7 +11,6 @@ the body of every driver's ``main()``.
 from __future__ import annotations
 
 import os
-import signal
 import sys
 import threading
 import time
@@ -29,6 +28,7 @@ from facet0_ros.executors import make_executor, spin
 from facet0_ros.isolation import remote_services
 from facet0_ros.params import ParameterError, ParamSchema, check_node_args
 from facet0_ros.ros_params import LiveConfig, declare_parameters, overrides_to_parameters
+from facet0_ros.signals import stop_on_signals
 from facet0_ros.topics import WithoutQosEventHandlers
 from facet0_sim.devices.backends import default_device_backends
 
@@ -270,15 +270,17 @@ def apply_realtime_priority(priority: int, node_name: str) -> bool:
 
 
 def attach_with_retry(attach_devices: Callable[[str], Any], segment: str, timeout_s: float, node_name: str,
-                      clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep) -> Any:
-    """``attach_devices(segment)``, retried while the segment is missing or not ready, up to ``timeout_s``.
+                      clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep,
+                      stopped: Callable[[], bool] = lambda: False) -> Any:
+    """``attach_devices(segment)``, retried while the segment is missing or not ready, up to ``timeout_s``;
+    None once ``stopped()`` (a stop requested while the node waits for its devices).
 
     Logs a line every few seconds while it waits, so a slow start is visible, and raises the last
     attach error (naming the segment) when ``timeout_s`` runs out.
     """
     start = clock()
     next_log = start + _ATTACH_LOG_PERIOD_S
-    while True:
+    while not stopped():
         try:
             return attach_devices(segment)
         except (FileNotFoundError, ValueError) as error:  # no segment yet, or one still being filled in
@@ -291,26 +293,7 @@ def attach_with_retry(attach_devices: Callable[[str], Any], segment: str, timeou
                       f"{timeout_s:g} s): {error}", file=sys.stderr, flush=True)
                 next_log += _ATTACH_LOG_PERIOD_S
             sleep(_ATTACH_RETRY_S)
-
-
-def stop_on_signals(signals: Sequence[signal.Signals] = (signal.SIGINT, signal.SIGTERM)) -> threading.Event:
-    """An event the first of ``signals`` sets; a second one raises KeyboardInterrupt (a shutdown that hangs).
-
-    rclpy's own handler shuts the context down at once, under a callback still running: the callback's
-    next publish or log then fails ("publisher's context is invalid") and the EventsExecutor can raise
-    from ``spin_once``. With this event the spin loop ends between callbacks, and the node shuts down in
-    order.
-    """
-    stop = threading.Event()
-
-    def handle(signum: int, frame: Any) -> None:
-        if stop.is_set():
-            raise KeyboardInterrupt
-        stop.set()
-
-    for sig in signals:
-        signal.signal(sig, handle)
-    return stop
+    return None
 
 
 def run_node(
@@ -347,7 +330,12 @@ def run_node(
     stop = stop_on_signals()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     devices = None if attach is None else attach_with_retry(
-        attach, values["device_segment"], values["device_attach_timeout_s"], schema.node_name)
+        attach, values["device_segment"], values["device_attach_timeout_s"], schema.node_name, stopped=stop.is_set)
+    if stop.is_set():  # asked to stop while starting (a launcher that died): nothing to shut down but rclpy
+        if devices is not None:
+            devices.close()
+        rclpy.try_shutdown()
+        return 0
     try:
         node = build() if devices is None else build(devices)
     except BaseException:

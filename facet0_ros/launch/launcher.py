@@ -27,6 +27,7 @@ from typing import Any, Callable, Mapping, TextIO
 import yaml
 
 from facet0_ros.share import params_dir
+from facet0_ros.signals import StopRequest
 
 # A node stopped by the very signal the launcher sent it has shut down as asked.
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -186,7 +187,7 @@ class Launcher:
                      "RCUTILS_COLORIZED_OUTPUT": "0"}
         self._lock = threading.Lock()
         self._running: list[_Running] = []
-        self._stop = threading.Event()
+        self._stop = StopRequest()  # set from a signal handler: no lock
 
     def log(self, name: str, line: str) -> None:
         """Write one line with its ``[name]`` prefix."""
@@ -247,7 +248,8 @@ class Launcher:
         return report
 
     def _supervise(self) -> str | None:
-        while not self._stop.wait(_POLL_S):
+        while not self._stop.is_set():
+            time.sleep(_POLL_S)
             death = self.first_death()
             if death is not None:
                 self.log("launcher", f"{death.describe()}\nstopping the cell")

@@ -92,6 +92,23 @@ def test_attaching_retries_with_a_log_line_until_the_segment_appears_and_names_i
         attach_with_retry(attach, "cell", 2.0, "arm_driver", clock=lambda: now[0], sleep=sleep)
 
 
+def test_attaching_gives_up_at_once_when_a_stop_is_requested():
+    # A node whose launcher died while it waited for the sim's segment: it stops, instead of waiting out the timeout.
+    now, attempts = [0.0], []
+
+    def attach(segment: str):
+        attempts.append(now[0])
+        raise FileNotFoundError(f"no segment /dev/shm/{segment}")
+
+    def sleep(seconds: float) -> None:
+        now[0] += seconds
+
+    stopped = lambda: now[0] >= 1.0  # noqa: E731
+    assert attach_with_retry(attach, "cell", 60.0, "arm_driver", clock=lambda: now[0], sleep=sleep,
+                             stopped=stopped) is None
+    assert len(attempts) == 4 and now[0] == 1.0
+
+
 @pytest.mark.slow
 def test_a_node_that_cannot_attach_ends_the_run_at_once_naming_it(tmp_path):
     description = yaml.safe_load((params_dir() / "cell.yaml").read_text())
@@ -149,35 +166,78 @@ def test_a_node_killed_mid_trial_ends_the_run_non_zero_naming_it_and_the_bag_ope
     assert not _alive(nodes)
 
 
+def _kill_and_wait(launcher: subprocess.Popen, nodes: list[int]) -> float:
+    """SIGKILL the launcher; s until every node in ``nodes`` is gone (15 s at most)."""
+    os.kill(launcher.pid, signal.SIGKILL)
+    killed = time.monotonic()
+    while _alive(nodes) and time.monotonic() < killed + 15.0:
+        time.sleep(0.05)
+    launcher.wait(timeout=10.0)
+    return time.monotonic() - killed
+
+
+def _describe(pids: list[int]) -> list[str]:
+    described = []
+    for pid in pids:
+        try:
+            described.append(Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " "))
+        except OSError:
+            pass
+    return described
+
+
+# Points of the cell's start-up at which the launcher dies: its first child started, three, all nine, the sim's
+# segment in place, and every node up and spinning (2 s later). A node there may be in Python's start-up, parsing
+# parameters, waiting for the segment, building itself or spinning.
+_KILL_POINTS = (1, 3, 9, "segment", "spinning")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("command", ["launch", "run"])
-def test_sigkill_of_the_launcher_leaves_no_node_and_no_segment(tmp_path, command):
-    segment = f"facet0_kill_{os.getpid()}_{command}"
-    if command == "launch":
-        options = RunOptions(mode="realtime", realtime_priority=False)
-        cell = realtime_description(options, tmp_path, params_dir() / "cell.yaml", segment)
+def test_sigkill_of_the_launcher_at_any_point_of_start_up_leaves_no_node_and_no_segment(tmp_path):
+    for point in _KILL_POINTS:
+        segment = f"facet0_kill_{os.getpid()}_{point}"
+        (tmp_path / str(point)).mkdir()
+        cell = realtime_description(RunOptions(mode="realtime", realtime_priority=False), tmp_path / str(point),
+                                    params_dir() / "cell.yaml", segment)
         launcher = _start(tmp_path, [*FACET0, "launch", str(cell)])
-        ready = lambda: os.path.exists(f"/dev/shm/{segment}") and len(_children(launcher.pid)) == 9  # noqa: E731
-    else:
-        launcher = _start(tmp_path, [*FACET0, "run", "--task", "ram", *REALTIME, "--no-record",
-                                     "--runs-dir", str(tmp_path)])
-        _wait_for_line(launcher, "cell ready", 120.0)
-        ready = lambda: True  # noqa: E731
+        try:
+            seen: set[int] = set()
+            deadline = time.monotonic() + 120.0
+            while not _reached(point, launcher.pid, segment, seen):
+                assert time.monotonic() < deadline and launcher.poll() is None, f"the cell never reached {point}"
+                time.sleep(0.002)
+            if point == "spinning":
+                time.sleep(2.0)
+            nodes = sorted(seen | set(_children(launcher.pid)))
+            gone_after = _kill_and_wait(launcher, nodes)
+        finally:
+            if launcher.poll() is None:
+                launcher.kill()
+        assert not _alive(nodes), (point, _describe(_alive(nodes)))
+        assert gone_after < 5.0, (point, gone_after)
+        assert not os.path.exists(f"/dev/shm/{segment}"), point
+
+
+def _reached(point: int | str, launcher: int, segment: str, seen: set[int]) -> bool:
+    seen.update(_children(launcher))
+    if isinstance(point, int):
+        return len(seen) >= point
+    return len(seen) == 9 and os.path.exists(f"/dev/shm/{segment}")
+
+
+@pytest.mark.slow
+def test_sigkill_of_a_running_facet0_run_leaves_no_node_and_no_segment(tmp_path):
+    launcher = _start(tmp_path, [*FACET0, "run", "--task", "ram", *REALTIME, "--no-record",
+                                 "--runs-dir", str(tmp_path)])
     try:
-        deadline = time.monotonic() + 120.0
-        while not ready():
-            assert time.monotonic() < deadline and launcher.poll() is None
-            time.sleep(0.2)
+        _wait_for_line(launcher, "cell ready", 120.0)
         nodes = _children(launcher.pid)
         segments_before = {name for name in os.listdir("/dev/shm") if name.startswith("facet0")}
-        os.kill(launcher.pid, signal.SIGKILL)
-        killed = time.monotonic()
-        while _alive(nodes) and time.monotonic() < killed + 15.0:
-            time.sleep(0.1)
-        gone_after = time.monotonic() - killed
+        gone_after = _kill_and_wait(launcher, nodes)
     finally:
-        launcher.wait(timeout=10.0)
-    assert len(nodes) == 9 and not _alive(nodes), [Path(f"/proc/{p}/cmdline").read_text() for p in _alive(nodes)]
+        if launcher.poll() is None:
+            launcher.kill()
+    assert len(nodes) == 9 and not _alive(nodes), _describe(_alive(nodes))
     assert gone_after < 5.0
     leftover = {name for name in os.listdir("/dev/shm") if name.startswith("facet0")} & segments_before
     assert not leftover

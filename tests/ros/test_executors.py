@@ -119,12 +119,50 @@ def test_realtime_priority_sets_sched_fifo_or_warns_when_refused() -> None:
         assert "realtime_priority 10 refused" in result.stderr
 
 
-def test_the_first_stop_signal_sets_the_event_and_a_second_interrupts() -> None:
-    code = ("import os, signal; from facet0_ros.lifecycle import stop_on_signals; stop = stop_on_signals(); "
-            "os.kill(os.getpid(), signal.SIGTERM); print(stop.is_set())\n"
-            "try:\n    os.kill(os.getpid(), signal.SIGINT)\nexcept KeyboardInterrupt:\n    print('interrupted')")
+def _stop_probe(body: str) -> subprocess.CompletedProcess:
+    code = "import os, signal, time\nfrom facet0_ros.signals import stop_on_signals\nstop = stop_on_signals()\n" + body
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+
+
+def test_the_first_stop_signal_sets_the_request_and_a_later_one_interrupts() -> None:
+    result = _stop_probe(
+        "os.kill(os.getpid(), signal.SIGTERM); print(stop.is_set())\n"
+        "os.kill(os.getpid(), signal.SIGINT); print('one_request')\n"  # within the repeat window: the same request
+        "time.sleep(0.6)\n"
+        "try:\n    os.kill(os.getpid(), signal.SIGINT)\nexcept KeyboardInterrupt:\n    print('interrupted')")
+    assert result.stdout.split() == ["True", "one_request", "interrupted"], result.stderr
+
+
+def test_a_stop_request_arms_the_shutdown_deadline_that_ends_a_hung_process() -> None:
+    # A shutdown stuck where no Python handler runs still ends: SIGALRM's default action, deadline_s after the request.
+    code = ("import os, signal, time\nfrom facet0_ros.signals import stop_on_signals\n"
+            "stop = stop_on_signals(deadline_s=1.0)\nos.kill(os.getpid(), signal.SIGTERM)\n"
+            "print('stopping', flush=True)\ntime.sleep(30)\nprint('still here')")
+    started = time.monotonic()
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert result.stdout.split() == ["True", "interrupted"], result.stderr
+    assert result.returncode == -signal.SIGALRM and result.stdout.split() == ["stopping"], result
+    assert time.monotonic() - started < 20.0
+
+
+def test_a_burst_of_stop_signals_is_one_request_and_never_deadlocks() -> None:
+    # What a SIGKILLed launcher sends each child: the parent-death signal once per thread of the launcher as each
+    # exits. A handler taking a lock (threading.Event.set) deadlocked on the second signal arriving inside the
+    # first; a node's main thread stayed stuck in it after its launcher was gone.
+    child = subprocess.Popen(
+        [sys.executable, "-c", "import time\nfrom facet0_ros.signals import stop_on_signals\n"
+         "stop = stop_on_signals()\nprint('ready', flush=True)\n"
+         "while not stop.is_set():\n    time.sleep(0.0001)\n"
+         "time.sleep(0.2)\nprint('stopped', flush=True)"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        for _ in range(200):
+            child.send_signal(signal.SIGTERM)
+        out, err = child.communicate(timeout=30.0)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert child.returncode == 0 and out.split() == ["stopped"], err
 
 
 # A node process whose timer callback is 1 s long: the signal arrives in the middle of it. run_node checks the
