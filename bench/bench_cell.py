@@ -22,16 +22,14 @@ from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping
 
 import numpy as np
-import rclpy
 from rclpy.logging import LoggingSeverity
-from rclpy.parameter import Parameter
 
 from facet0_policy.presets import DEFAULT_POLICY, resolve_policy
 from facet0_ros.contract import load_contract
 from facet0_ros.diagnostics import RateMonitor
 from facet0_ros.executors import make_executor
 from facet0_ros.launch.launcher import Launcher, load_cell_description
-from facet0_ros.lockstep import LockstepCell, LockstepConfig
+from facet0_ros.lockstep import LockstepCell, LockstepConfig, sim_time_node
 from facet0_ros.run import RunOptions, TrialClient, realtime_description, spinner, start_trial
 from facet0_ros.share import params_dir
 from facet0_ros.tooling import ros_session
@@ -514,8 +512,7 @@ def run_lockstep_cell(config: CellBenchConfig) -> list[Figure]:
     holder: dict[str, Any] = {}
 
     def client_node(context: Any) -> Any:
-        node = rclpy.create_node("bench_cell_client", context=context,
-                                 parameter_overrides=[Parameter("use_sim_time", value=True)])
+        node = sim_time_node("bench_cell_client", context)
         holder["client"] = TrialClient(node)
         return node
 

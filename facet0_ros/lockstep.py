@@ -16,7 +16,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+import rclpy
 from rclpy.executors import SingleThreadedExecutor, TimeoutException
+from rclpy.parameter import Parameter
 
 from facet0_policy.presets import ResolvedPolicy, resolve_policy
 from facet0_ros.cell_loop import LoopConfig
@@ -125,6 +127,11 @@ def spin_until_idle(executor: Any, max_callbacks: int = _MAX_CALLBACKS_PER_TICK)
     return ran
 
 
+def sim_time_node(name: str, context: Any) -> Any:
+    """A plain rclpy node on the cell's clock, for ``extra_nodes`` (a test's probe, a stand-in policy)."""
+    return rclpy.create_node(name, context=context, parameter_overrides=[Parameter("use_sim_time", value=True)])
+
+
 def node_parameters(node: str, params_dir: str = "", **overrides: Any) -> dict[str, Any]:
     """What a lockstep node is given: its params file's values (as ``--params-file`` gives a process),
     sim time, and the run's ``overrides`` (task, seeds)."""
@@ -137,7 +144,8 @@ class LockstepCell:
     Args:
         config: task, seeds, which nodes run.
         extra_nodes: factories ``context -> node`` for further nodes on the same executor (a test's
-            probe, a recorder); they are destroyed with the cell.
+            probe, a recorder); each must run on sim time (:func:`sim_time_node`), or the cell refuses it
+            (ValueError); they are destroyed with the cell.
     """
 
     def __init__(self, config: LockstepConfig | None = None,
@@ -178,14 +186,23 @@ class LockstepCell:
         self._add("task_supervisor", TaskSupervisorNode(context=context, parameter_overrides=params(
             "task_supervisor", task=config.task, trial_timeout_s=config.trial_timeout_s)))
         for factory in extra_nodes:
-            node = factory(context)
-            self._add(node.get_name(), node)
+            self._add_extra(factory(context))
 
     def _add_policy_nodes(self) -> None:
         policy = policy_parameters(self.config.policy)  # node -> backend, checkpoint
         for name, node_type in (("coarse_policy", CoarsePolicyNode), ("refinement_expert", RefinementExpertNode)):
             overrides = node_parameters(name, self.config.params_dir, task=self.config.task, **policy[name])
             self._add(name, node_type(context=self.context, parameter_overrides=overrides))
+
+    def _add_extra(self, node: Any) -> None:
+        """Add a further node; it must run on the cell's clock (``use_sim_time``): its timers then follow
+        /clock, and what it does in sim time is the same on any machine."""
+        if not node.get_parameter("use_sim_time").value:
+            name = node.get_name()
+            node.destroy_node()
+            raise ValueError(f"lockstep: extra node {name!r} runs on the wall clock; create it with "
+                             f"use_sim_time (lockstep.sim_time_node)")
+        self._add(node.get_name(), node)
 
     def _add(self, name: str, node: Any) -> Any:
         if name in self.nodes:

@@ -354,19 +354,17 @@ def _bag_factory(context_or_node: Any, run_dir: Path, enabled: bool) -> Callable
 
 def run_lockstep(options: RunOptions, run_dir: Path) -> list[TrialOutcome]:
     """The trials in one process, lockstep."""
-    from facet0_ros.lockstep import SIM_TIME, LockstepCell, LockstepConfig  # noqa: PLC0415 (lockstep loads the sim, mujoco: not for facet0 --help)
+    from facet0_ros.lockstep import LockstepCell, LockstepConfig, sim_time_node  # noqa: PLC0415 (lockstep loads the sim, mujoco: not for facet0 --help)
 
     holder: dict[str, Any] = {}
 
     def client_node(context: Any) -> Any:
-        node = rclpy.create_node("run_client", context=context, parameter_overrides=[
-            rclpy.parameter.Parameter("use_sim_time", value=True)])
+        node = sim_time_node("run_client", context)
         holder["client"] = TrialClient(node)
         return node
 
     def recorder_node(context: Any) -> Any:
-        node = rclpy.create_node("run_recorder", context=context, parameter_overrides=[
-            rclpy.parameter.Parameter(k, value=v) for k, v in SIM_TIME.items()])
+        node = sim_time_node("run_recorder", context)
         holder["recorder"] = node
         return node
 

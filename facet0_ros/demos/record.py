@@ -255,17 +255,15 @@ def record_lockstep(plan: EpisodePlan, out_dir: Path, params_dir: str = "", max_
     if plan.perturbed or plan.takeover or plan.rollout:
         raise ValueError(f"{plan.name}: recovery perturbations, takeovers and rollouts run in the plain loop only "
                          "(--mode plain)")
-    import rclpy  # noqa: PLC0415 (ROS only for a lockstep episode)
 
     from facet0_ros.bag.recorder import Recorder, TopicSelection  # noqa: PLC0415 (rclpy)
-    from facet0_ros.lockstep import SIM_TIME, LockstepCell, LockstepConfig  # noqa: PLC0415 (mujoco, rclpy)
+    from facet0_ros.lockstep import LockstepCell, LockstepConfig, sim_time_node  # noqa: PLC0415 (mujoco, rclpy)
     from facet0_ros.run import TrialClient, start_trial  # noqa: PLC0415 (rclpy)
 
     holder: dict[str, Any] = {}
 
     def client_node(context: Any) -> Any:
-        node = rclpy.create_node("demos_client", context=context, parameter_overrides=[
-            rclpy.parameter.Parameter(k, value=v) for k, v in SIM_TIME.items()])
+        node = sim_time_node("demos_client", context)
         holder["client"] = TrialClient(node)
         holder["node"] = node
         return node

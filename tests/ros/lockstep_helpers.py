@@ -3,18 +3,17 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
-import rclpy
 from std_srvs.srv import Trigger
 
 from facet0_ros import topics
-from facet0_ros.lockstep import LockstepCell
+from facet0_ros.lockstep import LockstepCell, sim_time_node
 
 
 def probe(holder: dict, name: str = "probe") -> Callable[[Any], Any]:
-    """An ``extra_nodes`` factory: a plain node in the cell's context, kept as ``holder["node"]``."""
+    """An ``extra_nodes`` factory: a plain node on the cell's clock in its context, kept as ``holder["node"]``."""
 
     def factory(context: Any) -> Any:
-        holder["node"] = rclpy.create_node(name, context=context)
+        holder["node"] = sim_time_node(name, context)
         return holder["node"]
 
     return factory

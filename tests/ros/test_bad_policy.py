@@ -5,12 +5,11 @@ import math
 
 import numpy as np
 import pytest
-import rclpy
 from lockstep_helpers import start_trial
 
 from facet0_ros import topics
 from facet0_ros.config.cell import CellParams
-from facet0_ros.lockstep import LockstepCell, LockstepConfig
+from facet0_ros.lockstep import LockstepCell, LockstepConfig, sim_time_node
 from facet0_ros.messages import to_msg
 from facet0_ros.wire import decode_target, encode_chunk
 
@@ -18,10 +17,11 @@ HORIZON = 50
 
 
 def bad_policy(plan: list[str], holder: dict):
-    """A node in place of the policy: every 50 ms a chunk of the next kind in ``plan``, around the measured pose."""
+    """A node in place of the policy: every 50 ms of sim time a chunk of the next kind in ``plan``, around the
+    measured pose."""
 
     def factory(context):
-        node = rclpy.create_node("bad_policy", context=context)
+        node = sim_time_node("bad_policy", context)
         holder["node"] = node
         chunks = topics.create_publisher(node, "/policy/refined_chunk")
         latest: dict = {}

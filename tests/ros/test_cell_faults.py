@@ -4,16 +4,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from lockstep_helpers import start_trial
-from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from facet0_ros import topics
 from facet0_ros.bag.reader import BagReader
 from facet0_ros.bag.recorder import Recorder
-from facet0_ros.lockstep import LockstepCell, LockstepConfig
+from facet0_ros.lockstep import LockstepCell, LockstepConfig, sim_time_node
 from facet0_ros.messages import to_msg
 from facet0_ros.nodes.safety_operator_node import measured_state
 from facet0_ros.wire import decode_stop_state, encode_chunk, encode_target
@@ -29,8 +27,7 @@ class SweepingPolicy:
     (+-SWEEP_AMPLITUDE_M over SWEEP_PERIOD_S) about the pose it had then, whatever else happens."""
 
     def __init__(self, context) -> None:
-        self.node = rclpy.create_node("sweeping_policy", context=context,
-                                      parameter_overrides=[Parameter("use_sim_time", value=True)])
+        self.node = sim_time_node("sweeping_policy", context)
         self.sent = 0
         self._pose = None
         self._start: tuple[float, np.ndarray] | None = None
@@ -61,7 +58,7 @@ class SweepingPolicy:
 
 def _cell(holder: dict) -> LockstepCell:
     def probe(context):
-        holder["probe"] = rclpy.create_node("probe", context=context)
+        holder["probe"] = sim_time_node("probe", context)
         return holder["probe"]
 
     def policy(context):

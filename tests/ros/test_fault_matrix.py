@@ -7,12 +7,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
 from lockstep_helpers import start_trial
 from rclpy.parameter import Parameter
 
 from facet0_ros import topics
-from facet0_ros.lockstep import LockstepCell, LockstepConfig, spin_until_idle
+from facet0_ros.lockstep import LockstepCell, LockstepConfig, sim_time_node, spin_until_idle
 from facet0_ros.wire import decode_subgoal, decode_trial_record
 
 PRESS = 4  # the RAM chain: pick, hold, align, place, press
@@ -43,7 +42,7 @@ class Recording:
 
 def _probe(cell_holder: dict, recording: Recording, topics_to_time: tuple[str, ...]):
     def factory(context: Any) -> Any:
-        node = rclpy.create_node("fault_probe", context=context)
+        node = sim_time_node("fault_probe", context)
         cell_holder["probe"] = node
         now = lambda: cell_holder["cell"].time_s  # noqa: E731 (the cell exists before the first callback)
         topics.create_subscription(node, "/ft/wrench", lambda m: recording.wrench_times.append(now()))

@@ -10,7 +10,7 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, Float64MultiArray
 
 from facet0_ros import expert_view, topics
-from facet0_ros.lockstep import LockstepCell, LockstepConfig, spin_until_idle
+from facet0_ros.lockstep import LockstepCell, LockstepConfig, sim_time_node, spin_until_idle
 from facet0_ros.messages import to_msg
 from facet0_ros.nodes.hybrid_controller_node import HybridControllerNode
 from facet0_ros.wire import decode_expert_view, decode_subgoal, decode_trial_record, encode_chunk
@@ -42,7 +42,7 @@ def test_config_is_validated_naming_the_field():
 def _expert_node(context):
     """A deterministic decider: the scripted expert on /sim/expert_view, one chunk (its target on every row)
     per 50 ms."""
-    node = rclpy.create_node("expert", context=context, parameter_overrides=[Parameter("use_sim_time", value=True)])
+    node = sim_time_node("expert", context)
     expert, latest = ScriptedExpert(make_fixture("ram")), {}
     for name in ("/sim/expert_view", "/arm/ee_pose", "/gripper/state", "/task/subgoal"):
         topics.create_subscription(node, name, lambda msg, name=name: latest.__setitem__(name, msg))
@@ -134,3 +134,11 @@ def test_a_ram_trial_runs_through_the_whole_cell_and_the_chain_advances():
     assert record.reason == "complete" and record.metrics.subgoals_completed == 5
     assert [s.completed for s in record.subgoals] == [True] * 5 and len(subgoals) == 5
     assert record.metrics.placement_error_mm < 0.18  # the part entered the slot within the clearance
+
+
+def test_the_cell_refuses_an_extra_node_on_the_wall_clock():
+    # Its timers would follow the wall clock while the cell runs on /clock: what it did in sim time would depend on
+    # the machine's speed.
+    with pytest.raises(ValueError, match="extra node 'wall_clock_probe' runs on the wall clock"):
+        LockstepCell(LockstepConfig(task="ram", cameras=False, policy_nodes=False),
+                     extra_nodes=(lambda context: rclpy.create_node("wall_clock_probe", context=context),))
