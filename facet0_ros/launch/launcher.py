@@ -34,6 +34,8 @@ _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _POLL_S = 0.05
 _LOG_TAIL_LINES = 20
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+_PR_SET_CHILD_SUBREAPER = 36
+_REAP_WAIT_S = 2.0  # at shutdown, how long to wait for what the nodes left behind to exit
 
 
 def _die_with_parent(parent_pid: int) -> Callable[[], None]:
@@ -45,6 +47,27 @@ def _die_with_parent(parent_pid: int) -> Callable[[], None]:
         if os.getppid() != parent_pid:  # the parent died before the request was in place
             os._exit(1)
     return arrange
+
+
+def _set_child_subreaper(on: bool) -> None:
+    """Orphaned descendants are handed to this process instead of init (which, in a container, may never
+    reap them: a node's helper process, e.g. multiprocessing's resource tracker, stayed a zombie)."""
+    ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_CHILD_SUBREAPER, int(on), 0, 0, 0)
+
+
+def _children_by_session(parent: int) -> dict[int, int]:
+    """pid -> session id of every process whose parent is ``parent`` (zombies included)."""
+    found = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == parent:
+            found[int(entry)] = int(fields[3])
+    return found
 
 
 @dataclass(frozen=True)
@@ -204,7 +227,9 @@ class Launcher:
 
     def start(self) -> None:
         """Start every node, in description order (call from the thread that lives as long as the launcher:
-        the kernel's parent-death signal follows the thread that started a child)."""
+        the kernel's parent-death signal follows the thread that started a child). Until :meth:`shutdown`,
+        this process is the subreaper of what the nodes start: it reaps what a dead node leaves behind."""
+        _set_child_subreaper(True)
         for spec in self.description.nodes:
             process = subprocess.Popen(
                 spec.command(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
@@ -250,6 +275,7 @@ class Launcher:
     def _supervise(self) -> str | None:
         while not self._stop.is_set():
             time.sleep(_POLL_S)
+            self.reap_orphans()
             death = self.first_death()
             if death is not None:
                 self.log("launcher", f"{death.describe()}\nstopping the cell")
@@ -258,7 +284,7 @@ class Launcher:
         return None
 
     def shutdown(self) -> None:
-        """SIGINT every live node's process group, then SIGTERM, then SIGKILL; reap all of them."""
+        """SIGINT every live node's process group, then SIGTERM, then SIGKILL; reap all of them and what they left."""
         timeout = self.description.shutdown_timeout_s
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
             alive = [r for r in self._running if r.process.poll() is None]
@@ -276,6 +302,23 @@ class Launcher:
             self._signal_group(running.process, signal.SIGKILL)  # whatever the node left in its group
             running.reader.join(timeout=1.0)
             self.log("launcher", f"{running.spec.name} exited with code {running.exit_code}")
+        left = self.reap_orphans(_REAP_WAIT_S)
+        if left:
+            self.log("launcher", f"processes the nodes started still running after {_REAP_WAIT_S:g} s: {left}")
+        _set_child_subreaper(False)
+
+    def reap_orphans(self, wait_s: float = 0.0) -> list[int]:
+        """Reap the exited processes that a node started and the kernel handed to this subreaper (those of a
+        node's session, never another child of this process), for up to ``wait_s``; the pids still running."""
+        sessions = {r.process.pid for r in self._running}
+        deadline = time.monotonic() + wait_s
+        while True:
+            orphans = [pid for pid, session in _children_by_session(os.getpid()).items()
+                       if session in sessions and pid not in sessions]
+            running = [pid for pid in orphans if not _reaped(pid)]
+            if not running or time.monotonic() >= deadline:
+                return running
+            time.sleep(_POLL_S)
 
     @staticmethod
     def _signal_group(process: subprocess.Popen, sig: signal.Signals) -> None:
@@ -283,6 +326,15 @@ class Launcher:
             os.killpg(process.pid, sig)
         except ProcessLookupError:
             pass
+
+
+def _reaped(pid: int) -> bool:
+    """Reap ``pid`` if it has exited; False while it runs."""
+    try:
+        done, _ = os.waitpid(pid, os.WNOHANG)
+    except ChildProcessError:
+        return True
+    return done == pid
 
 
 def clean_exit(code: int) -> bool:

@@ -53,6 +53,20 @@ def _alive(pids) -> list[int]:
     return alive
 
 
+def _in_sessions(sessions) -> list[tuple[int, str]]:
+    """(pid, state) of every process, zombies included, in one of ``sessions`` (a node is its session's leader)."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                fields = Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[3]) in sessions:
+                found.append((int(entry), fields[0]))
+    return found
+
+
 def _wait_for_line(process: subprocess.Popen, text: str, timeout_s: float) -> list[str]:
     lines, deadline = [], time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -164,6 +178,9 @@ def test_a_node_killed_mid_trial_ends_the_run_non_zero_naming_it_and_the_bag_ope
     bag = BagReader(run_dir / "bag_trial1")
     assert bag.indexed and bag.topics()["/joint_states"].message_count > 0
     assert not _alive(nodes)
+    # nothing of the nodes' sessions is left, not even a zombie: the launcher reaped what the killed node had
+    # started (multiprocessing's resource tracker stayed, defunct, under the host's init)
+    assert not _in_sessions(nodes), _in_sessions(nodes)
 
 
 def _kill_and_wait(launcher: subprocess.Popen, nodes: list[int]) -> float:
