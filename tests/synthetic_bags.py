@@ -1,4 +1,4 @@
-"""Synthetic episode bags with known values, written with the cell's BagWriter and rclpy serialisation.
+"""Synthetic episode bags with known values, written with the cell's BagWriter and its CDR serialiser.
 
 Every stream encodes its own time so a test can tell which message a sample used: the TCP x of
 ``/arm/ee_pose`` is its stamp, ``fx`` of ``/ft/wrench`` is its stamp, ``x`` of a ``/safety/target``
@@ -11,10 +11,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
 from facet0_ros import messages
+from facet0_ros.bag.cdr import serialize
 from facet0_ros.bag.metadata import TopicInfo
 from facet0_ros.bag.writer import BagWriter
 from facet0_ros.observation import GripperToOpening, ImageToArray, PoseToTcp, WrenchToArray, time_msg
@@ -147,6 +147,6 @@ def write_bag(bag_dir: Path, spec: BagSpec = BagSpec()) -> Path:
         writer.add_topic(TopicInfo(topic, TYPES[topic]))
     for log_s, topic, msg in rows:
         if topic in topics:
-            writer.write(topic, serialize_message(msg), _ns(log_s))
+            writer.write(topic, serialize(msg), _ns(log_s))
     writer.close()
     return Path(bag_dir)

@@ -9,9 +9,10 @@ from pathlib import Path
 
 import yaml
 from geometry_msgs.msg import WrenchStamped
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 
+from facet0_ros.bag.cdr import serialize
 from facet0_ros.bag.metadata import TopicInfo
 from facet0_ros.bag.reader import BagReader
 from facet0_ros.bag.reindex import reindex
@@ -63,7 +64,7 @@ def test_sigkill_keeps_everything_flushed_and_reindex_restores_the_summary(ros, 
 def test_torn_tail_reads_up_to_the_last_complete_chunk(tmp_path: Path) -> None:
     writer = BagWriter(tmp_path / "bag", WriterConfig(chunk_size_bytes=1024, flush_interval_s=60.0))
     writer.add_topic(TopicInfo("/ft/wrench", "geometry_msgs/msg/WrenchStamped"))
-    payloads = [serialize_message(wrench(i)) for i in range(300)]
+    payloads = [serialize(wrench(i)) for i in range(300)]
     for i, data in enumerate(payloads):
         writer.write("/ft/wrench", data, 1_000 + i)
     writer.flush()

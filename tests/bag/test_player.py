@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import rclpy
 from geometry_msgs.msg import WrenchStamped
-from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from samples import sample_message
 from std_msgs.msg import String
 
+from facet0_ros.bag.cdr import serialize
 from facet0_ros.bag.errors import BagError
 from facet0_ros.bag.metadata import TopicInfo
 from facet0_ros.bag.player import Player, PlayerConfig
@@ -30,13 +30,13 @@ def write_timed_bag(bag_dir: Path) -> tuple[list[bytes], list[int]]:
     """A bag with /ft/wrench samples at the log times START + cumsum(GAPS_S) and a /chatter string."""
     spec = load_contract().topic("/ft/wrench")
     stamps = [START_NS + int(t * 1e9) for t in np.concatenate([[0.0], np.cumsum(GAPS_S)])]
-    payloads = [serialize_message(sample_message(spec.type, seed)) for seed in range(len(stamps))]
+    payloads = [serialize(sample_message(spec.type, seed)) for seed in range(len(stamps))]
     with BagWriter(bag_dir) as writer:
         writer.add_topic(TopicInfo(spec.name, spec.type, offered_qos_profiles=(qos_to_dict(profile(spec.qos)),)))
         writer.add_topic(TopicInfo("/chatter", "std_msgs/msg/String"))
         for stamp, data in zip(stamps, payloads):
             writer.write(spec.name, data, stamp)
-        writer.write("/chatter", serialize_message(String(data="hello")), stamps[3])
+        writer.write("/chatter", serialize(String(data="hello")), stamps[3])
     return payloads, stamps
 
 

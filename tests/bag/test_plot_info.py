@@ -7,9 +7,9 @@ import matplotlib.image
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, WrenchStamped
-from rclpy.serialization import serialize_message
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from facet0_ros.bag.cdr import serialize
 from facet0_ros.bag.cli import main as bag_main
 from facet0_ros.bag.metadata import TopicInfo
 from facet0_ros.bag.plot import load_trial
@@ -34,7 +34,7 @@ def write_jammed_trial(bag_dir: Path, topics: tuple[str, ...]) -> None:
 
         def put(name: str, t: float, msg: object) -> None:
             if name in topics:
-                writer.write(name, serialize_message(msg), START_NS + int(t * 1e9))
+                writer.write(name, serialize(msg), START_NS + int(t * 1e9))
 
         put("/task/subgoal", 0.0, status("align", index=0, verb="align"))
         put("/task/subgoal", 1.0, status("press", index=1, verb="press"))
