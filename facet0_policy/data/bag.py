@@ -18,6 +18,7 @@ import yaml
 import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
+from rosbags.serde import SerdeError
 
 from facet0_policy.interface import VIEWS, kinematic_state, quaternion_matrix
 from facet0_ros.wire import (
@@ -194,7 +195,8 @@ class _Collector:
         self.counts[topic] += 1
         try:
             self.handlers[topic](log_s, raw())
-        except (ValueError, TypeError, AttributeError, IndexError, KeyError, struct.error, UnicodeDecodeError):
+        except (SerdeError, ValueError, TypeError, AttributeError, IndexError, KeyError, struct.error,
+                UnicodeDecodeError):  # SerdeError: the strict CDR reader refused it (bytes after its CDR, say)
             self.dropped[topic] += 1
 
     def _image(self, view: str) -> Callable[[float, Any], None]:
@@ -258,26 +260,11 @@ class _Raw:
         return self.decode(self.data, self.type_name)
 
 
-def _cdr_decoder(store: Any) -> Callable[[bytes, str], Any]:
-    """``rosbags``' CDR deserialiser without its trailing-bytes check: ``rclpy.serialization`` pads some
-    messages (a JointTrajectory by 12 bytes), which ``Typestore.deserialize_cdr`` refuses."""
-    definitions: dict[str, Any] = {}
-
-    def decode(data: bytes, type_name: str) -> Any:
-        if len(data) < 4 or bytes(data[:2]) not in (b"\x00\x00", b"\x00\x01"):
-            raise ValueError(f"{type_name}: not a CDR message (encapsulation {bytes(data[:2]).hex()})")
-        definition = definitions.get(type_name) or definitions.setdefault(type_name, store.get_msgdef(type_name))
-        function = definition.deserialize_cdr_le if data[1] else definition.deserialize_cdr_be
-        return function(data[4:], 0, definition.cls, store)[0]
-
-    return decode
-
-
 def _messages(path: Path, topics: tuple[str, ...]) -> Iterator[tuple[str, float, _Raw]]:
     """(topic, log time s, the message to decode) in file order; EpisodeError for a truncated or corrupt file."""
     from rosbags.typesys import Stores, get_typestore  # noqa: PLC0415 (builds the type store: only when a bag is read)
 
-    decode = _cdr_decoder(get_typestore(Stores.ROS2_JAZZY))
+    decode = get_typestore(Stores.ROS2_JAZZY).deserialize_cdr  # strict: a message with bytes after its CDR fails
     with open(path, "rb") as stream:
         reader = SeekingReader(stream, validate_crcs=True)
         try:
