@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from std_msgs.msg import String
@@ -16,6 +17,7 @@ from std_msgs.msg import String
 from facet0_ros import messages
 from facet0_ros.bag.cdr import serialize
 from facet0_ros.bag.metadata import TopicInfo
+from facet0_ros.bag.reader import BagReader
 from facet0_ros.bag.writer import BagWriter
 from facet0_ros.observation import GripperToOpening, ImageToArray, PoseToTcp, WrenchToArray, time_msg
 from facet0_ros.wire import (
@@ -150,3 +152,20 @@ def write_bag(bag_dir: Path, spec: BagSpec = BagSpec()) -> Path:
             writer.write(topic, serialize(msg), _ns(log_s))
     writer.close()
     return Path(bag_dir)
+
+
+def edited_copy(bag_dir: Path, out_dir: Path, topic: str, edit: Callable[[bytes], bytes], every: int = 1) -> Path:
+    """A copy of a bag with ``edit`` applied to the bytes of every ``every``-th message on ``topic`` (from the
+    first): e.g. 12 bytes appended after its CDR, as rclpy's serialiser left them after a safety target."""
+    reader = BagReader(bag_dir)
+    seen = 0
+    with BagWriter(out_dir, custom_data=reader.metadata().custom_data) as writer:
+        for info in reader.topics().values():
+            writer.add_topic(info)
+        for message in reader.messages():
+            data = message.data
+            if message.topic == topic:
+                data = edit(data) if seen % every == 0 else data
+                seen += 1
+            writer.write(message.topic, data, message.log_time_ns, message.publish_time_ns)
+    return Path(out_dir)

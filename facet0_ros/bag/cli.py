@@ -1,4 +1,4 @@
-"""``facet0 bag``: record, play, info, reindex and plot rosbag2 MCAP bags (ros2 bag's options)."""
+"""``facet0 bag``: record, play, info, check, reindex and plot rosbag2 MCAP bags (ros2 bag's options)."""
 from __future__ import annotations
 
 import argparse
@@ -8,6 +8,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Sequence
 
+from facet0_ros.bag.check import check_bag, format_check
 from facet0_ros.bag.info import format_bag_info
 from facet0_ros.bag.player import Player, PlayerConfig
 from facet0_ros.bag.plot import plot_trial
@@ -53,6 +54,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     info = commands.add_parser("info", help="print a bag's summary")
     info.add_argument("bag", type=Path)
     info.set_defaults(func=guarded(f"{PROG} info", _info))
+
+    check = commands.add_parser(
+        "check", help="check that every message decodes with rosbags' strict CDR reader",
+        description="Read every message of every topic of each bag with rosbags' strict CDR reader (no rclpy). "
+        "A message that does not decode, or that holds bytes after its CDR (beyond the padding its "
+        "encapsulation header declares), is an error naming the topic and the byte count; so is an unfinished "
+        "bag (run `facet0 bag reindex`). Prints a summary per bag (topics, types, message counts, OK or the "
+        "errors) and exits 1 if any bag has an error.")
+    check.add_argument("bags", type=Path, nargs="+", metavar="BAG", help="bag directory or .mcap file")
+    check.set_defaults(func=guarded(f"{PROG} check", _check))
 
     reindex = commands.add_parser("reindex", help="repair a bag without a summary (recorder crashed)")
     reindex.add_argument("bag", type=Path)
@@ -130,6 +141,17 @@ def _play(args: argparse.Namespace) -> int:
 def _info(args: argparse.Namespace) -> int:
     print(format_bag_info(args.bag))
     return 0
+
+
+def _check(args: argparse.Namespace) -> int:
+    failed = 0
+    for bag in args.bags:
+        result = check_bag(bag)
+        print(format_check(result), flush=True)
+        failed += not result.ok
+    if failed:
+        print(f"{PROG}: error: {failed} of {len(args.bags)} bag(s) failed the check", file=sys.stderr)
+    return 1 if failed else 0
 
 
 def _reindex(args: argparse.Namespace) -> int:
