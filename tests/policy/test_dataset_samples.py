@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from synthetic_bags import OPENING, SIZES, BagSpec, write_bag
+from synthetic_bags import OPENING, SIZES, BagSpec, edited_copy, write_bag
 
-from facet0_policy.data.bag import read_episode
+from facet0_policy.data.bag import EpisodeError, read_episode
 from facet0_policy.data.build import BuildOptions, build_dataset
 from facet0_policy.data.config import SampleConfig
 from facet0_policy.data.loader import SampleDataset, make_loader
@@ -36,6 +36,17 @@ def _cut(tmp_path, spec=BagSpec(), config=CONFIG):
 
 def _latest(stamps: np.ndarray, time_s: float) -> float:
     return float(stamps[stamps <= time_s][-1])
+
+
+def test_the_reader_is_strict_a_target_with_bytes_after_its_cdr_is_dropped_and_counted(tmp_path):
+    bag = write_bag(tmp_path / "ram_000007")
+    targets = read_episode(bag).targets.values.shape[0]
+    one_padded = read_episode(edited_copy(bag, tmp_path / "one" / "ram_000007", "/safety/target",
+                                          lambda data: data + bytes(12), every=targets))
+    assert one_padded.dropped == {"/safety/target": 1}
+    assert one_padded.targets.values.shape[0] == targets - 1
+    with pytest.raises(EpisodeError, match=f"no usable message on /safety/target \\({targets} failed"):
+        read_episode(edited_copy(bag, tmp_path / "all" / "ram_000007", "/safety/target", lambda data: data + bytes(12)))
 
 
 def test_row_k_pairs_the_action_applied_at_t_plus_k_with_the_wrench_at_t_plus_k_plus_1(tmp_path):
