@@ -1,11 +1,11 @@
 """``facet0 bag check``: every message of a bag decodes with ``rosbags``' strict CDR reader, nothing after it.
 
 The reader is ``rosbags``' CDR deserialiser as ``Typestore.deserialize_cdr`` runs it (encapsulation
-header, every field), stricter on the end: where rosbags lets up to 3 bytes follow the CDR, here only the
-padding the encapsulation header declares (the two low bits of its options) may, so a message with
-bytes after its CDR (``rclpy.serialization``'s buffer kept 12 bytes of uninitialised memory after a
-safety target) is an error naming the topic and the count. No rclpy: ``mcap`` reads the file
-(:class:`BagReader`), ``rosbags`` the messages.
+header, every field), stricter on the end: rosbags lets any 3 bytes follow the CDR; here only the padding
+that brings the message to a multiple of 4 bytes may (RTPS pads a serialized payload so; Fast DDS does
+between processes, not within one). So a message with more after its CDR (``rclpy.serialization``'s
+buffer kept 12 bytes of uninitialised memory after a safety target) is an error naming the topic and the
+count. No rclpy: ``mcap`` reads the file (:class:`BagReader`), ``rosbags`` the messages.
 """
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ class TopicCheck:
     Args:
         name, type: the topic and its ``pkg/msg/Type``.
         messages: messages read.
-        trailing: undeclared trailing byte count -> how many messages had it.
+        trailing: trailing byte count (beyond the padding to 4 bytes) -> how many messages had it.
         undecodable: messages the strict reader refused; first_error: the first refusal, in words.
     """
 
@@ -87,14 +87,14 @@ def cdr_size(data: bytes, type_name: str) -> int:
     return 4 + end
 
 
-def undeclared_trailing_bytes(data: bytes, type_name: str) -> int:
-    """Bytes after the CDR of ``data`` that its encapsulation header does not declare as padding (0: clean).
+def trailing_bytes(data: bytes, type_name: str) -> int:
+    """Bytes after the CDR of ``data`` beyond the padding to a multiple of 4 bytes (0: the message is clean).
 
     Raises:
         as :func:`cdr_size`.
     """
     extra = len(data) - cdr_size(data, type_name)
-    return 0 if extra == data[3] & 3 else extra
+    return 0 if extra < 4 and len(data) % 4 == 0 else extra
 
 
 def _check_message(topic: TopicCheck, data: bytes) -> None:
@@ -102,7 +102,7 @@ def _check_message(topic: TopicCheck, data: bytes) -> None:
 
     topic.messages += 1
     try:
-        extra = undeclared_trailing_bytes(data, topic.type)
+        extra = trailing_bytes(data, topic.type)
     except (SerdeError, BagError) as error:
         topic.undecodable += 1
         topic.first_error = topic.first_error or str(error)

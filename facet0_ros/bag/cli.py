@@ -58,8 +58,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     check = commands.add_parser(
         "check", help="check that every message decodes with rosbags' strict CDR reader",
         description="Read every message of every topic of each bag with rosbags' strict CDR reader (no rclpy). "
-        "A message that does not decode, or that holds bytes after its CDR (beyond the padding its "
-        "encapsulation header declares), is an error naming the topic and the byte count; so is an unfinished "
+        "A message that does not decode, or that holds bytes after its CDR (beyond the padding to a "
+        "multiple of 4 bytes that RTPS allows), is an error naming the topic and the byte count; so is an unfinished "
         "bag (run `facet0 bag reindex`). Prints a summary per bag (topics, types, message counts, OK or the "
         "errors) and exits 1 if any bag has an error.")
     check.add_argument("bags", type=Path, nargs="+", metavar="BAG", help="bag directory or .mcap file")

@@ -10,10 +10,11 @@ from builtin_interfaces.msg import Time
 from rclpy.serialization import deserialize_message
 from rosbags.serde import SerdeError
 from samples import sample_message
+from std_msgs.msg import String
 from synthetic_bags import edited_copy
 
 from facet0_ros.bag.cdr import serialize, typestore
-from facet0_ros.bag.check import check_bag, undeclared_trailing_bytes
+from facet0_ros.bag.check import check_bag, trailing_bytes
 from facet0_ros.bag.cli import main as bag_main
 from facet0_ros.bag.reader import BagReader
 from facet0_ros.bag.sink import MessageBag
@@ -60,7 +61,7 @@ def test_a_plain_loop_bag_passes_the_check_and_reads_back_as_the_messages_writte
     assert rows.keys() == sent.keys()
     types = {spec.name: spec.type for spec in load_contract().topics}
     for message in BagReader(bag).messages():
-        assert undeclared_trailing_bytes(message.data, message.type) == 0
+        assert trailing_bytes(message.data, message.type) == 0
     received: dict[str, list] = {}
     for message in BagReader(bag).messages():
         received.setdefault(message.topic, []).append(
@@ -85,16 +86,15 @@ def test_a_message_padded_by_trailing_bytes_fails_the_check_naming_the_topic_and
         typestore().deserialize_cdr(next(BagReader(bad).messages([TARGET])).data, "trajectory_msgs/msg/JointTrajectory")
 
 
-@pytest.mark.parametrize("extra, options, trailing", [
-    (b"", 0, 0),
-    (bytes(2), 2, 0),  # padding the encapsulation header declares (its options' two low bits), as XCDR allows
-    (bytes(2), 0, 2),  # undeclared: rosbags lets up to 3 bytes pass, the check does not
-    (bytes(12), 0, 12),
+@pytest.mark.parametrize("text, extra, trailing", [
+    ("ab", b"", 0),  # 11 bytes of CDR
+    ("ab", bytes(1), 0),  # padded to 12, as Fast DDS pads a payload it sends to another process
+    ("ab", bytes(2), 2),  # 13: not padding (rosbags lets up to 3 bytes pass, the check does not)
+    ("abc", bytes(4), 4),  # 12 + 4: its CDR was a multiple of 4 already
+    ("ab", bytes(13), 13),
 ])
-def test_only_the_padding_the_encapsulation_header_declares_may_follow_the_cdr(extra, options, trailing) -> None:
-    data = bytearray(serialize(to_msg(encode_target(np.zeros(7)))) + extra)
-    data[3] = options
-    assert undeclared_trailing_bytes(bytes(data), "trajectory_msgs/msg/JointTrajectory") == trailing
+def test_only_padding_to_a_multiple_of_4_bytes_may_follow_the_cdr(text, extra, trailing) -> None:
+    assert trailing_bytes(serialize(String(data=text)) + extra, "std_msgs/msg/String") == trailing
 
 
 def test_a_message_that_does_not_decode_and_a_missing_bag_are_errors(tmp_path: Path, capsys) -> None:
