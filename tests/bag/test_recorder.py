@@ -1,4 +1,5 @@
-"""The recorder on a live graph: every contract type round-trips, and `rosbags` reads the bag."""
+"""The recorder on a live graph: every contract type round-trips, its bytes are the plain loop's sink's, and
+`rosbags` reads the bag."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -12,6 +13,7 @@ from rosbags.typesys import Stores, get_typestore
 from samples import sample_message
 from std_msgs.msg import String
 
+from facet0_ros.bag.cdr import serialize
 from facet0_ros.bag.definitions import DEFINITION_DELIMITER
 from facet0_ros.bag.reader import BagReader
 from facet0_ros.bag.recorder import Recorder, TopicSelection, TopicStats
@@ -53,6 +55,8 @@ def test_every_contract_type_round_trips_field_for_field(ros, tmp_path: Path) ->
     for message, decoded in reader.decoded():
         received.setdefault(message.topic, []).append(decoded)
     assert received == sent
+    wire = {name: [m.data for m in reader.messages([name])] for name in sent}
+    assert wire == {name: [serialize(msg) for msg in msgs] for name, msgs in sent.items()}  # what the sink writes
     topics = reader.topics()
     contract = load_contract()
     for spec in contract.topics:

@@ -7,6 +7,11 @@ shift by up to a few decision periods. The stated tolerance, measured on RAM see
 deviation was 1.0 mm, 0.0014 rad; sub-goal starts 0.25 s apart): every executed target of one mode lies
 within 1.5 mm and 0.005 rad of a target the other mode executed within ±1 s, with the gripper
 command within 0.001; the sub-goals come in the same order, each starting within 0.5 s; both trials succeed.
+
+The bags of both pass the strict reader (`facet0 bag check`), and a message equal in both modes has equal bytes:
+the plain loop's are exactly its CDR with zeroed padding; lockstep's are what the recorder took off the wire,
+where Fast DDS leaves stale bytes of earlier messages in the alignment padding (seen in /task/subgoal), so they
+equal the plain loop's once re-serialised and differ only in padding bytes.
 """
 from __future__ import annotations
 
@@ -17,6 +22,8 @@ import pinocchio as pin
 import pytest
 
 from facet0_ros.bag import BagReader
+from facet0_ros.bag.cdr import typestore
+from facet0_ros.bag.check import check_bag
 from facet0_ros.demos.record import LOCKSTEP, PLAIN, EpisodePlan, record_batch
 from facet0_ros.wire import decode_subgoal, decode_target
 
@@ -55,18 +62,30 @@ def deviations(times: np.ndarray, rows: np.ndarray, other_times: np.ndarray, oth
     return np.asarray(out)
 
 
-@pytest.mark.slow
-@pytest.mark.timeout(480)  # two whole-cell recordings, lockstep's the slow one: 214 s on this machine, idle
-def test_the_same_seed_records_the_same_episode_in_plain_and_lockstep(tmp_path: Path) -> None:
-    plan = EpisodePlan("ram", 0, perturbed=False)
-    outcomes = {mode: next(record_batch([plan], str(tmp_path / mode), mode)) for mode in (PLAIN, LOCKSTEP)}
+def canonical(data: bytes, type_name: str) -> bytes:
+    """The message re-serialised by rosbags: its CDR with zeroed padding."""
+    store = typestore()
+    return bytes(store.serialize_cdr(store.deserialize_cdr(data, type_name), type_name))
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Mode -> the bag of RAM seed 0 recorded in it (both trials succeed)."""
+    plan, out = EpisodePlan("ram", 0, perturbed=False), tmp_path_factory.mktemp("plain_vs_lockstep")
+    outcomes = {mode: next(record_batch([plan], str(out / mode), mode)) for mode in (PLAIN, LOCKSTEP)}
     assert outcomes[PLAIN].success and outcomes[LOCKSTEP].success
-    readers = {mode: BagReader(tmp_path / mode / plan.name) for mode in outcomes}
+    return {mode: out / mode / plan.name for mode in outcomes}
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(480)  # the fixture's two whole-cell recordings, lockstep's the slow one: 214 s on this machine
+def test_the_same_seed_records_the_same_episode_in_plain_and_lockstep(bags: dict[str, Path]) -> None:
+    readers = {mode: BagReader(bag) for mode, bag in bags.items()}
     topics = {mode: {name: (info.type, info.offered_qos_profiles[0]["reliability"],
                             info.offered_qos_profiles[0]["durability"], info.offered_qos_profiles[0]["depth"])
                      for name, info in reader.topics().items()} for mode, reader in readers.items()}
     assert topics[PLAIN] == topics[LOCKSTEP]
-    plain, lockstep = trial(tmp_path / PLAIN / plan.name), trial(tmp_path / LOCKSTEP / plan.name)
+    plain, lockstep = trial(bags[PLAIN]), trial(bags[LOCKSTEP])
     # the sub-goal chain: the same order, each start within SUBGOAL_S (sub-goal 0 comes with the start event)
     plain_goals, lockstep_goals = [g for g in plain[2] if g[1] > 0], [g for g in lockstep[2] if g[1] > 0]
     assert [i for _, i in plain_goals] == [i for _, i in lockstep_goals] == [1, 2, 3, 4]
@@ -76,3 +95,38 @@ def test_the_same_seed_records_the_same_episode_in_plain_and_lockstep(tmp_path: 
     assert both[:, 0].max() <= POSITION_M
     assert both[:, 1].max() <= ROTATION_RAD
     assert both[:, 2].max() <= GRIPPER
+
+
+def by_topic(bag: Path) -> dict[str, list]:
+    out: dict[str, list] = {}
+    for message in BagReader(bag).messages():
+        out.setdefault(message.topic, []).append(message)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(480)  # the recordings, if this test runs alone
+def test_both_modes_bags_pass_the_strict_reader_and_equal_messages_have_equal_bytes(bags: dict[str, Path]) -> None:
+    for bag in bags.values():
+        result = check_bag(bag)
+        assert result.ok, result.errors
+        assert all(topic.messages for topic in result.topics if not topic.name.startswith("/demo/"))
+    plain, lockstep = by_topic(bags[PLAIN]), by_topic(bags[LOCKSTEP])
+    for messages in plain.values():  # exactly the CDR, padding zeroed: nothing of the process's memory
+        assert all(m.data == canonical(m.data, m.type) for m in messages)
+    # the same length on the wire and in the plain loop's bag (rclpy's buffer made a target 188 bytes, not 176)
+    assert {len(m.data) for m in plain["/safety/target"]} == {len(m.data) for m in lockstep["/safety/target"]}
+    # camera_info at the same header stamp: the same bytes, the wire's included
+    for view in ("scene_left", "scene_right", "wrist"):
+        topic = f"/camera/{view}/camera_info"
+        wire = {m.data[4:12]: m.data for m in lockstep[topic]}  # the header stamp: the first 8 bytes of CDR
+        pairs = [(m.data, wire[m.data[4:12]]) for m in plain[topic] if m.data[4:12] in wire]
+        assert len(pairs) >= 0.9 * len(plain[topic]) and all(a == b for a, b in pairs)
+    # events equal in content in both modes: equal length, equal bytes once the wire's padding is zeroed, and
+    # any byte that differs is padding (zero in the plain bag)
+    for topic in ("/task/instruction", "/sim/task_frames", "/task/subgoal"):
+        assert len(plain[topic]) == len(lockstep[topic]) >= 1
+        for ours, wire in zip(plain[topic], lockstep[topic]):
+            assert len(ours.data) == len(wire.data)
+            assert ours.data == canonical(wire.data, wire.type)
+            assert all(ours.data[i] == 0 for i in range(len(ours.data)) if ours.data[i] != wire.data[i])

@@ -1,5 +1,6 @@
 """Realtime smoke test: the launched cell (one process per node) publishes every contract topic at its rate,
-a trial starts through the supervisor, and shutdown leaves no process and nothing in /dev/shm."""
+a trial starts through the supervisor, the recorder's bag of the window passes the strict reader (`facet0 bag
+check`), and shutdown leaves no process and nothing in /dev/shm."""
 from __future__ import annotations
 
 import os
@@ -9,6 +10,8 @@ from pathlib import Path
 import pytest
 
 from facet0_ros import topics
+from facet0_ros.bag.check import check_bag
+from facet0_ros.bag.recorder import Recorder
 from facet0_ros.contract import load_contract
 from facet0_ros.launch.launcher import Launcher, load_cell_description
 from facet0_ros.run import (
@@ -46,10 +49,13 @@ def test_every_contract_topic_at_its_rate_and_a_clean_shutdown(tmp_path, ros):
         client = TrialClient(ros.probe)
         assert ros.spin_until(client.ready, 60.0), (tmp_path / "cell.log").read_text()[-3000:]
         start_trial(client, ros.spin_until, 1)
+        recorder = Recorder(ros.probe, None, tmp_path / "bag")  # every contract topic, as `facet0 run` records
+        recorder.start()
         ros.spin_for(3.0)  # the policy nodes and the controller settle into their rates
         start = time.monotonic()
         ros.spin_for(WINDOW_S)
         rates = {name: sum(1 for t in a if t >= start) / WINDOW_S for name, a in counts.items()}
+        recorder.stop()
     finally:
         launcher.shutdown()
         log.close()
@@ -64,6 +70,9 @@ def test_every_contract_topic_at_its_rate_and_a_clean_shutdown(tmp_path, ros):
             received = rates[spec.name] * WINDOW_S
             assert 1 <= received <= 1.3 * nominal * WINDOW_S + depth[spec.name], (spec.name, rates[spec.name])
     assert rates["/diagnostics"] > 0
+    bag = check_bag(tmp_path / "bag")  # realtime's recorder writes the bytes it takes off the wire
+    assert bag.ok, bag.errors
+    assert {t.name for t in bag.topics if t.messages} >= {name for name, rate in rates.items() if rate > 0}
     for pid in pids:
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
