@@ -1,5 +1,5 @@
 """Recorder throughput with no drops (raw vs a naive deserialise-reserialise recorder), its CPU
-share, and replay timing error."""
+share, replay timing error, and what serialising a message for a plain-loop bag costs."""
 from __future__ import annotations
 
 import os
@@ -8,6 +8,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import timeit
 from pathlib import Path
 
 import rclpy
@@ -16,6 +17,7 @@ from rclpy.serialization import serialize_message
 from rclpy.signals import SignalHandlerOptions
 from trajectory_msgs.msg import JointTrajectoryPoint
 
+from facet0_ros.bag.cdr import serialize
 from facet0_ros.bag.metadata import TopicInfo
 from facet0_ros.bag.player import Player
 from facet0_ros.bag.reader import BagReader
@@ -33,8 +35,8 @@ def cell_mix() -> dict[str, tuple[str, float]]:
     return {t.name: (t.type, t.rate_hz) for t in load_contract().topics if t.rate_hz > 0}
 
 
-def _payload(type_name: str) -> bytes:
-    """A serialized message of realistic size (images 96x96 rgb8, 7-joint states, 50x13 chunks)."""
+def _message(type_name: str) -> object:
+    """A message of realistic size (images 96x96 rgb8, 7-joint states, 50x13 chunks)."""
     msg = import_message_type(type_name)()
     if type_name == "sensor_msgs/msg/Image":
         msg.height = msg.width = IMAGE_SIDE
@@ -46,7 +48,20 @@ def _payload(type_name: str) -> bytes:
     elif type_name == "trajectory_msgs/msg/JointTrajectory":
         msg.joint_names = list("xyz") + ["rx", "ry", "rz", "gripper", "fx", "fy", "fz", "tx", "ty", "tz"]
         msg.points = [JointTrajectoryPoint(positions=[0.1] * 13) for _ in range(50)]
-    return serialize_message(msg)
+    return msg
+
+
+def _payload(type_name: str) -> bytes:
+    """:func:`_message` as the CDR a subscriber would take off the wire."""
+    return serialize(_message(type_name), type_name)
+
+
+def serialise_cost_us(type_name: str) -> tuple[float, float]:
+    """(rclpy.serialization, facet0_ros.bag.cdr) µs per message of :func:`_message`: best of 5 runs of 500."""
+    msg = _message(type_name)
+    serialize(msg, type_name)  # the converter is built once per type
+    return tuple(min(timeit.repeat(f, number=500, repeat=5)) / 500 * 1e6
+                 for f in (lambda: serialize_message(msg), lambda: serialize(msg, type_name)))
 
 
 class PacedPublisher:
@@ -202,6 +217,17 @@ def max_no_drop_rate(seconds: float) -> tuple[float, float]:
     return best
 
 
+def serialise_figures() -> list[tuple[str, float, str]]:
+    out = []
+    for label, type_name in (("Image 96x96 rgb8", "sensor_msgs/msg/Image"),
+                             ("JointTrajectory 50x13 chunk", "trajectory_msgs/msg/JointTrajectory"),
+                             ("JointState 7 joints", "sensor_msgs/msg/JointState")):
+        old, new = serialise_cost_us(type_name)
+        out += [(f"serialise {label}: rclpy.serialization", old, "us (not exact CDR: not for bags)"),
+                (f"serialise {label}: facet0_ros.bag.cdr", new, "us (the plain loop's bags)")]
+    return out
+
+
 def run() -> list[tuple[str, float, str]]:
     seconds = 5.0
     raw = measure_recorder("raw", cell_mix(), seconds)
@@ -220,4 +246,5 @@ def run() -> list[tuple[str, float, str]]:
         ("recorder, /ft/wrench flood: messages written / s", msgs, "msg/s"),
         ("replay publish-time error p50", p50 * 1e3, "ms"),
         ("replay publish-time error p99", p99 * 1e3, "ms"),
+        *serialise_figures(),
     ]
