@@ -1,13 +1,13 @@
-"""The CDR of rclpy messages, byte for byte as the middleware puts it on the wire: ``rosbags``' serialiser.
+"""The CDR of rclpy messages for bags: exactly the bytes the middleware writes for each field, padding zeroed.
 
 ``rclpy.serialization.serialize_message`` returns the buffer the middleware sized from an estimate, not
 the CDR it wrote: a ``trajectory_msgs/JointTrajectory`` target comes back 12 bytes too long, and the
 tail and the alignment padding inside are uninitialised memory. A bag of those bytes leaks process
 memory and fails every strict reader (``rosbags``: "CDR message size mismatch"). Here each rclpy
 message is converted field by field, driven by ``rosbags``' definition of its type, into the
-``rosbags`` message and serialised by ``rosbags`` (little endian, zeroed padding, nothing after the
-last field): the bytes a subscription takes off the wire. No rclpy import: the conversion only reads
-attributes.
+``rosbags`` message and serialised by ``rosbags`` (little endian, nothing after the last field): the
+bytes a subscription takes off the wire, except that the alignment padding is zero where Fast DDS
+leaves whatever its buffer held. No rclpy import: the conversion only reads attributes.
 """
 from __future__ import annotations
 
