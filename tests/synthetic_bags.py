@@ -1,4 +1,4 @@
-"""Synthetic episode bags with known values, written with the cell's BagWriter and rclpy serialisation.
+"""Synthetic episode bags with known values, written with the cell's BagWriter and its CDR serialiser.
 
 Every stream encodes its own time so a test can tell which message a sample used: the TCP x of
 ``/arm/ee_pose`` is its stamp, ``fx`` of ``/ft/wrench`` is its stamp, ``x`` of a ``/safety/target``
@@ -9,13 +9,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
-from rclpy.serialization import serialize_message
 from std_msgs.msg import String
 
 from facet0_ros import messages
+from facet0_ros.bag.cdr import serialize
 from facet0_ros.bag.metadata import TopicInfo
+from facet0_ros.bag.reader import BagReader
 from facet0_ros.bag.writer import BagWriter
 from facet0_ros.observation import GripperToOpening, ImageToArray, PoseToTcp, WrenchToArray, time_msg
 from facet0_ros.wire import (
@@ -147,6 +149,23 @@ def write_bag(bag_dir: Path, spec: BagSpec = BagSpec()) -> Path:
         writer.add_topic(TopicInfo(topic, TYPES[topic]))
     for log_s, topic, msg in rows:
         if topic in topics:
-            writer.write(topic, serialize_message(msg), _ns(log_s))
+            writer.write(topic, serialize(msg), _ns(log_s))
     writer.close()
     return Path(bag_dir)
+
+
+def edited_copy(bag_dir: Path, out_dir: Path, topic: str, edit: Callable[[bytes], bytes], every: int = 1) -> Path:
+    """A copy of a bag with ``edit`` applied to the bytes of every ``every``-th message on ``topic`` (from the
+    first): e.g. 12 bytes appended after its CDR, as rclpy's serialiser left them after a safety target."""
+    reader = BagReader(bag_dir)
+    seen = 0
+    with BagWriter(out_dir, custom_data=reader.metadata().custom_data) as writer:
+        for info in reader.topics().values():
+            writer.add_topic(info)
+        for message in reader.messages():
+            data = message.data
+            if message.topic == topic:
+                data = edit(data) if seen % every == 0 else data
+                seen += 1
+            writer.write(message.topic, data, message.log_time_ns, message.publish_time_ns)
+    return Path(out_dir)
