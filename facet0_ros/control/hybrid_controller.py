@@ -267,7 +267,9 @@ class HybridController:
 
     Bad data: a NaN target keeps the last valid target (before any, the pose at the first step); a
     NaN, invalid or stale wrench is missing, and then the force axes hold the pose they had when it went
-    missing (never driven as if the force were zero) until a valid wrench returns. At a mode switch the
+    missing (never driven as if the force were zero, nor toward a target past the surface) until a valid
+    wrench returns; while held, a translational force axis pushes along F_d at most as hard as the tool
+    pushed there in the last valid wrench, and never harder than f_max. At a mode switch the
     new mode's integrator starts at zero and the commanded wrench blends from the old law to the new
     over ``blend_time``. reset() clears the target, the hold pose, the modes and the torque history.
 
@@ -292,6 +294,8 @@ class HybridController:
         """Clear the reference: target, hold pose, modes, integrators and the torque history."""
         self._target: tuple[np.ndarray, np.ndarray] | None = None
         self._hold: tuple[np.ndarray, np.ndarray] | None = None
+        self._last_measured: np.ndarray | None = None  # (6,) the last valid environment-on-tool wrench, base
+        self._hold_measured: np.ndarray | None = None  # (6,) that wrench when the hold began
         self._current: _ModeState | None = None
         self._previous: _ModeState | None = None
         self._switch_time = -np.inf
@@ -325,7 +329,7 @@ class HybridController:
         position, rotation = kin.tcp_pose()
         target_held = self._accept_target(target_pose, position, rotation)
         measured = self._measured_wrench(wrench, wrench_stamp, now, wrench_valid, position)
-        self._track_hold(measured is None, position, rotation)
+        self._track_hold(measured, position, rotation)
         self._switch_mode(mode, now)
         inputs = self._cycle_inputs(position, rotation, dq, target_twist, measured)
         inputs.command_offset = self._command_offset(commanded_pose, position)
@@ -359,11 +363,13 @@ class HybridController:
         torque = sensor_rotation @ wrench[3:] + _cross(sensor_position - tcp_position, force)
         return np.concatenate([force, torque])
 
-    def _track_hold(self, missing: bool, position: np.ndarray, rotation: np.ndarray) -> None:
-        if not missing:
+    def _track_hold(self, measured: np.ndarray | None, position: np.ndarray, rotation: np.ndarray) -> None:
+        if measured is not None:
             self._hold = None
+            self._last_measured = measured
         elif self._hold is None:
             self._hold = (position.copy(), rotation.copy())
+            self._hold_measured = self._last_measured
 
     def _switch_mode(self, mode: ControlMode, now: float) -> None:
         if self._current is None:
@@ -452,9 +458,21 @@ class HybridController:
             force_error = selection * (mode.force_setpoint - applied)
             force = self._force_law(state, force_error, applied, _rotate6(rt, inputs.twist), integrate)
             wrench = (1.0 - selection) * impedance + selection * force
+        if inputs.measured is None and inputs.hold_error is not None:
+            wrench[:3] = self._held_push(wrench[:3], mode, rt)
         wrench = np.clip(wrench, -self._max_wrench, self._max_wrench)
         wrench[:3] = _clip_norm(wrench[:3], mode.f_max)
         return _rotate6(mode.task_rotation, wrench), pose_error, force_error
+
+    def _held_push(self, force: np.ndarray, mode: ControlMode, rt: np.ndarray) -> np.ndarray:
+        """(3,) N task-frame force with each held translational force axis pushing along F_d no harder than the
+        tool pushed there in the last valid wrench (zero before any), and no harder than f_max; pulling back is
+        not limited."""
+        direction = np.sign(mode.force_setpoint[:3]) * (mode.selection[:3] > 0.0)
+        applied = np.zeros(3) if self._hold_measured is None else -(rt @ self._hold_measured[:3])
+        limit = np.minimum(np.maximum(applied * direction, 0.0), mode.f_max)
+        capped = direction * np.minimum(force * direction, limit)
+        return np.where(direction == 0.0, force, capped)
 
     def _update_engagement(self, state: _ModeState, task_offset: np.ndarray, applied: np.ndarray | None) -> None:
         """Engage a translational force axis on contact, retract it when the command goes behind the tool.

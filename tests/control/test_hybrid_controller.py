@@ -256,6 +256,29 @@ def test_force_regulation_resumes_when_the_wrench_returns(plant, kinematics):
     assert abs(np.median(back.contact_force[-50:]) - 10.0) < 0.1
 
 
+def test_with_the_wrench_lost_in_contact_a_force_axis_never_pushes_harder_than_at_loss_nor_past_f_max(
+        plant, kinematics):
+    """Pressing at 10 N, the wrench goes missing and the hand is lifted 40 N off the surface with the target
+    5 cm past it: the hold pulls back toward the pose at loss, but pushes down no harder than the tool pushed
+    when the wrench was lost (the hold's impedance alone would ask 25 N), and never past f_max."""
+    ctrl = controller(kinematics)
+    goal = settle_above_surface(plant, ctrl)
+    pressing = plant.run(ctrl, guarded(plant, goal), PRESS_Z, 300)
+    at_loss = float(np.median(pressing.contact_force[-20:]))
+    plant.push_hand(np.array([0.0, 0.0, 40.0]))
+    try:
+        lost = plant.run(ctrl, beyond(goal, 0.05), PRESS_Z, 200,
+                         wrench_override=lambda w, s: (np.full(6, np.nan), s, True))
+    finally:
+        plant.push_hand(np.zeros(3))
+    down = np.array([-o.wrench_command[2] for o in lost.outputs])  # the push along F_d (-z)
+    assert 9.0 < at_loss < 11.0
+    assert np.abs(np.array([o.wrench_command[:2] for o in lost.outputs])).max() < 30.0
+    assert down.max() <= min(at_loss, PRESS_Z.f_max) + 0.5, f"pushed {down.max():.1f} N, {at_loss:.1f} N at loss"
+    assert lost.positions[-1, 2] - pressing.positions[-1, 2] > 1e-3  # lifted: the hold did not ram it back
+    assert lost.contact_force.max() <= at_loss + 0.5
+
+
 def test_a_nan_target_keeps_the_last_valid_target(plant, kinematics):
     ctrl = controller(kinematics)
     goal = plant.tcp_target(np.array([0.02, 0.0, -0.02]))
