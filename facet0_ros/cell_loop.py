@@ -5,7 +5,10 @@ the arm, F/T and camera drivers read the in-process devices; the coarse policy d
 and the refinement expert at its rate, each through its backend (whatever the params files name) and
 the observation assembler; the safety operator steps the refined chunk (on arrival, and on the held
 chunk when the stream stalls); the 200 Hz hybrid controller tracks the safe target with its force
-loop on the processed F/T reading; the judge and the task supervisor run the sub-goal chain. The
+loop on the processed F/T reading; the judge and the task supervisor run the sub-goal chain. The safety
+operator's F/T watch raises the protective stop (cause ``ft_fault``) as the node does, on the measured pose
+of every period; the supervisor then ends the trial as ``ft_fault``, and the next trial starts once the
+stream is back and the stop is reset, as ``facet0 run`` resets it. The
 messages between them are the messages the nodes publish, built by the nodes' own functions and,
 when a bag is attached, serialized into it with the topics, QoS and stamps a recorder would write.
 
@@ -39,24 +42,29 @@ from facet0_ros.nodes.safety_operator_node import ChunkExecutor, events_to_msg, 
 from facet0_ros.nodes.task_supervisor_node import SupervisorActions, TaskSupervisorCore, supervisor_messages
 from facet0_ros.observation import VIEWS, time_msg
 from facet0_ros.policy_node import PolicyParts, build_policy, observation_config
-from facet0_ros.safety.safety_operator import SafetyOperator
+from facet0_ros.safety.safety_operator import SafetyEvent, SafetyOperator
+from facet0_ros.safety.wrench_watch import WrenchWatch
 from facet0_ros.wire import (
     COARSE_CHUNK,
     EXPERT_VIEW,
     INSTRUCTION,
     JUDGE,
     REFINED_CHUNK,
+    STOP_FT_FAULT,
+    STOP_STATE,
     SUBGOAL,
     TASK_FRAMES,
     TRIAL,
     Intervention,
     Perturbation,
+    StopState,
     SubgoalCommand,
     TrialRecord,
     encode_chunk,
     encode_expert_view,
     encode_judge,
     encode_mark,
+    encode_stop_state,
     encode_target,
     encode_task_frames,
 )
@@ -198,12 +206,15 @@ class CellLoop:
         self.safety = ChunkExecutor(SafetyOperator(p.safety_operator.safety()), layout.row_period_s,
                                     layout.executable_columns, 1.0 / p.safety_operator.decision_rate_hz)
         self.controller = ControllerLoop(p.hybrid_controller, ArmKinematics.from_mjcf())
+        self.wrench_watch = WrenchWatch(p.safety_operator.ft_loss_stop_s)
+        self.protective_stops = 0
         self.supervisor = TaskSupervisorCore(
             dataclasses.replace(p.task_supervisor, trial_timeout_s=self.config.max_trial_time), self.spec)
         self.supervisor_grid = PublishGrid(1.0 / p.task_supervisor.check_rate_hz)
         self._coarse_chunk: StampedChunk | None = None
         self._reading: ArmReading | None = None  # the latest, the safety operator's measured state
         self._contact_critical = False
+        self._subgoal_verb = ""
         self._safety_events = 0
 
     def close(self) -> None:
@@ -220,6 +231,7 @@ class CellLoop:
         chain complete, or its timeout)."""
         wall_start = time.perf_counter()
         self.safety.max_switch_jump_m = 0.0
+        self._reset_stop()
         self._start(seed)
         steps, record = 0, None
         while record is None:
@@ -260,6 +272,7 @@ class CellLoop:
         """One control period: every core due now, then one sim step; the trial's record once it ends."""
         now = self.clock_s
         self._drivers(now)
+        stopped = self._watch_wrench(now)
         if self.camera_grid.due(now):
             self._cameras(now)
         if self.coarse.grid.due(now):
@@ -272,7 +285,43 @@ class CellLoop:
         if self.supervisor_grid.due(now):
             record = self._apply(self.supervisor.check_timeout(now), now)
         self._control(now)
-        return self._step_sim() or record
+        return self._step_sim() or stopped or record
+
+    # -- protective stop --------------------------------------------------------------------------
+    def _watch_wrench(self, now: float) -> TrialRecord | None:
+        """The safety operator's F/T watch: on a wrench missing past ft_loss_stop_s in a contact-critical sub-goal,
+        the protective stop (safety withholds, the controller holds) and the supervisor's ft_fault end."""
+        if self.safety.stopped:
+            return None
+        loss = self.wrench_watch.check(now, self._contact_critical, self._subgoal_verb)
+        if loss is None:
+            return None
+        self.protective_stops += 1
+        self.safety.stop()
+        self.controller.stop()
+        event = SafetyEvent("protective_stop", STOP_FT_FAULT, loss.missing_s, loss.limit_s)
+        self._safety_events += 1
+        self._record(EVENTS, lambda: events_to_msg([event], time_msg(now)), now)
+        state = StopState(True, loss.reason, now, self.protective_stops, STOP_FT_FAULT)
+        self._publish(STOP_STATE, to_msg(encode_stop_state(state)), now)
+        return self._apply(self.supervisor.on_stop_state(state, now), now)
+
+    def _reset_stop(self) -> None:
+        """Before a trial, as ``facet0 run`` calls /safety/reset: the cell runs on (no trial under way) until the
+        wrench stream is back, then the stop is released."""
+        if not self.safety.stopped:
+            return
+        end = self.clock_s + self.config.max_trial_time
+        while not self.wrench_watch.stream_back(self.clock_s) and self.clock_s < end:
+            self._tick()
+        if not self.wrench_watch.stream_back(self.clock_s):
+            raise RuntimeError(f"plain loop: the F/T stream did not come back within {self.config.max_trial_time} s "
+                               "of an ft_fault stop")
+        self.safety.release()
+        self.controller.release()
+        now = self.clock_s
+        state = StopState(False, "reset on /safety/reset", now, self.protective_stops, STOP_FT_FAULT)
+        self._publish(STOP_STATE, to_msg(encode_stop_state(state)), now)
 
     # -- drivers ----------------------------------------------------------------------------------
     def _drivers(self, now: float) -> None:
@@ -297,6 +346,7 @@ class CellLoop:
         if result is not None:
             msg = self._publish(WRENCH, wrench_msg(result, time_msg(now)), now)
             self.controller.on_wrench(result.wrench, now, now)
+            self.wrench_watch.on_wrench(now)
             for slot in (self.coarse, self.refinement):
                 slot.assembler.on_wrench(msg)
 
@@ -411,7 +461,7 @@ class CellLoop:
     def _on_subgoal(self, command: SubgoalCommand, msg: Any) -> None:
         self.sim.set_subgoal(command.index)
         self.controller.mode = ControlMode.from_subgoal(command.subgoal, command.task_rotation)
-        self._contact_critical = command.subgoal.contact_critical
+        self._contact_critical, self._subgoal_verb = command.subgoal.contact_critical, command.subgoal.verb
         for slot in (self.coarse, self.refinement):
             slot.assembler.on_subgoal(msg)
 

@@ -152,10 +152,10 @@ topics:
     layout:
       name: protective_stop
       level: "ERROR (2) while stopped, OK (0) while released"
-      message: "reason of the last change: requested on /safety/stop | reset on /safety/reset | configured"
+      message: "reason of the last change: requested on /safety/stop | ft_fault: /ft/wrench missing ... | reset on /safety/reset | configured"
       hardware_id: safety_operator
-      values: [stopped, since_s, stops]
-      encoding: "stopped true/false; since_s the safety operator's clock (s, sim time under use_sim_time) at the last change, float repr; stops the count of stops requested since configure"
+      values: [stopped, since_s, stops, cause]
+      encoding: "stopped true/false; since_s the safety operator's clock (s, sim time under use_sim_time) at the last change, float repr; stops the count of stops raised since configure; cause requested (on /safety/stop) | ft_fault (the F/T wrench missing past ft_loss_stop_s on a contact-critical sub-goal)"
     description: the protective stop in force (codec StopState in facet0_ros/wire/safety.py); hybrid_controller holds the measured pose while stopped is true and ignores /safety/target until it turns false
   - name: /task/instruction
     type: std_msgs/msg/String

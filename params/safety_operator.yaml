@@ -10,5 +10,6 @@ safety_operator:
     keep_out_max: [0.63, 0.16, 0.042]  # [m] upper corner of the keep-out box; its z is the height free space stays above
     max_step_translation: 0.01  # [m] the most the safe target translates per decision
     max_step_rotation: 0.1  # [rad] the most the safe target rotates per decision
+    ft_loss_stop_s: 0.2  # [s] no usable /ft/wrench for this long during a contact-critical sub-goal: protective stop (cause ft_fault; the trial ends as ft_fault); /safety/reset is refused until the stream is back (live)
     state_timeout_s: 0.1  # [s] a measured TCP pose or gripper state older than this: no step (the last target holds) (live)
     autostart: true  # configure and activate at start-up (no lifecycle manager needed)

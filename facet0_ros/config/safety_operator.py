@@ -34,6 +34,9 @@ class SafetyOperatorNodeConfig:
                                         unit="m", range=(1e-4, 0.1))
     max_step_rotation: float = param(0.1, "the most the safe target rotates per decision",
                                      unit="rad", range=(1e-4, 0.5))
+    ft_loss_stop_s: float = param(0.2, "no usable /ft/wrench for this long during a contact-critical sub-goal: "
+                                        "protective stop (cause ft_fault; the trial ends as ft_fault); /safety/reset "
+                                        "is refused until the stream is back", unit="s", range=(0.02, 5.0), live=True)
     state_timeout_s: float = param(0.1, "a measured TCP pose or gripper state older than this: no step (the last "
                                         "target holds)", unit="s", range=(0.005, 2.0), live=True)
     autostart: bool = common.autostart()

@@ -12,7 +12,10 @@ NaN) is rejected and logged, and reported on ``/safety/events`` as ``rejected_ch
 
 Protective stop: ``/safety/stop`` (Trigger) latches a stop, ``/safety/reset`` clears it; each change is
 published on the latched ``/safety/stop_state`` (also once at configure, released). Both are served
-once configured, active or not. While stopped no target is issued: every chunk is withheld (a
+once configured, active or not. The node raises the stop itself (cause ``ft_fault``) when no usable
+``/ft/wrench`` has arrived for ``ft_loss_stop_s`` during a contact-critical sub-goal (checked on every
+``/arm/ee_pose``, :class:`~facet0_ros.safety.wrench_watch.WrenchWatch`); that stop's reset is refused
+until the stream is back. While stopped no target is issued: every chunk is withheld (a
 ``protective_stop`` event each), and the controller holds the measured pose on the stop state alone.
 The reset forgets the chunk and the safe reference, so the next chunk resumes from the measured state.
 """
@@ -34,8 +37,11 @@ from facet0_ros.lifecycle import DriverNode, run_node
 from facet0_ros.messages import to_msg
 from facet0_ros.params import schema_of
 from facet0_ros.safety.safety_operator import SafetyEvent, SafetyOperator, SafetyOutput
+from facet0_ros.safety.wrench_watch import WrenchWatch
 from facet0_ros.wire import (
     REFINED_CHUNK,
+    STOP_FT_FAULT,
+    STOP_REQUESTED,
     STOP_RESET_SERVICE,
     STOP_SERVICE,
     STOP_STATE,
@@ -56,6 +62,7 @@ EE_POSE = "/arm/ee_pose"
 GRIPPER_STATE = "/gripper/state"
 TARGET = "/safety/target"
 EVENTS = "/safety/events"
+WRENCH = "/ft/wrench"
 
 SCHEMA = schema_of(NODE_NAME, SafetyOperatorNodeConfig)
 
@@ -204,6 +211,9 @@ class SafetyOperatorNode(DriverNode):
         self._pose: tuple[np.ndarray, np.ndarray, float] | None = None  # (p, q xyzw, received s)
         self._width: tuple[float, float] | None = None  # (m, received s)
         self._contact_critical = False
+        self._subgoal_verb = ""
+        self.wrench_watch = WrenchWatch(config.ft_loss_stop_s)
+        self._cause = STOP_REQUESTED
         self._target = topics.create_publisher(self, TARGET)
         self._events = topics.create_publisher(self, EVENTS)
         # the stop works in any state once configured: its state is not a lifecycle publisher
@@ -218,7 +228,12 @@ class SafetyOperatorNode(DriverNode):
             topics.create_subscription(self, GRIPPER_STATE, self._on_gripper),
             topics.create_subscription(self, SUBGOAL, self._on_subgoal),
             topics.create_subscription(self, TRIAL, self._on_trial),
+            topics.create_subscription(self, WRENCH, lambda _msg: self.wrench_watch.on_wrench(now_seconds(self))),
         ]
+
+    def _on_config_change(self, config: SafetyOperatorNodeConfig) -> None:
+        if self.core is not None:
+            self.wrench_watch.limit_s = config.ft_loss_stop_s
 
     def _monitored_inputs(self, config: SafetyOperatorNodeConfig) -> Mapping[str, float]:
         return {EE_POSE: config.state_timeout_s, GRIPPER_STATE: config.state_timeout_s}
@@ -230,7 +245,7 @@ class SafetyOperatorNode(DriverNode):
                 "withheld_chunks": core.withheld_chunks} if core else {}
 
     def _publish_stop_state(self, reason: str) -> None:
-        state = StopState(self.core.stopped, reason, now_seconds(self), self._stops)
+        state = StopState(self.core.stopped, reason, now_seconds(self), self._stops, self._cause)
         self._stop_state.publish(to_msg(encode_stop_state(state, NODE_NAME)))
 
     def _publish_events(self, events: Sequence[SafetyEvent]) -> None:
@@ -241,19 +256,40 @@ class SafetyOperatorNode(DriverNode):
         if self.core.stopped:
             response.success, response.message = True, f"already stopped (stop {self._stops})"
             return response
-        self._stops += 1
-        self.core.stop()
-        self._publish_stop_state(f"requested on {STOP_SERVICE}")
-        self._publish_events([SafetyEvent("protective_stop", "requested", float(self._stops), math.nan)])
-        self.get_logger().warning(f"protective stop {self._stops}: no target until {STOP_RESET_SERVICE}")
+        self._raise_stop(STOP_REQUESTED, f"requested on {STOP_SERVICE}", float(self._stops + 1))
         response.success, response.message = True, f"stopped (stop {self._stops})"
         return response
+
+    def _raise_stop(self, cause: str, reason: str, requested: float, applied: float = math.nan) -> None:
+        """Latch the stop: publish the state and a ``protective_stop`` event whose field names the cause."""
+        self._stops += 1
+        self._cause = cause
+        self.core.stop()
+        self._publish_stop_state(reason)
+        self._publish_events([SafetyEvent("protective_stop", cause if cause != STOP_REQUESTED else "requested",
+                                          requested, applied)])
+        self.get_logger().warning(f"protective stop {self._stops} ({reason}): no target until {STOP_RESET_SERVICE}")
+
+    def _watch_wrench(self, now_s: float) -> None:
+        """Raise the ft_fault stop once the wrench has been missing past ft_loss_stop_s on a contact-critical
+        sub-goal (events: requested = s missing, applied = the limit)."""
+        if not self.active or self.core.stopped:
+            return
+        loss = self.wrench_watch.check(now_s, self._contact_critical, self._subgoal_verb)
+        if loss is not None:
+            self._raise_stop(STOP_FT_FAULT, loss.reason, loss.missing_s, loss.limit_s)
 
     def _on_reset(self, request: Any, response: Any) -> Any:
         """``/safety/reset``: clear the stop; the next chunk resumes from the measured state."""
         response.success = True
         if not self.core.stopped:
             response.message = "not stopped"
+            return response
+        now_s = now_seconds(self)
+        if self._cause == STOP_FT_FAULT and not self.wrench_watch.stream_back(now_s):
+            response.success = False
+            response.message = (f"the F/T stream is still missing ({self.wrench_watch.missing_s(now_s):.3g} s): "
+                                f"the {STOP_FT_FAULT} stop holds")
             return response
         self.core.release()
         self._publish_stop_state(f"reset on {STOP_RESET_SERVICE}")
@@ -309,6 +345,7 @@ class SafetyOperatorNode(DriverNode):
         p, q = msg.pose.position, msg.pose.orientation
         self._pose = (np.array([p.x, p.y, p.z]), np.array([q.x, q.y, q.z, q.w]), now_s)
         self.monitor.input_received(EE_POSE, now_s)
+        self._watch_wrench(now_s)
 
     def _on_gripper(self, msg: Any) -> None:
         now_s = now_seconds(self)
@@ -317,7 +354,8 @@ class SafetyOperatorNode(DriverNode):
 
     def _on_subgoal(self, msg: Any) -> None:
         try:
-            self._contact_critical = decode_subgoal(msg).subgoal.contact_critical
+            subgoal = decode_subgoal(msg).subgoal
+            self._contact_critical, self._subgoal_verb = subgoal.contact_critical, subgoal.verb
         except ValueError as error:
             self.get_logger().error(f"{SUBGOAL}: {error}")
 

@@ -3,7 +3,8 @@
 Core (:class:`TaskSupervisorCore`, no rclpy): the trial state machine. It starts a trial once the
 cell has reset (its ``/sim/task_frames`` carry the new reset id), advances the sub-goal when the
 judge reports the one in force complete, asks for a tare when a pick completes, and ends the trial
-on chain completion, a timeout or an abort, with the judge's metrics as the result.
+on chain completion, a timeout, an abort or a protective stop raised on a lost F/T wrench
+(``/safety/stop_state`` with cause ``ft_fault``: reason ``ft_fault``), with the judge's metrics as the result.
 Node (:class:`TaskSupervisorNode`): services ``start_trial`` / ``abort_trial`` (std_srvs/Trigger),
 publishes ``/task/instruction`` and ``/task/subgoal`` (latched) and ``/task/trial`` events, calls
 ``/cell_sim/reset_trial`` and ``/ft_driver/tare``.
@@ -32,11 +33,14 @@ from facet0_ros.wire import (
     JUDGE,
     RESET_SERVICE,
     START_SERVICE,
+    STOP_FT_FAULT,
+    STOP_STATE,
     SUBGOAL,
     TARE_SERVICE,
     TASK_FRAMES,
     TRIAL,
     JudgeVerdict,
+    StopState,
     SubgoalCommand,
     SubgoalResult,
     SubgoalStats,
@@ -46,6 +50,7 @@ from facet0_ros.wire import (
     TrialRecord,
     decode_judge,
     decode_reset_reply,
+    decode_stop_state,
     decode_task_frames,
     encode_subgoal,
     encode_trial_event,
@@ -166,6 +171,13 @@ class TaskSupervisorCore:
             return actions
         return SupervisorActions(subgoal=self._command(self._index), tare=tare)
 
+    def on_stop_state(self, state: StopState, now_s: float) -> SupervisorActions:
+        """A protective stop raised on a lost F/T wrench ends the trial under way as failed (reason ``ft_fault``);
+        any other stop leaves it running (held, it times out unless reset)."""
+        if self._state == _RUNNING and state.stopped and state.cause == STOP_FT_FAULT:
+            return self._finish(STOP_FT_FAULT, now_s)
+        return SupervisorActions()
+
     def check_timeout(self, now_s: float) -> SupervisorActions:
         if self._state == _RUNNING and now_s - self._start_s > self.config.trial_timeout_s:
             return self._finish("timeout", now_s)
@@ -239,7 +251,8 @@ class TaskSupervisorNode(DriverNode):
         self._subgoal = topics.create_publisher(self, SUBGOAL)
         self._trial = topics.create_publisher(self, TRIAL)
         self._inputs = [topics.create_subscription(self, JUDGE, self._on_judge),
-                               topics.create_subscription(self, TASK_FRAMES, self._on_task_frames)]
+                               topics.create_subscription(self, TASK_FRAMES, self._on_task_frames),
+                               topics.create_subscription(self, STOP_STATE, self._on_stop_state)]
         self._servers = [topics.create_service(self, START_SERVICE, self._on_start),
                           topics.create_service(self, ABORT_SERVICE, self._on_abort)]
         self._reset_client = topics.create_client(self, RESET_SERVICE)
@@ -312,6 +325,14 @@ class TaskSupervisorNode(DriverNode):
             self.get_logger().error(f"{JUDGE}: {error}", throttle_duration_sec=1.0)
             return
         self._apply(self.core.on_judge(verdict, now_seconds(self)))
+
+    def _on_stop_state(self, msg: Any) -> None:
+        try:
+            state = decode_stop_state(msg)
+        except ValueError as error:
+            self.get_logger().error(f"{STOP_STATE}: {error}", throttle_duration_sec=1.0)
+            return
+        self._apply(self.core.on_stop_state(state, now_seconds(self)))
 
     def _apply(self, actions: SupervisorActions) -> None:
         core = self.core

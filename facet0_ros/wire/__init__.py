@@ -40,6 +40,8 @@ from facet0_ros.wire.fields import (
     status_values,
 )
 from facet0_ros.wire.safety import (
+    STOP_FT_FAULT,
+    STOP_REQUESTED,
     STOP_RESET_SERVICE,
     STOP_SERVICE,
     STOP_STATE,
@@ -85,6 +87,7 @@ __all__ = [
     "INTERVENTION", "INTERVENTION_REASONS", "Intervention", "decode_intervention", "encode_intervention", "encode_mark",
     "REFINED_CHUNK", "EXPERT_VIEW", "INSTRUCTION", "JUDGE", "RESET_SERVICE",
     "START_SERVICE", "SUBGOAL",
+    "STOP_FT_FAULT", "STOP_REQUESTED",
     "STOP_RESET_SERVICE", "STOP_SERVICE", "STOP_STATE", "TARE_SERVICE", "TASK_FRAMES", "TRIAL", "TRIAL_EVENTS",
     "ArrayDim", "ChunkError", "ExpertView", "ExpertViewError", "Float64ArrayFields", "JudgeVerdict", "ResetReply",
     "StatusFields", "StopState", "SubgoalCommand", "SubgoalResult", "SubgoalStats", "TaskFrames", "TrajectoryFields",

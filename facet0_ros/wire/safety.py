@@ -2,8 +2,8 @@
 
 Layout in ``msg_schemas/topics.yaml``: name ``protective_stop``, hardware_id ``safety_operator``,
 level ERROR while stopped and OK while released, message the reason, values ``stopped``, ``since_s``
-(node clock when the state last changed, float repr) and ``stops`` (stops requested since the node
-was configured).
+(node clock when the state last changed, float repr), ``stops`` (stops since the node was configured)
+and ``cause`` (who raised the stop in force or last in force: one of STOP_CAUSES).
 """
 from __future__ import annotations
 
@@ -26,6 +26,9 @@ STOP_SERVICE = "/safety/stop"
 STOP_RESET_SERVICE = "/safety/reset"
 STOP_STATE_NAME = "protective_stop"
 STATUS_ERROR = 2  # diagnostic_msgs/DiagnosticStatus.ERROR
+STOP_REQUESTED = "requested"  # on /safety/stop
+STOP_FT_FAULT = "ft_fault"  # by the safety operator: the F/T wrench missing too long on a contact-critical sub-goal
+STOP_CAUSES = (STOP_REQUESTED, STOP_FT_FAULT)
 
 
 @dataclass(frozen=True)
@@ -36,19 +39,25 @@ class StopState:
         stopped: True from a ``/safety/stop`` until a ``/safety/reset``.
         reason: why the state last changed (e.g. "requested on /safety/stop").
         since_s: s, the publishing node's clock (sim time under use_sim_time) when it changed.
-        stops: how many stops were requested since the node was configured.
+        stops: how many stops were raised since the node was configured.
+        cause: who raised the latest stop, one of STOP_CAUSES.
     """
 
     stopped: bool
     reason: str
     since_s: float
     stops: int
+    cause: str = STOP_REQUESTED
+
+    def __post_init__(self) -> None:
+        if self.cause not in STOP_CAUSES:
+            raise ValueError(f"StopState.cause {self.cause!r}, allowed {STOP_CAUSES}")
 
 
 def encode_stop_state(state: StopState, hardware_id: str = "safety_operator") -> StatusFields:
     """``/safety/stop_state``: level ERROR while stopped, OK while released."""
     values = {"stopped": format_value(state.stopped), "since_s": format_value(float(state.since_s)),
-              "stops": format_value(int(state.stops))}
+              "stops": format_value(int(state.stops)), "cause": state.cause}
     return StatusFields(STOP_STATE_NAME, state.reason, hardware_id, values,
                         STATUS_ERROR if state.stopped else STATUS_OK)
 
@@ -60,4 +69,5 @@ def decode_stop_state(msg: Any) -> StopState:
     values = status_values(msg)
     return StopState(stopped=parse_flag(require(values, "stopped", STOP_STATE), "stopped"), reason=msg.message,
                      since_s=parse_float(require(values, "since_s", STOP_STATE), "since_s"),
-                     stops=parse_int(require(values, "stops", STOP_STATE), "stops"))
+                     stops=parse_int(require(values, "stops", STOP_STATE), "stops"),
+                     cause=require(values, "cause", STOP_STATE))

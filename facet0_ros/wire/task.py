@@ -34,7 +34,7 @@ ABORT_SERVICE = "/task_supervisor/abort_trial"
 RESET_SERVICE = "/cell_sim/reset_trial"
 TARE_SERVICE = "/ft_driver/tare"
 TRIAL_EVENTS = ("start", "stop", "result")
-TRIAL_END_REASONS = ("complete", "timeout", "aborted")
+TRIAL_END_REASONS = ("complete", "timeout", "aborted", "ft_fault")
 
 Pose = tuple[np.ndarray, np.ndarray]  # (p (3,) m, R (3, 3)) in the base frame
 
@@ -238,7 +238,7 @@ class TrialRecord:
     """One finished trial: who, why it ended, the judge's metrics and the per-sub-goal figures.
 
     Args:
-        reason: "complete", "timeout" or "aborted".
+        reason: "complete", "timeout", "aborted" or "ft_fault" (a protective stop on a lost F/T wrench).
         duration_s: node-clock time from start to stop.
     """
 

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseStamped, WrenchStamped
 from sensor_msgs.msg import JointState
 
 from facet0_ros import topics
@@ -19,7 +19,15 @@ from facet0_ros.nodes.safety_operator_node import (
 )
 from facet0_ros.params import ParameterError
 from facet0_ros.safety.safety_operator import SafetyConfig, SafetyOperator
-from facet0_ros.wire import decode_stop_state, decode_target, encode_chunk
+from facet0_ros.wire import (
+    STOP_FT_FAULT,
+    SubgoalCommand,
+    decode_stop_state,
+    decode_target,
+    encode_chunk,
+    encode_subgoal,
+)
+from facet0_sim.tasks import TASKS
 
 ROW = 1.0 / 15.0
 TCP = np.array([0.5, 0.0, 0.3])
@@ -220,3 +228,40 @@ def test_stop_and_reset_services_latch_the_state_withhold_chunks_and_resume_on_t
     late = []
     topics.create_subscription(ros.probe, "/safety/stop_state", late.append)
     assert ros.spin_until(lambda: late, 5.0) and late[0].message == "reset on /safety/reset"
+
+
+def test_a_wrench_missing_past_ft_loss_stop_s_in_a_contact_critical_subgoal_stops_and_reset_waits_for_it(ros, node):
+    states, events = ros.collect("/safety/stop_state"), ros.collect("/safety/events")
+    reset = topics.create_client(ros.probe, "/safety/reset")
+    for topic in ("/arm/ee_pose", "/ft/wrench", "/task/subgoal"):
+        assert ros.wait_for_subscribers(topic)
+    assert ros.spin_until(lambda: reset.service_is_ready() and states, 5.0)
+    sample = WrenchStamped()
+    sample.header.frame_id = "ft_sensor"
+
+    def stream(seconds: float, wrench: bool) -> None:
+        for _ in range(round(seconds / 0.01)):
+            if wrench:
+                ros.publish("/ft/wrench", sample)
+            publish_state(ros)
+            ros.spin_for(0.01)
+
+    stream(0.1, wrench=True)
+    place = TASKS.get("ram").subgoals[3]
+    ros.publish("/task/subgoal", to_msg(encode_subgoal(SubgoalCommand(1, 3, place, np.eye(3)), "ram")))
+    stream(0.3, wrench=True)
+    assert len(states) == 1 and not node.core.stopped  # the stream flows: no stop
+    stream(0.5, wrench=False)  # lost: past ft_loss_stop_s (0.2 s) the cell stops
+    assert ros.spin_until(lambda: len(states) == 2, 2.0)
+    state = decode_stop_state(states[1])
+    assert state.stopped and state.cause == STOP_FT_FAULT and state.reason.startswith("ft_fault: /ft/wrench missing")
+    assert "'place'" in state.reason and node.core.stopped
+    raised = [s for e in events for s in e.status if s.name == "protective_stop"]
+    assert [s.message for s in raised] == [STOP_FT_FAULT]
+    missing_s = float({kv.key: kv.value for kv in raised[0].values}["requested"])
+    assert 0.2 < missing_s < 0.3
+    refused = _call(ros, reset)
+    assert not refused.success and "still missing" in refused.message and node.core.stopped
+    stream(0.05, wrench=True)
+    assert _call(ros, reset).message == "released"
+    assert ros.spin_until(lambda: len(states) == 3, 2.0) and not decode_stop_state(states[2]).stopped

@@ -19,7 +19,9 @@ from facet0_ros.nodes.task_supervisor_node import (
 )
 from facet0_ros.params import ParameterError
 from facet0_ros.wire import (
+    STOP_FT_FAULT,
     JudgeVerdict,
+    StopState,
     SubgoalCommand,
     SubgoalStats,
     TaskFrames,
@@ -95,6 +97,19 @@ def test_a_trial_times_out_and_one_can_be_aborted():
     core.on_task_frames(frames(reset_id=2), 11.0)
     assert core.abort(12.0).record.reason == "aborted" and core.abort(12.0) is None
     assert [r.trial for r in core.records] == [1, 2]
+
+
+def test_an_ft_fault_stop_ends_the_trial_as_ft_fault_and_a_requested_stop_does_not():
+    core = started_core()
+    core.on_judge(verdict(3, False, peak=12.0), 4.0)
+    assert core.on_stop_state(StopState(True, "requested on /safety/stop", 4.5, 1), 4.5).record is None
+    assert core.on_stop_state(StopState(False, "reset on /safety/reset", 4.6, 1), 4.6).record is None
+    assert core.state == "running"
+    actions = core.on_stop_state(StopState(True, "ft_fault: /ft/wrench missing", 5.0, 2, STOP_FT_FAULT), 5.0)
+    record = actions.record
+    assert record.reason == "ft_fault" and not record.metrics.success and not record.metrics.violation
+    assert [e for e, _ in actions.trial_events] == ["stop", "result"] and core.state == "idle"
+    assert core.on_stop_state(StopState(True, "ft_fault", 5.1, 2, STOP_FT_FAULT), 5.1).record is None  # no trial
 
 
 def test_verdicts_of_another_reset_are_ignored():

@@ -115,6 +115,8 @@ CODECS = {  # name -> (value, encode(value) -> fields, decode(msg) -> value)
     "expert_view_no_latches": (_view(0), wire.encode_expert_view, wire.decode_expert_view),
     "stop_state": (wire.StopState(True, "requested on /safety/stop", 12.345, 2), wire.encode_stop_state,
                    wire.decode_stop_state),
+    "stop_state_ft_fault": (wire.StopState(True, "ft_fault: /ft/wrench missing 0.2 s", 3.5, 3, wire.STOP_FT_FAULT),
+                            wire.encode_stop_state, wire.decode_stop_state),
     "stop_state_released": (wire.StopState(False, "reset on /safety/reset", 13.0, 2), wire.encode_stop_state,
                             wire.decode_stop_state),
 }
