@@ -48,6 +48,8 @@ class TaskSummary:
     policy: str = ""  # its label ("learned -> align" for an alias)
     checkpoint: str = ""  # the coarse slot's checkpoint folder ("" for none)
     refinement_checkpoint: str = ""
+    ft_fault_rate: float = 0.0  # trials ended by a protective stop on a lost F/T wrench
+    ended: tuple[str, ...] = ()  # "seed N: reason" of each trial that did not complete
 
 
 def add_parser(subparsers: Any) -> None:
@@ -102,7 +104,7 @@ def _run_trials(job: Job) -> list[dict]:
 
 
 def _report_dict(report: Any) -> dict:
-    return {"seed": report.seed, "result": asdict(report.result),
+    return {"seed": report.seed, "reason": report.record.reason, "result": asdict(report.result),
             "subgoals": [asdict(s) for s in report.subgoals], "wall_time": report.wall_time,
             "max_switch_jump_mm": report.max_switch_jump_mm, "inference_ms_p50": report.inference_ms_p50}
 
@@ -125,12 +127,15 @@ def summarise(task: str, reports: Sequence[dict], policy: ResolvedPolicy | None 
         subgoal_success=subgoal_success, max_switch_jump_mm=max(r.get("max_switch_jump_mm", math.nan) for r in reports),
         inference_ms_p50={slot: statistics.fmean(r["inference_ms_p50"][slot] for r in reports)
                           for slot in reports[0].get("inference_ms_p50", {})},
+        ft_fault_rate=sum(r.get("reason") == "ft_fault" for r in reports) / n,
+        ended=tuple(f"seed {r['seed']}: {r['reason']}" for r in reports if r.get("reason", "complete") != "complete"),
         **(policy.report_fields() if policy else {}))
 
 
 def format_table(summaries: Iterable[TaskSummary]) -> str:
     summaries = list(summaries)
-    header = (f"{'task':<6} {'trials':>6} {'success [95% CI]':>16} {'violations':>10} {'peak off-axis N':>15} "
+    header = (f"{'task':<6} {'trials':>6} {'success [95% CI]':>16} {'violations':>10} {'ft faults':>9} "
+              f"{'peak off-axis N':>15} "
               f"{'placement mm':>12} {'cycle s':>8} {'jump mm':>7}  sub-goal completion")
     lines = [header, "-" * len(header)]
     policies = {(s.policy, s.checkpoint, s.refinement_checkpoint) for s in summaries if s.policy}
@@ -138,8 +143,11 @@ def format_table(summaries: Iterable[TaskSummary]) -> str:
     for s in summaries:
         chain = " ".join(f"{k.split(':')[1]} {v:.0%}" for k, v in s.subgoal_success.items())
         lines.append(f"{s.task:<6} {s.trials:>6} {format_rate(s.successes, s.trials):>16} {s.violation_rate:>10.0%} "
-                     f"{s.peak_off_axis_force:>15.1f} {s.placement_error_mm:>12.3f} {s.cycle_time:>8.2f} "
-                     f"{s.max_switch_jump_mm:>7.2f}  {chain}")
+                     f"{s.ft_fault_rate:>9.0%} {s.peak_off_axis_force:>15.1f} {s.placement_error_mm:>12.3f} "
+                     f"{s.cycle_time:>8.2f} {s.max_switch_jump_mm:>7.2f}  {chain}")
+    for s in summaries:
+        if s.ended:
+            lines.append(f"{s.task}: not complete: {', '.join(s.ended)}")
     return "\n".join(lines)
 
 

@@ -12,6 +12,10 @@ Realtime, trial 1 starts only once the cell is ready: every node reports on ``/d
 topic that flows before a trial flows, and the supervisor's service answers. A node that dies ends
 the run at once: ``facet0 run`` names it with the last lines of its log, writes that to
 ``results.json`` and exits 1; such a trial is never counted as a failure of the policy.
+
+A trial the cell stopped on a lost F/T wrench ends as ``ft_fault`` (counted in the table, named per
+trial); before the next trial the client calls ``/safety/reset`` until the safety operator accepts it
+(it refuses while the stream is still missing).
 """
 from __future__ import annotations
 
@@ -49,8 +53,11 @@ from facet0_ros.tooling import (
 )
 from facet0_ros.wire import (
     START_SERVICE,
+    STOP_RESET_SERVICE,
+    STOP_STATE,
     TRIAL,
     TrialRecord,
+    decode_stop_state,
     decode_trial_record,
     status_values,
 )
@@ -166,6 +173,9 @@ class TrialClient:
         self._misses_at_start = 0
         self._realtime_factors: list[float] = []
         self._client = topics.create_client(node, START_SERVICE)
+        self._reset_client = topics.create_client(node, STOP_RESET_SERVICE)
+        self.stopped = False  # a protective stop is latched on /safety/stop_state
+        topics.create_subscription(node, STOP_STATE, self._on_stop_state)
         topics.create_subscription(node, TRIAL, self._on_trial)
         topics.create_subscription(node, DIAGNOSTICS, self._on_diagnostics)
         self._future: Any = None
@@ -194,6 +204,13 @@ class TrialClient:
         figures.control_deadline_misses -= self._misses_at_start
         figures.realtime_factor = _mean(self._realtime_factors)
         return figures
+
+    def reset_stop(self) -> Any:
+        """Call ``/safety/reset``; its future."""
+        return self._reset_client.call_async(Trigger.Request())
+
+    def _on_stop_state(self, msg: Any) -> None:
+        self.stopped = decode_stop_state(msg).stopped
 
     def _on_trial(self, msg: Any) -> None:
         if msg.name == "result":
@@ -307,6 +324,7 @@ def _run_trials(client: TrialClient, trials: int, spin_until: Callable[[Callable
             bag = recorder(trial) if recorder is not None else None
             try:
                 count = len(client.results)
+                release_stop(client, spin_until, trial)
                 start_trial(client, spin_until, trial)
                 if not spin_until(lambda: len(client.results) > count or client.device_faults, timeout_s + 30.0):
                     raise CellFailure(f"trial {trial}: no result within {timeout_s + 30.0} s", _SUPERVISOR)
@@ -321,6 +339,26 @@ def _run_trials(client: TrialClient, trials: int, spin_until: Callable[[Callable
         failure.outcomes, failure.trial = outcomes, trial
         raise
     return outcomes
+
+
+def release_stop(client: TrialClient, spin_until: Callable[[Callable[[], bool], float], bool], trial: int,
+                 timeout_s: float = 30.0) -> None:
+    """Before a trial, clear a latched protective stop (an ft_fault one is refused while the F/T stream is still
+    missing: ask again every 0.5 s for up to ``timeout_s``)."""
+    end = time.monotonic() + timeout_s
+    while client.stopped:
+        future = client.reset_stop()
+        if not spin_until(future.done, 10.0):
+            raise CellFailure(f"{STOP_RESET_SERVICE} did not answer within 10 s before trial {trial}",
+                              "safety_operator")
+        reply = future.result()
+        if reply.success:
+            spin_until(lambda: not client.stopped, 2.0)
+            return
+        if time.monotonic() > end:
+            raise CellFailure(f"the protective stop could not be reset before trial {trial}: {reply.message}",
+                              "safety_operator")
+        spin_until(lambda: False, 0.5)
 
 
 def start_trial(client: TrialClient, spin_until: Callable[[Callable[[], bool], float], bool], trial: int,
@@ -505,6 +543,7 @@ def results_summary(options: RunOptions, outcomes: Sequence[TrialOutcome]) -> di
         "successes": successes, "success_rate": successes / len(records),
         "success_ci95": list(wilson_interval(successes, len(records))),
         "violations": sum(r.metrics.violation for r in records),
+        "ft_faults": sum(r.reason == "ft_fault" for r in records),
         "peak_off_axis_force_n": max(r.metrics.peak_off_axis_force for r in records),
         "placement_error_mm": _mean([r.metrics.placement_error_mm for r in records]),
         "cycle_time_s": _mean([r.metrics.cycle_time_s for r in records]),
@@ -529,12 +568,18 @@ def format_table(summary: Mapping[str, Any]) -> str:
                      f"{s['peak_off_axis_force_n']:>16.2f} {s['mean_duration_s']:>12.2f}")
     lines += [
         "",
-        f"{'success [95% CI]':>16} {'violations':>10} {'peak off-axis N':>16} {'placement mm':>13} {'cycle s':>8} "
-        f"{'latency p50 ms':>15} {'ctrl p50/p99 ms':>16} {'misses':>7}",
-        f"{format_rate(t['successes'], t['trials']):>16} {t['violations']:>10d} {t['peak_off_axis_force_n']:>16.2f} "
+        f"{'success [95% CI]':>16} {'violations':>10} {'ft faults':>9} {'peak off-axis N':>16} {'placement mm':>13} "
+        f"{'cycle s':>8} {'latency p50 ms':>15} {'ctrl p50/p99 ms':>16} {'misses':>7}",
+        f"{format_rate(t['successes'], t['trials']):>16} {t['violations']:>10d} {t['ft_faults']:>9d} "
+        f"{t['peak_off_axis_force_n']:>16.2f} "
         f"{t['placement_error_mm']:>13.3f} {t['cycle_time_s']:>8.2f} {t['command_latency_p50_ms']:>15.1f} "
         f"{t['control_period_p50_ms']:>7.2f}/{t['control_period_p99_ms']:<8.2f} {t['control_deadline_misses']:>7d}",
     ]
+    ended = [r for r in summary["trials"] if r["reason"] != "complete"]
+    if ended:
+        lines += ["", "trials that did not complete:"] + [
+            f"  trial {r['trial']} (seed {r['seed']}): {r['reason']} after {r['duration_s']:.2f} s, "
+            f"{r['metrics']['subgoals_completed']}/{len(summary['subgoals'])} sub-goals" for r in ended]
     return "\n".join(lines)
 
 

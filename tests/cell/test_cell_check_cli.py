@@ -24,8 +24,8 @@ from facet0_sim.tasks.params import load_fixture_params
 from facet0_sim.tasks.ram import DEFAULT_PARAMS
 
 
-def _report(seed: int, success: bool, verbs: tuple[str, ...], completed: int) -> dict:
-    return {"seed": seed,
+def _report(seed: int, success: bool, verbs: tuple[str, ...], completed: int, reason: str = "") -> dict:
+    return {"seed": seed, "reason": reason or ("complete" if success else "timeout"),
             "result": {"success": success, "violation": not success, "peak_off_axis_force": 3.0 + seed,
                        "placement_error_mm": 0.01 * (seed + 1), "cycle_time": 10.0 + seed if success else math.nan},
             "subgoals": [{"verb": v, "completed": i < completed} for i, v in enumerate(verbs)]}
@@ -44,6 +44,16 @@ def test_summary_aggregates_trials_per_task() -> None:
     table = format_table([summary])
     assert "lever" in table and "50% [9-91]" in table and "press 100% press 50%" in table
     assert table.splitlines()[0] == "policy scripted"
+    assert summary.ft_fault_rate == 0.0 and table.splitlines()[-1] == "lever: not complete: seed 1: timeout"
+
+
+def test_a_trial_ended_on_a_lost_ft_wrench_is_its_own_column_and_named_per_trial() -> None:
+    verbs = ("press", "press")
+    reports = [_report(0, True, verbs, 2), _report(1, False, verbs, 0, reason="ft_fault")]
+    summary = summarise("lever", reports, resolve_policy("scripted"))
+    assert summary.ft_fault_rate == 0.5 and summary.ended == ("seed 1: ft_fault",)
+    table = format_table([summary])
+    assert "ft faults" in table.splitlines()[1] and table.splitlines()[-1] == "lever: not complete: seed 1: ft_fault"
 
 
 def test_the_table_names_an_aliased_policy_and_its_checkpoints(tmp_path, monkeypatch) -> None:

@@ -24,6 +24,7 @@ from facet0_ros.run import (
     format_table,
     realtime_description,
     realtime_warning,
+    release_stop,
     results_summary,
     run,
 )
@@ -46,12 +47,12 @@ def test_bad_options_exit_non_zero_naming_the_option(argv, message):
     assert __import__("re").search(message, result.stderr), result.stderr
 
 
-def _outcome(success: bool, peak: float, cycle: float) -> TrialOutcome:
+def _outcome(success: bool, peak: float, cycle: float, reason: str = "timeout") -> TrialOutcome:
     goals = ("pick", "hold", "align", "place", "press")
     subgoals = tuple(SubgoalResult(v, success or i < 2, SubgoalStats(1.0 + i, 2.0 * i, peak if i == 4 else 0.5, False))
                      for i, v in enumerate(goals))
     metrics = TrialMetrics(success, False, 5 if success else 2, 60.0, peak, 0.05, cycle)
-    return TrialOutcome(TrialRecord("ram", 1, 0, "complete" if success else "timeout", 14.0, metrics, subgoals),
+    return TrialOutcome(TrialRecord("ram", 1, 0, "complete" if success else reason, 14.0, metrics, subgoals),
                         ControllerFigures(0.012, 0.005, 0.0052, 3))
 
 
@@ -69,7 +70,17 @@ def test_results_summary_aggregates_per_subgoal_and_per_task():
     table = format_table(summary)
     assert "press" in table and "50% [9-91]" in table and "5.00/5.20" in table
     assert table.splitlines()[1] == "policy scripted"
+    assert task["ft_faults"] == 0 and "trial 1 (seed 0): timeout after 14.00 s, 2/5 sub-goals" in table
     json.dumps(summary, default=str)
+
+
+def test_a_trial_ended_on_a_lost_ft_wrench_is_counted_and_named_per_trial():
+    summary = results_summary(RunOptions(task="ram", trials=2),
+                              [_outcome(True, 4.0, 12.0), _outcome(False, 1.0, math.nan, reason="ft_fault")])
+    assert summary["task"]["ft_faults"] == 1 and summary["task"]["violations"] == 0
+    assert [t["reason"] for t in summary["trials"]] == ["complete", "ft_fault"]
+    table = format_table(summary)
+    assert "ft faults" in table and "trial 1 (seed 0): ft_fault after 14.00 s, 2/5 sub-goals" in table
 
 
 @pytest.mark.slow
@@ -176,6 +187,7 @@ class _SilentSecondStart:
     def __init__(self, record: TrialRecord) -> None:
         self.results: list[TrialRecord] = []
         self.device_faults: dict[str, str] = {}
+        self.stopped = False
         self._record, self._starts = record, 0
 
     def ready(self) -> bool:
@@ -215,6 +227,31 @@ def test_a_device_fault_ends_the_run_at_once_naming_the_node_with_the_trials_bef
         _run_trials(_FaultInSecondTrial(record), 3, lambda predicate, seconds: predicate(), 400.0, None)
     assert caught.value.node == "camera_driver" and caught.value.trial == 2
     assert [o.record for o in caught.value.outcomes] == [record]
+
+
+class _StoppedOnALostWrench:
+    """A TrialClient double whose protective stop may be reset only at the third /safety/reset."""
+
+    def __init__(self) -> None:
+        self.stopped, self.resets = True, 0
+
+    def reset_stop(self):
+        self.resets += 1
+        accepted = self.resets == 3
+        self.stopped = not accepted
+        reply = type("Reply", (), {"success": accepted, "message": "released" if accepted else "still missing"})
+        return type("Future", (), {"done": lambda self: True, "result": lambda self: reply})()
+
+
+def test_before_a_trial_a_latched_stop_is_reset_once_the_safety_operator_accepts_it():
+    client = _StoppedOnALostWrench()
+    release_stop(client, lambda predicate, seconds: predicate(), 2)
+    assert client.resets == 3 and not client.stopped
+    stuck = _StoppedOnALostWrench()
+    stuck.reset_stop = lambda: type("F", (), {"done": lambda s: True, "result": lambda s: type(
+        "R", (), {"success": False, "message": "the F/T stream is still missing"})})()
+    with pytest.raises(CellFailure, match="could not be reset before trial 2: the F/T stream is still missing"):
+        release_stop(stuck, lambda predicate, seconds: predicate(), 2, timeout_s=0.0)
 
 
 def test_an_unanswered_start_ends_the_run_as_a_cell_failure_with_the_trials_before_it():
