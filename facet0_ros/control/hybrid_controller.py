@@ -203,6 +203,9 @@ class _ModeState:
     mode: ControlMode
     integral: np.ndarray  # (6,) ∫(F_d - F) dt, N·s, N·m·s, task frame
     engaged: np.ndarray  # (6,) bool: the force axis regulates force (else it tracks the target's position)
+    # (3,) bool: a translational force axis whose wrench went missing before it engaged; until it engages (or its
+    # command goes behind the tool) it approaches along F_d at most approach_speed, whatever the target does
+    reapproach: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=bool))
 
 
 @dataclass
@@ -269,7 +272,10 @@ class HybridController:
     NaN, invalid or stale wrench is missing, and then the force axes hold the pose they had when it went
     missing (never driven as if the force were zero, nor toward a target past the surface) until a valid
     wrench returns; while held, a translational force axis pushes along F_d at most as hard as the tool
-    pushed there in the last valid wrench, and never harder than f_max. At a mode switch the
+    pushed there in the last valid wrench, and never harder than f_max. Once the wrench is back, a force axis
+    not in contact re-approaches along F_d at most ``approach_speed`` until it engages (a policy that went on
+    planning while the arm held, e.g. a guarded move timed from its start, would otherwise send the tracked
+    axis into the surface at the interpolator's speed). At a mode switch the
     new mode's integrator starts at zero and the commanded wrench blends from the old law to the new
     over ``blend_time``. reset() clears the target, the hold pose, the modes and the torque history.
 
@@ -438,6 +444,8 @@ class HybridController:
         pose_error = np.concatenate([rt @ inputs.position_error, rt @ inputs.orientation_error])
         if integrate:
             applied = None if inputs.measured is None else -_rotate6(rt, inputs.measured)
+            if applied is None:
+                state.reapproach |= (mode.selection[:3] > 0.0) & (mode.force_setpoint[:3] != 0.0)
             self._update_engagement(state, rt @ inputs.command_offset, applied)
         selection = mode.selection * state.engaged
         twist_error = _rotate6(rt, inputs.twist_error)
@@ -456,13 +464,25 @@ class HybridController:
         if inputs.measured is not None:
             applied = -_rotate6(rt, inputs.measured)  # the wrench the tool applies to the environment
             force_error = selection * (mode.force_setpoint - applied)
-            force = self._force_law(state, force_error, applied, _rotate6(rt, inputs.twist), integrate)
+            task_twist = _rotate6(rt, inputs.twist)
+            force = self._force_law(state, force_error, applied, task_twist, integrate)
             wrench = (1.0 - selection) * impedance + selection * force
+            wrench[:3] = self._reapproach_cap(wrench[:3], state, applied[:3], task_twist[:3])
         if inputs.measured is None and inputs.hold_error is not None:
             wrench[:3] = self._held_push(wrench[:3], mode, rt)
         wrench = np.clip(wrench, -self._max_wrench, self._max_wrench)
         wrench[:3] = _clip_norm(wrench[:3], mode.f_max)
         return _rotate6(mode.task_rotation, wrench), pose_error, force_error
+
+    def _reapproach_cap(self, force: np.ndarray, state: _ModeState, applied: np.ndarray,
+                        velocity: np.ndarray) -> np.ndarray:
+        """(3,) N task-frame force with each re-approaching axis driving along F_d by at most
+        D_f (approach_speed - v) above the contact force it applies, as an engaged axis out of contact does."""
+        along = np.sign(state.mode.force_setpoint[:3])
+        capping = state.reapproach & ~state.engaged[:3] & (along != 0.0)
+        headroom = np.maximum(applied * along, 0.0) + self._force_damping[:3] * (
+            self.config.approach_speed - velocity * along)
+        return np.where(capping, along * np.minimum(force * along, headroom), force)
 
     def _held_push(self, force: np.ndarray, mode: ControlMode, rt: np.ndarray) -> np.ndarray:
         """(3,) N task-frame force with each held translational force axis pushing along F_d no harder than the
@@ -492,6 +512,7 @@ class HybridController:
         engaging = ~engaged & touching & (direction != 0.0) & (along >= -distance)
         state.integral[:3][retracting] = 0.0
         state.engaged[:3] = (engaged & ~retracting) | engaging | (along == 0.0) & (state.mode.force_setpoint[:3] == 0.0)
+        state.reapproach &= ~state.engaged[:3] & (along >= -distance)
 
     def _force_law(self, state: _ModeState, force_error: np.ndarray, applied: np.ndarray,
                    task_twist: np.ndarray, integrate: bool) -> np.ndarray:
