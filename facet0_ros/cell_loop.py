@@ -33,7 +33,7 @@ from facet0_ros.expert_view import view_of_fixture
 from facet0_ros.messages import to_msg
 from facet0_ros.nodes.arm_driver_node import ArmDriverCore, ArmReading, reading_messages
 from facet0_ros.nodes.camera_driver_node import CameraDriverCore, camera_info_msg, device_intrinsics, image_msg
-from facet0_ros.nodes.cell_sim_node import CellSimCore, PublishGrid
+from facet0_ros.nodes.cell_sim_node import CellSimCore, CellStep, PublishGrid
 from facet0_ros.nodes.coarse_policy_node import CoarsePolicyCore
 from facet0_ros.nodes.ft_driver_node import FTDriverCore, wrench_msg
 from facet0_ros.nodes.hybrid_controller_node import ControllerLoop
@@ -216,6 +216,7 @@ class CellLoop:
         self._contact_critical = False
         self._subgoal_verb = ""
         self._safety_events = 0
+        self.last_step: CellStep | None = None  # the sim's latest control period (judge figures)
 
     def close(self) -> None:
         self.sim.close()
@@ -226,9 +227,14 @@ class CellLoop:
         return self.sim.steps * self.sim.control_period
 
     # -- trials -----------------------------------------------------------------------------------
-    def run_trial(self, seed: int) -> TrialReport:
+    def run_trial(self, seed: int, on_tick: Callable[[CellLoop], bool | None] | None = None) -> TrialReport:
         """One trial from a reset with ``seed`` (chassis pose, part noise) until the supervisor ends it (the
-        chain complete, or its timeout)."""
+        chain complete, its timeout, an ft_fault stop).
+
+        Args:
+            on_tick: called after every control period (``last_step`` holds the sim's step); True aborts the
+                trial, as ``/task_supervisor/abort_trial`` does.
+        """
         wall_start = time.perf_counter()
         self.safety.max_switch_jump_m = 0.0
         self._reset_stop()
@@ -237,6 +243,8 @@ class CellLoop:
         while record is None:
             record = self._tick()
             steps += 1
+            if on_tick is not None and on_tick(self) and record is None:
+                record = self._apply(self.supervisor.abort(self.clock_s), self.clock_s)
         slots = (self.coarse, self.refinement)
         return TrialReport(
             task=self.spec.name, seed=seed, result=self.sim.judge.result(), subgoals=self.sim.subgoal_reports(),
@@ -244,6 +252,13 @@ class CellLoop:
             inference_ms_p50={s.name: s.parts.backend.latency_us()["p50"] / 1e3 for s in slots},
             control_steps=steps, sim_time=record.duration_s, wall_time=time.perf_counter() - wall_start,
             max_switch_jump_mm=self.safety.max_switch_jump_m * 1e3)
+
+    def idle(self, seconds: float, on_tick: Callable[[CellLoop], bool | None] | None = None) -> None:
+        """Run the cell with no trial under way (between trials) for ``seconds`` of sim time."""
+        for _ in range(round(seconds / self.sim.control_period)):
+            self._tick()
+            if on_tick is not None:
+                on_tick(self)
 
     def _start(self, seed: int) -> None:
         """Reset the cell with ``seed`` and start a trial, as the supervisor's start service does."""
@@ -429,6 +444,7 @@ class CellLoop:
 
     def _step_sim(self) -> TrialRecord | None:
         step = self.sim.step()
+        self.last_step = step
         now = self.clock_s
         record = None
         if step.judge_due:

@@ -18,6 +18,7 @@ hybrid_controller:
     nullspace_stiffness: 10.0  # [N·m/rad] tau_0 = k_ns (q_nominal - q) - d_ns dq, projected into the null space (live)
     nullspace_damping: 3.0  # [N·m·s/rad] d_ns of the null-space law (live)
     engage_distance: 0.002  # [m] a force axis engages when its target is this far ahead of the tool, retracts when behind (live)
+    reapproach_time: 0.5  # [s] for this long after a missing wrench is back, a force axis not in contact approaches along F_d at most approach_speed until it engages; then the limit rises at 0.5 m/s² (live)
     blend_time: 0.1  # [s] the wrench blends from the old to the new mode over this time at a switch (live)
     wrench_timeout_s: 0.05  # [s] a wrench older than this is missing: force axes hold position
     target_timeout_s: 0.5  # [s] no safety target for this long: flagged stale; the last safe target holds (live)

@@ -56,6 +56,10 @@ class HybridControllerNodeConfig:
     engage_distance: float = param(_C.engage_distance, "a force axis engages when its target is this far ahead of "
                                                        "the tool, retracts when behind", unit="m", range=(0.0, 0.1),
                                    live=True)
+    reapproach_time: float = param(_C.reapproach_time, "for this long after a missing wrench is back, a force axis "
+                                                       "not in contact approaches along F_d at most approach_speed "
+                                                       "until it engages; then the limit rises at 0.5 m/s²",
+                                   unit="s", range=(0.0, 10.0), live=True)
     blend_time: float = param(_C.blend_time, "the wrench blends from the old to the new mode over this time at a "
                                              "switch", unit="s", range=(0.0, 5.0), live=True)
     wrench_timeout_s: float = param(_C.wrench_timeout, "a wrench older than this is missing: force axes hold "

@@ -16,6 +16,8 @@ from facet0_sim.robot import (
 from facet0_sim.tasks.spec import SubGoal
 
 Vector6 = tuple[float, float, float, float, float, float]
+REAPPROACH_ACCELERATION = 0.5  # m/s², the rise of the re-approach speed limit once reapproach_time has passed
+REAPPROACH_SPEED_FREE = 0.5  # m/s, past this the limit no longer binds (the interpolator's pace is 0.25 m/s)
 
 
 def _check_range(name: str, value: float, low: float, high: float, low_open: bool = False) -> None:
@@ -72,6 +74,10 @@ class HybridControllerConfig:
             tracking once the command lies more than this behind the tool. This is how a 7-D target
             approaches, presses and leaves a surface on a force-regulated axis.
         wrench_timeout: s, a wrench older than this is missing (force axes then hold position).
+        reapproach_time: s; for this long after a missing wrench is back, a force axis that was not in contact
+            approaches along F_d at most approach_speed until it engages (0: never); then the limit rises at
+            REAPPROACH_ACCELERATION until it no longer binds (a sudden release would accelerate the tool
+            hard enough for its inertia to read as contact on the F/T, and a falsely engaged axis crawls on).
         blend_time: s, the wrench is blended from the old to the new mode over this time at a switch.
     """
 
@@ -94,6 +100,7 @@ class HybridControllerConfig:
     nominal_posture: tuple[float, ...] = tuple(float(q) for q in HOME_POSTURE)
     engage_distance: float = 0.002
     wrench_timeout: float = 0.05
+    reapproach_time: float = 0.5
     blend_time: float = 0.1
 
     def __post_init__(self) -> None:
@@ -121,6 +128,7 @@ class HybridControllerConfig:
         _check_vector("nominal_posture", self.nominal_posture, ARM_DOF, -2 * np.pi, 2 * np.pi)
         _check_range("engage_distance", self.engage_distance, 0.0, 0.1)
         _check_range("wrench_timeout", self.wrench_timeout, self.period, 1.0)
+        _check_range("reapproach_time", self.reapproach_time, 0.0, 10.0)
         _check_range("blend_time", self.blend_time, 0.0, 5.0)
 
 
@@ -204,7 +212,8 @@ class _ModeState:
     integral: np.ndarray  # (6,) ∫(F_d - F) dt, N·s, N·m·s, task frame
     engaged: np.ndarray  # (6,) bool: the force axis regulates force (else it tracks the target's position)
     # (3,) bool: a translational force axis whose wrench went missing before it engaged; until it engages (or its
-    # command goes behind the tool) it approaches along F_d at most approach_speed, whatever the target does
+    # command goes behind the tool), for reapproach_time after the wrench is back, it approaches along F_d at most
+    # approach_speed, whatever the target does
     reapproach: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=bool))
 
 
@@ -222,6 +231,7 @@ class _CycleInputs:
     mass_inv_jt: np.ndarray  # (7, 6) M^-1 J^T
     measured: np.ndarray | None  # (6,) environment-on-tool wrench about the TCP, or None when missing
     command_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) m, command - tool position
+    reapproach_speed: float = np.inf  # m/s, the most a re-approaching force axis may move along F_d now
 
 
 def _initial_engagement() -> np.ndarray:
@@ -273,9 +283,9 @@ class HybridController:
     missing (never driven as if the force were zero, nor toward a target past the surface) until a valid
     wrench returns; while held, a translational force axis pushes along F_d at most as hard as the tool
     pushed there in the last valid wrench, and never harder than f_max. Once the wrench is back, a force axis
-    not in contact re-approaches along F_d at most ``approach_speed`` until it engages (a policy that went on
-    planning while the arm held, e.g. a guarded move timed from its start, would otherwise send the tracked
-    axis into the surface at the interpolator's speed). At a mode switch the
+    not in contact re-approaches along F_d at most ``approach_speed`` for ``reapproach_time`` or until it
+    engages (a policy that went on planning while the arm held, e.g. a guarded move timed from its start,
+    would otherwise send the tracked axis into the surface at the interpolator's speed). At a mode switch the
     new mode's integrator starts at zero and the commanded wrench blends from the old law to the new
     over ``blend_time``. reset() clears the target, the hold pose, the modes and the torque history.
 
@@ -302,6 +312,7 @@ class HybridController:
         self._hold: tuple[np.ndarray, np.ndarray] | None = None
         self._last_measured: np.ndarray | None = None  # (6,) the last valid environment-on-tool wrench, base
         self._hold_measured: np.ndarray | None = None  # (6,) that wrench when the hold began
+        self._wrench_back_s = -np.inf  # s, when a missing wrench last came back
         self._current: _ModeState | None = None
         self._previous: _ModeState | None = None
         self._switch_time = -np.inf
@@ -335,10 +346,13 @@ class HybridController:
         position, rotation = kin.tcp_pose()
         target_held = self._accept_target(target_pose, position, rotation)
         measured = self._measured_wrench(wrench, wrench_stamp, now, wrench_valid, position)
+        if measured is not None and self._hold is not None:
+            self._wrench_back_s = now
         self._track_hold(measured, position, rotation)
         self._switch_mode(mode, now)
         inputs = self._cycle_inputs(position, rotation, dq, target_twist, measured)
         inputs.command_offset = self._command_offset(commanded_pose, position)
+        inputs.reapproach_speed = self._reapproach_speed(now)
         command, pose_error, force_error = self._mode_wrench(self._current, inputs, integrate=True)
         blend = self._blend(now)
         if blend < 1.0:
@@ -467,21 +481,30 @@ class HybridController:
             task_twist = _rotate6(rt, inputs.twist)
             force = self._force_law(state, force_error, applied, task_twist, integrate)
             wrench = (1.0 - selection) * impedance + selection * force
-            wrench[:3] = self._reapproach_cap(wrench[:3], state, applied[:3], task_twist[:3])
+            if np.isfinite(inputs.reapproach_speed):
+                wrench[:3] = self._reapproach_cap(wrench[:3], state, applied[:3], task_twist[:3],
+                                                  inputs.reapproach_speed)
         if inputs.measured is None and inputs.hold_error is not None:
             wrench[:3] = self._held_push(wrench[:3], mode, rt)
         wrench = np.clip(wrench, -self._max_wrench, self._max_wrench)
         wrench[:3] = _clip_norm(wrench[:3], mode.f_max)
         return _rotate6(mode.task_rotation, wrench), pose_error, force_error
 
+    def _reapproach_speed(self, now: float) -> float:
+        """m/s along F_d a re-approaching axis may move at ``now``: approach_speed for reapproach_time after the
+        wrench came back, then rising at REAPPROACH_ACCELERATION; inf once that no longer binds."""
+        config = self.config
+        since = now - self._wrench_back_s - config.reapproach_time
+        speed = config.approach_speed + REAPPROACH_ACCELERATION * max(since, 0.0)
+        return speed if config.reapproach_time > 0.0 and speed < REAPPROACH_SPEED_FREE else np.inf
+
     def _reapproach_cap(self, force: np.ndarray, state: _ModeState, applied: np.ndarray,
-                        velocity: np.ndarray) -> np.ndarray:
-        """(3,) N task-frame force with each re-approaching axis driving along F_d by at most
-        D_f (approach_speed - v) above the contact force it applies, as an engaged axis out of contact does."""
+                        velocity: np.ndarray, speed: float) -> np.ndarray:
+        """(3,) N task-frame force with each re-approaching axis driving along F_d by at most D_f (speed - v)
+        above the contact force it applies, as an engaged axis out of contact does at approach_speed."""
         along = np.sign(state.mode.force_setpoint[:3])
         capping = state.reapproach & ~state.engaged[:3] & (along != 0.0)
-        headroom = np.maximum(applied * along, 0.0) + self._force_damping[:3] * (
-            self.config.approach_speed - velocity * along)
+        headroom = np.maximum(applied * along, 0.0) + self._force_damping[:3] * (speed - velocity * along)
         return np.where(capping, along * np.minimum(force * along, headroom), force)
 
     def _held_push(self, force: np.ndarray, mode: ControlMode, rt: np.ndarray) -> np.ndarray:

@@ -281,11 +281,11 @@ def test_with_the_wrench_lost_in_contact_a_force_axis_never_pushes_harder_than_a
 
 def test_after_a_lost_wrench_a_force_axis_reapproaches_at_the_approach_speed_whatever_the_target_jumps(
         plant, kinematics):
-    """5 mm above the surface the wrench goes missing for 0.2 s; when it is back the target has jumped 20 mm past
+    """3 mm above the surface the wrench goes missing for 0.2 s; when it is back the target has jumped 20 mm past
     the surface (a policy whose guarded move ran on while the arm held): the axis comes down at approach_speed
     (0.088 m/s, the interpolator's pace, before the rule), then regulates F_d."""
     ctrl = controller(kinematics)
-    goal = settle_above_surface(plant, ctrl)
+    goal = settle_above_surface(plant, ctrl, gap=0.003)
     plant.run(ctrl, goal, PRESS_Z, 40, wrench_override=lambda w, s: (np.full(6, np.nan), s, True))
     jumped = beyond(goal, 0.02)
     back = plant.run(ctrl, smooth_targets(plant, jumped), PRESS_Z, 600)
@@ -294,6 +294,18 @@ def test_after_a_lost_wrench_a_force_axis_reapproaches_at_the_approach_speed_wha
     assert touching.size, "never reached the surface"
     assert speed[: touching[0]].max() <= CONFIG.approach_speed * 1.3, f"came down at {speed.max():.3f} m/s"
     assert abs(np.median(back.contact_force[-50:]) - 10.0) < 0.5  # then regulates F_d
+
+
+def test_the_reapproach_limit_lasts_reapproach_time_so_a_free_move_down_a_force_axis_is_slowed_no_longer(
+        plant, kinematics):
+    ctrl = controller(kinematics)
+    start = plant.tcp_target()  # 17 cm above the surface
+    plant.run(ctrl, start, PRESS_Z, 40, wrench_override=lambda w, s: (np.full(6, np.nan), s, True))
+    back = plant.run(ctrl, smooth_targets(plant, beyond(start, 0.1)), PRESS_Z, 200)
+    speed = -np.diff(back.positions[:, 2]) / CONFIG.period
+    limited = round(CONFIG.reapproach_time / CONFIG.period)
+    assert speed[:limited].max() <= CONFIG.approach_speed * 1.3
+    assert speed[limited:].max() > 5 * CONFIG.approach_speed  # then the transit goes on at the target's pace
 
 
 def test_a_nan_target_keeps_the_last_valid_target(plant, kinematics):

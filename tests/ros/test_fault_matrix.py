@@ -10,12 +10,13 @@ import pytest
 import rclpy
 from lockstep_helpers import start_trial
 from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
 
 from facet0_ros import topics
 from facet0_ros.lockstep import LockstepCell, LockstepConfig, spin_until_idle
-from facet0_ros.wire import decode_subgoal, decode_trial_record
+from facet0_ros.wire import STOP_FT_FAULT, decode_stop_state, decode_subgoal, decode_trial_record
 
-PRESS = 4  # the RAM chain: pick, hold, align, place, press
+PLACE, PRESS = 3, 4  # the RAM chain: pick, hold, align, place, press
 WINDOW_S = 1.2  # each fault's window: long enough to hold a 1 Hz /diagnostics publication
 GAP_S = 0.8  # between windows: the stream recovers, the press goes on
 ERROR, WARN = 2, 1
@@ -93,12 +94,16 @@ def _open_window(cell: LockstepCell, recording: Recording, kind: str, after_s: f
 def press_faults() -> Recording:
     """One RAM trial: once the tool presses on the module (judge contact force > CONTACT_N in the press), the
     F/T stream stops, then reads NaN, then saturates, each for WINDOW_S with GAP_S of normal stream between;
-    recorded to 1 s after the last window (sim ~27 s, ~100 s wall on 2 loaded cores)."""
+    recorded to 1 s after the last window (sim ~27 s, ~100 s wall on 2 loaded cores). The safety operator's
+    ft_fault stop (after ft_loss_stop_s, 0.2 s) is set back to 5 s here, so that these windows show what the
+    controller and the drivers do while the wrench is missing; the stop has its own test below."""
     holder: dict = {}
     recording = Recording()
     with LockstepCell(LockstepConfig(task="ram", trial_timeout_s=60.0),
                       extra_nodes=(_probe(holder, recording, ()),)) as cell:
         holder["cell"] = cell
+        results = cell.nodes["safety_operator"].set_parameters([Parameter("ft_loss_stop_s", value=5.0)])
+        assert all(r.successful for r in results)
         start_trial(cell, holder["probe"])
         assert cell.run_until(lambda: any(index == PRESS for _, index in recording.subgoals), 30.0), \
             f"the press never started: sub-goals {recording.subgoals}"
@@ -204,3 +209,64 @@ def test_a_camera_stall_holds_the_policy_runs_out_the_held_chunk_then_the_arm_ho
           f"refined +{last['/policy/refined_chunk'] - start:.3f} s, last safe target "
           f"+{last['/safety/target'] - start:.3f} s ({run_out:.3f} s on the held chunk), trial "
           f"{record.reason} after {record.duration_s:.2f} s")
+
+
+def _call(cell: LockstepCell, client: Any, on_tick: Any) -> Any:
+    """Call a Trigger service, ticking the cell (``on_tick``) until the reply is in."""
+    assert cell.settle(client.service_is_ready)
+    future = client.call_async(Trigger.Request())
+    while not future.done():
+        on_tick()
+    return future.result()
+
+
+@pytest.mark.slow
+def test_an_ft_stream_lost_past_ft_loss_stop_s_mid_place_stops_the_cell_ends_the_trial_as_ft_fault_until_reset():
+    """0.3 s into the place the F/T reads NaN for 3 s: 0.2 s later (ft_loss_stop_s) the safety operator raises its
+    protective stop naming the cause, the supervisor ends the trial as ft_fault (not a violation, not a timeout),
+    the arm holds; /safety/reset is refused while the stream is missing and accepted once it is back."""
+    holder: dict = {}
+    recording = Recording()
+    states: list[Any] = []
+    events: list[Any] = []
+    with LockstepCell(LockstepConfig(task="ram", trial_timeout_s=60.0),
+                      extra_nodes=(_probe(holder, recording, ()),)) as cell:
+        holder["cell"] = cell
+        probe = holder["probe"]
+        topics.create_subscription(probe, "/safety/stop_state", states.append)
+        topics.create_subscription(probe, "/safety/events", lambda m: events.extend(m.status))
+        start_trial(cell, probe)
+        assert cell.run_until(lambda: any(index == PLACE for _, index in recording.subgoals), 30.0)
+        cell.run_for(0.3)
+        since_reset = cell.sim.core.cell.time
+        _set_fault(cell, fault_start_s=since_reset, fault_duration_s=3.0, fault_ft="nan")
+        opened = cell.time_s
+        while not recording.results and cell.time_s < opened + 1.0:
+            _tick(cell, recording)
+        ended = cell.time_s
+        assert recording.results, "the trial did not end on the lost wrench"
+        settle_end = ended + 0.25
+        while cell.time_s < ended + 0.75:
+            _tick(cell, recording)
+        reset = topics.create_client(probe, "/safety/reset")
+        refused = _call(cell, reset, lambda: _tick(cell, recording))
+        while cell.time_s < opened + 3.1:  # the window closes, the stream is back
+            _tick(cell, recording)
+        accepted = _call(cell, reset, lambda: _tick(cell, recording))
+        cell.run_for(0.1)
+        controller_stopped = cell.nodes["hybrid_controller"].core.stopped
+    record = recording.results[0]
+    assert record.reason == "ft_fault" and not record.metrics.success and not record.metrics.violation
+    assert 0.2 <= ended - opened <= 0.2 + 0.03, f"stopped {ended - opened:.3f} s after the wrench was lost"
+    stop = next(decode_stop_state(m) for m in states if decode_stop_state(m).stopped)
+    assert stop.cause == STOP_FT_FAULT and stop.reason.startswith("ft_fault: /ft/wrench missing")
+    assert "'place'" in stop.reason
+    assert [e.message for e in events if e.name == "protective_stop"][:1] == [STOP_FT_FAULT]
+    assert not any(tick[4] for tick in recording.ticks) and max(t[3] for t in recording.ticks) < 70.0
+    tcp = np.array([tick[2] for tick in recording.ticks_between(settle_end, ended + 0.75)])
+    assert len(tcp) > 50 and np.ptp(tcp, axis=0).max() < 1e-3, "the arm did not hold after the stop"
+    assert not refused.success and "still missing" in refused.message
+    assert accepted.success and accepted.message == "released"
+    assert not decode_stop_state(states[-1]).stopped and not controller_stopped
+    print(f"\nF/T lost 0.3 s into the place: ft_fault stop {1e3 * (ended - opened):.0f} ms later, TCP held to "
+          f"{1e3 * np.ptp(tcp, axis=0).max():.3f} mm, reset refused ({refused.message}), then released")
