@@ -1,5 +1,7 @@
 """Realtime smoke test: the launched cell (one process per node) publishes every contract topic at its rate,
-a trial starts through the supervisor, and shutdown leaves no process and nothing in /dev/shm."""
+a trial starts through the supervisor, a lost F/T stream mid-place and mid-press (``fault_ft`` set live by a plain
+rclpy client) ends each trial as ft_fault without an F_max violation, and shutdown leaves no process and nothing in
+/dev/shm."""
 from __future__ import annotations
 
 import os
@@ -7,6 +9,9 @@ import time
 from pathlib import Path
 
 import pytest
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
 
 from facet0_ros import topics
 from facet0_ros.contract import load_contract
@@ -15,15 +20,37 @@ from facet0_ros.run import (
     RunOptions,
     TrialClient,
     realtime_description,
+    release_stop,
     start_trial,
 )
 from facet0_ros.share import params_dir
+from facet0_ros.wire import decode_judge, decode_subgoal
 
 # Topics that only appear with events (trial start, interventions), only in lockstep or only in recovery demos.
 _EVENT_OR_LOCKSTEP = {"/clock", "/safety/events", "/task/trial", "/task/instruction", "/task/subgoal",
                       "/sim/task_frames", "/demo/perturbation", "/demo/intervention"}
 WINDOW_S = 4.0
 SIM_STATE_RATE_HZ = 200.0  # the sim serves a new device state once per control period: no topic exceeds it
+PLACE, PRESS = 3, 4  # the RAM chain: pick, hold, align, place, press
+FT_LOST_S = 3.0  # each lost F/T stream lasts this long (wall clock)
+
+
+def _set_fault_ft(ros, client, kind: str) -> None:
+    """``ros2 param set /cell_sim fault_ft KIND`` (the window's defaults, 0 s and 600 s: in force at once)."""
+    request = SetParameters.Request(parameters=[ParameterMsg(
+        name="fault_ft", value=ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=kind))])
+    future = client.call_async(request)
+    assert ros.spin_until(future.done, 10.0) and future.result().results[0].successful
+
+
+def _lose_ft_in(ros, client: TrialClient, params, subgoals: list[int], index: int, after_s: float) -> None:
+    """Once sub-goal ``index`` is in force, wait ``after_s``, lose the F/T stream for FT_LOST_S, restore it."""
+    ended = len(client.results)
+    assert ros.spin_until(lambda: index in subgoals or len(client.results) > ended, 60.0), f"no sub-goal {index}"
+    ros.spin_for(after_s)
+    _set_fault_ft(ros, params, "nan")
+    ros.spin_for(FT_LOST_S)
+    _set_fault_ft(ros, params, "none")
 
 
 @pytest.mark.slow
@@ -50,6 +77,23 @@ def test_every_contract_topic_at_its_rate_and_a_clean_shutdown(tmp_path, ros):
         start = time.monotonic()
         ros.spin_for(WINDOW_S)
         rates = {name: sum(1 for t in a if t >= start) / WINDOW_S for name, a in counts.items()}
+        # A lost F/T stream 0.3 s into the place of trial 1, and 5 s into the press of trial 2.
+        subgoals: list[int] = []
+        violations: list[float] = []
+        topics.create_subscription(ros.probe, "/task/subgoal", lambda m: subgoals.append(decode_subgoal(m).index))
+        topics.create_subscription(ros.probe, "/task/judge", lambda m: (lambda v: v.violation and violations.append(
+            v.wrench_norm))(decode_judge(m)))
+        params = ros.probe.create_client(SetParameters, "/cell_sim/set_parameters")
+        assert ros.spin_until(params.service_is_ready, 10.0)
+        _lose_ft_in(ros, client, params, subgoals, PLACE, 0.3)
+        assert ros.spin_until(lambda: client.results, 10.0)
+        subgoals.clear()
+        release_stop(client, ros.spin_until, 2)
+        start_trial(client, ros.spin_until, 2)
+        _lose_ft_in(ros, client, params, subgoals, PRESS, 5.0)
+        assert ros.spin_until(lambda: len(client.results) == 2, 10.0)
+        reasons = [r.reason for r in client.results]
+        trial_violations = [r.metrics.violation for r in client.results]
     finally:
         launcher.shutdown()
         log.close()
@@ -64,6 +108,8 @@ def test_every_contract_topic_at_its_rate_and_a_clean_shutdown(tmp_path, ros):
             received = rates[spec.name] * WINDOW_S
             assert 1 <= received <= 1.3 * nominal * WINDOW_S + depth[spec.name], (spec.name, rates[spec.name])
     assert rates["/diagnostics"] > 0
+    assert reasons == ["ft_fault", "ft_fault"], reasons
+    assert not any(trial_violations) and not violations, violations
     for pid in pids:
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
