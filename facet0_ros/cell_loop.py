@@ -468,6 +468,7 @@ class CellLoop:
             if topic == TRIAL and msg.name == "start":
                 self.safety.reset()
                 self.controller.reset()
+                self.wrench_watch.arm(now)
             elif topic == INSTRUCTION:
                 self.coarse.assembler.on_instruction(msg)
             elif topic == SUBGOAL:

@@ -362,6 +362,7 @@ class SafetyOperatorNode(DriverNode):
     def _on_trial(self, msg: Any) -> None:
         if msg.name == "start" and self.core is not None:
             self.core.reset()
+            self.wrench_watch.arm(now_seconds(self))
 
     def _safe_stop(self) -> None:
         if self.core is not None:

@@ -4,7 +4,9 @@ stop (pure core, no rclpy).
 The hybrid controller holds its force axes once the wrench is older than its ``wrench_timeout_s``; the watch is
 the next line: a contact-critical sub-goal cannot go on without a measured contact force, so once no usable wrench
 has arrived for longer than ``limit_s`` there, the cell stops (hold, chunks withheld) and the trial ends as
-``ft_fault``. The stop may be reset only once the stream is back.
+``ft_fault``. The time counts from the later of the last usable wrench and the moment the watch was armed
+(a contact-critical sub-goal or a trial began): a stream that has not started yet, or restarts at a reset, has
+``limit_s`` to deliver. The stop may be reset only once the stream is back.
 """
 from __future__ import annotations
 
@@ -46,23 +48,32 @@ class WrenchWatch:
         if not (math.isfinite(limit_s) and limit_s > 0.0):
             raise ValueError(f"WrenchWatch.limit_s = {limit_s!r} s must be > 0")
         self.limit_s = limit_s
-        self._last_s: float | None = None
+        self._last_s = -math.inf
+        self._armed_s = -math.inf
+        self._critical = False
 
     def on_wrench(self, now_s: float) -> None:
         """A usable wrench arrived at ``now_s`` (the driver publishes nothing for a NaN, saturated or stale one)."""
         self._last_s = now_s
 
+    def arm(self, now_s: float) -> None:
+        """Count from ``now_s`` (a trial starts): the stream has ``limit_s`` from now to deliver."""
+        self._armed_s = now_s
+
     def missing_s(self, now_s: float) -> float:
-        """s since the last usable wrench; inf before the first."""
-        return math.inf if self._last_s is None else now_s - self._last_s
+        """s since the last usable wrench or the arming, whichever came later; inf before both."""
+        return now_s - max(self._last_s, self._armed_s)
 
     def stream_back(self, now_s: float) -> bool:
         """The stream delivers again: a usable wrench within the last ``limit_s``."""
-        return self.missing_s(now_s) <= self.limit_s + _TOLERANCE_S
+        return now_s - self._last_s <= self.limit_s + _TOLERANCE_S
 
     def check(self, now_s: float, contact_critical: bool, subgoal: str = "") -> WrenchLoss | None:
         """The stop to raise at ``now_s``, or None: the sub-goal in force is contact-critical and the wrench has
-        been missing longer than ``limit_s``."""
+        been missing longer than ``limit_s`` (a contact-critical sub-goal coming in force arms the watch)."""
+        if contact_critical and not self._critical:
+            self.arm(now_s)
+        self._critical = contact_critical
         missing = self.missing_s(now_s)
         if not contact_critical or missing <= self.limit_s + _TOLERANCE_S:
             return None
