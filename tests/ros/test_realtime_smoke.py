@@ -46,7 +46,8 @@ def _set_fault_ft(ros, client, kind: str) -> None:
 def _lose_ft_in(ros, client: TrialClient, params, subgoals: list[int], index: int, after_s: float) -> None:
     """Once sub-goal ``index`` is in force, wait ``after_s``, lose the F/T stream for FT_LOST_S, restore it."""
     ended = len(client.results)
-    assert ros.spin_until(lambda: index in subgoals or len(client.results) > ended, 60.0), f"no sub-goal {index}"
+    ros.spin_until(lambda: index in subgoals or len(client.results) > ended, 90.0)
+    assert index in subgoals, f"sub-goal {index} never began: {[r.reason for r in client.results[ended:]]}"
     ros.spin_for(after_s)
     _set_fault_ft(ros, params, "nan")
     ros.spin_for(FT_LOST_S)
@@ -59,7 +60,8 @@ def test_every_contract_topic_at_its_rate_and_a_clean_shutdown(tmp_path, ros):
     # The normal scheduler for every node: on a machine too slow to hold the 200 Hz chain, SCHED_FIFO gives the
     # chain both cores and the coarse policy published nothing in the window (seen on a 2-core CI machine).
     # This test is about the topics and the shutdown; bench_cell measures the schedule.
-    options = RunOptions(task="ram", mode="realtime", trial_timeout_s=30.0, realtime_priority=False)
+    # A generous trial timeout: on a loaded machine the sim runs below realtime, and the press must be reached.
+    options = RunOptions(task="ram", mode="realtime", trial_timeout_s=90.0, realtime_priority=False)
     description = load_cell_description(realtime_description(options, tmp_path, params_dir() / "cell.yaml", segment))
     log = open(tmp_path / "cell.log", "w", encoding="utf-8")
     launcher = Launcher(description, output=log)
