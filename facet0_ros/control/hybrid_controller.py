@@ -212,8 +212,8 @@ class _ModeState:
     integral: np.ndarray  # (6,) ∫(F_d - F) dt, N·s, N·m·s, task frame
     engaged: np.ndarray  # (6,) bool: the force axis regulates force (else it tracks the target's position)
     # (3,) bool: a translational force axis whose wrench went missing before it engaged; until it engages (or its
-    # command goes behind the tool), for reapproach_time after the wrench is back, it approaches along F_d at most
-    # approach_speed, whatever the target does
+    # command goes behind the tool) it approaches along F_d at most the re-approach speed (approach_speed for
+    # reapproach_time after the wrench is back, then rising), whatever the target does
     reapproach: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=bool))
 
 
