@@ -16,6 +16,8 @@ from facet0_sim.robot import (
 from facet0_sim.tasks.spec import SubGoal
 
 Vector6 = tuple[float, float, float, float, float, float]
+REAPPROACH_ACCELERATION = 0.5  # m/s², the rise of the re-approach speed limit once reapproach_time has passed
+REAPPROACH_SPEED_FREE = 0.5  # m/s, past this the limit no longer binds (the interpolator's pace is 0.25 m/s)
 
 
 def _check_range(name: str, value: float, low: float, high: float, low_open: bool = False) -> None:
@@ -72,6 +74,10 @@ class HybridControllerConfig:
             tracking once the command lies more than this behind the tool. This is how a 7-D target
             approaches, presses and leaves a surface on a force-regulated axis.
         wrench_timeout: s, a wrench older than this is missing (force axes then hold position).
+        reapproach_time: s; for this long after a missing wrench is back, a force axis that was not in contact
+            approaches along F_d at most approach_speed until it engages (0: never); then the limit rises at
+            REAPPROACH_ACCELERATION until it no longer binds (a sudden release would accelerate the tool
+            hard enough for its inertia to read as contact on the F/T, and a falsely engaged axis crawls on).
         blend_time: s, the wrench is blended from the old to the new mode over this time at a switch.
     """
 
@@ -94,6 +100,7 @@ class HybridControllerConfig:
     nominal_posture: tuple[float, ...] = tuple(float(q) for q in HOME_POSTURE)
     engage_distance: float = 0.002
     wrench_timeout: float = 0.05
+    reapproach_time: float = 0.5
     blend_time: float = 0.1
 
     def __post_init__(self) -> None:
@@ -121,6 +128,7 @@ class HybridControllerConfig:
         _check_vector("nominal_posture", self.nominal_posture, ARM_DOF, -2 * np.pi, 2 * np.pi)
         _check_range("engage_distance", self.engage_distance, 0.0, 0.1)
         _check_range("wrench_timeout", self.wrench_timeout, self.period, 1.0)
+        _check_range("reapproach_time", self.reapproach_time, 0.0, 10.0)
         _check_range("blend_time", self.blend_time, 0.0, 5.0)
 
 
@@ -203,6 +211,10 @@ class _ModeState:
     mode: ControlMode
     integral: np.ndarray  # (6,) ∫(F_d - F) dt, N·s, N·m·s, task frame
     engaged: np.ndarray  # (6,) bool: the force axis regulates force (else it tracks the target's position)
+    # (3,) bool: a translational force axis whose wrench went missing before it engaged; until it engages (or its
+    # command goes behind the tool) it approaches along F_d at most the re-approach speed (approach_speed for
+    # reapproach_time after the wrench is back, then rising), whatever the target does
+    reapproach: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=bool))
 
 
 @dataclass
@@ -219,6 +231,7 @@ class _CycleInputs:
     mass_inv_jt: np.ndarray  # (7, 6) M^-1 J^T
     measured: np.ndarray | None  # (6,) environment-on-tool wrench about the TCP, or None when missing
     command_offset: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (3,) m, command - tool position
+    reapproach_speed: float = np.inf  # m/s, the most a re-approaching force axis may move along F_d now
 
 
 def _initial_engagement() -> np.ndarray:
@@ -267,7 +280,12 @@ class HybridController:
 
     Bad data: a NaN target keeps the last valid target (before any, the pose at the first step); a
     NaN, invalid or stale wrench is missing, and then the force axes hold the pose they had when it went
-    missing (never driven as if the force were zero) until a valid wrench returns. At a mode switch the
+    missing (never driven as if the force were zero, nor toward a target past the surface) until a valid
+    wrench returns; while held, a translational force axis pushes along F_d at most as hard as the tool
+    pushed there in the last valid wrench, and never harder than f_max. Once the wrench is back, a force axis
+    not in contact re-approaches along F_d at most ``approach_speed`` for ``reapproach_time`` or until it
+    engages (a policy that went on planning while the arm held, e.g. a guarded move timed from its start,
+    would otherwise send the tracked axis into the surface at the interpolator's speed). At a mode switch the
     new mode's integrator starts at zero and the commanded wrench blends from the old law to the new
     over ``blend_time``. reset() clears the target, the hold pose, the modes and the torque history.
 
@@ -292,6 +310,9 @@ class HybridController:
         """Clear the reference: target, hold pose, modes, integrators and the torque history."""
         self._target: tuple[np.ndarray, np.ndarray] | None = None
         self._hold: tuple[np.ndarray, np.ndarray] | None = None
+        self._last_measured: np.ndarray | None = None  # (6,) the last valid environment-on-tool wrench, base
+        self._hold_measured: np.ndarray | None = None  # (6,) that wrench when the hold began
+        self._wrench_back_s = -np.inf  # s, when a missing wrench last came back
         self._current: _ModeState | None = None
         self._previous: _ModeState | None = None
         self._switch_time = -np.inf
@@ -325,10 +346,13 @@ class HybridController:
         position, rotation = kin.tcp_pose()
         target_held = self._accept_target(target_pose, position, rotation)
         measured = self._measured_wrench(wrench, wrench_stamp, now, wrench_valid, position)
-        self._track_hold(measured is None, position, rotation)
+        if measured is not None and self._hold is not None:
+            self._wrench_back_s = now
+        self._track_hold(measured, position, rotation)
         self._switch_mode(mode, now)
         inputs = self._cycle_inputs(position, rotation, dq, target_twist, measured)
         inputs.command_offset = self._command_offset(commanded_pose, position)
+        inputs.reapproach_speed = self._reapproach_speed(now)
         command, pose_error, force_error = self._mode_wrench(self._current, inputs, integrate=True)
         blend = self._blend(now)
         if blend < 1.0:
@@ -359,11 +383,13 @@ class HybridController:
         torque = sensor_rotation @ wrench[3:] + _cross(sensor_position - tcp_position, force)
         return np.concatenate([force, torque])
 
-    def _track_hold(self, missing: bool, position: np.ndarray, rotation: np.ndarray) -> None:
-        if not missing:
+    def _track_hold(self, measured: np.ndarray | None, position: np.ndarray, rotation: np.ndarray) -> None:
+        if measured is not None:
             self._hold = None
+            self._last_measured = measured
         elif self._hold is None:
             self._hold = (position.copy(), rotation.copy())
+            self._hold_measured = self._last_measured
 
     def _switch_mode(self, mode: ControlMode, now: float) -> None:
         if self._current is None:
@@ -432,6 +458,8 @@ class HybridController:
         pose_error = np.concatenate([rt @ inputs.position_error, rt @ inputs.orientation_error])
         if integrate:
             applied = None if inputs.measured is None else -_rotate6(rt, inputs.measured)
+            if applied is None:
+                state.reapproach |= (mode.selection[:3] > 0.0) & (mode.force_setpoint[:3] != 0.0)
             self._update_engagement(state, rt @ inputs.command_offset, applied)
         selection = mode.selection * state.engaged
         twist_error = _rotate6(rt, inputs.twist_error)
@@ -450,11 +478,44 @@ class HybridController:
         if inputs.measured is not None:
             applied = -_rotate6(rt, inputs.measured)  # the wrench the tool applies to the environment
             force_error = selection * (mode.force_setpoint - applied)
-            force = self._force_law(state, force_error, applied, _rotate6(rt, inputs.twist), integrate)
+            task_twist = _rotate6(rt, inputs.twist)
+            force = self._force_law(state, force_error, applied, task_twist, integrate)
             wrench = (1.0 - selection) * impedance + selection * force
+            if np.isfinite(inputs.reapproach_speed):
+                wrench[:3] = self._reapproach_cap(wrench[:3], state, applied[:3], task_twist[:3],
+                                                  inputs.reapproach_speed)
+        if inputs.measured is None and inputs.hold_error is not None:
+            wrench[:3] = self._held_push(wrench[:3], mode, rt)
         wrench = np.clip(wrench, -self._max_wrench, self._max_wrench)
         wrench[:3] = _clip_norm(wrench[:3], mode.f_max)
         return _rotate6(mode.task_rotation, wrench), pose_error, force_error
+
+    def _reapproach_speed(self, now: float) -> float:
+        """m/s along F_d a re-approaching axis may move at ``now``: approach_speed for reapproach_time after the
+        wrench came back, then rising at REAPPROACH_ACCELERATION; inf once that no longer binds."""
+        config = self.config
+        since = now - self._wrench_back_s - config.reapproach_time
+        speed = config.approach_speed + REAPPROACH_ACCELERATION * max(since, 0.0)
+        return speed if config.reapproach_time > 0.0 and speed < REAPPROACH_SPEED_FREE else np.inf
+
+    def _reapproach_cap(self, force: np.ndarray, state: _ModeState, applied: np.ndarray,
+                        velocity: np.ndarray, speed: float) -> np.ndarray:
+        """(3,) N task-frame force with each re-approaching axis driving along F_d by at most D_f (speed - v)
+        above the contact force it applies, as an engaged axis out of contact does at approach_speed."""
+        along = np.sign(state.mode.force_setpoint[:3])
+        capping = state.reapproach & ~state.engaged[:3] & (along != 0.0)
+        headroom = np.maximum(applied * along, 0.0) + self._force_damping[:3] * (speed - velocity * along)
+        return np.where(capping, along * np.minimum(force * along, headroom), force)
+
+    def _held_push(self, force: np.ndarray, mode: ControlMode, rt: np.ndarray) -> np.ndarray:
+        """(3,) N task-frame force with each held translational force axis pushing along F_d no harder than the
+        tool pushed there in the last valid wrench (zero before any), and no harder than f_max; pulling back is
+        not limited."""
+        direction = np.sign(mode.force_setpoint[:3]) * (mode.selection[:3] > 0.0)
+        applied = np.zeros(3) if self._hold_measured is None else -(rt @ self._hold_measured[:3])
+        limit = np.minimum(np.maximum(applied * direction, 0.0), mode.f_max)
+        capped = direction * np.minimum(force * direction, limit)
+        return np.where(direction == 0.0, force, capped)
 
     def _update_engagement(self, state: _ModeState, task_offset: np.ndarray, applied: np.ndarray | None) -> None:
         """Engage a translational force axis on contact, retract it when the command goes behind the tool.
@@ -474,6 +535,7 @@ class HybridController:
         engaging = ~engaged & touching & (direction != 0.0) & (along >= -distance)
         state.integral[:3][retracting] = 0.0
         state.engaged[:3] = (engaged & ~retracting) | engaging | (along == 0.0) & (state.mode.force_setpoint[:3] == 0.0)
+        state.reapproach &= ~state.engaged[:3] & (along >= -distance)
 
     def _force_law(self, state: _ModeState, force_error: np.ndarray, applied: np.ndarray,
                    task_twist: np.ndarray, integrate: bool) -> np.ndarray:

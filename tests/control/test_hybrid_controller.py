@@ -256,6 +256,58 @@ def test_force_regulation_resumes_when_the_wrench_returns(plant, kinematics):
     assert abs(np.median(back.contact_force[-50:]) - 10.0) < 0.1
 
 
+def test_with_the_wrench_lost_in_contact_a_force_axis_never_pushes_harder_than_at_loss_nor_past_f_max(
+        plant, kinematics):
+    """Pressing at 10 N, the wrench goes missing and the hand is lifted 40 N off the surface with the target
+    5 cm past it: the hold pulls back toward the pose at loss, but pushes down no harder than the tool pushed
+    when the wrench was lost (the hold's impedance alone would ask 25 N), and never past f_max."""
+    ctrl = controller(kinematics)
+    goal = settle_above_surface(plant, ctrl)
+    pressing = plant.run(ctrl, guarded(plant, goal), PRESS_Z, 300)
+    at_loss = float(np.median(pressing.contact_force[-20:]))
+    plant.push_hand(np.array([0.0, 0.0, 40.0]))
+    try:
+        lost = plant.run(ctrl, beyond(goal, 0.05), PRESS_Z, 200,
+                         wrench_override=lambda w, s: (np.full(6, np.nan), s, True))
+    finally:
+        plant.push_hand(np.zeros(3))
+    down = np.array([-o.wrench_command[2] for o in lost.outputs])  # the push along F_d (-z)
+    assert 9.0 < at_loss < 11.0
+    assert np.abs(np.array([o.wrench_command[:2] for o in lost.outputs])).max() < 30.0
+    assert down.max() <= min(at_loss, PRESS_Z.f_max) + 0.5, f"pushed {down.max():.1f} N, {at_loss:.1f} N at loss"
+    assert lost.positions[-1, 2] - pressing.positions[-1, 2] > 1e-3  # lifted: the hold did not ram it back
+    assert lost.contact_force.max() <= at_loss + 0.5
+
+
+def test_after_a_lost_wrench_a_force_axis_reapproaches_at_the_approach_speed_whatever_the_target_jumps(
+        plant, kinematics):
+    """3 mm above the surface the wrench goes missing for 0.2 s; when it is back the target has jumped 20 mm past
+    the surface (a policy whose guarded move ran on while the arm held): the axis comes down at approach_speed
+    (0.088 m/s, the interpolator's pace, before the rule), then regulates F_d."""
+    ctrl = controller(kinematics)
+    goal = settle_above_surface(plant, ctrl, gap=0.003)
+    plant.run(ctrl, goal, PRESS_Z, 40, wrench_override=lambda w, s: (np.full(6, np.nan), s, True))
+    jumped = beyond(goal, 0.02)
+    back = plant.run(ctrl, smooth_targets(plant, jumped), PRESS_Z, 600)
+    speed = -np.diff(back.positions[:, 2]) / CONFIG.period
+    touching = np.flatnonzero(back.contact_force > 0.5)
+    assert touching.size, "never reached the surface"
+    assert speed[: touching[0]].max() <= CONFIG.approach_speed * 1.3, f"came down at {speed.max():.3f} m/s"
+    assert abs(np.median(back.contact_force[-50:]) - 10.0) < 0.5  # then regulates F_d
+
+
+def test_the_reapproach_limit_lasts_reapproach_time_so_a_free_move_down_a_force_axis_is_slowed_no_longer(
+        plant, kinematics):
+    ctrl = controller(kinematics)
+    start = plant.tcp_target()  # 17 cm above the surface
+    plant.run(ctrl, start, PRESS_Z, 40, wrench_override=lambda w, s: (np.full(6, np.nan), s, True))
+    back = plant.run(ctrl, smooth_targets(plant, beyond(start, 0.1)), PRESS_Z, 200)
+    speed = -np.diff(back.positions[:, 2]) / CONFIG.period
+    limited = round(CONFIG.reapproach_time / CONFIG.period)
+    assert speed[:limited].max() <= CONFIG.approach_speed * 1.3
+    assert speed[limited:].max() > 5 * CONFIG.approach_speed  # then the transit goes on at the target's pace
+
+
 def test_a_nan_target_keeps_the_last_valid_target(plant, kinematics):
     ctrl = controller(kinematics)
     goal = plant.tcp_target(np.array([0.02, 0.0, -0.02]))
