@@ -23,8 +23,8 @@ from facet0_ros.bag.player import Player
 from facet0_ros.bag.reader import BagReader
 from facet0_ros.bag.recorder import RecordingCore
 from facet0_ros.bag.writer import BagWriter
-from facet0_ros.contract import import_message_type, load_contract
-from facet0_ros.qos import profile
+from facet0_ros.plumbing.qos import profile
+from msg_schemas.contract import import_message_type, load_contract
 
 BENCH_DOMAIN_ID = 97
 IMAGE_SIDE = 96

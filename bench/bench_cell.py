@@ -25,17 +25,17 @@ import numpy as np
 from rclpy.logging import LoggingSeverity
 
 from facet0_policy.presets import DEFAULT_POLICY, resolve_policy
-from facet0_ros.contract import load_contract
-from facet0_ros.diagnostics import RateMonitor
-from facet0_ros.executors import make_executor
+from facet0_ros.commands.run import RunOptions, TrialClient, realtime_description, spinner, start_trial
+from facet0_ros.commands.tooling import ros_session
 from facet0_ros.launch.launcher import Launcher, load_cell_description
 from facet0_ros.lockstep import LockstepCell, LockstepConfig, sim_time_node
-from facet0_ros.run import RunOptions, TrialClient, realtime_description, spinner, start_trial
-from facet0_ros.share import params_dir
-from facet0_ros.tooling import ros_session
+from facet0_ros.plumbing.diagnostics import RateMonitor
+from facet0_ros.plumbing.executors import make_executor
 from facet0_ros.topic_tools.graph import subscription_qos
-from facet0_ros.wire import status_values
 from facet0_sim.devices.shm.segment import new_session_name
+from msg_schemas.contract import load_contract
+from msg_schemas.share import params_dir
+from msg_schemas.wire import status_values
 
 SECONDS_ENV = "FACET0_BENCH_SECONDS"
 # Fast DDS's shared-memory transport leaves /dev/shm segments behind when a process is killed; UDP

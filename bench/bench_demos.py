@@ -10,9 +10,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from facet0_ros.commands.workers import run_jobs
 from facet0_ros.demos.cli import record_job
 from facet0_ros.demos.record import LOCKSTEP, PLAIN, EpisodePlan, plan_episodes, record_batch
-from facet0_ros.workers import run_jobs
 
 PLAIN_EPISODES = 2
 

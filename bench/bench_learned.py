@@ -36,8 +36,8 @@ from facet0_policy.interface import (
     make_backend,
 )
 from facet0_policy.presets import BUILD_HINT, DEFAULT_LEARNED, POLICIES, resolve_checkpoint, resolve_policy
-from facet0_ros.share import params_dir
 from facet0_sim.tasks import TASKS
+from msg_schemas.share import params_dir
 
 DECISIONS_ENV = "FACET0_BENCH_DECISIONS"
 TRAIN_STEPS_ENV = "FACET0_BENCH_TRAIN_STEPS"

@@ -8,7 +8,6 @@ import numpy as np
 
 from bench.timing import time_us
 from facet0_policy.interface import BackendConfig
-from facet0_ros.messages import to_msg
 from facet0_ros.nodes.refinement_expert_node import RefinementConfig, RefinementCore, StampedChunk
 from facet0_ros.observation import (
     VIEWS,
@@ -20,10 +19,11 @@ from facet0_ros.observation import (
     StatusToSubgoal,
     WrenchToArray,
 )
+from facet0_ros.plumbing.messages import to_msg
 from facet0_ros.policy_backend import ScriptedBackend
-from facet0_ros.wire import SubgoalCommand, decode_chunk, encode_chunk
 from facet0_sim.expert import ExpertObservation
 from facet0_sim.tasks import TASKS
+from msg_schemas.wire import SubgoalCommand, decode_chunk, encode_chunk
 
 STEPS = 1000
 WARMUP = 50

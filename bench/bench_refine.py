@@ -28,7 +28,7 @@ from facet0_policy.presets import checkpoints_dir
 from facet0_policy.refine.critic import ActionWrenchCritic, CriticConfig
 from facet0_policy.refine.transitions import coarse_model
 from facet0_ros.demos.record import PLAIN, EpisodePlan, record_batch
-from facet0_ros.share import params_dir
+from msg_schemas.share import params_dir
 
 PROPOSALS = 8  # K proposals averaged into V(h)
 ROLLOUTS = 2

@@ -27,10 +27,8 @@ import numpy as np
 
 from facet0_policy.interface import BackendRegistry, default_backends
 from facet0_ros.config.cell import CellParams
-from facet0_ros.contract import load_contract
 from facet0_ros.control.hybrid_controller import ControlMode
 from facet0_ros.expert_view import view_of_fixture
-from facet0_ros.messages import to_msg
 from facet0_ros.nodes.arm_driver_node import ArmDriverCore, ArmReading, reading_messages
 from facet0_ros.nodes.camera_driver_node import CameraDriverCore, camera_info_msg, device_intrinsics, image_msg
 from facet0_ros.nodes.cell_sim_node import CellSimCore, CellStep, PublishGrid
@@ -41,10 +39,17 @@ from facet0_ros.nodes.refinement_expert_node import RefinementCore, StampedChunk
 from facet0_ros.nodes.safety_operator_node import ChunkExecutor, events_to_msg, measured_state
 from facet0_ros.nodes.task_supervisor_node import SupervisorActions, TaskSupervisorCore, supervisor_messages
 from facet0_ros.observation import VIEWS, time_msg
-from facet0_ros.policy_node import PolicyParts, build_policy, observation_config
+from facet0_ros.plumbing.messages import to_msg
+from facet0_ros.plumbing.policy_node import PolicyParts, build_policy, observation_config
 from facet0_ros.safety.safety_operator import SafetyEvent, SafetyOperator
 from facet0_ros.safety.wrench_watch import WrenchWatch
-from facet0_ros.wire import (
+from facet0_sim.cameras import intrinsics_from_fovy
+from facet0_sim.cell import CellConfig
+from facet0_sim.devices.inprocess import in_process_devices
+from facet0_sim.judge import SubgoalReport, TrialResult
+from facet0_sim.robot import ArmKinematics
+from msg_schemas.contract import load_contract
+from msg_schemas.wire import (
     COARSE_CHUNK,
     EXPERT_VIEW,
     INSTRUCTION,
@@ -68,12 +73,7 @@ from facet0_ros.wire import (
     encode_target,
     encode_task_frames,
 )
-from facet0_ros.wire.camera import image_topic, info_topic
-from facet0_sim.cameras import intrinsics_from_fovy
-from facet0_sim.cell import CellConfig
-from facet0_sim.devices.inprocess import in_process_devices
-from facet0_sim.judge import SubgoalReport, TrialResult
-from facet0_sim.robot import ArmKinematics
+from msg_schemas.wire.camera import image_topic, info_topic
 
 TARGET, EVENTS = "/safety/target", "/safety/events"
 JOINT_STATES, EE_POSE, GRIPPER_STATE, WRENCH = "/joint_states", "/arm/ee_pose", "/gripper/state", "/ft/wrench"

@@ -1,16 +1,16 @@
-"""The sim side of ``/sim/expert_view``: a fixture's privileged read-outs as a :class:`~facet0_ros.wire.ExpertView`,
+"""The sim side of ``/sim/expert_view``: a fixture's privileged read-outs as a :class:`~msg_schemas.wire.ExpertView`,
 and a view joined with what a policy node measures itself into the scripted expert's observation.
 
 Not light (reads ``mujoco.MjData`` through the fixture, builds ``facet0_sim.expert.ExpertObservation``);
-the message codec itself is :mod:`facet0_ros.wire.expert`.
+the message codec itself is :mod:`msg_schemas.wire.expert`.
 """
 from __future__ import annotations
 
 import math
 from typing import Any
 
-from facet0_ros.wire.expert import ExpertView, Pose
 from facet0_sim.expert import ExpertObservation
+from msg_schemas.wire.expert import ExpertView, Pose
 
 
 def view_of_fixture(fixture: Any, data: Any, stamp_s: float) -> ExpertView:

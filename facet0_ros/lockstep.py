@@ -7,7 +7,7 @@ so its timers follow ``/clock``; the drivers use in-process devices on the sim's
 publish-to-subscription delivery inside one context is synchronous, so the order of callbacks, and with it a seeded
 run, is the same bit for bit on every run. The context uses ``ROS_AUTOMATIC_DISCOVERY_RANGE=OFF`` semantics only for
 its own participant: nothing from other processes on the machine reaches it (see
-:func:`facet0_ros.isolation.isolated_context`).
+:func:`facet0_ros.plumbing.isolation.isolated_context`).
 """
 from __future__ import annotations
 
@@ -23,7 +23,6 @@ from rclpy.parameter import Parameter
 from facet0_policy.presets import ResolvedPolicy, resolve_policy
 from facet0_ros.cell_loop import LoopConfig
 from facet0_ros.config.cell import file_values, policy_parameters
-from facet0_ros.isolation import isolated_context
 from facet0_ros.nodes.arm_driver_node import ArmDriverNode
 from facet0_ros.nodes.camera_driver_node import CameraDriverNode
 from facet0_ros.nodes.cell_sim_node import CellSimNode, CellStep
@@ -33,6 +32,7 @@ from facet0_ros.nodes.hybrid_controller_node import HybridControllerNode
 from facet0_ros.nodes.refinement_expert_node import RefinementExpertNode
 from facet0_ros.nodes.safety_operator_node import SafetyOperatorNode
 from facet0_ros.nodes.task_supervisor_node import TaskSupervisorNode
+from facet0_ros.plumbing.isolation import isolated_context
 from facet0_sim.robot import ArmKinematics
 from facet0_sim.tasks import TASKS
 

@@ -39,9 +39,9 @@ from facet0_policy.interface import (
     quaternion_matrix,
 )
 from facet0_policy.interface import kinematic_state as state_vector
-from facet0_ros.wire import SubgoalCommand, decode_subgoal, encode_subgoal
 from facet0_sim.expert import ExpertObservation
 from facet0_sim.gripper import GRIPPER_MAX_WIDTH, opening_fraction
+from msg_schemas.wire import SubgoalCommand, decode_subgoal, encode_subgoal
 
 Pose = tuple[np.ndarray, np.ndarray]  # (p (3,) m, R (3, 3)) in the base frame
 
@@ -172,7 +172,7 @@ class WrenchToArray:
 class StatusToSubgoal:
     """``/task/subgoal`` (``diagnostic_msgs/DiagnosticStatus``) -> the sub-goal in force.
 
-    The codec is :mod:`facet0_ros.wire` (``decode_subgoal`` / ``encode_subgoal``): index, verb,
+    The codec is :mod:`msg_schemas.wire` (``decode_subgoal`` / ``encode_subgoal``): index, verb,
     instruction, force axes, setpoint, F_max and the trial's task-frame rotation.
 
     Args:
@@ -186,7 +186,7 @@ class StatusToSubgoal:
 
     def to_msg(self, command: SubgoalCommand) -> Any:
         """The ``/task/subgoal`` message this transform reads back as ``command``."""
-        from facet0_ros import messages  # noqa: PLC0415 (only to_msg builds a ROS message; reading one needs no message package)
+        from facet0_ros.plumbing import messages  # noqa: PLC0415 (only to_msg builds a ROS message; reading one needs no message package)
 
         return messages.to_msg(encode_subgoal(command, self.task))
 
@@ -253,7 +253,8 @@ _IDENTITY_POSE: Pose = (np.zeros(3), np.eye(3))
 def decode_expert_view(msg: Any) -> ExpertObservation:
     """The static part of a ``/sim/expert_view`` message (validated); the per-decision fields
     (time, sub-goal index, TCP pose, gripper opening) are placeholders the assembler fills in."""
-    from facet0_ros import expert_view, wire  # noqa: PLC0415 (facet0_sim.expert, only for decode_expert_view)
+    from facet0_ros import expert_view  # noqa: PLC0415 (facet0_sim.expert, only for decode_expert_view)
+    from msg_schemas import wire  # noqa: PLC0415 (facet0_sim.expert, only for decode_expert_view)
 
     return expert_view.expert_observation(wire.decode_expert_view(msg), 0, _IDENTITY_POSE, 0.0)
 

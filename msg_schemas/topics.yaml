@@ -156,7 +156,7 @@ topics:
       hardware_id: safety_operator
       values: [stopped, since_s, stops, cause]
       encoding: "stopped true/false; since_s the safety operator's clock (s, sim time under use_sim_time) at the last change, float repr; stops the count of stops raised since configure; cause requested (on /safety/stop) | ft_fault (the F/T wrench missing past ft_loss_stop_s on a contact-critical sub-goal)"
-    description: the protective stop in force (codec StopState in facet0_ros/wire/safety.py); hybrid_controller holds the measured pose while stopped is true and ignores /safety/target until it turns false
+    description: the protective stop in force (codec StopState in msg_schemas/wire/safety.py); hybrid_controller holds the measured pose while stopped is true and ignores /safety/target until it turns false
   - name: /task/instruction
     type: std_msgs/msg/String
     rate_hz: 0
@@ -173,7 +173,7 @@ topics:
       hardware_id: task
       values: [trial, index, verb, contact_critical, force_axes, force_setpoint, f_max, task_frame, task_frame_rotation]
       encoding: "floats as Python repr (exact); force_axes comma-separated (empty: none); force_setpoint 6 numbers (N, N·m, the wrench the tool applies, task frame); task_frame_rotation the task frame's R (3, 3) in base_link, 9 numbers row-major, filled per trial from /sim/task_frames; bools true/false"
-    description: the sub-goal in force; hybrid_controller builds its ControlMode from it, cell_sim judges it (codec SubgoalCommand in facet0_ros/wire/task.py)
+    description: the sub-goal in force; hybrid_controller builds its ControlMode from it, cell_sim judges it (codec SubgoalCommand in msg_schemas/wire/task.py)
   - name: /task/judge
     type: diagnostic_msgs/msg/DiagnosticStatus
     rate_hz: 15
@@ -208,7 +208,7 @@ topics:
       hardware_id: demos
       values: [start_s, end_s, offset, subgoal_index]
       encoding: "start_s, end_s the cell's clock (s, the clock of every stamp and log time; a target applied at t with start_s <= t < end_s is perturbed), float repr; offset six floats x y z (m) rx ry rz (rad) added to each target before the safety operator bounds it"
-    description: a recovery demonstration's perturbation window (codec Perturbation in facet0_ros/wire/demo.py, written by facet0 demos record --perturb); the dataset masks the perturbed rows out of the action target and keeps the recovery
+    description: a recovery demonstration's perturbation window (codec Perturbation in msg_schemas/wire/demo.py, written by facet0 demos record --perturb); the dataset masks the perturbed rows out of the action target and keeps the recovery
   - name: /demo/intervention
     type: diagnostic_msgs/msg/DiagnosticStatus
     rate_hz: 0   # once when the supervisor hands back (or the trial ends under it); only in rollouts with --intervene
@@ -220,7 +220,7 @@ topics:
       hardware_id: rollouts
       values: [start_s, end_s, subgoal_index, reason]
       encoding: "start_s, end_s the cell's clock (s; a target applied at t with start_s <= t < end_s is the supervisor's), float repr; reason: stalled | off_axis_force | lateral_error (the envelope the rollout left)"
-    description: a policy rollout's intervention, the supervisor (the scripted expert standing in for a person) driving the arm (codec Intervention in facet0_ros/wire/demo.py, written by facet0 rollouts collect --intervene; the envelope in facet0_ros/demos/intervention.py)
+    description: a policy rollout's intervention, the supervisor (the scripted expert standing in for a person) driving the arm (codec Intervention in msg_schemas/wire/demo.py, written by facet0 rollouts collect --intervene; the envelope in facet0_ros/demos/intervention.py)
   - name: /sim/expert_view
     type: std_msgs/msg/Float64MultiArray
     rate_hz: 20
@@ -231,7 +231,7 @@ topics:
     layout:
       encoding: "layout.dim[i] = one field in this order: label = field, size = item count, stride = float64 values per item; data_offset 0; a pose = p (3,) then R (3, 3) row-major"
       dim: [stamp (1 x 1), part_pose (1 x 12), part_held (1 x 1), part_goal_pose (1 x 12), slot_frame (1 x 12), press_points (N_press x 12), latches_clicked (N_latch x 1)]
-    description: privileged teleoperator view for the scripted expert behind the policy nodes (codec ExpertView in facet0_ros/wire/expert.py); never read by a learned policy
+    description: privileged teleoperator view for the scripted expert behind the policy nodes (codec ExpertView in msg_schemas/wire/expert.py); never read by a learned policy
   - name: /sim/task_frames
     type: diagnostic_msgs/msg/DiagnosticStatus
     rate_hz: 0
@@ -271,4 +271,4 @@ services:
     server: cell_sim
     layout:
       response.message: "reset_id=K seed=S: K the cell's new reset counter (the reset_id of the /sim/task_frames it publishes), S the reset's seed; both integers"
-    description: resets the cell for a trial (codec ResetReply in facet0_ros/wire/task.py)
+    description: resets the cell for a trial (codec ResetReply in msg_schemas/wire/task.py)

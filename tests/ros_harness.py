@@ -11,7 +11,7 @@ from typing import Any, Callable, Iterator
 
 import pytest
 
-from facet0_ros import topics
+from facet0_ros.plumbing import topics
 
 # Fast DDS's default shared-memory transport leaves /dev/shm segments behind when a test process
 # dies; UDP loopback keeps nothing on disk and is as fast for these tests.
@@ -133,7 +133,7 @@ def _make_harness(executor_type: str) -> RosHarness:
 
     context = Context()
     rclpy.init(context=context, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
-    if executor_type == "events":  # what the node processes spin (facet0_ros.executors)
+    if executor_type == "events":  # what the node processes spin (facet0_ros.plumbing.executors)
         from rclpy.experimental import EventsExecutor  # noqa: PLC0415 (conftest loads this for every test: ROS only for the tests that use a harness)
 
         return RosHarness(context, EventsExecutor(context=context))

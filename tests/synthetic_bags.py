@@ -14,13 +14,14 @@ from typing import Callable
 import numpy as np
 from std_msgs.msg import String
 
-from facet0_ros import messages
 from facet0_ros.bag.cdr import serialize
 from facet0_ros.bag.metadata import TopicInfo
 from facet0_ros.bag.reader import BagReader
 from facet0_ros.bag.writer import BagWriter
 from facet0_ros.observation import GripperToOpening, ImageToArray, PoseToTcp, WrenchToArray, time_msg
-from facet0_ros.wire import (
+from facet0_ros.plumbing import messages
+from facet0_sim.tasks import TASKS
+from msg_schemas.wire import (
     JudgeVerdict,
     Perturbation,
     SubgoalCommand,
@@ -34,7 +35,6 @@ from facet0_ros.wire import (
     encode_target,
     encode_trial_event,
 )
-from facet0_sim.tasks import TASKS
 
 TYPES = {
     "/camera/scene_left/image_raw": "sensor_msgs/msg/Image", "/camera/scene_right/image_raw": "sensor_msgs/msg/Image",

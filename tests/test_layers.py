@@ -18,7 +18,7 @@ BASE = (
     "facet0_sim.tasks", "facet0_sim.tasks.spec", "facet0_sim.tasks.layout", "facet0_sim.tasks.params",
     "facet0_sim.registry", "facet0_sim.devices.interfaces", "facet0_sim.devices.backends",
     "facet0_sim.devices.faults", "facet0_sim.gripper",
-    "facet0_ros.wire", "facet0_ros.contract", "facet0_ros.share", "facet0_ros.params",
+    "msg_schemas.wire", "msg_schemas.contract", "msg_schemas.share", "msg_schemas.params",
     "facet0_policy.interface",
 )
 BASE_MAY_IMPORT = ("numpy", "yaml", "mcap")
@@ -105,8 +105,8 @@ def test_bag_and_topic_tools_do_not_import_each_other() -> None:
 
 def test_the_rules_see_real_imports() -> None:
     """The checks above would pass on an empty graph: make sure they read the actual source."""
-    assert "facet0_ros.wire" in MODULES["facet0_ros.nodes.safety_operator_node"]
-    assert "rclpy.lifecycle" in MODULES["facet0_ros.lifecycle"]
+    assert "msg_schemas.wire" in MODULES["facet0_ros.nodes.safety_operator_node"]
+    assert "rclpy.lifecycle" in MODULES["facet0_ros.plumbing.lifecycle"]
     assert within("facet0_sim.tasks.spec", BASE) and not is_base("facet0_sim.fixtures")
 
 

@@ -53,7 +53,7 @@ def tiny_adaptation_data(dataset: Path, coarse: Path):
     from facet0_policy.checkpoint import load_checkpoint  # noqa: PLC0415 (as above)
     from facet0_policy.refine.credit import CreditConfig  # noqa: PLC0415 (as above)
     from facet0_policy.refine.reward import RewardConfig  # noqa: PLC0415 (as above)
-    from facet0_ros.share import params_dir  # noqa: PLC0415 (as above)
+    from msg_schemas.share import params_dir  # noqa: PLC0415 (as above)
 
     refine = params_dir() / "refine"
     return build_adaptation_data(dataset, load_checkpoint(coarse), RewardConfig.load(refine / "reward.yaml"),

@@ -21,7 +21,8 @@ from mcap.reader import SeekingReader
 from rosbags.serde import SerdeError
 
 from facet0_policy.interface import VIEWS, kinematic_state, quaternion_matrix
-from facet0_ros.wire import (
+from facet0_sim.gripper import opening_fraction
+from msg_schemas.wire import (
     INSTRUCTION,
     INTERVENTION,
     JUDGE,
@@ -38,7 +39,6 @@ from facet0_ros.wire import (
     decode_target,
     decode_trial_event,
 )
-from facet0_sim.gripper import opening_fraction
 
 POSE, GRIPPER, WRENCH, TARGET = "/arm/ee_pose", "/gripper/state", "/ft/wrench", "/safety/target"
 OPTIONAL_TOPICS = (JUDGE, PERTURBATION, INTERVENTION)

@@ -8,8 +8,8 @@ from typing import Any
 
 from facet0_policy.fields import check_known_fields
 from facet0_policy.interface import DATA_RATE_HZ, HORIZON, VIEWS
-from facet0_ros.params import load_params_file
-from facet0_ros.share import params_dir
+from msg_schemas.params import load_params_file
+from msg_schemas.share import params_dir
 
 CONTROL_PERIOD_S = 1.0 / 200.0  # s, the 200 Hz controller's period (the state and wrench streams' rate)
 _POLICY_NODE = "coarse_policy"  # the node whose params file holds the assembler's history settings

@@ -15,7 +15,7 @@ from facet0_ros.bag.plot import plot_trial
 from facet0_ros.bag.recorder import Recorder, RecorderConfig, TopicSelection, format_stats
 from facet0_ros.bag.reindex import reindex
 from facet0_ros.bag.writer import WriterConfig
-from facet0_ros.tooling import guarded, ros_session
+from facet0_ros.commands.tooling import guarded, ros_session
 
 PROG = "facet0 bag"
 

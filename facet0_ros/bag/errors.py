@@ -1,7 +1,7 @@
 """The one error type the bag tools raise for bad input: a missing, corrupt or foreign bag."""
 from __future__ import annotations
 
-from facet0_ros.tooling import ToolError
+from facet0_ros.commands.tooling import ToolError
 
 
 class BagError(ToolError):

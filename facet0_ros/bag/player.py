@@ -12,8 +12,8 @@ import numpy as np
 
 from facet0_ros.bag.errors import BagError
 from facet0_ros.bag.reader import BagMessage, BagReader, message_class
-from facet0_ros.contract import load_contract
-from facet0_ros.qos import replay_qos
+from facet0_ros.plumbing.qos import replay_qos
+from msg_schemas.contract import load_contract
 
 CLOCK_TOPIC = "/clock"
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from facet0_ros.bag.errors import BagError
 from facet0_ros.bag.reader import BagReader
-from facet0_ros.wire import status_values
+from msg_schemas.wire import status_values
 
 WRENCH, POSE, TARGET = "/ft/wrench", "/arm/ee_pose", "/safety/target"
 GRIPPER_STATE, GRIPPER_COMMAND = "/gripper/state", "/gripper/command"

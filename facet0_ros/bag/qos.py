@@ -1,6 +1,6 @@
 """rosbag2's serialised ``offered_qos_profiles`` (metadata version 9): to and from YAML.
 
-The profile conversions themselves (rclpy profile <-> dict, replay QoS) are in :mod:`facet0_ros.qos`.
+The profile conversions themselves (rclpy profile <-> dict, replay QoS) are in :mod:`facet0_ros.plumbing.qos`.
 """
 from __future__ import annotations
 

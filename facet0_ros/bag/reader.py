@@ -28,7 +28,7 @@ from facet0_ros.bag.metadata import (
     read_metadata,
 )
 from facet0_ros.bag.qos import parse_qos_list
-from facet0_ros.contract import import_message_type
+from msg_schemas.contract import import_message_type
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 # What a torn tail of an MCAP file raises when parsed: short reads, bad lengths, bad compression.

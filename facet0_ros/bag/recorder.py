@@ -18,8 +18,8 @@ from typing import Any, Callable, Mapping, Sequence
 from facet0_ros.bag.errors import BagError
 from facet0_ros.bag.metadata import CONTRACT_VERSION_KEY, TopicInfo
 from facet0_ros.bag.writer import BagWriter, WriterConfig
-from facet0_ros.contract import import_message_type, load_contract
-from facet0_ros.qos import profile, qos_to_dict, subscription_qos_for_publishers
+from facet0_ros.plumbing.qos import profile, qos_to_dict, subscription_qos_for_publishers
+from msg_schemas.contract import import_message_type, load_contract
 
 # Graph topics never recorded by -a / -e: the recorder's own noise is not cell data.
 _NEVER_RECORDED = ("/parameter_events", "/rosout")
@@ -294,7 +294,7 @@ class Recorder:
         """Create the bag and subscribe."""
         import rclpy  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
-        from facet0_ros.executors import make_executor  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
+        from facet0_ros.plumbing.executors import make_executor  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
         if self._core is not None:
             raise RuntimeError("recorder already started")
@@ -321,7 +321,7 @@ class Recorder:
     def _spin(self) -> None:
         from rclpy.executors import ExternalShutdownException  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
-        from facet0_ros.executors import spin  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
+        from facet0_ros.plumbing.executors import spin  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
         try:
             spin(self._executor, self._context, self._stop_spinning)

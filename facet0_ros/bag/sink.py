@@ -13,8 +13,8 @@ from typing import Any, Iterable, Mapping
 from facet0_ros.bag.cdr import serialize
 from facet0_ros.bag.metadata import CONTRACT_VERSION_KEY, BagMetadata, TopicInfo
 from facet0_ros.bag.writer import BagWriter, WriterConfig
-from facet0_ros.contract import load_contract
-from facet0_ros.qos import profile, qos_to_dict
+from facet0_ros.plumbing.qos import profile, qos_to_dict
+from msg_schemas.contract import load_contract
 
 
 class MessageBag:

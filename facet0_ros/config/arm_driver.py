@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from facet0_ros.config import common
-from facet0_ros.params import check_config, param
+from msg_schemas.params import check_config, param
 
 
 @dataclass(frozen=True)

@@ -22,8 +22,8 @@ from facet0_ros.config.hybrid_controller import HybridControllerNodeConfig
 from facet0_ros.config.refinement_expert import RefinementConfig
 from facet0_ros.config.safety_operator import SafetyOperatorNodeConfig
 from facet0_ros.config.task_supervisor import TaskSupervisorConfig
-from facet0_ros.params import ParamSchema, load_config, load_params_file, schema_of
-from facet0_ros.share import params_dir
+from msg_schemas.params import ParamSchema, load_config, load_params_file, schema_of
+from msg_schemas.share import params_dir
 
 
 @dataclass(frozen=True)

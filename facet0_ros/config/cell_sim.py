@@ -4,9 +4,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from facet0_ros.config import common
-from facet0_ros.params import check_config, param
 from facet0_sim.devices.faults import CAMERA_FAULTS, FT_FAULTS, MAX_WINDOW_S, FaultConfig
 from facet0_sim.tasks import TASKS
+from msg_schemas.params import check_config, param
 
 MODES = ("realtime", "lockstep")
 MAX_SEED = 2**31 - 1

@@ -7,8 +7,8 @@ from pathlib import Path
 from typing import Any
 
 from facet0_ros.config.cell import CellParams
-from facet0_ros.params import render_params_file
-from facet0_ros.share import params_dir
+from msg_schemas.params import render_params_file
+from msg_schemas.share import params_dir
 
 
 def declared_in(node: str) -> str:

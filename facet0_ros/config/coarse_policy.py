@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from facet0_policy.interface import BackendConfig
 from facet0_ros.config.policy import PolicyNodeConfig
-from facet0_ros.params import param
+from msg_schemas.params import param
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from facet0_ros.params import param
+from msg_schemas.params import param
 
 
 def autostart() -> Any:

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 from facet0_ros.config import common
 from facet0_ros.drivers.ft_processing import FILTER_KINDS, RAW_CONVENTIONS, FTConfig
-from facet0_ros.params import check_config, param
+from msg_schemas.params import check_config, param
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from facet0_ros.config import common
 from facet0_ros.control.hybrid_controller import HybridControllerConfig
 from facet0_ros.control.interpolation import InterpolatorConfig
-from facet0_ros.params import check_config, param
+from msg_schemas.params import check_config, param
 
 _C = HybridControllerConfig()
 _I = InterpolatorConfig()

@@ -5,9 +5,9 @@ from dataclasses import dataclass
 
 from facet0_policy.interface import DEVICES, BackendConfig, check_layout
 from facet0_ros.config import common
-from facet0_ros.contract import load_contract
-from facet0_ros.params import check_config, param
 from facet0_sim.tasks import TASKS
+from msg_schemas.contract import load_contract
+from msg_schemas.params import check_config, param
 
 
 @dataclass(frozen=True)

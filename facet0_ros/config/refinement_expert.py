@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from facet0_ros.config.policy import PolicyNodeConfig
-from facet0_ros.params import param
+from msg_schemas.params import param
 
 
 @dataclass(frozen=True)

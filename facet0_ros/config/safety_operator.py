@@ -4,8 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from facet0_ros.config import common
-from facet0_ros.params import check_config, param
 from facet0_ros.safety.safety_operator import SafetyConfig
+from msg_schemas.params import check_config, param
 
 Vector3 = tuple[float, float, float]
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from facet0_ros.config import common
-from facet0_ros.params import check_config, param
 from facet0_sim.tasks import TASKS
+from msg_schemas.params import check_config, param
 
 
 @dataclass(frozen=True)

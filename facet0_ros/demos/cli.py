@@ -8,6 +8,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any, Sequence
 
+from facet0_ros.commands.tooling import ALL_TASKS, int_in_range, task_selection
 from facet0_ros.demos.record import (
     DEMO_TOPICS,
     LOCKSTEP,
@@ -21,7 +22,6 @@ from facet0_ros.demos.record import (
     record_batch,
     remove_partial,
 )
-from facet0_ros.tooling import ALL_TASKS, int_in_range, task_selection
 from facet0_sim.tasks import TASKS
 
 EVALUATION_SEEDS_FROM = 100_000  # held-out evaluation seeds start here (docs/data.md)
@@ -133,7 +133,7 @@ def run_record(args: argparse.Namespace) -> int:
 def record_plans(plans: Sequence[EpisodePlan], args: argparse.Namespace, unit: str = "demos") -> int:
     """Record the episodes of ``plans`` not in ``args.output`` yet (its mode, jobs, Ray, batch, params, timeout);
     a summary table at the end; 130 on Ctrl-C, the unfinished bags removed."""
-    from facet0_ros.workers import run_jobs  # noqa: PLC0415 (multiprocessing and Ray: only when recording)
+    from facet0_ros.commands.workers import run_jobs  # noqa: PLC0415 (multiprocessing and Ray: only when recording)
 
     out_dir = args.output
     out_dir.mkdir(parents=True, exist_ok=True)

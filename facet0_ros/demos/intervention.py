@@ -13,7 +13,7 @@ rollout leaves the envelope of the sub-goal in force:
 
 It hands back once the sub-goal in force has advanced (it completed it), or, for a force or lateral breach,
 once it has driven ``recover_s`` and the envelope holds again. Each segment is an
-:class:`~facet0_ros.wire.Intervention` on ``/demo/intervention``; whether its sub-goal was completed is
+:class:`~msg_schemas.wire.Intervention` on ``/demo/intervention``; whether its sub-goal was completed is
 recorded after the trial (the paper's success filter, in the episode's ``episode.json``).
 """
 from __future__ import annotations
@@ -26,9 +26,9 @@ import numpy as np
 
 from facet0_policy.fields import check_range, load_yaml_config
 from facet0_policy.interface import PolicyObservation, exp3
-from facet0_ros.share import params_dir as shipped_params_dir
-from facet0_ros.wire import Intervention
 from facet0_sim.tasks.spec import TaskSpec
+from msg_schemas.share import params_dir as shipped_params_dir
+from msg_schemas.wire import Intervention
 
 INTERVENTION_FILE = Path("rollouts") / "intervention.yaml"
 

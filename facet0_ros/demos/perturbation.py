@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from facet0_ros.wire import Perturbation
 from facet0_sim.tasks.spec import TaskSpec
+from msg_schemas.wire import Perturbation
 
 FREE_SPACE, ALIGN, INSERT = "free_space", "align", "insert"
 PHASE_OF_VERB = {"hold": FREE_SPACE, "rotate": FREE_SPACE, "align": ALIGN, "place": INSERT, "push": INSERT,

@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Sequence
 
-from facet0_ros.wire import INTERVENTION, PERTURBATION, TASK_FRAMES
+from msg_schemas.wire import INTERVENTION, PERTURBATION, TASK_FRAMES
 
 PLAIN, LOCKSTEP = "plain", "lockstep"
 MODES = (PLAIN, LOCKSTEP)
@@ -233,8 +233,8 @@ class PlainRecorder:
         """An intervention running at the trial's end written to the bag; every one with whether its sub-goal
         was completed (the success filter)."""
         from facet0_ros.demos.intervention import InterventionSupervisor  # noqa: PLC0415 (with the loop)
-        from facet0_ros.messages import to_msg  # noqa: PLC0415 (rclpy messages: only in a worker)
-        from facet0_ros.wire import encode_intervention  # noqa: PLC0415 (as above)
+        from facet0_ros.plumbing.messages import to_msg  # noqa: PLC0415 (rclpy messages: only in a worker)
+        from msg_schemas.wire import encode_intervention  # noqa: PLC0415 (as above)
 
         if not isinstance(self.switch, InterventionSupervisor):
             return ()
@@ -257,8 +257,8 @@ def record_lockstep(plan: EpisodePlan, out_dir: Path, params_dir: str = "", max_
                          "(--mode plain)")
 
     from facet0_ros.bag.recorder import Recorder, TopicSelection  # noqa: PLC0415 (rclpy)
+    from facet0_ros.commands.run import TrialClient, start_trial  # noqa: PLC0415 (rclpy)
     from facet0_ros.lockstep import LockstepCell, LockstepConfig, sim_time_node  # noqa: PLC0415 (mujoco, rclpy)
-    from facet0_ros.run import TrialClient, start_trial  # noqa: PLC0415 (rclpy)
 
     holder: dict[str, Any] = {}
 

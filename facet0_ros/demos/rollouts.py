@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from facet0_ros.commands.tooling import int_in_range, task_selection
 from facet0_ros.demos.cli import (
     EVALUATION_SEEDS_FROM,
     MAX_EPISODES,
@@ -24,7 +25,6 @@ from facet0_ros.demos.cli import (
     record_plans,
 )
 from facet0_ros.demos.record import PLAIN, EpisodePlan
-from facet0_ros.tooling import int_in_range, task_selection
 from facet0_sim.tasks import TASKS
 
 DEFAULT_SEED = 50_000  # rollout seeds: above the demonstrations' (0) and takeovers' (20000), below evaluation's
@@ -93,7 +93,7 @@ def run_label(args: argparse.Namespace) -> int:
     from facet0_policy.refine.labels import label_episode  # noqa: PLC0415 (as above)
     from facet0_policy.refine.reward import RewardConfig  # noqa: PLC0415 (as above)
     from facet0_ros.demos.record import EPISODE_FILE  # noqa: PLC0415 (as above)
-    from facet0_ros.share import params_dir  # noqa: PLC0415 (as above)
+    from msg_schemas.share import params_dir  # noqa: PLC0415 (as above)
 
     folder = Path(args.params_dir) if args.params_dir else params_dir()
     reward = RewardConfig.load(folder / "refine" / "reward.yaml")

@@ -24,8 +24,8 @@ import numpy as np
 
 from facet0_policy.interface import BackendConfig, BackendEntry, BackendRegistry, Policy, PolicyObservation
 from facet0_ros.demos.perturbation import select_subgoals
-from facet0_ros.wire import Perturbation
 from facet0_sim.tasks.spec import TaskSpec
+from msg_schemas.wire import Perturbation
 
 TAKEOVER_COARSE, TAKEOVER_REFINEMENT = "takeover-coarse", "takeover-refinement"
 NO_OFFSET = (0.0,) * 6

@@ -26,8 +26,8 @@ from typing import Any, Callable, Mapping, TextIO
 
 import yaml
 
-from facet0_ros.share import params_dir
-from facet0_ros.signals import StopRequest
+from facet0_ros.plumbing.signals import StopRequest
+from msg_schemas.share import params_dir
 
 # A node stopped by the very signal the launcher sent it has shut down as asked.
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -344,7 +344,7 @@ def clean_exit(code: int) -> bool:
 
 def launch(path: Path | str) -> int:
     """Run the cell of ``path`` until Ctrl-C or a node dies, on a domain of its own; the process exit code."""
-    from facet0_ros.domain import (  # noqa: PLC0415 (rclpy, only once a cell is to start)
+    from facet0_ros.plumbing.domain import (  # noqa: PLC0415 (rclpy, only once a cell is to start)
         DomainBusy,
         choose_domain,
     )

@@ -17,15 +17,14 @@ import pinocchio as pin
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 
-from facet0_ros import topics
 from facet0_ros.config.arm_driver import ArmDriverConfig
-from facet0_ros.diagnostics import now_seconds
-from facet0_ros.lifecycle import (
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.diagnostics import now_seconds
+from facet0_ros.plumbing.lifecycle import (
     DriverNode,
     run_node,
     stamp_msg,
 )
-from facet0_ros.params import schema_of
 from facet0_sim.devices.interfaces import (
     ArmDevice,
     ArmState,
@@ -33,6 +32,7 @@ from facet0_sim.devices.interfaces import (
     GripperState,
 )
 from facet0_sim.robot import ARM_JOINT_NAMES, ARM_TORQUE_LIMITS, ArmKinematics
+from msg_schemas.params import schema_of
 
 NODE_NAME = "arm_driver"
 EFFORT_COMMAND = "/arm/effort_command"

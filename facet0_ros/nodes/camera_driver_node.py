@@ -13,17 +13,17 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 from sensor_msgs.msg import CameraInfo, Image
 
-from facet0_ros import topics
 from facet0_ros.config.camera_driver import CameraDriverConfig
-from facet0_ros.lifecycle import (
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.lifecycle import (
     DriverNode,
     run_node,
     stamp_msg,
 )
-from facet0_ros.params import schema_of
-from facet0_ros.wire.camera import image_topic, info_topic
 from facet0_sim.cameras import intrinsics_from_fovy
 from facet0_sim.devices.interfaces import CameraDevice, FrameSet
+from msg_schemas.params import schema_of
+from msg_schemas.wire.camera import image_topic, info_topic
 
 NODE_NAME = "camera_driver"
 

@@ -26,20 +26,27 @@ from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from facet0_ros import topics
 from facet0_ros.config.cell_sim import CellSimConfig
-from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor
 from facet0_ros.expert_view import view_of_fixture
-from facet0_ros.isolation import remote_services
-from facet0_ros.lifecycle import run_node
-from facet0_ros.messages import to_msg
-from facet0_ros.params import schema_of
-from facet0_ros.ros_params import (
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.diagnostics import DiagnosticsPublisher, RateMonitor
+from facet0_ros.plumbing.isolation import remote_services
+from facet0_ros.plumbing.lifecycle import run_node
+from facet0_ros.plumbing.messages import to_msg
+from facet0_ros.plumbing.ros_params import (
     LiveConfig,
     declare_parameters,
     overrides_to_parameters,
 )
-from facet0_ros.wire import (
+from facet0_sim.cell import Cell, CellConfig
+from facet0_sim.devices.faults import FaultInjector
+from facet0_sim.devices.inprocess import DeviceSet, in_process_devices
+from facet0_sim.devices.shm.server import ShmCellServer, ShmServerConfig
+from facet0_sim.fixtures import make_fixture
+from facet0_sim.judge import Judge, JudgeStep, SubgoalReport, SubgoalTracker
+from facet0_sim.tasks import TASKS
+from msg_schemas.params import schema_of
+from msg_schemas.wire import (
     EXPERT_VIEW,
     JUDGE,
     RESET_SERVICE,
@@ -56,13 +63,6 @@ from facet0_ros.wire import (
     encode_reset_reply,
     encode_task_frames,
 )
-from facet0_sim.cell import Cell, CellConfig
-from facet0_sim.devices.faults import FaultInjector
-from facet0_sim.devices.inprocess import DeviceSet, in_process_devices
-from facet0_sim.devices.shm.server import ShmCellServer, ShmServerConfig
-from facet0_sim.fixtures import make_fixture
-from facet0_sim.judge import Judge, JudgeStep, SubgoalReport, SubgoalTracker
-from facet0_sim.tasks import TASKS
 
 NODE_NAME = "cell_sim"
 CLOCK = "/clock"

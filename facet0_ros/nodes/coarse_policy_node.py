@@ -21,13 +21,12 @@ from facet0_policy.interface import (
     PolicyObservation,
 )
 from facet0_ros.config.coarse_policy import CoarsePolicyConfig
-from facet0_ros.lifecycle import run_node
 from facet0_ros.observation import (
     VIEWS,
     ObservationConfig,
 )
-from facet0_ros.params import schema_of
-from facet0_ros.policy_node import (
+from facet0_ros.plumbing.lifecycle import run_node
+from facet0_ros.plumbing.policy_node import (
     EXECUTE,
     PolicyDecision,
     PolicyNode,
@@ -35,8 +34,9 @@ from facet0_ros.policy_node import (
     infer_or_hold,
     observation_config,
 )
-from facet0_ros.wire import COARSE_CHUNK, INSTRUCTION
-from facet0_ros.wire.camera import image_topic
+from msg_schemas.params import schema_of
+from msg_schemas.wire import COARSE_CHUNK, INSTRUCTION
+from msg_schemas.wire.camera import image_topic
 
 NODE_NAME = "coarse_policy"
 IMAGE_TOPICS = tuple(image_topic(view) for view in VIEWS)

@@ -17,18 +17,18 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
 
-from facet0_ros import topics
 from facet0_ros.config.ft_driver import FTDriverConfig
-from facet0_ros.diagnostics import now_seconds
 from facet0_ros.drivers.ft_processing import FTProcessor, ProcessedWrench
-from facet0_ros.lifecycle import (
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.diagnostics import now_seconds
+from facet0_ros.plumbing.lifecycle import (
     DriverNode,
     run_node,
     stamp_msg,
 )
-from facet0_ros.params import schema_of
 from facet0_sim.devices.interfaces import FTSensorDevice, WrenchSample
 from facet0_sim.robot import FT_SITE, ArmKinematics
+from msg_schemas.params import schema_of
 
 NODE_NAME = "ft_driver"
 JOINT_STATES = "/joint_states"

@@ -31,7 +31,6 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from std_msgs.msg import Float64, Float64MultiArray
 
-from facet0_ros import topics
 from facet0_ros.config.hybrid_controller import HybridControllerNodeConfig
 from facet0_ros.control.hybrid_controller import (
     ControllerOutput,
@@ -39,10 +38,12 @@ from facet0_ros.control.hybrid_controller import (
     HybridController,
 )
 from facet0_ros.control.interpolation import SetpointInterpolator, tcp_state
-from facet0_ros.diagnostics import RateMonitor, now_seconds
-from facet0_ros.lifecycle import DriverNode, run_node
-from facet0_ros.params import schema_of
-from facet0_ros.wire import (
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.diagnostics import RateMonitor, now_seconds
+from facet0_ros.plumbing.lifecycle import DriverNode, run_node
+from facet0_sim.robot import GRIPPER_MAX_WIDTH, ArmKinematics
+from msg_schemas.params import schema_of
+from msg_schemas.wire import (
     STOP_STATE,
     SUBGOAL,
     TRIAL,
@@ -51,7 +52,6 @@ from facet0_ros.wire import (
     decode_subgoal,
     decode_target,
 )
-from facet0_sim.robot import GRIPPER_MAX_WIDTH, ArmKinematics
 
 NODE_NAME = "hybrid_controller"
 TARGET = "/safety/target"

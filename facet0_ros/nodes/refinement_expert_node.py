@@ -32,19 +32,19 @@ from facet0_policy.interface import (
     elapsed_rows,
 )
 from facet0_ros.config.refinement_expert import RefinementConfig
-from facet0_ros.contract import load_contract
-from facet0_ros.lifecycle import run_node
 from facet0_ros.observation import ObservationConfig, stamp_seconds
-from facet0_ros.params import schema_of
-from facet0_ros.policy_node import (
+from facet0_ros.plumbing.lifecycle import run_node
+from facet0_ros.plumbing.policy_node import (
     PolicyDecision,
     PolicyNode,
     hold,
     infer_or_hold,
     observation_config,
 )
-from facet0_ros.wire import COARSE_CHUNK, REFINED_CHUNK, decode_chunk
-from facet0_ros.wire.camera import image_topic
+from msg_schemas.contract import load_contract
+from msg_schemas.params import schema_of
+from msg_schemas.wire import COARSE_CHUNK, REFINED_CHUNK, decode_chunk
+from msg_schemas.wire.camera import image_topic
 
 NODE_NAME = "refinement_expert"
 REFINEMENT_VIEW = "wrist"  # the view the refinement node subscribes (a learned refinement encodes it itself)

@@ -29,16 +29,17 @@ import numpy as np
 import pinocchio as pin
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from facet0_ros import topics
 from facet0_ros.config.safety_operator import SafetyOperatorNodeConfig
-from facet0_ros.contract import load_contract
-from facet0_ros.diagnostics import now_seconds
-from facet0_ros.lifecycle import DriverNode, run_node
-from facet0_ros.messages import to_msg
-from facet0_ros.params import schema_of
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.diagnostics import now_seconds
+from facet0_ros.plumbing.lifecycle import DriverNode, run_node
+from facet0_ros.plumbing.messages import to_msg
 from facet0_ros.safety.safety_operator import SafetyEvent, SafetyOperator, SafetyOutput
 from facet0_ros.safety.wrench_watch import WrenchWatch
-from facet0_ros.wire import (
+from facet0_sim.robot import GRIPPER_MAX_WIDTH
+from msg_schemas.contract import load_contract
+from msg_schemas.params import schema_of
+from msg_schemas.wire import (
     REFINED_CHUNK,
     STOP_FT_FAULT,
     STOP_REQUESTED,
@@ -54,7 +55,6 @@ from facet0_ros.wire import (
     encode_stop_state,
     encode_target,
 )
-from facet0_sim.robot import GRIPPER_MAX_WIDTH
 
 NODE_NAME = "safety_operator"
 CHUNK = REFINED_CHUNK

@@ -8,7 +8,7 @@ on chain completion, a timeout, an abort or a protective stop raised on a lost F
 Node (:class:`TaskSupervisorNode`): services ``start_trial`` / ``abort_trial`` (std_srvs/Trigger),
 publishes ``/task/instruction`` and ``/task/subgoal`` (latched) and ``/task/trial`` events, calls
 ``/cell_sim/reset_trial`` and ``/ft_driver/tare``.
-The ``/task/*`` and ``/sim/task_frames`` payloads and their codecs are in :mod:`facet0_ros.wire`.
+The ``/task/*`` and ``/sim/task_frames`` payloads and their codecs are in :mod:`msg_schemas.wire`.
 """
 from __future__ import annotations
 
@@ -21,13 +21,15 @@ import numpy as np
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from facet0_ros import topics
 from facet0_ros.config.task_supervisor import TaskSupervisorConfig
-from facet0_ros.diagnostics import now_seconds
-from facet0_ros.lifecycle import DriverNode, run_node
-from facet0_ros.messages import to_msg
-from facet0_ros.params import schema_of
-from facet0_ros.wire import (
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.diagnostics import now_seconds
+from facet0_ros.plumbing.lifecycle import DriverNode, run_node
+from facet0_ros.plumbing.messages import to_msg
+from facet0_sim.tasks import TASKS
+from facet0_sim.tasks.spec import TaskSpec
+from msg_schemas.params import schema_of
+from msg_schemas.wire import (
     ABORT_SERVICE,
     INSTRUCTION,
     JUDGE,
@@ -55,8 +57,6 @@ from facet0_ros.wire import (
     encode_subgoal,
     encode_trial_event,
 )
-from facet0_sim.tasks import TASKS
-from facet0_sim.tasks.spec import TaskSpec
 
 NODE_NAME = "task_supervisor"
 

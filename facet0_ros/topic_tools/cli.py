@@ -9,12 +9,12 @@ from typing import Any, Callable, Sequence
 
 import yaml
 
-from facet0_ros.contract import load_contract
-from facet0_ros.qos import profile
-from facet0_ros.tooling import guarded, message_class, ros_session, spin_for
+from facet0_ros.commands.tooling import guarded, message_class, ros_session, spin_for
+from facet0_ros.plumbing.qos import profile
 from facet0_ros.topic_tools.graph import check_against_contract, resolve_type, subscription_qos, wait_for_type
 from facet0_ros.topic_tools.message_fields import fill_message, get_field, message_to_csv, message_to_yaml, to_plain
 from facet0_ros.topic_tools.monitors import TopicMonitor
+from msg_schemas.contract import load_contract
 
 PROG = "facet0 topic"
 FOREVER_S = 1e9

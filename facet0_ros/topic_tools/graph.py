@@ -5,9 +5,9 @@ import time
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping
 
-from facet0_ros.contract import Contract, load_contract
-from facet0_ros.qos import profile, subscription_qos_for_publishers
-from facet0_ros.tooling import ToolError
+from facet0_ros.commands.tooling import ToolError
+from facet0_ros.plumbing.qos import profile, subscription_qos_for_publishers
+from msg_schemas.contract import Contract, load_contract
 
 
 def wait_for_type(node: Any, topic: str, timeout_s: float) -> str | None:

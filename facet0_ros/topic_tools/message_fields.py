@@ -8,7 +8,7 @@ from typing import Any, Iterator, Mapping
 import numpy as np
 import yaml
 
-from facet0_ros.contract import import_message_type
+from msg_schemas.contract import import_message_type
 
 _ELEMENT_TYPE = re.compile(r"^(?:sequence<([^,>]+)(?:,\s*\d+)?>|([^\[]+)\[\d*\])$")
 _FLOAT_TYPES = ("float", "double", "float32", "float64")

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from facet0_ros.contract import import_message_type
 from facet0_ros.topic_tools.message_fields import element_type, fill_message
+from msg_schemas.contract import import_message_type
 
 
 def _sample_value(field_type: str, seed: int) -> Any:

@@ -18,8 +18,8 @@ from facet0_ros.bag.errors import BagError
 from facet0_ros.bag.metadata import TopicInfo
 from facet0_ros.bag.player import Player, PlayerConfig
 from facet0_ros.bag.writer import BagWriter
-from facet0_ros.contract import load_contract
-from facet0_ros.qos import profile, qos_to_dict
+from facet0_ros.plumbing.qos import profile, qos_to_dict
+from msg_schemas.contract import load_contract
 
 # Irregular gaps (s) between recorded messages: the replay must reproduce each of them.
 GAPS_S = (0.05, 0.12, 0.03, 0.2, 0.08, 0.15, 0.05, 0.1, 0.25, 0.06)

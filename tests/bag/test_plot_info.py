@@ -14,7 +14,7 @@ from facet0_ros.bag.cli import main as bag_main
 from facet0_ros.bag.metadata import TopicInfo
 from facet0_ros.bag.plot import load_trial
 from facet0_ros.bag.writer import BagWriter
-from facet0_ros.contract import load_contract
+from msg_schemas.contract import load_contract
 
 START_NS = 1_750_000_000_000_000_000
 JAM_S = 2.0  # the part jams here: the target keeps descending, the pose stops, force climbs

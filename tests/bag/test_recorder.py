@@ -17,7 +17,7 @@ from facet0_ros.bag.cdr import serialize
 from facet0_ros.bag.definitions import DEFINITION_DELIMITER
 from facet0_ros.bag.reader import BagReader
 from facet0_ros.bag.recorder import Recorder, TopicSelection, TopicStats
-from facet0_ros.contract import load_contract
+from msg_schemas.contract import load_contract
 
 MESSAGES_PER_TOPIC = 3
 

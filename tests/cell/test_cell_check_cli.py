@@ -16,12 +16,12 @@ from policy_doubles import FakeEntryPoint
 from facet0_policy import interface, presets
 from facet0_policy.interface import BackendRegistry
 from facet0_policy.presets import resolve_policy
-from facet0_ros import cli, workers
-from facet0_ros.cell_check import TaskSummary, format_table, summarise
+from facet0_ros.commands import cli, workers
+from facet0_ros.commands.cell_check import TaskSummary, format_table, summarise
 from facet0_ros.policy_backend import SCRIPTED
-from facet0_ros.share import params_dir
 from facet0_sim.tasks.params import load_fixture_params
 from facet0_sim.tasks.ram import DEFAULT_PARAMS
+from msg_schemas.share import params_dir
 
 
 def _report(seed: int, success: bool, verbs: tuple[str, ...], completed: int, reason: str = "") -> dict:
@@ -160,7 +160,7 @@ def _children(pid: int) -> list[int]:
 
 def test_sigterm_stops_the_worker_processes_too() -> None:
     """``kill`` of a check running in worker processes leaves none of them running (they were orphaned)."""
-    process = subprocess.Popen([sys.executable, "-m", "facet0_ros.cli", "cell", "check", "--task", "disk",
+    process = subprocess.Popen([sys.executable, "-m", "facet0_ros.commands.cli", "cell", "check", "--task", "disk",
                                 "--trials", "8", "--jobs", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 60

@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 import math
 
-from facet0_ros import cli, evaluate
+from facet0_ros.commands import cli, evaluate
 
 
 def _fake_job(calls: list):

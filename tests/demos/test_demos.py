@@ -13,7 +13,6 @@ import pytest
 
 from facet0_ros.bag import BagReader
 from facet0_ros.config.cell import CellParams
-from facet0_ros.contract import load_contract
 from facet0_ros.demos.cli import EVALUATION_SEEDS_FROM
 from facet0_ros.demos.perturbation import PHASE_OF_VERB, PerturbationConfig, RecoveryPerturbation
 from facet0_ros.demos.record import (
@@ -24,15 +23,16 @@ from facet0_ros.demos.record import (
     batches,
     plan_episodes,
 )
-from facet0_ros.wire import decode_perturbation, decode_target
 from facet0_sim.tasks import TASKS
+from msg_schemas.contract import load_contract
+from msg_schemas.wire import decode_perturbation, decode_target
 
 SHORT = ["--timeout", "2"]  # 2 s trials (they time out during the pick): the recording, not the task, is tested
 
 
 def demos(*args: str, **kwargs) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "facet0_ros.cli", "demos", "record", *args], capture_output=True,
-                          text=True, timeout=600, **kwargs)
+    return subprocess.run([sys.executable, "-m", "facet0_ros.commands.cli", "demos", "record", *args],
+                          capture_output=True, text=True, timeout=600, **kwargs)
 
 
 def bags(folder: Path) -> dict[str, EpisodeOutcome]:
@@ -164,7 +164,7 @@ def test_a_rerun_resumes_and_an_interrupted_recording_leaves_only_complete_bags(
     # Ctrl-C mid-recording: exit 130, every bag under a final name is complete, nothing unfinished is left
     # SIGINT as a terminal delivers it: a suite started in the background (`cmd &` in a script) runs with
     # SIGINT ignored, and a child would inherit that and never see the Ctrl-C this test sends
-    process = subprocess.Popen([sys.executable, "-m", "facet0_ros.cli", "demos", "record", "--task", "disk",
+    process = subprocess.Popen([sys.executable, "-m", "facet0_ros.commands.cli", "demos", "record", "--task", "disk",
                                 "--episodes", "40", "--batch", "1", *SHORT, "-o", str(tmp_path)],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))

@@ -27,10 +27,10 @@ from facet0_ros.demos.intervention import (
     off_axis_force,
 )
 from facet0_ros.demos.record import EpisodeOutcome
-from facet0_ros.messages import to_msg
-from facet0_ros.share import params_dir
-from facet0_ros.wire import Intervention, decode_intervention, encode_intervention
+from facet0_ros.plumbing.messages import to_msg
 from facet0_sim.tasks import TASKS
+from msg_schemas.share import params_dir
+from msg_schemas.wire import Intervention, decode_intervention, encode_intervention
 
 RAM = TASKS.get("ram")
 CONFIG = InterventionConfig(stall_s={g.verb: 5.0 for g in RAM.subgoals}, off_axis_fraction=0.5,
@@ -126,7 +126,7 @@ def test_intervention_marks_round_trip_and_bad_values_are_named(tmp_path: Path) 
 
 
 def _collect(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "facet0_ros.cli", "rollouts", "collect", *args],
+    return subprocess.run([sys.executable, "-m", "facet0_ros.commands.cli", "rollouts", "collect", *args],
                           capture_output=True, text=True, timeout=600)
 
 
@@ -158,8 +158,9 @@ def test_a_supervised_rollout_marks_each_intervention_in_its_bag_and_episode_jso
                            CreditConfig.load(params / "refine" / "credit.yaml"))
     inside = np.any([(ticks >= m.start_s) & (ticks < m.end_s) for m in marks], axis=0)
     assert labels.intervened.any() and np.array_equal(labels.intervened, inside)
-    table = subprocess.run([sys.executable, "-m", "facet0_ros.cli", "rollouts", "label", str(tmp_path / "rollouts"),
-                            "--params-dir", str(params)], capture_output=True, text=True, timeout=300)
+    table = subprocess.run([sys.executable, "-m", "facet0_ros.commands.cli", "rollouts", "label",
+                            str(tmp_path / "rollouts"), "--params-dir", str(params)],
+                           capture_output=True, text=True, timeout=300)
     assert table.returncode == 0, table.stderr
     row = table.stdout.splitlines()[1].split()
     assert row[:3] == ["ram", "1", "0"] and float(row[3]) == pytest.approx(labels.episode_return, abs=0.01)

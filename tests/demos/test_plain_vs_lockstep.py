@@ -25,7 +25,7 @@ from facet0_ros.bag import BagReader
 from facet0_ros.bag.cdr import typestore
 from facet0_ros.bag.check import check_bag
 from facet0_ros.demos.record import LOCKSTEP, PLAIN, EpisodePlan, record_batch
-from facet0_ros.wire import decode_subgoal, decode_target
+from msg_schemas.wire import decode_subgoal, decode_target
 
 # POSITION_M: on the machine of 2026-12-20 the two modes' RAM seed-0 targets differ by at most 1.51 mm, the same
 # with the code of the session before (ce55071), against 1.5 mm before: the bound allows 2 mm

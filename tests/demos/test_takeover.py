@@ -14,15 +14,15 @@ from facet0_policy.interface import VIEWS, PolicyObservation
 from facet0_ros.bag import BagReader
 from facet0_ros.demos.record import EpisodeOutcome
 from facet0_ros.demos.takeover import MARK_MARGIN_S, TakeoverBackend, TakeoverConfig, TakeoverSchedule
-from facet0_ros.wire import decode_perturbation
 from facet0_sim.tasks import TASKS
+from msg_schemas.wire import decode_perturbation
 
 STEP_S = 0.05  # the refinement slot's decision period
 
 
 def demos(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "facet0_ros.cli", "demos", "record", *args], capture_output=True,
-                          text=True, timeout=600)
+    return subprocess.run([sys.executable, "-m", "facet0_ros.commands.cli", "demos", "record", *args],
+                          capture_output=True, text=True, timeout=600)
 
 
 def _drive(schedule: TakeoverSchedule, task: str, seed: int) -> list[tuple[float, int, bool, object]]:

@@ -60,7 +60,7 @@ def test_a_wheel_installed_into_a_fresh_venv_runs_a_lockstep_trial_from_another_
     # The message definitions (share/*/msg) are this environment's, as the dependencies are.
     env = {**{k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "ROS_DOMAIN_ID")},
            "AMENT_PREFIX_PATH": sys.prefix}
-    where = subprocess.run([str(python), "-c", "import facet0_ros, facet0_ros.share as s; "
+    where = subprocess.run([str(python), "-c", "import facet0_ros, msg_schemas.share as s; "
                             "print(facet0_ros.__file__); print(s.params_dir()); print(s.contract_path())"],
                            cwd=elsewhere, env=env, check=True, capture_output=True, text=True).stdout.split()
     venv = str(tmp_path / "venv")

@@ -11,7 +11,7 @@ from facet0_policy.data.build import BuildOptions, build_dataset
 from facet0_policy.data.config import SampleConfig
 from facet0_policy.data.loader import SampleDataset
 from facet0_policy.data.sampling import cut_episode, sample_window
-from facet0_ros.run import RunOptions, run
+from facet0_ros.commands.run import RunOptions, run
 
 
 @pytest.mark.slow

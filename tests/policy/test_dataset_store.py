@@ -121,7 +121,7 @@ def test_the_split_is_fixed_by_the_episode_id():
 
 def test_the_dataset_commands_build_report_and_plot(tmp_path, bags):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
-    command = [sys.executable, "-m", "facet0_ros.cli", "dataset"]
+    command = [sys.executable, "-m", "facet0_ros.commands.cli", "dataset"]
     built = subprocess.run([*command, "build", str(bags[0].parent), "-o", str(tmp_path / "ds"), "--no-progress"],
                            capture_output=True, text=True, env=env, timeout=120)
     assert built.returncode == 0, built.stderr

@@ -34,8 +34,8 @@ from facet0_policy.interface import (
     data_ticks,
     elapsed_rows,
 )
-from facet0_ros.contract import load_contract
 from facet0_ros.policy_backend import SCRIPTED
+from msg_schemas.contract import load_contract
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -25,8 +25,8 @@ from facet0_policy.presets import (
     resolve_checkpoint,
     resolve_policy,
 )
+from facet0_ros.commands.tooling import format_rate, policy_from_args, wilson_interval
 from facet0_ros.config.cell import CellParams
-from facet0_ros.tooling import format_rate, policy_from_args, wilson_interval
 from facet0_sim.tasks import TASKS
 
 REPO = Path(__file__).resolve().parents[2]
@@ -226,6 +226,6 @@ def test_resolved_policies_are_frozen() -> None:
 
 def test_the_refined_presets_run_at_the_guidance_scale_their_update_trained_for() -> None:
     from facet0_policy.refine.update import UpdateConfig  # noqa: PLC0415 (the refinement configs: this test only)
-    from facet0_ros.share import params_dir  # noqa: PLC0415 (as above)
+    from msg_schemas.share import params_dir  # noqa: PLC0415 (as above)
 
     assert UpdateConfig.load(params_dir() / "refine" / "update.yaml").guidance_scale == presets.RL_GUIDANCE_SCALE

@@ -19,7 +19,7 @@ from facet0_policy.data.loader import SampleDataset
 from facet0_policy.train.config import TrainConfig
 from facet0_policy.train.data import ModelSamples, StateNoise, clip_rows, mixture_weights, sample_tiers
 from facet0_policy.train.trainer import LOG_FILE, Trainer, branches, learning_rate
-from facet0_ros.cli import main as facet0
+from facet0_ros.commands.cli import main as facet0
 
 
 @pytest.fixture(scope="module")

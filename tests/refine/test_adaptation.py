@@ -16,9 +16,9 @@ from facet0_policy.adapt.train import AdaptedActor, load_learner, train_actor, t
 from facet0_policy.checkpoint import load_checkpoint
 from facet0_policy.data.loader import SampleDataset
 from facet0_policy.interface import BackendConfig, MissingInput, PolicyObservation, data_ticks, make_backend
-from facet0_ros.cli import main as facet0
-from facet0_ros.share import params_dir
+from facet0_ros.commands.cli import main as facet0
 from facet0_sim.tasks import TASKS
+from msg_schemas.share import params_dir
 
 CONFIG = LocalActorConfig(**TINY_ACTOR_FIELDS)
 

@@ -20,7 +20,7 @@ from facet0_policy.adapt.actor import (
 from facet0_policy.adapt.td3 import LocalAdaptation, trained_fraction
 from facet0_policy.checkpoint import load_checkpoint
 from facet0_policy.presets import checkpoints_dir
-from facet0_ros.share import params_dir
+from msg_schemas.share import params_dir
 
 SMALL = LocalActorConfig(representation_width=8, facet_width=4, embedding_width=16, hidden=32, critic_hidden=64,
                          lr=1e-3)

@@ -26,8 +26,8 @@ from facet0_policy.refine.update import UpdateConfig, sample_labels
 from facet0_policy.refine.value import CriticTrainConfig, critic_loss, tensors
 from facet0_policy.train.data import SampleLabels
 from facet0_policy.train.trainer import Trainer
-from facet0_ros.cli import main as facet0
-from facet0_ros.share import params_dir
+from facet0_ros.commands.cli import main as facet0
+from msg_schemas.share import params_dir
 
 REFINE_PARAMS = params_dir() / "refine"
 

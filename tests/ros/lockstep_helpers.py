@@ -5,8 +5,8 @@ from typing import Any, Callable
 
 from std_srvs.srv import Trigger
 
-from facet0_ros import topics
 from facet0_ros.lockstep import LockstepCell, sim_time_node
+from facet0_ros.plumbing import topics
 
 
 def probe(holder: dict, name: str = "probe") -> Callable[[Any], Any]:

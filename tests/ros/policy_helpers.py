@@ -8,7 +8,6 @@ import numpy as np
 from rosgraph_msgs.msg import Clock
 
 from facet0_ros.lockstep import spin_until_idle
-from facet0_ros.messages import to_msg
 from facet0_ros.observation import (
     VIEWS,
     GripperToOpening,
@@ -18,10 +17,11 @@ from facet0_ros.observation import (
     WrenchToArray,
     time_msg,
 )
-from facet0_ros.wire import ExpertView, SubgoalCommand, encode_chunk, encode_expert_view
-from facet0_ros.wire.camera import image_topic
+from facet0_ros.plumbing.messages import to_msg
 from facet0_sim.expert import ExpertObservation
 from facet0_sim.tasks import TASKS
+from msg_schemas.wire import ExpertView, SubgoalCommand, encode_chunk, encode_expert_view
+from msg_schemas.wire.camera import image_topic
 
 FLIP = np.diag([1.0, -1.0, -1.0])  # tool z pointing down
 SLOT = (np.array([0.5, 0.07, 0.06]), FLIP)

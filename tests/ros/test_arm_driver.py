@@ -9,19 +9,19 @@ import pytest
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, Float64MultiArray
 
-from facet0_ros.contract import load_contract
-from facet0_ros.message_guard import rejection_log
+from facet0_ros.commands.run import TrialClient
 from facet0_ros.nodes.arm_driver_node import (
     ArmDriverConfig,
     ArmDriverCore,
     ArmDriverNode,
     CommandRejected,
 )
-from facet0_ros.run import TrialClient
+from facet0_ros.plumbing.message_guard import rejection_log
 from facet0_sim.devices.inprocess import in_process_devices
 from facet0_sim.devices.shm.clients import attach_cell_devices
 from facet0_sim.devices.shm.server import ShmCellServer
 from facet0_sim.robot import ARM_TORQUE_LIMITS, ArmKinematics
+from msg_schemas.contract import load_contract
 
 KINEMATICS = ArmKinematics.from_mjcf()
 

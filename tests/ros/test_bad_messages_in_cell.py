@@ -10,9 +10,9 @@ from lockstep_helpers import probe, start_trial
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from facet0_ros import topics
 from facet0_ros.lockstep import LockstepCell, LockstepConfig
-from facet0_ros.message_guard import rejection_log
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.message_guard import rejection_log
 
 
 def nan_wrench(frame: str = "ft_sensor") -> WrenchStamped:

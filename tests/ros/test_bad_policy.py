@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from lockstep_helpers import start_trial
 
-from facet0_ros import topics
 from facet0_ros.config.cell import CellParams
 from facet0_ros.lockstep import LockstepCell, LockstepConfig, sim_time_node
-from facet0_ros.messages import to_msg
-from facet0_ros.wire import decode_target, encode_chunk
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.messages import to_msg
+from msg_schemas.wire import decode_target, encode_chunk
 
 HORIZON = 50
 

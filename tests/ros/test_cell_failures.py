@@ -14,16 +14,16 @@ import pytest
 import yaml
 
 from facet0_ros.bag.reader import BagReader
-from facet0_ros.lifecycle import attach_with_retry
-from facet0_ros.run import (
+from facet0_ros.commands.run import (
     CellFailure,
     RunOptions,
     realtime_description,
     run_realtime,
 )
-from facet0_ros.share import params_dir
+from facet0_ros.plumbing.lifecycle import attach_with_retry
+from msg_schemas.share import params_dir
 
-FACET0 = [sys.executable, "-m", "facet0_ros.cli"]
+FACET0 = [sys.executable, "-m", "facet0_ros.commands.cli"]
 
 
 def _children(pid: int) -> list[int]:

@@ -8,13 +8,13 @@ from lockstep_helpers import start_trial
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from facet0_ros import topics
 from facet0_ros.bag.reader import BagReader
 from facet0_ros.bag.recorder import Recorder
 from facet0_ros.lockstep import LockstepCell, LockstepConfig, sim_time_node
-from facet0_ros.messages import to_msg
 from facet0_ros.nodes.safety_operator_node import measured_state
-from facet0_ros.wire import decode_stop_state, encode_chunk, encode_target
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.messages import to_msg
+from msg_schemas.wire import decode_stop_state, encode_chunk, encode_target
 
 PERIOD_S = 0.005  # the cell's control period
 SWEEP_AMPLITUDE_M = 0.04

@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 from std_srvs.srv import Trigger
 
-from facet0_ros import expert_view, topics, wire
+from facet0_ros import expert_view
 from facet0_ros.lockstep import spin_until_idle
-from facet0_ros.messages import to_msg
 from facet0_ros.nodes.cell_sim_node import (
     SCHEMA,
     CellSimConfig,
@@ -17,9 +16,12 @@ from facet0_ros.nodes.cell_sim_node import (
     CellSimNode,
     PublishGrid,
 )
-from facet0_ros.params import ParameterError
-from facet0_ros.wire import decode_judge, decode_reset_reply, decode_task_frames
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.messages import to_msg
 from facet0_sim.expert import observe
+from msg_schemas import wire
+from msg_schemas.params import ParameterError
+from msg_schemas.wire import decode_judge, decode_reset_reply, decode_task_frames
 
 
 @pytest.fixture

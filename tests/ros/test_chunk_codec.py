@@ -6,9 +6,9 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from trajectory_msgs.msg import JointTrajectory
 
-from facet0_ros.contract import load_contract
-from facet0_ros.messages import to_msg
-from facet0_ros.wire import (
+from facet0_ros.plumbing.messages import to_msg
+from msg_schemas.contract import load_contract
+from msg_schemas.wire import (
     ChunkError,
     decode_chunk,
     decode_target,

@@ -25,15 +25,15 @@ from facet0_policy.interface import (
     PolicyObservation,
     data_ticks,
 )
-from facet0_ros.contract import load_contract
 from facet0_ros.nodes.coarse_policy_node import CoarsePolicyConfig, CoarsePolicyCore, CoarsePolicyNode
 from facet0_ros.nodes.refinement_expert_node import RefinementExpertNode
-from facet0_ros.params import ParameterError, check_node_args
 from facet0_ros.policy_backend import ScriptedBackend
-from facet0_ros.wire import decode_chunk
 from facet0_sim.expert import ScriptedExpert
 from facet0_sim.fixtures import make_fixture
 from facet0_sim.tasks import TASKS
+from msg_schemas.contract import load_contract
+from msg_schemas.params import ParameterError, check_node_args
+from msg_schemas.wire import decode_chunk
 
 NODE = "coarse_policy"
 

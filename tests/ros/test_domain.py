@@ -8,7 +8,7 @@ import sys
 import pytest
 import rclpy
 
-from facet0_ros.domain import DomainBusy, choose_domain
+from facet0_ros.plumbing.domain import DomainBusy, choose_domain
 
 
 def test_the_users_domain_is_used_and_discovery_stays_on_this_host_unless_they_set_a_range():
@@ -35,8 +35,8 @@ def test_with_no_domain_set_the_run_picks_a_free_one_and_says_which():
 
 def test_a_second_run_on_the_domain_of_a_running_cell_refuses_to_start(ros, tmp_path):
     ros.add(rclpy.create_node("cell_sim", context=ros.context))
-    result = subprocess.run([sys.executable, "-m", "facet0_ros.cli", "run", "--task", "ram", "--mode", "lockstep",
-                             "--runs-dir", str(tmp_path)], capture_output=True, text=True, timeout=60,
+    result = subprocess.run([sys.executable, "-m", "facet0_ros.commands.cli", "run", "--task", "ram", "--mode",
+                             "lockstep", "--runs-dir", str(tmp_path)], capture_output=True, text=True, timeout=60,
                             env={**os.environ})
     assert result.returncode == 2
     assert f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} already has a cell on it" in result.stderr

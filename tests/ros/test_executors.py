@@ -14,8 +14,8 @@ from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from facet0_ros.executors import executor_kind, make_executor, spin
-from facet0_ros.lifecycle import apply_realtime_priority
+from facet0_ros.plumbing.executors import executor_kind, make_executor, spin
+from facet0_ros.plumbing.lifecycle import apply_realtime_priority
 
 
 def test_the_executor_kind_comes_from_the_environment_and_a_bad_one_is_named() -> None:
@@ -110,7 +110,7 @@ def test_realtime_priority_zero_keeps_the_normal_scheduler() -> None:
 
 
 def test_realtime_priority_sets_sched_fifo_or_warns_when_refused() -> None:
-    code = ("import os, sys; from facet0_ros.lifecycle import apply_realtime_priority as a; "
+    code = ("import os, sys; from facet0_ros.plumbing.lifecycle import apply_realtime_priority as a; "
             "ok = a(10, 'probe'); print(ok, os.sched_getscheduler(0) == os.SCHED_FIFO)")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     applied, fifo = result.stdout.split()
@@ -120,7 +120,8 @@ def test_realtime_priority_sets_sched_fifo_or_warns_when_refused() -> None:
 
 
 def _stop_probe(body: str) -> subprocess.CompletedProcess:
-    code = "import os, signal, time\nfrom facet0_ros.signals import stop_on_signals\nstop = stop_on_signals()\n" + body
+    code = ("import os, signal, time\nfrom facet0_ros.plumbing.signals import stop_on_signals\n"
+            "stop = stop_on_signals()\n" + body)
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
 
 
@@ -135,7 +136,7 @@ def test_the_first_stop_signal_sets_the_request_and_a_later_one_interrupts() -> 
 
 def test_a_stop_request_arms_the_shutdown_deadline_that_ends_a_hung_process() -> None:
     # A shutdown stuck where no Python handler runs still ends: SIGALRM's default action, deadline_s after the request.
-    code = ("import os, signal, time\nfrom facet0_ros.signals import stop_on_signals\n"
+    code = ("import os, signal, time\nfrom facet0_ros.plumbing.signals import stop_on_signals\n"
             "stop = stop_on_signals(deadline_s=1.0)\nos.kill(os.getpid(), signal.SIGTERM)\n"
             "print('stopping', flush=True)\ntime.sleep(30)\nprint('still here')")
     started = time.monotonic()
@@ -149,7 +150,7 @@ def test_a_burst_of_stop_signals_is_one_request_and_never_deadlocks() -> None:
     # exits. A handler taking a lock (threading.Event.set) deadlocked on the second signal arriving inside the
     # first; a node's main thread stayed stuck in it after its launcher was gone.
     child = subprocess.Popen(
-        [sys.executable, "-c", "import time\nfrom facet0_ros.signals import stop_on_signals\n"
+        [sys.executable, "-c", "import time\nfrom facet0_ros.plumbing.signals import stop_on_signals\n"
          "stop = stop_on_signals()\nprint('ready', flush=True)\n"
          "while not stop.is_set():\n    time.sleep(0.0001)\n"
          "time.sleep(0.2)\nprint('stopped', flush=True)"],
@@ -171,7 +172,7 @@ _SLOW_CALLBACK_NODE = """
 import sys, time
 import rclpy
 from std_msgs.msg import Float64
-from facet0_ros.lifecycle import run_node
+from facet0_ros.plumbing.lifecycle import run_node
 from facet0_ros.nodes.task_supervisor_node import SCHEMA
 
 def build():

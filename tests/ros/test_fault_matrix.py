@@ -11,9 +11,9 @@ from lockstep_helpers import start_trial
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
-from facet0_ros import topics
 from facet0_ros.lockstep import LockstepCell, LockstepConfig, sim_time_node, spin_until_idle
-from facet0_ros.wire import STOP_FT_FAULT, decode_stop_state, decode_subgoal, decode_trial_record
+from facet0_ros.plumbing import topics
+from msg_schemas.wire import STOP_FT_FAULT, decode_stop_state, decode_subgoal, decode_trial_record
 
 PLACE, PRESS = 3, 4  # the RAM chain: pick, hold, align, place, press
 WINDOW_S = 1.2  # each fault's window: long enough to hold a 1 Hz /diagnostics publication

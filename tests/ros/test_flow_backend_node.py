@@ -16,7 +16,7 @@ from facet0_policy.interface import BackendConfig, make_backend
 from facet0_ros.nodes.coarse_policy_node import CoarsePolicyNode
 from facet0_ros.nodes.refinement_expert_node import RefinementExpertNode
 from facet0_ros.observation import stamp_seconds
-from facet0_ros.wire import decode_chunk
+from msg_schemas.wire import decode_chunk
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from std_srvs.srv import Trigger
 
-from facet0_ros import topics
 from facet0_ros.nodes.arm_driver_node import ArmDriverNode
 from facet0_ros.nodes.ft_driver_node import (
     SCHEMA,
@@ -17,10 +16,11 @@ from facet0_ros.nodes.ft_driver_node import (
     FTDriverCore,
     FTDriverNode,
 )
-from facet0_ros.params import config_from_values, load_params_file
+from facet0_ros.plumbing import topics
 from facet0_sim.devices.inprocess import in_process_devices
 from facet0_sim.devices.interfaces import WrenchSample
 from facet0_sim.robot import HOME_POSTURE, ArmKinematics
+from msg_schemas.params import config_from_values, load_params_file
 
 KINEMATICS = ArmKinematics.from_mjcf()
 PARAMS = load_params_file(Path(__file__).resolve().parents[2] / "params" / "ft_driver.yaml", "ft_driver")

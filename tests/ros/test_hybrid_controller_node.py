@@ -11,16 +11,16 @@ from sensor_msgs.msg import JointState
 
 from facet0_ros.control.hybrid_controller import ControlMode, HybridController
 from facet0_ros.control.interpolation import SetpointInterpolator, tcp_state
-from facet0_ros.messages import to_msg
 from facet0_ros.nodes.hybrid_controller_node import (
     ControllerLoop,
     HybridControllerNode,
     HybridControllerNodeConfig,
 )
-from facet0_ros.params import ParameterError
-from facet0_ros.wire import StopState, encode_stop_state
+from facet0_ros.plumbing.messages import to_msg
 from facet0_sim.robot import HOME_POSTURE, ArmKinematics
 from facet0_sim.tasks import TASKS
+from msg_schemas.params import ParameterError
+from msg_schemas.wire import StopState, encode_stop_state
 
 # press: task-frame z (pointing down, into the slot) force-regulated at 45 N
 PRESS = ControlMode.from_subgoal(TASKS.get("ram").subgoals[4], np.diag([1.0, -1.0, -1.0]))

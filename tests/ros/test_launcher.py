@@ -94,7 +94,7 @@ def test_two_nodes_log_with_prefix_and_stop_on_sigint_without_orphans(tmp_path: 
     path = write_description(tmp_path, [tiny_spec(tmp_path, "alpha"), tiny_spec(tmp_path, "beta")])
     log = tmp_path / "launcher.log"
     with open(log, "w") as stream:
-        launcher = subprocess.Popen([sys.executable, "-m", "facet0_ros.cli", "launch", str(path)],
+        launcher = subprocess.Popen([sys.executable, "-m", "facet0_ros.commands.cli", "launch", str(path)],
                                     stdout=stream, stderr=subprocess.STDOUT)
     try:
         assert wait_for(lambda: "tick from alpha" in log.read_text() and "tick from beta" in log.read_text())

@@ -8,7 +8,7 @@ from policy_helpers import SIM_TIME, PolicyInputs
 from tiny_policy import IMAGE_SIZE, tiny_adapted_actor
 
 from facet0_ros.nodes.refinement_expert_node import REFINEMENT_VIEW, RefinementExpertNode, refinement_views
-from facet0_ros.wire import decode_chunk
+from msg_schemas.wire import decode_chunk
 
 
 @pytest.fixture(scope="module")

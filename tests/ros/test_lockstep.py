@@ -9,14 +9,15 @@ from lockstep_helpers import probe, start_trial
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, Float64MultiArray
 
-from facet0_ros import expert_view, topics
+from facet0_ros import expert_view
 from facet0_ros.lockstep import LockstepCell, LockstepConfig, sim_time_node, spin_until_idle
-from facet0_ros.messages import to_msg
 from facet0_ros.nodes.hybrid_controller_node import HybridControllerNode
-from facet0_ros.wire import decode_expert_view, decode_subgoal, decode_trial_record, encode_chunk
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.messages import to_msg
 from facet0_sim.expert import ScriptedExpert
 from facet0_sim.fixtures import make_fixture
 from facet0_sim.robot import GRIPPER_MAX_WIDTH
+from msg_schemas.wire import decode_expert_view, decode_subgoal, decode_trial_record, encode_chunk
 
 
 def test_spin_until_idle_runs_a_whole_chain_of_callbacks(ros):

@@ -9,17 +9,17 @@ from geometry_msgs.msg import PoseStamped, WrenchStamped
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
-from facet0_ros.contract import load_contract
-from facet0_ros.diagnostics import DIAGNOSTICS_TOPIC
-from facet0_ros.message_guard import (
+from facet0_ros.nodes.hybrid_controller_node import HybridControllerNode
+from facet0_ros.nodes.safety_operator_node import SafetyOperatorNode
+from facet0_ros.plumbing.diagnostics import DIAGNOSTICS_TOPIC
+from facet0_ros.plumbing.message_guard import (
     MessageRejected,
     check_message,
     guard,
     rejection_log,
 )
-from facet0_ros.nodes.hybrid_controller_node import HybridControllerNode
-from facet0_ros.nodes.safety_operator_node import SafetyOperatorNode
 from facet0_sim.robot import HOME_POSTURE
+from msg_schemas.contract import load_contract
 
 JOINTS = [f"joint{i}" for i in range(1, 8)]
 

@@ -8,7 +8,6 @@ import pinocchio as pin
 import pytest
 from policy_helpers import command
 
-from facet0_ros.messages import to_msg
 from facet0_ros.observation import (
     GripperToOpening,
     ImageToArray,
@@ -22,9 +21,10 @@ from facet0_ros.observation import (
     data_ticks,
     kinematic_state,
 )
-from facet0_ros.wire import ExpertView, encode_expert_view
+from facet0_ros.plumbing.messages import to_msg
 from facet0_sim.robot import GRIPPER_MAX_WIDTH
 from facet0_sim.tasks import TASKS
+from msg_schemas.wire import ExpertView, encode_expert_view
 
 RATE = 15.0
 FLIP = np.diag([1.0, -1.0, -1.0])  # tool z pointing down

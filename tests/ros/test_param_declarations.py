@@ -13,7 +13,8 @@ from facet0_ros.config.cell import CellParams
 from facet0_ros.config.cli import generate, rendered_files
 from facet0_ros.launch.launcher import load_cell_description
 from facet0_ros.lockstep import LockstepCell, LockstepConfig
-from facet0_ros.params import (
+from facet0_sim.cell import CHASSIS_PLATE_HALF_SIZE, Cell
+from msg_schemas.params import (
     ParameterError,
     check_config,
     check_node_args,
@@ -21,8 +22,7 @@ from facet0_ros.params import (
     param,
     schema_of,
 )
-from facet0_ros.share import params_dir
-from facet0_sim.cell import CHASSIS_PLATE_HALF_SIZE, Cell
+from msg_schemas.share import params_dir
 
 RUN_OPTIONS = {"cell_sim": ("task", "mode", "base_seed"), "task_supervisor": ("task", "trial_timeout_s"),
                "coarse_policy": ("task", "backend"), "refinement_expert": ("task", "backend")}

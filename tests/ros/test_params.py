@@ -13,7 +13,8 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 
 from facet0_ros.nodes import arm_driver_node as arm_driver
-from facet0_ros.params import (
+from facet0_ros.plumbing.ros_params import LiveConfig, declare_parameters
+from msg_schemas.params import (
     ParameterError,
     ParamSchema,
     ParamSpec,
@@ -21,7 +22,6 @@ from facet0_ros.params import (
     config_from_values,
     load_params_file,
 )
-from facet0_ros.ros_params import LiveConfig, declare_parameters
 
 SCHEMA = ParamSchema(
     "loop_node",

@@ -18,13 +18,13 @@ from facet0_policy.interface import (
     default_backends,
     make_backend,
 )
-from facet0_ros.contract import load_contract
-from facet0_ros.messages import to_msg
+from facet0_ros.plumbing.messages import to_msg
 from facet0_ros.policy_backend import SCRIPTED, ScriptedBackend, TimedBackend
-from facet0_ros.wire import decode_chunk, encode_chunk
 from facet0_sim.expert import ExpertObservation, ScriptedExpert
 from facet0_sim.fixtures import make_fixture
 from facet0_sim.tasks import TASKS
+from msg_schemas.contract import load_contract
+from msg_schemas.wire import decode_chunk, encode_chunk
 
 FLIP = np.diag([1.0, -1.0, -1.0])  # z down
 SLOT = (np.array([0.5, 0.07, 0.06]), FLIP)

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 from lockstep_helpers import probe, start_trial
 
-from facet0_ros import topics
 from facet0_ros.lockstep import LockstepCell, LockstepConfig
 from facet0_ros.observation import stamp_seconds
-from facet0_ros.wire import decode_target
+from facet0_ros.plumbing import topics
+from msg_schemas.wire import decode_target
 
 ROW_PERIOD_S = 1.0 / 15.0
 HORIZON = 50

@@ -13,20 +13,20 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 
-from facet0_ros import topics
 from facet0_ros.bag.check import check_bag
 from facet0_ros.bag.recorder import Recorder
-from facet0_ros.contract import load_contract
-from facet0_ros.launch.launcher import Launcher, load_cell_description
-from facet0_ros.run import (
+from facet0_ros.commands.run import (
     RunOptions,
     TrialClient,
     realtime_description,
     release_stop,
     start_trial,
 )
-from facet0_ros.share import params_dir
-from facet0_ros.wire import decode_judge, decode_subgoal
+from facet0_ros.launch.launcher import Launcher, load_cell_description
+from facet0_ros.plumbing import topics
+from msg_schemas.contract import load_contract
+from msg_schemas.share import params_dir
+from msg_schemas.wire import decode_judge, decode_subgoal
 
 # Topics that only appear with events (trial start, interventions), only in lockstep or only in recovery demos.
 _EVENT_OR_LOCKSTEP = {"/clock", "/safety/events", "/task/trial", "/task/instruction", "/task/subgoal",

@@ -9,15 +9,15 @@ from policy_helpers import SIM_TIME, PolicyInputs, RamScene, latest_status, stat
 
 from facet0_policy.interface import VIEWS, BackendConfig, PolicyObservation, advance_chunk, data_ticks
 from facet0_policy.passthrough import PassThroughBackend
-from facet0_ros.contract import load_contract
-from facet0_ros.messages import to_msg
 from facet0_ros.nodes.refinement_expert_node import RefinementConfig, RefinementCore, RefinementExpertNode, StampedChunk
 from facet0_ros.observation import stamp_seconds, time_msg
+from facet0_ros.plumbing.messages import to_msg
 from facet0_ros.policy_backend import ScriptedBackend
-from facet0_ros.wire import decode_chunk, encode_chunk
 from facet0_sim.expert import ScriptedExpert
 from facet0_sim.fixtures import make_fixture
 from facet0_sim.tasks import TASKS
+from msg_schemas.contract import load_contract
+from msg_schemas.wire import decode_chunk, encode_chunk
 
 NODE = "refinement_expert"
 PERIOD = load_contract().chunk_layout.row_period_s

@@ -13,8 +13,7 @@ import yaml
 
 from facet0_policy import presets
 from facet0_policy.presets import resolve_policy
-from facet0_ros.launch.launcher import load_cell_description
-from facet0_ros.run import (
+from facet0_ros.commands.run import (
     CellFailure,
     ControllerFigures,
     RunOptions,
@@ -28,8 +27,9 @@ from facet0_ros.run import (
     results_summary,
     run,
 )
-from facet0_ros.share import params_dir
-from facet0_ros.wire import INSTRUCTION, SubgoalResult, SubgoalStats, TrialMetrics, TrialRecord
+from facet0_ros.launch.launcher import load_cell_description
+from msg_schemas.share import params_dir
+from msg_schemas.wire import INSTRUCTION, SubgoalResult, SubgoalStats, TrialMetrics, TrialRecord
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -41,7 +41,7 @@ from facet0_ros.wire import INSTRUCTION, SubgoalResult, SubgoalStats, TrialMetri
     (["--task", "ram", "--policy", "scripted", "--checkpoint", "/"], "'scripted' takes no checkpoint"),
 ])
 def test_bad_options_exit_non_zero_naming_the_option(argv, message):
-    result = subprocess.run([sys.executable, "-m", "facet0_ros.run", *argv], capture_output=True, text=True,
+    result = subprocess.run([sys.executable, "-m", "facet0_ros.commands.run", *argv], capture_output=True, text=True,
                             timeout=60)
     assert result.returncode == 2
     assert __import__("re").search(message, result.stderr), result.stderr

@@ -9,17 +9,18 @@ import pytest
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from sensor_msgs.msg import JointState
 
-from facet0_ros import topics
-from facet0_ros.messages import to_msg
 from facet0_ros.nodes.safety_operator_node import (
     ChunkExecutor,
     SafetyOperatorNode,
     SafetyOperatorNodeConfig,
     measured_state,
 )
-from facet0_ros.params import ParameterError
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.messages import to_msg
 from facet0_ros.safety.safety_operator import SafetyConfig, SafetyOperator
-from facet0_ros.wire import (
+from facet0_sim.tasks import TASKS
+from msg_schemas.params import ParameterError
+from msg_schemas.wire import (
     STOP_FT_FAULT,
     SubgoalCommand,
     decode_stop_state,
@@ -27,7 +28,6 @@ from facet0_ros.wire import (
     encode_chunk,
     encode_subgoal,
 )
-from facet0_sim.tasks import TASKS
 
 ROW = 1.0 / 15.0
 TCP = np.array([0.5, 0.0, 0.3])

@@ -7,18 +7,19 @@ import numpy as np
 import pytest
 from std_srvs.srv import Trigger
 
-from facet0_ros import topics
 from facet0_ros.control.hybrid_controller import ControlMode
 from facet0_ros.lockstep import spin_until_idle
-from facet0_ros.messages import to_msg
 from facet0_ros.nodes.cell_sim_node import CellSimNode
 from facet0_ros.nodes.task_supervisor_node import (
     TaskSupervisorConfig,
     TaskSupervisorCore,
     TaskSupervisorNode,
 )
-from facet0_ros.params import ParameterError
-from facet0_ros.wire import (
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.messages import to_msg
+from facet0_sim.tasks import TASKS
+from msg_schemas.params import ParameterError
+from msg_schemas.wire import (
     STOP_FT_FAULT,
     JudgeVerdict,
     StopState,
@@ -34,7 +35,6 @@ from facet0_ros.wire import (
     encode_subgoal,
     encode_trial_event,
 )
-from facet0_sim.tasks import TASKS
 
 YAW = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([1.0, -1.0, -1.0])
 

@@ -9,10 +9,10 @@ from rclpy.lifecycle import LifecycleNode, LifecyclePublisher
 from rclpy.qos import DurabilityPolicy
 from std_msgs.msg import String
 
-from facet0_ros import topics
-from facet0_ros.contract import load_contract
-from facet0_ros.diagnostics import DiagnosticsPublisher, RateMonitor
-from facet0_ros.qos import profile
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.diagnostics import DiagnosticsPublisher, RateMonitor
+from facet0_ros.plumbing.qos import profile
+from msg_schemas.contract import load_contract
 
 CONTRACT = load_contract()
 

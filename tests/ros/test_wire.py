@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
-from facet0_ros import wire
-from facet0_ros.messages import to_msg
+from facet0_ros.plumbing.messages import to_msg
 from facet0_sim.tasks import TASKS
+from msg_schemas import wire
 
 YAW = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]) @ np.diag([1.0, -1.0, -1.0])
 FLIP = np.diag([1.0, -1.0, -1.0])
@@ -181,8 +181,8 @@ def heavy():
     return sorted({m.split('.')[0] for m in sys.modules} & set(%r))
 import facet0_sim.tasks.spec
 before = heavy()  # what SubGoal's own package loads (facet0_sim's business, not the wire layer's)
-import facet0_ros.wire, facet0_ros.contract
-facet0_ros.contract.load_contract().chunk_layout
+import msg_schemas.wire, msg_schemas.contract
+msg_schemas.contract.load_contract().chunk_layout
 print(json.dumps({"before": before, "after": heavy()}))
 """
 
@@ -193,7 +193,7 @@ def test_importing_the_wire_layer_and_the_contract_loads_no_ros_mujoco_or_torch(
     )
     loaded = json.loads(out.stdout.strip().splitlines()[-1])
     added = sorted(set(loaded["after"]) - set(loaded["before"]))
-    assert added == [], f"facet0_ros.wire / facet0_ros.contract load {added}"
+    assert added == [], f"msg_schemas.wire / msg_schemas.contract load {added}"
     if loaded["before"]:
         pytest.xfail(f"facet0_sim.tasks.spec (SubGoal) loads {loaded['before']} through the facet0_sim.tasks package")
     assert loaded["after"] == []

@@ -10,7 +10,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from std_msgs.msg import String
 
-from facet0_ros import topics
+from facet0_ros.plumbing import topics
 from facet0_ros.topic_tools.cli import main as topic_main
 
 JUDGE_HZ = 15.0

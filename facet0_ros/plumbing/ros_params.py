@@ -1,7 +1,7 @@
 """The rclpy side of the parameter declarations: descriptors, declaring a schema on a node, live changes.
 
-:mod:`facet0_ros.params` holds the declarations and the file handling without ROS; this module
-turns a :class:`~facet0_ros.params.ParamSchema` into ``ParameterDescriptor`` declarations on a
+:mod:`msg_schemas.params` holds the declarations and the file handling without ROS; this module
+turns a :class:`~msg_schemas.params.ParamSchema` into ``ParameterDescriptor`` declarations on a
 node and keeps the node's frozen config in step with ``set_parameters``.
 """
 from __future__ import annotations
@@ -17,7 +17,7 @@ from rcl_interfaces.msg import (
 )
 from rclpy.parameter import Parameter
 
-from facet0_ros.params import (
+from msg_schemas.params import (
     ROS_RESERVED_KEYS,
     ParameterError,
     ParamSchema,

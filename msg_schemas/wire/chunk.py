@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from facet0_ros.contract import ChunkLayout, load_contract
-from facet0_ros.wire.fields import TrajectoryFields
+from msg_schemas.contract import ChunkLayout, load_contract
+from msg_schemas.wire.fields import TrajectoryFields
 
 # Tolerance on time_from_start against i * row_period_s: Duration has 1 ns resolution.
 COARSE_CHUNK = "/policy/coarse_chunk"  # coarse_policy -> refinement_expert

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from facet0_ros.wire.fields import (
+from msg_schemas.wire.fields import (
     StatusFields,
     format_value,
     parse_float,

@@ -17,8 +17,8 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Sequence
 
-from facet0_ros.cell_check import JOB_TRIALS, TaskSummary, _run_job, summarise
-from facet0_ros.tooling import ALL_TASKS, format_rate, int_in_range, task_selection
+from facet0_ros.commands.cell_check import JOB_TRIALS, TaskSummary, _run_job, summarise
+from facet0_ros.commands.tooling import ALL_TASKS, format_rate, int_in_range, task_selection
 
 MAIN_POLICIES = ("scripted", "align")
 ABLATIONS = ("align-coarse-only", "align-wrench-input", "align-action-only")
@@ -57,8 +57,8 @@ def _evaluate_job(item: tuple[str, Any]) -> tuple[str, str, list[dict]]:
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
-    from facet0_ros.tooling import USER_ERRORS, policy_from_args  # noqa: PLC0415 (resolving loads the presets)
-    from facet0_ros.workers import run_jobs  # noqa: PLC0415 (multiprocessing: only when trials run)
+    from facet0_ros.commands.tooling import USER_ERRORS, policy_from_args  # noqa: PLC0415 (resolving loads the presets)
+    from facet0_ros.commands.workers import run_jobs  # noqa: PLC0415 (multiprocessing: only when trials run)
 
     names = [n.strip() for n in args.policies.split(",") if n.strip()]
     resolved, unavailable = {}, {}

@@ -7,7 +7,7 @@ the files equal it), and :func:`check_config` the range checks the config runs o
 :func:`check_node_args` validates the ``--params-file`` files and ``-p`` overrides of a command line
 before the node exists (rclpy would silently ignore an unknown key); :func:`load_config` builds a
 node's config from a params file the same way in every mode. No ROS here: declaring the schema on
-an rclpy node is :mod:`facet0_ros.ros_params`.
+an rclpy node is :mod:`facet0_ros.plumbing.ros_params`.
 """
 from __future__ import annotations
 

@@ -34,16 +34,9 @@ from rclpy.context import Context
 from std_srvs.srv import Trigger
 
 from facet0_policy.presets import DEFAULT_POLICY, ResolvedPolicy, resolve_policy
-from facet0_ros import topics
 from facet0_ros.bag.errors import BagError
 from facet0_ros.bag.recorder import Recorder
-from facet0_ros.config.cell import policy_parameters
-from facet0_ros.contract import load_contract
-from facet0_ros.diagnostics import DEVICE_FAULT_KEY
-from facet0_ros.domain import DomainBusy, choose_domain
-from facet0_ros.launch.launcher import Launcher, NodeDeath, load_cell_description
-from facet0_ros.share import params_dir
-from facet0_ros.tooling import (
+from facet0_ros.commands.tooling import (
     USER_ERRORS,
     add_policy_arguments,
     format_rate,
@@ -51,7 +44,16 @@ from facet0_ros.tooling import (
     policy_line,
     wilson_interval,
 )
-from facet0_ros.wire import (
+from facet0_ros.config.cell import policy_parameters
+from facet0_ros.launch.launcher import Launcher, NodeDeath, load_cell_description
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.diagnostics import DEVICE_FAULT_KEY
+from facet0_ros.plumbing.domain import DomainBusy, choose_domain
+from facet0_sim.headless import use_headless_gl
+from facet0_sim.tasks import TASKS
+from msg_schemas.contract import load_contract
+from msg_schemas.share import params_dir
+from msg_schemas.wire import (
     START_SERVICE,
     STOP_RESET_SERVICE,
     STOP_STATE,
@@ -61,8 +63,6 @@ from facet0_ros.wire import (
     decode_trial_record,
     status_values,
 )
-from facet0_sim.headless import use_headless_gl
-from facet0_sim.tasks import TASKS
 
 MODES = ("realtime", "lockstep")
 DIAGNOSTICS = "/diagnostics"
@@ -479,7 +479,7 @@ def run_realtime(options: RunOptions, run_dir: Path, description: Path | None = 
     Raises:
         CellFailure: a node died, or the cell was not ready within STARTUP_TIMEOUT_S.
     """
-    from facet0_ros.executors import make_executor  # noqa: PLC0415 (rclpy executors, ~25 ms: realtime only, not --help)
+    from facet0_ros.plumbing.executors import make_executor  # noqa: PLC0415 (rclpy executors, ~25 ms: realtime only, not --help)
     from facet0_sim.devices.shm.segment import new_session_name  # noqa: PLC0415 (shared memory, ~10 ms: realtime only)
 
     cell_yaml = realtime_description(options, run_dir, description or params_dir() / "cell.yaml",

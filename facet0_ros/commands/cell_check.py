@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from facet0_policy.presets import ResolvedPolicy
-from facet0_ros.tooling import (
+from facet0_ros.commands.tooling import (
     ALL_TASKS,
     USER_ERRORS,
     add_policy_arguments,
@@ -78,7 +78,7 @@ def add_parser(subparsers: Any) -> None:
     check.add_argument("--trials-json", type=Path, metavar="FILE",
                        help="also write every trial's report (result, sub-goals, jump, latency) to FILE")
     check.set_defaults(func=run_check)
-    from facet0_ros import evaluate  # noqa: PLC0415 (its module imports this one)
+    from facet0_ros.commands import evaluate  # noqa: PLC0415 (its module imports this one)
 
     evaluate.add_parser(commands)
 
@@ -179,7 +179,7 @@ def run_trials(policy: ResolvedPolicy, tasks: Sequence[str], seeds: Sequence[int
                fixture_params: str = "") -> dict[str, list[dict]]:
     """Task -> the reports of its trials (by seed) under ``policy``, in ``jobs`` worker processes, with a progress
     line per finished batch; ``fixture_params`` a YAML of fixture overrides (an unseen part; "" for none)."""
-    from facet0_ros.workers import run_jobs  # noqa: PLC0415 (multiprocessing: only when a check runs)
+    from facet0_ros.commands.workers import run_jobs  # noqa: PLC0415 (multiprocessing: only when a check runs)
 
     seeds = tuple(seeds)
     work = [(task, seeds[i:i + JOB_TRIALS], policy, fixture_params) for task in tasks

@@ -21,8 +21,8 @@ from facet0_policy.presets import (
     require_backends,
     resolve_policy,
 )
-from facet0_ros.contract import import_message_type
 from facet0_sim.tasks import TASKS
+from msg_schemas.contract import import_message_type
 
 
 class ToolError(Exception):

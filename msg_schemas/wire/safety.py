@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from facet0_ros.wire.fields import (
+from msg_schemas.wire.fields import (
     STATUS_OK,
     StatusFields,
     format_value,

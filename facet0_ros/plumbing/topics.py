@@ -6,9 +6,9 @@ from typing import Any, Callable
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.lifecycle import LifecycleNode
 
-from facet0_ros.contract import Contract, TopicSpec, import_message_type, load_contract
-from facet0_ros.message_guard import guard
-from facet0_ros.qos import profile
+from facet0_ros.plumbing.message_guard import guard
+from facet0_ros.plumbing.qos import profile
+from msg_schemas.contract import Contract, TopicSpec, import_message_type, load_contract
 
 
 class WithoutQosEventHandlers:
@@ -65,7 +65,7 @@ def create_subscription(
     latest_only: bool = False,
 ) -> Any:
     """A subscription to ``topic_name`` with the contract's type and QoS; a message that breaks the contract,
-    or that ``callback`` raises on, is logged, counted and dropped (:mod:`facet0_ros.message_guard`).
+    or that ``callback`` raises on, is logged, counted and dropped (:mod:`facet0_ros.plumbing.message_guard`).
 
     Args:
         latest_only: keep only the newest sample in this subscription's queue (depth 1; the rest of the

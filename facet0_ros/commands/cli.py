@@ -12,16 +12,16 @@ from typing import Sequence
 
 # (group name, module providing add_parser). Add one line per group.
 COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
-    ("cell", "facet0_ros.cell_check"),
+    ("cell", "facet0_ros.commands.cell_check"),
     ("launch", "facet0_ros.launch.launcher"),
     ("bag", "facet0_ros.bag.cli"),
     ("topic", "facet0_ros.topic_tools.cli"),
-    ("run", "facet0_ros.run"),
+    ("run", "facet0_ros.commands.run"),
     ("params", "facet0_ros.config.cli"),
     ("demos", "facet0_ros.demos.cli"),
     ("rollouts", "facet0_ros.demos.rollouts"),
-    ("refine", "facet0_ros.refine"),
-    ("adapt", "facet0_ros.adapt"),
+    ("refine", "facet0_ros.commands.refine"),
+    ("adapt", "facet0_ros.commands.adapt"),
     ("dataset", "facet0_policy.data.cli"),
     ("train", "facet0_policy.train.cli"),
 )

@@ -23,7 +23,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 
-from facet0_ros.signals import StopRequest
+from facet0_ros.plumbing.signals import StopRequest
 
 EXECUTOR_ENV = "FACET0_EXECUTOR"
 EXECUTOR_KINDS = ("events", "single")

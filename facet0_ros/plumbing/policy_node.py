@@ -25,21 +25,21 @@ from facet0_policy.interface import (
     check_chunk,
     default_backends,
 )
-from facet0_ros import topics
 from facet0_ros.config.policy import PolicyNodeConfig
-from facet0_ros.contract import load_contract
-from facet0_ros.diagnostics import now_seconds
-from facet0_ros.lifecycle import DriverNode
-from facet0_ros.messages import to_msg
 from facet0_ros.observation import (
     ObservationAssembler,
     ObservationConfig,
     ObservationError,
     time_msg,
 )
-from facet0_ros.params import ParamSchema
+from facet0_ros.plumbing import topics
+from facet0_ros.plumbing.diagnostics import now_seconds
+from facet0_ros.plumbing.lifecycle import DriverNode
+from facet0_ros.plumbing.messages import to_msg
 from facet0_ros.policy_backend import TimedBackend
-from facet0_ros.wire import EXPERT_VIEW, SUBGOAL, encode_chunk
+from msg_schemas.contract import load_contract
+from msg_schemas.params import ParamSchema
+from msg_schemas.wire import EXPERT_VIEW, SUBGOAL, encode_chunk
 
 EE_POSE, GRIPPER_STATE, WRENCH = "/arm/ee_pose", "/gripper/state", "/ft/wrench"
 

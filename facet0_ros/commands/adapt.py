@@ -26,9 +26,9 @@ from typing import Any
 
 import yaml
 
+from facet0_ros.commands.tooling import format_rate, int_in_range
 from facet0_ros.demos.cli import EVALUATION_SEEDS_FROM, add_recording_arguments, learned_policy_problem, record_plans
 from facet0_ros.demos.record import PLAIN, EpisodePlan
-from facet0_ros.tooling import format_rate, int_in_range
 from facet0_sim.tasks import TASKS
 
 DEMO_SEED, ONLINE_SEED = 70_000, 75_000  # the variant's demonstrations and online episodes (below evaluation's)
@@ -105,7 +105,7 @@ def _with(args: argparse.Namespace, **changes: Any) -> argparse.Namespace:
 
 def variant_params(folder: Path, variant: Path) -> Path:
     """A copy of the shipped params folder whose cell_sim loads ``variant`` as its fixture overrides."""
-    from facet0_ros.share import params_dir  # noqa: PLC0415 (the shipped params)
+    from msg_schemas.share import params_dir  # noqa: PLC0415 (the shipped params)
 
     if not (folder / "cell_sim.yaml").is_file():
         shutil.copytree(params_dir(), folder, dirs_exist_ok=True)
@@ -127,7 +127,7 @@ def _fit(out: Path, name: str, coarse: str, args: argparse.Namespace, demonstrat
     from facet0_policy.data.build import BuildOptions, build_dataset  # noqa: PLC0415
     from facet0_policy.refine.credit import CreditConfig  # noqa: PLC0415
     from facet0_policy.refine.reward import RewardConfig  # noqa: PLC0415
-    from facet0_ros.share import params_dir  # noqa: PLC0415
+    from msg_schemas.share import params_dir  # noqa: PLC0415
 
     index = 0 if previous is None else int(previous.name.split("_")[1]) + 1
     folder = out / f"actor_{index}"
@@ -171,7 +171,7 @@ def _evaluate(policy: Any, actor: Path, args: argparse.Namespace, path: Path) ->
     from facet0_policy.adapt.td3 import trained_fraction  # noqa: PLC0415 (torch)
     from facet0_policy.adapt.train import AdaptedActor  # noqa: PLC0415
     from facet0_policy.checkpoint import load_checkpoint  # noqa: PLC0415
-    from facet0_ros.cell_check import format_table, run_trials, summarise  # noqa: PLC0415 (the cell)
+    from facet0_ros.commands.cell_check import format_table, run_trials, summarise  # noqa: PLC0415 (the cell)
 
     if path.is_file():
         return

@@ -1,4 +1,4 @@
-"""The ROS side of the wire codecs: the plain fields of :mod:`facet0_ros.wire` as rclpy messages.
+"""The ROS side of the wire codecs: the plain fields of :mod:`msg_schemas.wire` as rclpy messages.
 
 ``to_msg(encode_chunk(chunk), stamp)`` gives a ``trajectory_msgs/JointTrajectory``;
 ``to_msg(encode_subgoal(command, task))`` a ``diagnostic_msgs/DiagnosticStatus``, and so on. The
@@ -14,7 +14,7 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from facet0_ros.wire.fields import Float64ArrayFields, StatusFields, TrajectoryFields
+from msg_schemas.wire.fields import Float64ArrayFields, StatusFields, TrajectoryFields
 
 _NS = 1_000_000_000
 

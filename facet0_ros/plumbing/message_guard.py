@@ -20,7 +20,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from facet0_ros.contract import TopicSpec
+from msg_schemas.contract import TopicSpec
 
 LOG_PERIOD_S = 1.0  # at most one log line per topic in this time
 _QUATERNION_NORM_TOLERANCE = 1e-3

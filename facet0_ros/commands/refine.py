@@ -20,9 +20,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from facet0_ros.commands.tooling import format_rate, int_in_range, task_selection
 from facet0_ros.demos.cli import EVALUATION_SEEDS_FROM, add_recording_arguments, learned_policy_problem, record_plans
 from facet0_ros.demos.record import PLAIN, EpisodePlan
-from facet0_ros.tooling import format_rate, int_in_range, task_selection
 from facet0_sim.tasks import TASKS
 
 DEFAULT_SEED = 60_000  # refinement rollout seeds: above the rollouts' default (50000), below evaluation's
@@ -59,7 +59,7 @@ def add_parser(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from facet0_policy.presets import resolve_policy  # noqa: PLC0415 (the presets: only when refining)
     from facet0_policy.refine.round import RefineConfigs, configs_record, refine_round  # noqa: PLC0415 (torch)
-    from facet0_ros.share import params_dir  # noqa: PLC0415 (as above)
+    from msg_schemas.share import params_dir  # noqa: PLC0415 (as above)
 
     logging.basicConfig(level=logging.INFO, format="facet0 refine: %(message)s")
     problem = learned_policy_problem("--policy", args.policy)
@@ -103,7 +103,7 @@ def _collect(args: argparse.Namespace, index: int, folder: Path, checkpoint: Pat
 
 def _evaluate(policy: Any, args: argparse.Namespace, path: Path) -> None:
     """The refined policy's held-out trials into ``path`` (kept: a rerun does not evaluate again)."""
-    from facet0_ros.cell_check import format_table, run_trials, summarise  # noqa: PLC0415 (the cell: when evaluating)
+    from facet0_ros.commands.cell_check import format_table, run_trials, summarise  # noqa: PLC0415 (the cell: when evaluating)
 
     if path.is_file():
         return

@@ -1,6 +1,6 @@
 """Plain message fields the wire encoders return, and the text grammar of DiagnosticStatus values.
 
-An encoder returns one of these dataclasses (no ROS types); :mod:`facet0_ros.messages` turns it into
+An encoder returns one of these dataclasses (no ROS types); :mod:`facet0_ros.plumbing.messages` turns it into
 the rclpy message. A decoder reads any object with the message's fields (an rclpy message, a
 ``rosbags`` message, an ``mcap-ros2-support`` decoded object, a ``SimpleNamespace``).
 """

@@ -2,9 +2,9 @@
 message fields and decoded from any object with the message's fields (rclpy, rosbags, mcap-ros2).
 
 Light: loads numpy, yaml and the contract, never rclpy, ROS message packages, mujoco or torch.
-:mod:`facet0_ros.messages` turns the encoders' fields into rclpy messages.
+:mod:`facet0_ros.plumbing.messages` turns the encoders' fields into rclpy messages.
 """
-from facet0_ros.wire.chunk import (
+from msg_schemas.wire.chunk import (
     COARSE_CHUNK,
     REFINED_CHUNK,
     ChunkError,
@@ -13,7 +13,7 @@ from facet0_ros.wire.chunk import (
     encode_chunk,
     encode_target,
 )
-from facet0_ros.wire.demo import (
+from msg_schemas.wire.demo import (
     INTERVENTION,
     INTERVENTION_REASONS,
     PERTURBATION,
@@ -25,21 +25,21 @@ from facet0_ros.wire.demo import (
     encode_mark,
     encode_perturbation,
 )
-from facet0_ros.wire.expert import (
+from msg_schemas.wire.expert import (
     EXPERT_VIEW,
     ExpertView,
     ExpertViewError,
     decode_expert_view,
     encode_expert_view,
 )
-from facet0_ros.wire.fields import (
+from msg_schemas.wire.fields import (
     ArrayDim,
     Float64ArrayFields,
     StatusFields,
     TrajectoryFields,
     status_values,
 )
-from facet0_ros.wire.safety import (
+from msg_schemas.wire.safety import (
     STOP_FT_FAULT,
     STOP_REQUESTED,
     STOP_RESET_SERVICE,
@@ -49,7 +49,7 @@ from facet0_ros.wire.safety import (
     decode_stop_state,
     encode_stop_state,
 )
-from facet0_ros.wire.task import (
+from msg_schemas.wire.task import (
     ABORT_SERVICE,
     INSTRUCTION,
     JUDGE,

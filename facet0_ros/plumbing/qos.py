@@ -1,13 +1,13 @@
 """QoS profiles for rclpy: the contract's named profiles, rosbag2's offered-profile dicts, replay and graph QoS.
 
-Shared by the bag tools, the topic tools and :mod:`facet0_ros.topics`. rclpy is imported by the
+Shared by the bag tools, the topic tools and :mod:`facet0_ros.plumbing.topics`. rclpy is imported by the
 functions that build a profile, so the light bag reader can use the dict helpers without it.
 """
 from __future__ import annotations
 
 from typing import Any, Iterable, Mapping, Sequence
 
-from facet0_ros.contract import QosSpec
+from msg_schemas.contract import QosSpec
 
 # rmw's "infinite" duration as rosbag2 writes it: RMW_DURATION_INFINITE = INT64_MAX ns.
 INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}

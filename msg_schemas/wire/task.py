@@ -1,7 +1,7 @@
 """The ``/task/*`` and ``/sim/task_frames`` payloads (diagnostic_msgs/DiagnosticStatus) and the reset reply.
 
 Layouts in ``msg_schemas/topics.yaml``. Each payload is a typed dataclass with an ``encode_*``
-returning :class:`~facet0_ros.wire.fields.StatusFields` and a ``decode_*`` reading any object with
+returning :class:`~msg_schemas.wire.fields.StatusFields` and a ``decode_*`` reading any object with
 DiagnosticStatus's fields (``name``, ``message``, ``values[i].key`` / ``.value``); a decode raises
 ValueError naming the topic and the bad value.
 """
@@ -12,7 +12,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from facet0_ros.wire.fields import (
+from facet0_sim.tasks.spec import SubGoal
+from msg_schemas.wire.fields import (
     StatusFields,
     parse_flag,
     parse_float,
@@ -22,7 +23,6 @@ from facet0_ros.wire.fields import (
     status_fields,
     status_values,
 )
-from facet0_sim.tasks.spec import SubGoal
 
 INSTRUCTION = "/task/instruction"
 SUBGOAL = "/task/subgoal"

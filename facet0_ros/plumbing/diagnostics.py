@@ -8,11 +8,11 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from facet0_ros.message_guard import rejection_log
-from facet0_ros.topics import create_publisher
+from facet0_ros.plumbing.message_guard import rejection_log
+from facet0_ros.plumbing.topics import create_publisher
 
 DIAGNOSTICS_TOPIC = "/diagnostics"
-# The status value a node publishes while a device fault keeps it deactivated (facet0_ros.lifecycle).
+# The status value a node publishes while a device fault keeps it deactivated (facet0_ros.plumbing.lifecycle).
 DEVICE_FAULT_KEY = "device_fault"
 # Achieved rate below this fraction of the expected rate raises WARN.
 RATE_WARN_FRACTION = 0.9

@@ -23,14 +23,14 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.signals import SignalHandlerOptions
 
-from facet0_ros.diagnostics import DEVICE_FAULT_KEY, DiagnosticsPublisher, RateMonitor, now_seconds
-from facet0_ros.executors import make_executor, spin
-from facet0_ros.isolation import remote_services
-from facet0_ros.params import ParameterError, ParamSchema, check_node_args
-from facet0_ros.ros_params import LiveConfig, declare_parameters, overrides_to_parameters
-from facet0_ros.signals import stop_on_signals
-from facet0_ros.topics import WithoutQosEventHandlers
+from facet0_ros.plumbing.diagnostics import DEVICE_FAULT_KEY, DiagnosticsPublisher, RateMonitor, now_seconds
+from facet0_ros.plumbing.executors import make_executor, spin
+from facet0_ros.plumbing.isolation import remote_services
+from facet0_ros.plumbing.ros_params import LiveConfig, declare_parameters, overrides_to_parameters
+from facet0_ros.plumbing.signals import stop_on_signals
+from facet0_ros.plumbing.topics import WithoutQosEventHandlers
 from facet0_sim.devices.backends import default_device_backends
+from msg_schemas.params import ParameterError, ParamSchema, check_node_args
 
 _ATTACH_RETRY_S = 0.25
 _ATTACH_LOG_PERIOD_S = 2.0

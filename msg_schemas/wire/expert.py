@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from facet0_ros.wire.fields import ArrayDim, Float64ArrayFields
+from msg_schemas.wire.fields import ArrayDim, Float64ArrayFields
 
 Pose = tuple[np.ndarray, np.ndarray]  # (p (3,) m, R (3, 3)) in the base frame
 POSE_VALUES = 12  # p (3,) + R (3, 3) row-major

@@ -1,7 +1,7 @@
 """The topic contract (``msg_schemas/topics.yaml``) as typed, validated records (light: yaml only).
 
 Nodes, the recorder and the topic tools take topic names, types, QoS and the chunk layout from
-here, so that each lives in one place; :func:`facet0_ros.qos.profile` turns a QoS record into an
+here, so that each lives in one place; :func:`facet0_ros.plumbing.qos.profile` turns a QoS record into an
 rclpy profile.
 """
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any, Mapping
 
 import yaml
 
-from facet0_ros.share import contract_path
+from msg_schemas.share import contract_path
 
 _RELIABILITY = ("reliable", "best_effort")
 _DURABILITY = ("volatile", "transient_local")

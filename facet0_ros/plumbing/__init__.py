@@ -1,0 +1,1 @@
+"""What every node shares: endpoints, QoS, messages, guards, diagnostics, lifecycle, parameters, executors."""
