@@ -8,7 +8,8 @@ import numpy as np
 
 from bench.timing import time_us
 from facet0_policy.interface import BackendConfig
-from facet0_ros.nodes.refinement_expert_node import RefinementConfig, RefinementCore, StampedChunk
+from facet0_ros.cores.refinement_expert import RefinementCore, StampedChunk
+from facet0_ros.nodes.refinement_expert_node import RefinementConfig
 from facet0_ros.observation import (
     VIEWS,
     GripperToOpening,

@@ -28,19 +28,19 @@ import numpy as np
 from facet0_policy.interface import BackendRegistry, default_backends
 from facet0_ros.config.cell import CellParams
 from facet0_ros.control.hybrid_controller import ControlMode
+from facet0_ros.cores.arm_driver import ArmDriverCore, ArmReading, reading_messages
+from facet0_ros.cores.camera_driver import CameraDriverCore, camera_info_msg, device_intrinsics, image_msg
+from facet0_ros.cores.cell_sim import CellSimCore, CellStep, PublishGrid
+from facet0_ros.cores.coarse_policy import CoarsePolicyCore
+from facet0_ros.cores.ft_driver import FTDriverCore, wrench_msg
+from facet0_ros.cores.hybrid_controller import ControllerLoop
+from facet0_ros.cores.policy import PolicyParts, build_policy, observation_config
+from facet0_ros.cores.refinement_expert import RefinementCore, StampedChunk, refinement_views
+from facet0_ros.cores.safety_operator import ChunkExecutor, events_to_msg, measured_state
+from facet0_ros.cores.task_supervisor import SupervisorActions, TaskSupervisorCore, supervisor_messages
 from facet0_ros.expert_view import view_of_fixture
-from facet0_ros.nodes.arm_driver_node import ArmDriverCore, ArmReading, reading_messages
-from facet0_ros.nodes.camera_driver_node import CameraDriverCore, camera_info_msg, device_intrinsics, image_msg
-from facet0_ros.nodes.cell_sim_node import CellSimCore, CellStep, PublishGrid
-from facet0_ros.nodes.coarse_policy_node import CoarsePolicyCore
-from facet0_ros.nodes.ft_driver_node import FTDriverCore, wrench_msg
-from facet0_ros.nodes.hybrid_controller_node import ControllerLoop
-from facet0_ros.nodes.refinement_expert_node import RefinementCore, StampedChunk, refinement_views
-from facet0_ros.nodes.safety_operator_node import ChunkExecutor, events_to_msg, measured_state
-from facet0_ros.nodes.task_supervisor_node import SupervisorActions, TaskSupervisorCore, supervisor_messages
 from facet0_ros.observation import VIEWS, time_msg
 from facet0_ros.plumbing.messages import to_msg
-from facet0_ros.plumbing.policy_node import PolicyParts, build_policy, observation_config
 from facet0_ros.safety.safety_operator import SafetyEvent, SafetyOperator
 from facet0_ros.safety.wrench_watch import WrenchWatch
 from facet0_sim.cameras import intrinsics_from_fovy

@@ -23,9 +23,10 @@ from rclpy.parameter import Parameter
 from facet0_policy.presets import ResolvedPolicy, resolve_policy
 from facet0_ros.cell_loop import LoopConfig
 from facet0_ros.config.cell import file_values, policy_parameters
+from facet0_ros.cores.cell_sim import CellStep
 from facet0_ros.nodes.arm_driver_node import ArmDriverNode
 from facet0_ros.nodes.camera_driver_node import CameraDriverNode
-from facet0_ros.nodes.cell_sim_node import CellSimNode, CellStep
+from facet0_ros.nodes.cell_sim_node import CellSimNode
 from facet0_ros.nodes.coarse_policy_node import CoarsePolicyNode
 from facet0_ros.nodes.ft_driver_node import FTDriverNode
 from facet0_ros.nodes.hybrid_controller_node import HybridControllerNode

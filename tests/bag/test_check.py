@@ -18,7 +18,7 @@ from facet0_ros.bag.check import check_bag, trailing_bytes
 from facet0_ros.bag.cli import main as bag_main
 from facet0_ros.bag.reader import BagReader
 from facet0_ros.bag.sink import MessageBag
-from facet0_ros.nodes.camera_driver_node import image_msg
+from facet0_ros.cores.camera_driver import image_msg
 from facet0_ros.plumbing.messages import to_msg
 from facet0_sim.tasks import TASKS
 from msg_schemas.contract import import_message_type, load_contract

@@ -10,12 +10,8 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, Float64MultiArray
 
 from facet0_ros.commands.run import TrialClient
-from facet0_ros.nodes.arm_driver_node import (
-    ArmDriverConfig,
-    ArmDriverCore,
-    ArmDriverNode,
-    CommandRejected,
-)
+from facet0_ros.cores.arm_driver import ArmDriverCore, CommandRejected
+from facet0_ros.nodes.arm_driver_node import ArmDriverConfig, ArmDriverNode
 from facet0_ros.plumbing.message_guard import rejection_log
 from facet0_sim.devices.inprocess import in_process_devices
 from facet0_sim.devices.shm.clients import attach_cell_devices

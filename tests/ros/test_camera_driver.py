@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from facet0_ros.nodes.camera_driver_node import CameraDriverCore, CameraDriverNode
+from facet0_ros.cores.camera_driver import CameraDriverCore
+from facet0_ros.nodes.camera_driver_node import CameraDriverNode
 from facet0_sim.cameras import intrinsics_from_fovy
 from facet0_sim.devices.inprocess import in_process_devices
 from facet0_sim.devices.interfaces import FrameSet

@@ -10,8 +10,8 @@ from std_srvs.srv import Trigger
 
 from facet0_ros.bag.reader import BagReader
 from facet0_ros.bag.recorder import Recorder
+from facet0_ros.cores.safety_operator import measured_state
 from facet0_ros.lockstep import LockstepCell, LockstepConfig, sim_time_node
-from facet0_ros.nodes.safety_operator_node import measured_state
 from facet0_ros.plumbing import topics
 from facet0_ros.plumbing.messages import to_msg
 from msg_schemas.wire import decode_stop_state, encode_chunk, encode_target

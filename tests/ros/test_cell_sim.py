@@ -8,14 +8,9 @@ import pytest
 from std_srvs.srv import Trigger
 
 from facet0_ros import expert_view
+from facet0_ros.cores.cell_sim import CellSimCore, PublishGrid
 from facet0_ros.lockstep import spin_until_idle
-from facet0_ros.nodes.cell_sim_node import (
-    SCHEMA,
-    CellSimConfig,
-    CellSimCore,
-    CellSimNode,
-    PublishGrid,
-)
+from facet0_ros.nodes.cell_sim_node import SCHEMA, CellSimConfig, CellSimNode
 from facet0_ros.plumbing import topics
 from facet0_ros.plumbing.messages import to_msg
 from facet0_sim.expert import observe

@@ -25,7 +25,8 @@ from facet0_policy.interface import (
     PolicyObservation,
     data_ticks,
 )
-from facet0_ros.nodes.coarse_policy_node import CoarsePolicyConfig, CoarsePolicyCore, CoarsePolicyNode
+from facet0_ros.cores.coarse_policy import CoarsePolicyCore
+from facet0_ros.nodes.coarse_policy_node import CoarsePolicyConfig, CoarsePolicyNode
 from facet0_ros.nodes.refinement_expert_node import RefinementExpertNode
 from facet0_ros.policy_backend import ScriptedBackend
 from facet0_sim.expert import ScriptedExpert

@@ -9,13 +9,9 @@ import numpy as np
 import pytest
 from std_srvs.srv import Trigger
 
+from facet0_ros.cores.ft_driver import FTDriverCore
 from facet0_ros.nodes.arm_driver_node import ArmDriverNode
-from facet0_ros.nodes.ft_driver_node import (
-    SCHEMA,
-    FTDriverConfig,
-    FTDriverCore,
-    FTDriverNode,
-)
+from facet0_ros.nodes.ft_driver_node import SCHEMA, FTDriverConfig, FTDriverNode
 from facet0_ros.plumbing import topics
 from facet0_sim.devices.inprocess import in_process_devices
 from facet0_sim.devices.interfaces import WrenchSample

@@ -11,11 +11,8 @@ from sensor_msgs.msg import JointState
 
 from facet0_ros.control.hybrid_controller import ControlMode, HybridController
 from facet0_ros.control.interpolation import SetpointInterpolator, tcp_state
-from facet0_ros.nodes.hybrid_controller_node import (
-    ControllerLoop,
-    HybridControllerNode,
-    HybridControllerNodeConfig,
-)
+from facet0_ros.cores.hybrid_controller import ControllerLoop
+from facet0_ros.nodes.hybrid_controller_node import HybridControllerNode, HybridControllerNodeConfig
 from facet0_ros.plumbing.messages import to_msg
 from facet0_sim.robot import HOME_POSTURE, ArmKinematics
 from facet0_sim.tasks import TASKS

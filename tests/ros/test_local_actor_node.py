@@ -7,7 +7,8 @@ import pytest
 from policy_helpers import SIM_TIME, PolicyInputs
 from tiny_policy import IMAGE_SIZE, tiny_adapted_actor
 
-from facet0_ros.nodes.refinement_expert_node import REFINEMENT_VIEW, RefinementExpertNode, refinement_views
+from facet0_ros.cores.refinement_expert import REFINEMENT_VIEW, refinement_views
+from facet0_ros.nodes.refinement_expert_node import RefinementExpertNode
 from msg_schemas.wire import decode_chunk
 
 

@@ -9,7 +9,8 @@ from policy_helpers import SIM_TIME, PolicyInputs, RamScene, latest_status, stat
 
 from facet0_policy.interface import VIEWS, BackendConfig, PolicyObservation, advance_chunk, data_ticks
 from facet0_policy.passthrough import PassThroughBackend
-from facet0_ros.nodes.refinement_expert_node import RefinementConfig, RefinementCore, RefinementExpertNode, StampedChunk
+from facet0_ros.cores.refinement_expert import RefinementCore, StampedChunk
+from facet0_ros.nodes.refinement_expert_node import RefinementConfig, RefinementExpertNode
 from facet0_ros.observation import stamp_seconds, time_msg
 from facet0_ros.plumbing.messages import to_msg
 from facet0_ros.policy_backend import ScriptedBackend

@@ -9,12 +9,8 @@ import pytest
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from sensor_msgs.msg import JointState
 
-from facet0_ros.nodes.safety_operator_node import (
-    ChunkExecutor,
-    SafetyOperatorNode,
-    SafetyOperatorNodeConfig,
-    measured_state,
-)
+from facet0_ros.cores.safety_operator import ChunkExecutor, measured_state
+from facet0_ros.nodes.safety_operator_node import SafetyOperatorNode, SafetyOperatorNodeConfig
 from facet0_ros.plumbing import topics
 from facet0_ros.plumbing.messages import to_msg
 from facet0_ros.safety.safety_operator import SafetyConfig, SafetyOperator

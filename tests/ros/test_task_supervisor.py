@@ -8,13 +8,10 @@ import pytest
 from std_srvs.srv import Trigger
 
 from facet0_ros.control.hybrid_controller import ControlMode
+from facet0_ros.cores.task_supervisor import TaskSupervisorCore
 from facet0_ros.lockstep import spin_until_idle
 from facet0_ros.nodes.cell_sim_node import CellSimNode
-from facet0_ros.nodes.task_supervisor_node import (
-    TaskSupervisorConfig,
-    TaskSupervisorCore,
-    TaskSupervisorNode,
-)
+from facet0_ros.nodes.task_supervisor_node import TaskSupervisorConfig, TaskSupervisorNode
 from facet0_ros.plumbing import topics
 from facet0_ros.plumbing.messages import to_msg
 from facet0_sim.tasks import TASKS
