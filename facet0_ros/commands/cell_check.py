@@ -52,10 +52,8 @@ class TaskSummary:
     ended: tuple[str, ...] = ()  # "seed N: reason" of each trial that did not complete
 
 
-def add_parser(subparsers: Any) -> None:
-    cell = subparsers.add_parser("cell", help="the simulated cell without ROS",
-                                 description="The simulated cell in plain Python (no ROS).")
-    commands = cell.add_subparsers(dest="cell_command", metavar="COMMAND", required=True)
+def add_parser(commands: Any) -> None:
+    """Add ``check`` to the ``facet0 cell`` commands."""
     check = commands.add_parser(
         "check", help="run a policy through safety and control on seeded trials",
         description="Run the policy (--policy: coarse slot -> refinement slot) -> safety operator -> 200 Hz "
@@ -78,9 +76,6 @@ def add_parser(subparsers: Any) -> None:
     check.add_argument("--trials-json", type=Path, metavar="FILE",
                        help="also write every trial's report (result, sub-goals, jump, latency) to FILE")
     check.set_defaults(func=run_check)
-    from facet0_ros.commands import evaluate  # noqa: PLC0415 (its module imports this one)
-
-    evaluate.add_parser(commands)
 
 
 Job = tuple[str, tuple[int, ...], ResolvedPolicy, str]  # task, seeds, policy, fixture params file ("": the task's)

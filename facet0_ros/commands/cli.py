@@ -12,7 +12,7 @@ from typing import Sequence
 
 # (group name, module providing add_parser). Add one line per group.
 COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
-    ("cell", "facet0_ros.commands.cell_check"),
+    ("cell", "facet0_ros.commands.cell"),
     ("launch", "facet0_ros.launch.launcher"),
     ("bag", "facet0_ros.bag.cli"),
     ("topic", "facet0_ros.topic_tools.cli"),
