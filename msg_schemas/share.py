@@ -2,7 +2,8 @@
 
 A source checkout (editable install, or running from the repository) uses its own top-level
 folders; a wheel installs the same files under ``<prefix>/share/facet0_cell`` (the ament share
-layout), found through ``sys.prefix``.
+layout), found through ``sys.prefix``. The topic contract is also package data of ``msg_schemas``,
+read from beside this module.
 """
 from __future__ import annotations
 
@@ -34,5 +35,5 @@ def params_dir() -> Path:
 
 
 def contract_path() -> Path:
-    """The topic contract, ``msg_schemas/topics.yaml``."""
-    return share_dir() / _MARKER
+    """The topic contract, ``msg_schemas/topics.yaml``: package data of this package, in a source tree or a wheel."""
+    return Path(__file__).resolve().with_name(_MARKER.name)
