@@ -10,15 +10,15 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ("facet0_sim", "facet0_ros", "facet0_policy")
+PACKAGES = ("msg_schemas", "facet0_sim", "facet0_ros", "facet0_policy")
 HEAVY = ("rclpy", "rosidl_runtime_py", "diagnostic_msgs", "sensor_msgs", "mujoco", "pinocchio", "torch")
 
-# Layer 1: what the learned code, the dataset tools and the nodes share.
+# Layer 1: what the learned code, the dataset tools and the nodes share (msg_schemas: all of it).
 BASE = (
     "facet0_sim.tasks", "facet0_sim.tasks.spec", "facet0_sim.tasks.layout", "facet0_sim.tasks.params",
     "facet0_sim.registry", "facet0_sim.devices.interfaces", "facet0_sim.devices.backends",
     "facet0_sim.devices.faults", "facet0_sim.gripper",
-    "msg_schemas.wire", "msg_schemas.contract", "msg_schemas.share", "msg_schemas.params",
+    "msg_schemas", "msg_schemas.wire", "msg_schemas.contract", "msg_schemas.share", "msg_schemas.params",
     "facet0_policy.interface",
 )
 BASE_MAY_IMPORT = ("numpy", "yaml", "mcap")
@@ -83,14 +83,25 @@ def test_the_sim_never_imports_ros_torch_or_the_runtime() -> None:
         t, ("rclpy", "torch", "facet0_ros", "facet0_policy"))) == []
 
 
-def test_the_learned_code_never_imports_rclpy_mujoco_or_beyond_the_base() -> None:
+def test_the_learned_code_never_imports_rclpy_mujoco_the_runtime_or_the_sim_beyond_the_base() -> None:
     def rule(module: str, target: str) -> bool:
         if not module.startswith("facet0_policy"):
             return False
-        if within(target, ("rclpy", "mujoco", "pinocchio")):
+        if within(target, ("rclpy", "mujoco", "pinocchio", "facet0_ros")):
             return True
-        return within(target, ("facet0_ros", "facet0_sim")) and not is_base(target)
+        return within(target, ("facet0_sim",)) and not is_base(target)
     assert violations(rule) == []
+
+
+def test_no_two_modules_import_each_other() -> None:
+    pairs = sorted(f"{module} <-> {target}" for module, targets in MODULES.items() for target in targets
+                   if module < target and module in MODULES.get(target, ()))
+    assert pairs == []
+
+
+def test_the_runtime_package_keeps_at_most_ten_modules_at_its_top() -> None:
+    top = sorted(path.name for path in (REPO / "facet0_ros").glob("*.py"))
+    assert len(top) <= 10, top
 
 
 def test_nodes_import_wire_and_cores_never_another_node() -> None:
@@ -107,6 +118,8 @@ def test_the_rules_see_real_imports() -> None:
     """The checks above would pass on an empty graph: make sure they read the actual source."""
     assert "msg_schemas.wire" in MODULES["facet0_ros.nodes.safety_operator_node"]
     assert "rclpy.lifecycle" in MODULES["facet0_ros.plumbing.lifecycle"]
+    assert "facet0_ros.commands.cell_check" in MODULES["facet0_ros.commands.evaluate"]
+    assert "facet0_ros.cores.safety_operator" in MODULES["facet0_ros.nodes.safety_operator_node"]
     assert within("facet0_sim.tasks.spec", BASE) and not is_base("facet0_sim.fixtures")
 
 
@@ -132,3 +145,20 @@ def test_importing_a_dataset_module_loads_no_ros_mujoco_or_pinocchio(module: str
     allowed = ("torch",) if module == "facet0_policy.data.loader" else ()
     assert [name for name in loaded if name.split(".")[0] in HEAVY and name.split(".")[0] not in allowed] == []
     assert all(m in MODULES for m in DATA)  # the static rules above read these modules too
+
+
+# Each node's pure core, and the plain-Python loop that drives them: no rclpy (ROS message packages are fine).
+CORES = tuple(sorted(m for m in MODULES if m.startswith("facet0_ros.cores."))) + ("facet0_ros.cell_loop",)
+
+
+def test_every_node_module_has_its_core() -> None:
+    nodes = {m.rsplit(".", 1)[1].removesuffix("_node") for m in MODULES if m.startswith("facet0_ros.nodes.")}
+    assert nodes - {"__init__"} <= {m.rsplit(".", 1)[1] for m in CORES}
+
+
+@pytest.mark.parametrize("module", CORES)
+def test_importing_a_core_loads_no_rclpy(module: str) -> None:
+    probe = f"import json, sys, {module}; print(json.dumps(sorted(sys.modules)))"
+    loaded = json.loads(subprocess.run([sys.executable, "-c", probe], cwd=REPO, check=True,
+                                       capture_output=True, text=True).stdout)
+    assert [name for name in loaded if within(name, ("rclpy",))] == []
