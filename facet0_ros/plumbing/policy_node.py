@@ -1,4 +1,4 @@
-"""The plumbing both policy nodes share: a lifecycle node around a policy backend, and its decisions.
+"""The plumbing both policy nodes share: a lifecycle node around a policy backend (its core: ``cores/policy.py``).
 
 :class:`PolicyNode` is a lifecycle node around a :class:`~facet0_policy.interface.Policy` chosen by
 name from the backend registry, built from a ``BackendConfig`` that carries the node's ``backend``,
