@@ -153,7 +153,7 @@ CORES = tuple(sorted(m for m in MODULES if m.startswith("facet0_ros.cores."))) +
 
 def test_every_node_module_has_its_core() -> None:
     nodes = {m.rsplit(".", 1)[1].removesuffix("_node") for m in MODULES if m.startswith("facet0_ros.nodes.")}
-    assert nodes - {"__init__"} <= {m.rsplit(".", 1)[1] for m in CORES}
+    assert nodes and nodes <= {m.rsplit(".", 1)[1] for m in CORES}
 
 
 @pytest.mark.parametrize("module", CORES)

@@ -1,4 +1,5 @@
-"""The package installs from a wheel, without the repository, and runs a lockstep trial from another folder."""
+"""The package installs from a wheel, without the repository, and runs a lockstep trial, the plain-Python cell and
+the dataset tools from another folder."""
 from __future__ import annotations
 
 import json
@@ -10,6 +11,7 @@ import sysconfig
 from pathlib import Path
 
 import pytest
+from synthetic_bags import BagSpec, write_bag
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -44,8 +46,9 @@ def _venv_on_top_of_this_one(path: Path) -> Path:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(480)  # a wheel built and a fresh venv installed: 221 s on this machine, idle, on 2026-12-20
-def test_a_wheel_installed_into_a_fresh_venv_runs_a_lockstep_trial_from_another_folder(tmp_path: Path) -> None:
+@pytest.mark.timeout(540)  # a wheel built and a fresh venv installed: 221 s on this machine, idle, on 2026-12-20
+def test_a_wheel_installed_into_a_fresh_venv_runs_the_cell_and_the_dataset_tools_from_another_folder(
+        tmp_path: Path) -> None:
     sources = _copy_sources(tmp_path / "src")
     wheels = tmp_path / "wheels"
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
@@ -75,3 +78,15 @@ def test_a_wheel_installed_into_a_fresh_venv_runs_a_lockstep_trial_from_another_
     assert summary["task"]["trials"] == 1 and "error" not in summary
     assert summary["trials"][0]["reason"] == "timeout"
     assert list((elsewhere / "runs").rglob("*.mcap")), "no bag was recorded"
+    # The plain-Python loop and the dataset tools: the contract, the codecs and the params files from the install.
+    check = subprocess.run([str(facet0), "cell", "check", "--task", "disk", "--trials", "1", "--json"],
+                           cwd=elsewhere, env=env, capture_output=True, text=True, timeout=300)
+    assert check.returncode == 0, check.stderr[-3000:]
+    assert json.loads(check.stdout.splitlines()[0])["trials"] == 1
+    bag = write_bag(elsewhere / "bags" / "ram_000001", BagSpec(seed=1))
+    built = subprocess.run([str(facet0), "dataset", "build", str(bag.parent), "-o", str(elsewhere / "dataset"),
+                            "--no-progress"], cwd=elsewhere, env=env, capture_output=True, text=True, timeout=120)
+    assert built.returncode == 0, built.stderr[-3000:]
+    shown = subprocess.run([str(facet0), "dataset", "info", str(elsewhere / "dataset")],
+                           cwd=elsewhere, env=env, capture_output=True, text=True, timeout=120)
+    assert shown.returncode == 0 and "1 episode(s)" in shown.stdout, shown.stderr[-3000:]
