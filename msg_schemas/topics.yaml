@@ -7,6 +7,11 @@ frames:
   base: base_link        # robot base = world; z up
   tcp: tcp               # tool centre point between the fingertips
   ft: ft_sensor          # F/T sensor frame, z out of the flange
+  # Ground-truth frames of the sim (viewer and bags only: facet0_ros/viewer/frames.py)
+  chassis: chassis       # the chassis origin (top surface centre), from /sim/task_frames
+  slot: slot             # the slot entrance (z into the slot), from /sim/expert_view
+  part: part             # the part's body frame, from /sim/expert_view
+  subgoal: subgoal_frame # the task frame of the sub-goal in force (/task/subgoal's task_frame)
 
 # The action–wrench chunk: H rows of [x y z rx ry rz gripper | fx fy fz tx ty tz], one row per
 # 1/15 s on the data timeline. Carried as trajectory_msgs/JointTrajectory: joint_names = columns,
@@ -242,7 +247,7 @@ topics:
       name: task_frames
       hardware_id: task
       values: [task, reset_id, seed, "frame.<name>: p (3,) m then R (3, 3) row-major, 12 numbers"]
-    description: the trial's task frames (world and every sub-goal's task_frame), published at each reset; the supervisor fills task_frame_rotation from it
+    description: the trial's task frames (world, every sub-goal's task_frame, and chassis, the chassis origin), published at each reset; the supervisor fills task_frame_rotation from it
   - name: /diagnostics
     type: diagnostic_msgs/msg/DiagnosticArray
     rate_hz: 1

@@ -213,6 +213,7 @@ class CellSimCore:
         """This trial's task frames (the chassis is static during a trial)."""
         names = {"world"} | {goal.task_frame for goal in self.spec.subgoals}
         frames = {name: self.fixture.task_frame_pose(self.cell.data, name) for name in sorted(names)}
+        frames["chassis"] = self.fixture.chassis_pose(self.cell.data)  # the chassis origin (viewers, bags' /tf_static)
         return TaskFrames(task=self.spec.name, reset_id=self.reset_id, seed=self.seed, frames=frames)
 
     def close(self) -> None:
