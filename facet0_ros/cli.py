@@ -24,6 +24,7 @@ COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("adapt", "facet0_ros.adapt"),
     ("dataset", "facet0_policy.data.cli"),
     ("train", "facet0_policy.train.cli"),
+    ("view", "facet0_ros.viewer.cli"),
 )
 
 

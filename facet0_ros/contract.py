@@ -95,6 +95,7 @@ class Contract:
     chunk_layout: ChunkLayout
     topics: tuple[TopicSpec, ...]
     services: tuple[Mapping[str, str], ...]
+    bag_topics: tuple[TopicSpec, ...] = ()  # derived topics written into bags and served by viewers, never on DDS
 
     def topic(self, name: str) -> TopicSpec:
         for spec in self.topics:
@@ -125,7 +126,7 @@ def parse_contract(raw: Mapping[str, Any]) -> Contract:
     }
     topics = []
     seen: set[str] = set()
-    for entry in raw["topics"]:
+    for entry in (*raw["topics"], *raw.get("bag_topics", ())):
         entry = dict(entry)
         name = entry["name"]
         if name in seen:
@@ -149,8 +150,9 @@ def parse_contract(raw: Mapping[str, Any]) -> Contract:
         version=int(raw["version"]),
         frames=dict(raw["frames"]),
         chunk_layout=layout,
-        topics=tuple(topics),
+        topics=tuple(topics[:len(raw["topics"])]),
         services=tuple(raw.get("services", ())),
+        bag_topics=tuple(topics[len(raw["topics"]):]),
     )
 
 

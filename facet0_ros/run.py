@@ -47,6 +47,7 @@ from facet0_ros.tooling import (
     policy_line,
     wilson_interval,
 )
+from facet0_ros.viewer.launching import ViewOptions, add_view_arguments, view_from_args, viewer_params_file, with_viewer
 from facet0_ros.wire import (
     START_SERVICE,
     TRIAL,
@@ -119,6 +120,7 @@ class RunOptions:
     runs_dir: Path = Path("runs")
     policy: ResolvedPolicy = field(default_factory=lambda: resolve_policy(DEFAULT_POLICY))
     realtime_priority: bool = True
+    view: ViewOptions | None = None  # --view: serve the cell to the Foxglove app (facet0_ros.viewer)
 
     def __post_init__(self) -> None:
         TASKS.get(self.task)  # KeyError: unknown task 'x' (known: ...); did you mean ...?
@@ -340,12 +342,17 @@ def start_trial(client: TrialClient, spin_until: Callable[[Callable[[], bool], f
     raise CellFailure(f"the supervisor could not start trial {trial}: {error}", _SUPERVISOR)
 
 
-def _bag_factory(context_or_node: Any, run_dir: Path, enabled: bool) -> Callable[[int], Any] | None:
+def _bag_factory(context_or_node: Any, run_dir: Path, enabled: bool, task: str = "") -> Callable[[int], Any] | None:
+    """Starts trial N's recorder; with a ``task``, each bag gets the contract's bag-only topics (/tf, /tf_static,
+    the scene: :mod:`facet0_ros.viewer.scene_topics`) derived from what it records."""
     if not enabled:
         return None
+    from facet0_ros.viewer.recording import scene_deriver  # noqa: PLC0415 (loads the sim's model: only when recording)
+
+    new_deriver = scene_deriver(task) if task else (lambda: None)
 
     def start(trial: int) -> Any:
-        recorder = Recorder(context_or_node, None, run_dir / f"bag_trial{trial}")
+        recorder = Recorder(context_or_node, None, run_dir / f"bag_trial{trial}", derive=new_deriver())
         recorder.start()
         return recorder
 
@@ -369,11 +376,16 @@ def run_lockstep(options: RunOptions, run_dir: Path) -> list[TrialOutcome]:
         return node
 
     factories = (client_node, recorder_node) if options.record else (client_node,)
+    if options.view is not None:
+        from facet0_ros.nodes.viewer_node import lockstep_viewer  # noqa: PLC0415 (the Foxglove SDK: only with --view)
+
+        factories += (lockstep_viewer(task=options.task, host=options.view.host, port=options.view.port),)
     config = LockstepConfig(task=options.task, base_seed=options.seed, trial_timeout_s=options.trial_timeout_s,
                             policy=options.policy)
     with LockstepCell(config, extra_nodes=factories) as cell:
         return _run_trials(holder["client"], options.trials, cell.run_until, options.trial_timeout_s,
-                           _bag_factory(holder.get("recorder"), run_dir, options.record), wait_ready=cell.settle)
+                           _bag_factory(holder.get("recorder"), run_dir, options.record, options.task),
+                           wait_ready=cell.settle)
 
 
 def realtime_description(options: RunOptions, work_dir: Path, description: Path, segment: str) -> Path:
@@ -448,6 +460,8 @@ def run_realtime(options: RunOptions, run_dir: Path, description: Path | None = 
                                      new_session_name("facet0_run"))
     log_file = open(run_dir / "cell.log", "w", encoding="utf-8") if log is None else None
     cell = load_cell_description(cell_yaml)
+    if options.view is not None:
+        cell = with_viewer(cell, viewer_params_file(run_dir, options.task, options.view))
     launcher = Launcher(cell, output=log or log_file)
     context = Context()
     rclpy.init(context=context)
@@ -466,7 +480,7 @@ def run_realtime(options: RunOptions, run_dir: Path, description: Path | None = 
         wait_until_ready(client, watch, [n.name for n in cell.nodes], spin_until, say=say)
         watch.close(node)
         return _run_trials(client, options.trials, spin_until, options.trial_timeout_s,
-                           _bag_factory(context, run_dir, options.record))
+                           _bag_factory(context, run_dir, options.record, options.task))
     finally:
         launcher.shutdown()
         executor.shutdown()
@@ -600,7 +614,8 @@ def _command(args: argparse.Namespace) -> int:
     try:
         options = RunOptions(task=args.task, trials=args.trials, mode=args.mode, seed=args.seed,
                              record=not args.no_record, trial_timeout_s=args.timeout, runs_dir=Path(args.runs_dir),
-                             policy=policy_from_args(args), realtime_priority=not args.no_realtime_priority)
+                             policy=policy_from_args(args), realtime_priority=not args.no_realtime_priority,
+                             view=view_from_args(args))
     except USER_ERRORS as error:
         print(f"facet0 run: {error.args[0]}", file=sys.stderr)
         return 2
@@ -622,6 +637,7 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--no-realtime-priority", action="store_true",
                         help="realtime: run every node under the normal scheduler, not the control chain under "
                              "SCHED_FIFO (a machine that cannot hold the 200 Hz chain otherwise starves the policies)")
+    add_view_arguments(parser)
     parser.set_defaults(func=_command)
 
 

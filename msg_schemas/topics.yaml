@@ -255,6 +255,38 @@ topics:
     publisher: every node
     layout: {status: "one per node: rate_hz, deadline_misses, input_staleness_s"}
 
+# Bag-only topics: derived from the topics above (facet0_ros/viewer/scene_topics.py) and written into bags by the
+# recorder and served by the viewer, never published over DDS: tf2_msgs has no Python type in the ROS wheels, and
+# a lockstep cell is isolated anyway (docs/bags.md, "Frames and scene").
+bag_topics:
+  - name: /tf
+    type: tf2_msgs/msg/TFMessage
+    rate_hz: 220   # one per /joint_states (200 Hz) and one per /sim/expert_view (20 Hz)
+    qos: sensor
+    publisher: viewer
+    frame: base_link
+    description: "the arm's links from /joint_states by Pinocchio (base_link -> link1 .. link7 -> hand -> fingers); slot and part from /sim/expert_view"
+  - name: /tf_static
+    type: tf2_msgs/msg/TFMessage
+    rate_hz: 0     # at the first joint state, at each reset and at each change of sub-goal frame
+    qos: latched
+    publisher: viewer
+    frame: base_link
+    description: "hand -> tcp, ft_sensor, wrist_optical; base_link -> scene_left_optical, scene_right_optical, chassis (/sim/task_frames), subgoal_frame (the task frame of /task/subgoal)"
+  - name: /viewer/scene
+    type: visualization_msgs/msg/MarkerArray
+    rate_hz: 1
+    qos: latched
+    publisher: viewer
+    layout: {markers: "namespace cell: one marker per geom MuJoCo simulates (a capsule: a cylinder and two spheres), frame-locked to its link, chassis, part or base_link"}
+  - name: /viewer/plan
+    type: visualization_msgs/msg/MarkerArray
+    rate_hz: 20    # one per /policy/refined_chunk
+    qos: sensor
+    publisher: viewer
+    frame: base_link
+    layout: {markers: "line strips: proposed = the refined chunk's TCP positions; safety_targets = the last 60 /safety/target positions"}
+
 services:
   - {name: /ft_driver/tare, type: std_srvs/srv/Trigger, server: ft_driver}
   - {name: /task_supervisor/start_trial, type: std_srvs/srv/Trigger, server: task_supervisor}

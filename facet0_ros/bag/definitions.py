@@ -88,7 +88,22 @@ def message_definition(type_name: str) -> str:
                 parts.append(expand(dependency, depth + 1))
         return "".join(parts)
 
-    return expand(normalise_type_name(type_name), 0)
+    name = normalise_type_name(type_name)
+    try:
+        _interface_file(name, ".msg")
+    except BagError:
+        return _store_definition(name)  # a type with no installed .msg (tf2_msgs: no wheel)
+    return expand(name, 0)
+
+
+def _store_definition(type_name: str) -> str:
+    """The ``ros2msg`` definition ``rosbags`` generates from its ROS 2 Jazzy type store (BagError if it lacks it)."""
+    from facet0_ros.bag.cdr import typestore  # noqa: PLC0415 (builds the store: only for a type with no .msg)
+
+    store = typestore()
+    if type_name not in store.types:
+        raise BagError(f"no definition of {type_name!r}: no installed .msg and not in rosbags' ROS 2 Jazzy store")
+    return store.generate_msgdef(type_name, ros_version=2)[0]
 
 
 @lru_cache(maxsize=256)

@@ -83,7 +83,8 @@ class Player:
         self.config = config
         self.reader = BagReader(Path(bag))
         topics = self.reader.topics()
-        selected = list(config.topics) or list(topics)
+        bag_only = {spec.name for spec in load_contract().bag_topics}  # no DDS type (tf2_msgs): never replayed
+        selected = list(config.topics) or [t for t in topics if t not in bag_only]
         unknown = [t for t in selected if t not in topics]
         if unknown:
             raise BagError(

@@ -21,6 +21,8 @@ from facet0_ros.bag.writer import BagWriter, WriterConfig
 from facet0_ros.contract import import_message_type, load_contract
 from facet0_ros.qos import profile, qos_to_dict, subscription_qos_for_publishers
 
+# What a recorder derives from one written message: (topic, CDR, log time ns) of each bag-only message it makes.
+Derive = Callable[[str, bytes, int], Sequence[tuple[str, bytes, int]]]
 # Graph topics never recorded by -a / -e: the recorder's own noise is not cell data.
 _NEVER_RECORDED = ("/parameter_events", "/rosout")
 
@@ -92,8 +94,10 @@ class RecordingCore:
     def __init__(
         self, bag_dir: Path, config: RecorderConfig = RecorderConfig(), custom_data: Mapping[str, str] | None = None,
         on_storage_error: Callable[[str], None] = lambda message: None,
+        derive: Derive | None = None,
     ):
         self.config = config
+        self._derive = derive
         self._on_storage_error = on_storage_error
         self.storage_error: OSError | None = None
         self._writer = BagWriter(bag_dir, config.writer, custom_data)
@@ -147,10 +151,23 @@ class RecordingCore:
                     self._store(writer.add_topic, item)
                 elif self._store(writer.write, *item):
                     self._stats[item[0]].written += 1
+                    if self._derive is not None:
+                        self._write_derived(writer, *item[:3])
                 else:
                     self._stats[item[0]].dropped += 1
         except BaseException as exc:  # surfaced by stop(); the thread must not die silently
             self._error = exc
+
+    def _write_derived(self, writer: BagWriter, topic: str, data: bytes, log_time_ns: int) -> None:
+        """Write what ``derive`` makes of one written message (the bag-only topics), on this writer thread."""
+        for derived_topic, derived, derived_time_ns in self._derive(topic, data, log_time_ns):
+            stats = self._stats[derived_topic]
+            stats.received += 1
+            stats.bytes += len(derived)
+            if self._store(writer.write, derived_topic, derived, derived_time_ns, derived_time_ns):
+                stats.written += 1
+            else:
+                stats.dropped += 1
 
     def _store(self, write: Callable[..., Any], *args: Any) -> bool:
         """``write(*args)`` unless storage already failed; False if nothing was stored.
@@ -252,6 +269,9 @@ class Recorder:
         output_dir: the bag directory to create.
         config: RecorderConfig.
         custom_data: extra metadata.yaml custom_data pairs (the contract version is always there).
+        derive: makes the contract's bag-only topics (``bag_topics``: /tf, /tf_static, the scene) from the
+            recorded messages, on the writer thread (``facet0_ros.viewer.scene_topics.SceneTopics.on_message``);
+            None records none of them.
     """
 
     def __init__(
@@ -261,6 +281,7 @@ class Recorder:
         output_dir: Path,
         config: RecorderConfig = RecorderConfig(),
         custom_data: Mapping[str, str] | None = None,
+        derive: Derive | None = None,
     ):
         from rclpy.context import Context  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)
 
@@ -271,6 +292,7 @@ class Recorder:
         self.config = config
         self.output_dir = Path(output_dir)
         self._custom_data = dict(custom_data or {})
+        self._derive = derive
         self._own_node = isinstance(node_or_context, Context)
         self._context = node_or_context if self._own_node else None
         self._node = None if self._own_node else node_or_context
@@ -302,8 +324,12 @@ class Recorder:
             self._node = rclpy.create_node("recorder", context=self._context, start_parameter_services=False)
         self._core = RecordingCore(
             self.output_dir, self.config, {CONTRACT_VERSION_KEY: str(self._contract.version), **self._custom_data},
-            on_storage_error=self._node.get_logger().error,
+            on_storage_error=self._node.get_logger().error, derive=self._derive,
         )
+        if self._derive is not None:
+            for spec in self._contract.bag_topics:
+                self._core.add_topic(TopicInfo(name=spec.name, type=spec.type,
+                                               offered_qos_profiles=(qos_to_dict(profile(spec.qos)),)))
         self._core.start()
         for name in self.selection.names:
             if name in self._contract.topic_names():

@@ -7,8 +7,21 @@ from pathlib import Path
 from typing import Any
 
 from facet0_ros.config.cell import CellParams
-from facet0_ros.params import render_params_file
+from facet0_ros.config.viewer import ViewerConfig
+from facet0_ros.params import ParamSchema, render_params_file, schema_of
 from facet0_ros.share import params_dir
+
+# Nodes outside the cell's description that attach to a cell (their params files are generated alongside).
+ATTACHED_NODES: dict[str, type] = {"viewer": ViewerConfig}
+
+
+def node_names() -> tuple[str, ...]:
+    """Every node with a params file: the cell's, then the attached ones."""
+    return (*CellParams.node_names(), *ATTACHED_NODES)
+
+
+def node_schema(node: str) -> ParamSchema:
+    return schema_of(node, ATTACHED_NODES[node]) if node in ATTACHED_NODES else CellParams.schema(node)
 
 
 def declared_in(node: str) -> str:
@@ -17,7 +30,7 @@ def declared_in(node: str) -> str:
 
 def rendered_files() -> dict[str, str]:
     """node -> the text its ``params/<node>.yaml`` must have."""
-    return {node: render_params_file(CellParams.schema(node), declared_in(node)) for node in CellParams.node_names()}
+    return {node: render_params_file(node_schema(node), declared_in(node)) for node in node_names()}
 
 
 def generate(folder: Path, check: bool = False) -> int:
@@ -42,7 +55,7 @@ def generate(folder: Path, check: bool = False) -> int:
 
 
 def _show(args: argparse.Namespace) -> int:
-    for spec in CellParams.schema(args.node).params:
+    for spec in node_schema(args.node).params:
         unit = f" {spec.unit}" if spec.unit else ""
         live = ", live" if spec.live else ""
         print(f"{spec.name} = {spec.default!r}{unit}  ({spec.allowed()}{live})\n    {spec.description}")
@@ -58,5 +71,5 @@ def add_parser(subparsers: Any) -> None:
     writer.add_argument("--dir", default="", help="the params folder (default: the shipped params/)")
     writer.set_defaults(func=lambda args: generate(Path(args.dir) if args.dir else params_dir(), args.check))
     show = commands.add_parser("show", help="a node's parameters: default, unit, range, meaning")
-    show.add_argument("node", choices=CellParams.node_names())
+    show.add_argument("node", choices=node_names())
     show.set_defaults(func=_show)

@@ -342,8 +342,9 @@ def clean_exit(code: int) -> bool:
     return code == 0 or -code in _STOP_SIGNALS
 
 
-def launch(path: Path | str) -> int:
-    """Run the cell of ``path`` until Ctrl-C or a node dies, on a domain of its own; the process exit code."""
+def launch(path: Path | str, view: Any = None) -> int:
+    """Run the cell of ``path`` until Ctrl-C or a node dies, on a domain of its own; the process exit code.
+    ``view`` (``facet0_ros.viewer.launching.ViewOptions``): start the viewer beside it."""
     from facet0_ros.domain import (  # noqa: PLC0415 (rclpy, only once a cell is to start)
         DomainBusy,
         choose_domain,
@@ -355,6 +356,8 @@ def launch(path: Path | str) -> int:
     except DomainBusy as error:
         print(f"facet0 launch: {error}", file=sys.stderr, flush=True)
         return 2
+    if view is not None:
+        description = _with_viewer(description, view)
     report = Launcher(description).run()
     if report.failed_node is not None:
         return 1
@@ -366,4 +369,22 @@ def add_parser(subparsers: Any) -> None:
     parser = subparsers.add_parser("launch", help="start every node of a cell description as its own process")
     parser.add_argument("description", nargs="?", default=None,
                         help="cell description YAML (default: the shipped params/cell.yaml)")
-    parser.set_defaults(func=lambda args: launch(args.description or params_dir() / "cell.yaml"))
+    from facet0_ros.viewer.launching import add_view_arguments, view_from_args  # noqa: PLC0415 (the viewer's options; its node loads only with --view)
+
+    add_view_arguments(parser)
+    parser.set_defaults(func=lambda args: launch(args.description or params_dir() / "cell.yaml", view_from_args(args)))
+
+
+def _with_viewer(description: CellDescription, view: Any) -> CellDescription:
+    """The cell with the viewer last, on the task cell_sim's params file names, its params in a temporary folder."""
+    import tempfile  # noqa: PLC0415 (only with --view)
+
+    from facet0_ros.viewer.launching import viewer_params_file, with_viewer  # noqa: PLC0415 (only with --view)
+
+    sim = next((n for n in description.nodes if n.name == "cell_sim" and n.params_file is not None), None)
+    task = "ram"
+    if sim is not None:
+        task = yaml.safe_load(sim.params_file.read_text(encoding="utf-8"))["cell_sim"]["ros__parameters"].get(
+            "task", task)
+    folder = Path(tempfile.mkdtemp(prefix="facet0_view_"))
+    return with_viewer(description, viewer_params_file(folder, task, view))

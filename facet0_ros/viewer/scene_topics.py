@@ -34,7 +34,7 @@ SCENE = "/viewer/scene"
 PLAN = "/viewer/plan"
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 MARKERS_TYPE = "visualization_msgs/msg/MarkerArray"
-SCENE_PERIOD_NS = 1_000_000_000  # the shapes again every second of the cell's clock (a late client, a seek)
+SCENE_PERIOD_NS = 1_000_000_000  # the shapes and static frames again every second of the cell's clock
 TARGET_TRAIL = 60  # safety targets kept in the trail (3 s at 20 Hz)
 _MARKER = {"box": 1, "sphere": 2, "cylinder": 3, "line_strip": 4, "ellipsoid": 2}
 _PROPOSED_RGBA = (0.2, 0.6, 1.0, 1.0)
@@ -215,19 +215,20 @@ class SceneTopics:
             self.errors += 1  # a message that breaks the contract costs the view a frame, never the recording
             return []
 
-    def _static(self, stamp_ns: int) -> list[Output]:
+    def _static(self, stamp_ns: int, log_time_ns: int | None = None) -> list[Output]:
         extra = ground_truth_transforms(self.base, chassis=self._chassis,
                                         subgoal_frame=self._task_frames.get(self._subgoal_frame))
         self._static_sent = True
-        return [(TF_STATIC, encode_tf((*self.geometry.static, *extra), stamp_ns), stamp_ns)]
+        log_time_ns = stamp_ns if log_time_ns is None else log_time_ns
+        return [(TF_STATIC, encode_tf((*self.geometry.static, *extra), stamp_ns), log_time_ns)]
 
     def _on_joint_states(self, data: bytes, log_time_ns: int) -> list[Output]:
         msg = _deserialize(data, "sensor_msgs/msg/JointState")
         stamp_ns = _ns(msg.header.stamp)
-        out = [] if self._static_sent else self._static(stamp_ns)
-        out.append((TF, encode_tf(self.tree.links(msg.position, self._gripper_width), stamp_ns), log_time_ns))
-        if log_time_ns >= self._next_scene_ns:
+        out = [(TF, encode_tf(self.tree.links(msg.position, self._gripper_width), stamp_ns), log_time_ns)]
+        if not self._static_sent or log_time_ns >= self._next_scene_ns:  # again each period: a late client, a seek
             self._next_scene_ns = log_time_ns + SCENE_PERIOD_NS
+            out += self._static(stamp_ns, log_time_ns)
             out.append((SCENE, encode_scene(self.geometry.geoms, stamp_ns), log_time_ns))
         return out
 

@@ -1,0 +1,55 @@
+"""The viewer's rules without ROS: the camera throttle, what is served, the bind address, the realtime cell's entry."""
+from __future__ import annotations
+
+import warnings
+
+import pytest
+
+from facet0_ros.contract import load_contract
+from facet0_ros.launch.launcher import load_cell_description
+from facet0_ros.share import params_dir
+from facet0_ros.viewer.core import ViewerCore
+from facet0_ros.viewer.launching import ViewOptions, viewer_params_file, with_viewer
+from facet0_ros.viewer.layout import layout_topics
+from facet0_ros.viewer.server import CAPABILITIES, ExposedViewerWarning, ServedTopic, ViewerServer, exposure_warning
+
+
+def test_cameras_pass_once_per_tick_and_other_topics_always():
+    core = ViewerCore(scene=None)
+    image = "/camera/wrist/image_raw"
+    assert core.on_message(image, b"a", 1) == []  # no tick yet
+    core.cameras.tick()
+    assert core.on_message(image, b"b", 2) == [(image, b"b", 2)]
+    assert core.on_message(image, b"c", 3) == []
+    assert core.on_message("/camera/scene_left/image_raw", b"d", 3) == [("/camera/scene_left/image_raw", b"d", 3)]
+    assert [core.on_message("/ft/wrench", b"w", t) for t in range(3)] == [[("/ft/wrench", b"w", t)] for t in range(3)]
+    assert core.on_message("/ft/wrench", b"w", 9, wanted=lambda topic: False) == []
+    assert core.counters.throttled == 2
+
+
+def test_the_layout_names_only_served_topics():
+    served = {t.name for t in ViewerCore(scene=None).topics} | {t.name for t in load_contract().bag_topics}
+    assert set(layout_topics()) <= served
+
+
+def test_only_localhost_is_quiet_and_no_client_capability_is_offered():
+    assert exposure_warning("127.0.0.1") is None and "anyone" in exposure_warning("0.0.0.0")
+    assert {c.name for c in CAPABILITIES} == {"Time"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        server = ViewerServer([ServedTopic("/ft/wrench", "geometry_msgs/msg/WrenchStamped")], port=0)
+        server.stop()
+    with pytest.warns(ExposedViewerWarning, match="anyone who reaches this port"):
+        ViewerServer([], host="0.0.0.0", port=0).stop()
+
+
+def test_the_realtime_cell_gets_the_viewer_with_the_runs_options(tmp_path):
+    cell = load_cell_description(params_dir() / "cell.yaml")
+    params = viewer_params_file(tmp_path, "gpu", ViewOptions("127.0.0.1", 9000))
+    viewed = with_viewer(cell, params)
+    assert [n.name for n in viewed.nodes] == [*(n.name for n in cell.nodes), "viewer"]
+    assert viewed.nodes[-1].command()[-2:] == ["--params-file", str(params)]
+    text = params.read_text(encoding="utf-8")
+    assert "task: gpu" in text and "port: 9000" in text
+    with pytest.raises(ValueError, match="--view-port"):
+        ViewOptions(port=70000)
