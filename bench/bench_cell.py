@@ -16,7 +16,7 @@ import os
 import re
 import tempfile
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping
@@ -46,7 +46,7 @@ TRANSPORT_ENV = {"FASTDDS_BUILTIN_TRANSPORTS": "UDPv4", "ROS_AUTOMATIC_DISCOVERY
 LOCKSTEP_ONLY = frozenset({"/clock"})
 CONTROLLER = "hybrid_controller"
 CELL_SIM = "cell_sim"
-CPU_NODES = (CONTROLLER, CELL_SIM, "coarse_policy", "refinement_expert")  # the nodes whose own CPU is a figure
+CPU_NODES = (CONTROLLER, CELL_SIM, "coarse_policy", "refinement_expert", "viewer")  # nodes whose own CPU is a figure
 DIAGNOSTICS = "/diagnostics"
 Figure = tuple[str, float, str]
 
@@ -443,13 +443,16 @@ def _leftovers(pids: Mapping[str, int], segment: str, domain_id: int, grace_s: f
     return alive, len(entries)
 
 
-def run_realtime_cell(config: CellBenchConfig, policy: str = DEFAULT_POLICY) -> list[Figure]:
+def run_realtime_cell(config: CellBenchConfig, policy: str = DEFAULT_POLICY,
+                      viewer: Callable[[Any, Path], Any] | None = None) -> list[Figure]:
     """Launch the cell, measure one window, stop the cell; the realtime figures.
 
     Args:
         config: what to run.
         policy: what the policy nodes run, a name of facet0_policy.presets.POLICIES (FileNotFoundError
             when its checkpoints are neither paths nor shipped).
+        viewer: ``(description, work_dir) -> (description, watching)``: the cell to launch instead, and a
+            context manager held open from the launch to the shutdown (bench_viewer: the viewer and a client).
     """
     options = RunOptions(task=config.task, trials=1, mode="realtime", seed=config.seed, record=False,
                          trial_timeout_s=config.trial_timeout_s, policy=resolve_policy(policy))
@@ -463,6 +466,7 @@ def run_realtime_cell(config: CellBenchConfig, policy: str = DEFAULT_POLICY) -> 
         description = load_cell_description(realtime_description(options, work_dir, params_dir() / "cell.yaml",
                                                                   segment))
         log_path = work_dir / "cell.log"
+        description, watching = viewer(description, work_dir) if viewer else (description, nullcontext())
         # ros_session: Ctrl-C and SIGTERM raise KeyboardInterrupt here, so the finally stops the cell.
         with open(log_path, "w", encoding="utf-8") as log, environment(domain), \
                 ros_session("bench_cell_probe") as (context, node):
@@ -475,7 +479,8 @@ def run_realtime_cell(config: CellBenchConfig, policy: str = DEFAULT_POLICY) -> 
             try:
                 launcher.start()
                 cpu = CpuMeter(launcher.pids())
-                trials = _measure(client, window, cpu, spinner(executor), config, log_path)
+                with watching:
+                    trials = _measure(client, window, cpu, spinner(executor), config, log_path)
             finally:
                 launcher.shutdown()
                 executor.shutdown(timeout_sec=1.0)

@@ -11,7 +11,6 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from foxglove_client import FoxgloveClient
 from lockstep_helpers import probe, start_trial
 from rosbags.highlevel import AnyReader
 
@@ -23,6 +22,7 @@ from facet0_ros.contract import load_contract
 from facet0_ros.lockstep import LockstepCell, LockstepConfig
 from facet0_ros.nodes.viewer_node import lockstep_viewer
 from facet0_ros.viewer.bag_view import BagPlayback
+from facet0_ros.viewer.client import FoxgloveClient
 from facet0_ros.viewer.frames import FrameTransform, frame_in
 from facet0_ros.viewer.layout import layout_topics
 from facet0_ros.viewer.recording import scene_deriver

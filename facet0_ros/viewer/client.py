@@ -1,4 +1,4 @@
-"""A minimal client of the Foxglove WebSocket protocol (subprotocol foxglove.sdk.v1) on ``websockets``, for tests.
+"""A minimal client of the Foxglove WebSocket protocol (subprotocol foxglove.sdk.v1) on ``websockets`` (tests, bench).
 
 It reads the server's ``serverInfo`` and ``advertise`` messages, subscribes to channels by topic, and keeps every
 message data frame (opcode 1) it receives, decoded with the channel's advertised ``ros2msg`` schema by rosbags.
