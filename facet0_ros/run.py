@@ -47,7 +47,14 @@ from facet0_ros.tooling import (
     policy_line,
     wilson_interval,
 )
-from facet0_ros.viewer.launching import ViewOptions, add_view_arguments, view_from_args, viewer_params_file, with_viewer
+from facet0_ros.viewer.launching import (
+    ViewerError,
+    ViewOptions,
+    add_view_arguments,
+    view_from_args,
+    viewer_params_file,
+    with_viewer,
+)
 from facet0_ros.wire import (
     START_SERVICE,
     TRIAL,
@@ -582,6 +589,9 @@ def run(options: RunOptions, json_output: bool = False, stdout: Any = sys.stdout
             outcomes = run_realtime(options, run_dir, say=say)
     except CellFailure as failure:
         return _report_failure(options, run_dir, failure, stdout, json_output)
+    except ViewerError as error:  # --view on a port that is taken (lockstep: the viewer is in this process)
+        say(str(error))
+        return 2
     summary = results_summary(options, outcomes)
     table = format_table(summary)
     (run_dir / "results.txt").write_text(table + "\n", encoding="utf-8")

@@ -15,6 +15,10 @@ from facet0_ros.share import params_dir
 NODE_NAME = "viewer"
 
 
+class ViewerError(OSError):
+    """The viewer could not start its server (the port is taken): what to do, for the user."""
+
+
 @dataclass(frozen=True)
 class ViewOptions:
     """``--view``: where the viewer listens (``--view-host``, ``--view-port``)."""

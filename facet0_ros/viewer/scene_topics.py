@@ -9,7 +9,6 @@ both run it, so a bag and a live view show the same frames and shapes.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
@@ -158,18 +157,6 @@ def _deserialize(data: bytes, type_name: str) -> Any:
 
 def _ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
-@dataclass(frozen=True)
-class BagTopic:
-    """A bag-only topic: its name and type."""
-
-    name: str
-    type: str
-
-
-BAG_TOPICS = (BagTopic(TF, TF_TYPE), BagTopic(TF_STATIC, TF_TYPE), BagTopic(SCENE, MARKERS_TYPE),
-              BagTopic(PLAN, MARKERS_TYPE))
 
 
 class SceneTopics:

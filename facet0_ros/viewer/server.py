@@ -17,6 +17,7 @@ from foxglove.websocket import Capability
 
 from facet0_ros.bag.definitions import message_definition
 from facet0_ros.config.viewer import LOCALHOST
+from facet0_ros.viewer.launching import ViewerError
 
 SERVER_NAME = "facet0 viewer"
 CAPABILITIES = (Capability.Time,)  # never ClientPublish, Services or Parameters: a viewer must not move the arm
@@ -60,9 +61,15 @@ class ViewerServer:
             warnings.warn(message, ExposedViewerWarning, stacklevel=2)
         self.context = foxglove.Context()
         self.channels = {topic.name: self._channel(topic) for topic in topics}
-        self.server = foxglove.start_server(name=SERVER_NAME, host=host, port=port, capabilities=list(CAPABILITIES),
-                                            supported_encodings=["cdr"], context=self.context,
-                                            playback_time_range=playback_time_range, server_listener=listener)
+        try:
+            self.server = foxglove.start_server(
+                name=SERVER_NAME, host=host, port=port, capabilities=list(CAPABILITIES), supported_encodings=["cdr"],
+                context=self.context, playback_time_range=playback_time_range, server_listener=listener)
+        except RuntimeError as error:  # foxglove's FoxgloveError: the address is taken or cannot be bound
+            for channel in self.channels.values():
+                channel.close()
+            raise ViewerError(f"the viewer cannot listen on {host}:{port} ({error}); choose another port "
+                              f"(--view-port, --port, or the viewer's port parameter; 0 takes a free one)") from None
 
     def _channel(self, topic: ServedTopic) -> foxglove.Channel:
         schema = foxglove.Schema(name=topic.type, encoding="ros2msg",

@@ -9,8 +9,9 @@ from facet0_ros.contract import load_contract
 from facet0_ros.launch.launcher import load_cell_description
 from facet0_ros.share import params_dir
 from facet0_ros.viewer.core import ViewerCore
-from facet0_ros.viewer.launching import ViewOptions, viewer_params_file, with_viewer
+from facet0_ros.viewer.launching import ViewerError, ViewOptions, viewer_params_file, with_viewer
 from facet0_ros.viewer.layout import layout_topics
+from facet0_ros.viewer.scene_topics import MARKERS_TYPE, PLAN, SCENE, TF, TF_STATIC, TF_TYPE
 from facet0_ros.viewer.server import CAPABILITIES, ExposedViewerWarning, ServedTopic, ViewerServer, exposure_warning
 
 
@@ -53,3 +54,18 @@ def test_the_realtime_cell_gets_the_viewer_with_the_runs_options(tmp_path):
     assert "task: gpu" in text and "port: 9000" in text
     with pytest.raises(ValueError, match="--view-port"):
         ViewOptions(port=70000)
+
+
+def test_a_taken_port_is_a_clear_error_not_a_traceback():
+    first = ViewerServer([], port=0)
+    try:
+        with pytest.raises(ViewerError, match=f"cannot listen on 127.0.0.1:{first.port}.*choose another port"):
+            ViewerServer([ServedTopic("/ft/wrench", "geometry_msgs/msg/WrenchStamped")], port=first.port)
+    finally:
+        first.stop()
+
+
+def test_the_derived_topics_are_the_contracts_bag_topics():
+    bag_topics = {spec.name: spec.type for spec in load_contract().bag_topics}
+    assert bag_topics == {TF: TF_TYPE, TF_STATIC: TF_TYPE, SCENE: MARKERS_TYPE, PLAN: MARKERS_TYPE}
+    assert not set(bag_topics) & set(load_contract().topic_names())
