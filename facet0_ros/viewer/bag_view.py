@@ -2,7 +2,9 @@
 
 The server advertises every topic of the bag with its recorded schema and ``playback_time_range`` = the bag's span,
 so the app shows a timeline; it answers the app's play, pause, seek and speed requests (:class:`BagPlayback` is
-the server's listener) and sends each message at its recorded log time, divided by the speed.
+the server's listener) and sends each message at its recorded log time, divided by the speed. A bag recorded
+without the bag-only topics (``facet0 demos record``, older bags) gets them derived as it plays, on the fixture of
+the task its ``/sim/task_frames`` names.
 """
 from __future__ import annotations
 
@@ -16,7 +18,12 @@ from foxglove.websocket import PlaybackCommand, PlaybackState, PlaybackStatus
 
 from facet0_ros.bag.reader import BagMessage, BagReader
 from facet0_ros.config.viewer import LOCALHOST
+from facet0_ros.contract import load_contract
+from facet0_ros.viewer.frames import CellGeometry
+from facet0_ros.viewer.scene_topics import TF, SceneTopics
 from facet0_ros.viewer.server import ServedTopic, ViewerServer
+from facet0_ros.wire.fields import status_values
+from facet0_ros.wire.task import TASK_FRAMES
 
 _IDLE_S = 0.05
 
@@ -50,8 +57,35 @@ class BagPlayback:
         self.position = PlaybackPosition(self.start_ns, speed)
         self._lock = threading.Lock()
         topics = [ServedTopic(name, info.type) for name, info in sorted(self.reader.topics().items())]
+        self._derive = self._scene_for_bag()
+        self.derived_topics = ()
+        if self._derive is not None:
+            self.derived_topics = tuple(ServedTopic(spec.name, spec.type) for spec in load_contract().bag_topics)
+            topics += self.derived_topics
         self.server = ViewerServer(topics, host, port, playback_time_range=(self.start_ns, self.end_ns),
                                    listener=self)
+
+    def _scene_for_bag(self) -> Callable[[str, bytes, int], list] | None:
+        """A deriver of the bag-only topics when the bag lacks them but has their inputs (None otherwise)."""
+        topics = self.reader.topics()
+        if TF in topics or "/joint_states" not in topics or TASK_FRAMES not in topics:
+            return None
+        from facet0_ros.bag.cdr import typestore  # noqa: PLC0415 (rosbags: only for such a bag)
+
+        first = next(self.reader.messages([TASK_FRAMES]), None)
+        if first is None:
+            return None
+        task = status_values(typestore().deserialize_cdr(first.data, first.type)).get("task", "")
+        return SceneTopics(CellGeometry.for_task(task)).on_message if task else None
+
+    def _send(self, message: BagMessage) -> int:
+        """Send one recorded message and what is derived from it; the number sent."""
+        out = [(message.topic, message.data, message.log_time_ns)]
+        if self._derive is not None:
+            out += self._derive(message.topic, message.data, message.log_time_ns)
+        for topic, data, log_time_ns in out:
+            self.server.log(topic, data, log_time_ns)
+        return len(out)
 
     # -- the app's requests (the server's thread) ----------------------------------------------------------------
     def on_playback_control_request(self, request: object) -> PlaybackState:
@@ -79,7 +113,8 @@ class BagPlayback:
         return self.reader.messages(start_ns=start_ns)
 
     def run(self, stop: threading.Event, say: Callable[[str], None] = lambda line: None) -> int:
-        """Play until ``stop`` is set (or the end, without ``loop``); the number of messages sent."""
+        """Play until ``stop`` is set (or the end, without ``loop``); the number of messages sent (derived ones
+        included)."""
         say(f"serving {self.reader.bag_dir} on ws://127.0.0.1:{self.server.port} "
             f"({(self.end_ns - self.start_ns) / 1e9:.1f} s; Foxglove: Open connection, Foxglove WebSocket)")
         sent = 0
@@ -112,11 +147,11 @@ class BagPlayback:
             if wait > 0:
                 stop.wait(min(wait, _IDLE_S))
                 continue
-            self.server.log(pending.topic, pending.data, pending.log_time_ns)
+            sent += self._send(pending)
             self.server.broadcast_time(pending.log_time_ns)
             with self._lock:
                 position.time_ns = pending.log_time_ns
-            pending, sent = None, sent + 1
+            pending = None
         return sent
 
     def close(self) -> None:

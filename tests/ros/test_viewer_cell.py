@@ -59,13 +59,17 @@ def session(tmp_path_factory):
         assert _wall_wait(lambda: all(viewer.server.wanted(t) for t in SUBSCRIBED))
         bag_dir = tmp_path_factory.mktemp("viewer") / "bag"
         recorder = Recorder(node, None, bag_dir, derive=scene_deriver("ram")())
+        plain = Recorder(node, None, bag_dir.with_name("plain_bag"))  # as facet0 demos record writes them: no /tf
         recorder.start()
+        plain.start()
         start_trial(cell, node)
         cell.run_for(TRIAL_S)
         recorder.stop()
+        plain.stop()
         count = len(published["/ft/wrench"])
         assert _wall_wait(lambda: len(client.messages("/ft/wrench")) >= count)
-        yield SimpleNamespace(cell=cell, viewer=viewer, node=node, client=client, published=published, bag=bag_dir)
+        yield SimpleNamespace(cell=cell, viewer=viewer, node=node, client=client, published=published, bag=bag_dir,
+                              plain_bag=bag_dir.with_name("plain_bag"))
     finally:
         if client is not None:
             client.close()
@@ -194,18 +198,35 @@ def test_the_bag_carries_frames_and_scene_that_rosbags_decodes(session):
     assert compared == len(decoded["/arm/ee_pose"]) >= 0.9 * TRIAL_S * 200
 
 
-def test_facet0_view_bag_serves_the_recorded_bag_on_its_timeline(session):
-    playback = BagPlayback(session.bag, port=0, speed=50.0)
-    stop = threading.Event()
+def _play(bag: Path, topics: list[str]) -> tuple[BagPlayback, FoxgloveClient, int]:
+    """Serve ``bag`` at 50 x to a client subscribed to ``topics``, to its end; (playback, client, messages sent)."""
+    playback = BagPlayback(bag, port=0, speed=50.0)
     client = FoxgloveClient(f"ws://127.0.0.1:{playback.server.port}")
+    playback.position.playing = False  # until the client has subscribed
+    assert client.wait_for(topics)
+    client.subscribe(topics)
+    assert _wall_wait(lambda: all(playback.server.wanted(t) for t in topics))
+    playback.position.playing = True
+    return playback, client, playback.run(threading.Event())
+
+
+def test_facet0_view_bag_derives_the_frames_of_a_bag_recorded_without_them(session):
+    playback, client, _ = _play(session.plain_bag, ["/tf", "/viewer/scene"])
     try:
-        playback.position.playing = False  # until the client has subscribed
-        assert client.wait_for(["/tf", "/ft/wrench", "/viewer/scene"])
-        assert "playbackControl" in client.server_info["capabilities"]
-        client.subscribe(["/tf", "/ft/wrench", "/viewer/scene"])
-        assert _wall_wait(lambda: playback.server.wanted("/ft/wrench"))
-        playback.position.playing = True
-        sent = playback.run(stop)
+        assert "/tf" not in playback.reader.topics() and playback.derived_topics
+        with AnyReader([session.bag]) as reader:
+            recorded = sum(1 for c, _, _ in reader.messages() if c.topic == "/tf")
+        assert _wall_wait(lambda: len(client.messages("/tf")) == recorded)
+        assert client.decoded("/viewer/scene")[0].markers
+    finally:
+        client.close()
+        playback.close()
+
+
+def test_facet0_view_bag_serves_the_recorded_bag_on_its_timeline(session):
+    playback, client, sent = _play(session.bag, ["/tf", "/ft/wrench", "/viewer/scene"])
+    try:
+        assert "playbackControl" in client.server_info["capabilities"] and not playback.derived_topics
         counts = {name: info.message_count for name, info in playback.reader.topics().items()}
         assert sent == sum(counts.values())
         assert _wall_wait(lambda: len(client.messages("/ft/wrench")) == counts["/ft/wrench"])
@@ -213,6 +234,5 @@ def test_facet0_view_bag_serves_the_recorded_bag_on_its_timeline(session):
         assert len(served) == counts["/tf"] and all(a.log_time_ns <= b.log_time_ns for a, b in zip(served, served[1:]))
         assert client.decoded("/viewer/scene")[0].markers
     finally:
-        stop.set()
         client.close()
         playback.close()
