@@ -5,6 +5,7 @@ import warnings
 
 import pytest
 
+from facet0_ros.cli import main as cli_main
 from facet0_ros.contract import load_contract
 from facet0_ros.launch.launcher import load_cell_description
 from facet0_ros.share import params_dir
@@ -69,3 +70,14 @@ def test_the_derived_topics_are_the_contracts_bag_topics():
     bag_topics = {spec.name: spec.type for spec in load_contract().bag_topics}
     assert bag_topics == {TF: TF_TYPE, TF_STATIC: TF_TYPE, SCENE: MARKERS_TYPE, PLAN: MARKERS_TYPE}
     assert not set(bag_topics) & set(load_contract().topic_names())
+
+
+@pytest.mark.parametrize("argv", [["view"], ["view", "bag", "--domain", "3"], ["view", "--domain", "999"]])
+def test_facet0_view_wants_a_bag_or_a_domain(argv, capsys):
+    assert cli_main(argv) == 2
+    assert "facet0 view: error:" in capsys.readouterr().err
+
+
+def test_facet0_view_of_a_missing_bag_says_so(tmp_path, capsys):
+    assert cli_main(["view", str(tmp_path / "nope")]) == 1
+    assert "facet0 view: error:" in capsys.readouterr().err
