@@ -158,6 +158,10 @@ def test_the_server_offers_clients_nothing_but_to_watch(session):
     capabilities = set(session.client.server_info.get("capabilities", []))
     assert capabilities <= {"time"}
     assert session.viewer.get_parameter("host").value == "127.0.0.1"
+    published = {name for name, _ in session.node.get_publisher_names_and_types_by_node("viewer", "/")}
+    assert published <= {"/diagnostics", "/rosout", "/parameter_events"}  # nothing a client could drive
+    services = {name for name, _ in session.node.get_service_names_and_types_by_node("viewer", "/")}
+    assert services <= {"/viewer/get_type_description"}  # rcl's own, read-only
 
 
 def test_a_client_sending_garbage_or_leaving_mid_message_costs_the_cell_nothing(session):
