@@ -357,8 +357,13 @@ def launch(path: Path | str, view: Any = None) -> int:
         print(f"facet0 launch: {error}", file=sys.stderr, flush=True)
         return 2
     if view is not None:
-        description = _with_viewer(description, view)
-    report = Launcher(description).run()
+        description, folder = _with_viewer(description, view)
+        try:
+            report = Launcher(description).run()
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
+    else:
+        report = Launcher(description).run()
     if report.failed_node is not None:
         return 1
     return 0 if all(clean_exit(code) for code in report.exit_codes.values()) else 1
@@ -375,8 +380,9 @@ def add_parser(subparsers: Any) -> None:
     parser.set_defaults(func=lambda args: launch(args.description or params_dir() / "cell.yaml", view_from_args(args)))
 
 
-def _with_viewer(description: CellDescription, view: Any) -> CellDescription:
-    """The cell with the viewer last, on the task cell_sim's params file names, its params in a temporary folder."""
+def _with_viewer(description: CellDescription, view: Any) -> tuple[CellDescription, Path]:
+    """The cell with the viewer last, on the task cell_sim's params file names, and the temporary folder of the
+    viewer's params file."""
     import tempfile  # noqa: PLC0415 (only with --view)
 
     from facet0_ros.viewer.launching import viewer_params_file, with_viewer  # noqa: PLC0415 (only with --view)
@@ -387,4 +393,4 @@ def _with_viewer(description: CellDescription, view: Any) -> CellDescription:
         task = yaml.safe_load(sim.params_file.read_text(encoding="utf-8"))["cell_sim"]["ros__parameters"].get(
             "task", task)
     folder = Path(tempfile.mkdtemp(prefix="facet0_view_"))
-    return with_viewer(description, viewer_params_file(folder, task, view))
+    return with_viewer(description, viewer_params_file(folder, task, view)), folder
