@@ -286,6 +286,13 @@ bag_topics:
     publisher: viewer
     frame: base_link
     layout: {markers: "line strips: proposed = the refined chunk's TCP positions; safety_targets = the last 60 /safety/target positions"}
+  - name: /viewer/force
+    type: std_msgs/msg/Float64MultiArray
+    rate_hz: 15    # one per /task/judge
+    qos: sensor
+    publisher: viewer
+    units: {data: N}
+    layout: {dim: [contact_force (1 x 1), f_max (1 x 1), ft_force (1 x 1)], encoding: "the judge's contact force (/task/judge wrench_norm), the F_max of the sub-goal in force (/task/subgoal f_max), |force| of the latest /ft/wrench; numbers a plot panel draws (the contract carries the first two as text)"}
 
 services:
   - {name: /ft_driver/tare, type: std_srvs/srv/Trigger, server: ft_driver}

@@ -26,6 +26,7 @@ from facet0_ros.wire.fields import status_values
 from facet0_ros.wire.task import TASK_FRAMES
 
 _IDLE_S = 0.05
+BACKLOG = 16384  # messages per client: a bag played at 10 x sends ~2500 a second; none dropped for a slow client
 
 
 @dataclass
@@ -63,7 +64,7 @@ class BagPlayback:
             self.derived_topics = tuple(ServedTopic(spec.name, spec.type) for spec in load_contract().bag_topics)
             topics += self.derived_topics
         self.server = ViewerServer(topics, host, port, playback_time_range=(self.start_ns, self.end_ns),
-                                   listener=self)
+                                   listener=self, backlog=BACKLOG)
 
     def _scene_for_bag(self) -> Callable[[str, bytes, int], list] | None:
         """A deriver of the bag-only topics when the bag lacks them but has their inputs (None otherwise)."""

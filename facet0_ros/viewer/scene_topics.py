@@ -31,6 +31,9 @@ TF = "/tf"
 TF_STATIC = "/tf_static"
 SCENE = "/viewer/scene"
 PLAN = "/viewer/plan"
+FORCE = "/viewer/force"
+FORCE_LABELS = ("contact_force", "f_max", "ft_force")  # N: the judge's contact force, the sub-goal's F_max, |f| F/T
+FORCE_TYPE = "std_msgs/msg/Float64MultiArray"
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 MARKERS_TYPE = "visualization_msgs/msg/MarkerArray"
 SCENE_PERIOD_NS = 1_000_000_000  # the shapes and static frames again every second of the cell's clock
@@ -178,12 +181,14 @@ class SceneTopics:
         self._next_scene_ns = 0
         self._proposed: np.ndarray | None = None
         self._targets: list[np.ndarray] = []
+        self._f_max = float("nan")
+        self._wrench: bytes | None = None  # the latest /ft/wrench, decoded only when a judge step needs it
         self.errors = 0
         self._handlers: dict[str, Callable[[bytes, int], list[Output]]] = {
             "/joint_states": self._on_joint_states, "/gripper/state": self._on_gripper,
             "/sim/expert_view": self._on_expert_view, "/sim/task_frames": self._on_task_frames,
             "/task/subgoal": self._on_subgoal, "/policy/refined_chunk": self._on_chunk,
-            "/safety/target": self._on_target,
+            "/safety/target": self._on_target, "/task/judge": self._on_judge, "/ft/wrench": self._on_wrench,
         }
 
     @property
@@ -236,7 +241,9 @@ class SceneTopics:
         return self._static(log_time_ns)
 
     def _on_subgoal(self, data: bytes, log_time_ns: int) -> list[Output]:
-        name = status_values(_deserialize(data, "diagnostic_msgs/msg/DiagnosticStatus")).get("task_frame", "")
+        values = status_values(_deserialize(data, "diagnostic_msgs/msg/DiagnosticStatus"))
+        self._f_max = float(values.get("f_max", "nan"))
+        name = values.get("task_frame", "")
         if name == self._subgoal_frame:
             return []
         self._subgoal_frame = name
@@ -252,3 +259,24 @@ class SceneTopics:
         if msg.points:
             self._targets = [*self._targets[-(TARGET_TRAIL - 1):], np.asarray(msg.points[0].positions[:3], float)]
         return []
+
+    def _on_wrench(self, data: bytes, log_time_ns: int) -> list[Output]:
+        self._wrench = data
+        return []
+
+    def _on_judge(self, data: bytes, log_time_ns: int) -> list[Output]:
+        contact = float(status_values(_deserialize(data, "diagnostic_msgs/msg/DiagnosticStatus"))["wrench_norm"])
+        ft = float("nan")
+        if self._wrench is not None:
+            force = _deserialize(self._wrench, "geometry_msgs/msg/WrenchStamped").wrench.force
+            ft = float(np.linalg.norm([force.x, force.y, force.z]))
+        return [(FORCE, encode_force((contact, self._f_max, ft)), log_time_ns)]
+
+
+def encode_force(values: Sequence[float]) -> bytes:
+    """``/viewer/force``: ``std_msgs/msg/Float64MultiArray`` of FORCE_LABELS (N), one dimension each, so a plot
+    panel draws the contact force against F_max (the contract carries both as text in DiagnosticStatus values)."""
+    dims = [make("std_msgs/msg/MultiArrayDimension", label=label, size=1, stride=1) for label in FORCE_LABELS]
+    msg = make(FORCE_TYPE, layout=make("std_msgs/msg/MultiArrayLayout", dim=dims, data_offset=0),
+               data=np.asarray(values, dtype=np.float64))
+    return bytes(typestore().serialize_cdr(msg, FORCE_TYPE))

@@ -52,10 +52,13 @@ class ViewerServer:
         playback_time_range: (start ns, end ns) of a bag being served, which the app shows as a timeline
             (the server then offers playback control: play, pause, seek, speed; ``listener`` answers them).
         listener: a ``foxglove.websocket.ServerListener`` (the bag player's playback control).
+        backlog: messages queued per client before the oldest is dropped (the SDK's default 1024 keeps a live
+            view fresh; a bag played faster than real time may want more).
     """
 
     def __init__(self, topics: Iterable[ServedTopic], host: str = LOCALHOST, port: int = 8765,
-                 playback_time_range: tuple[int, int] | None = None, listener: object = None) -> None:
+                 playback_time_range: tuple[int, int] | None = None, listener: object = None,
+                 backlog: int | None = None) -> None:
         message = exposure_warning(host)
         if message:
             warnings.warn(message, ExposedViewerWarning, stacklevel=2)
@@ -64,7 +67,8 @@ class ViewerServer:
         try:
             self.server = foxglove.start_server(
                 name=SERVER_NAME, host=host, port=port, capabilities=list(CAPABILITIES), supported_encodings=["cdr"],
-                context=self.context, playback_time_range=playback_time_range, server_listener=listener)
+                context=self.context, playback_time_range=playback_time_range, server_listener=listener,
+                message_backlog_size=backlog)
         except RuntimeError as error:  # foxglove's FoxgloveError: the address is taken or cannot be bound
             for channel in self.channels.values():
                 channel.close()

@@ -203,8 +203,8 @@ def test_the_bag_carries_frames_and_scene_that_rosbags_decodes(session):
 
 
 def _play(bag: Path, topics: list[str]) -> tuple[BagPlayback, FoxgloveClient, int]:
-    """Serve ``bag`` at 50 x to a client subscribed to ``topics``, to its end; (playback, client, messages sent)."""
-    playback = BagPlayback(bag, port=0, speed=50.0)
+    """Serve ``bag`` at 10 x to a client subscribed to ``topics``, to its end; (playback, client, messages sent)."""
+    playback = BagPlayback(bag, port=0, speed=10.0)
     client = FoxgloveClient(f"ws://127.0.0.1:{playback.server.port}")
     playback.position.playing = False  # until the client has subscribed
     assert client.wait_for(topics)

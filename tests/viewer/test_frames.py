@@ -19,7 +19,7 @@ from facet0_ros.viewer.frames import (
     FrameTree,
     frame_in,
 )
-from facet0_ros.viewer.scene_topics import PLAN, SCENE, TF, TF_STATIC, SceneTopics
+from facet0_ros.viewer.scene_topics import FORCE, FORCE_LABELS, PLAN, SCENE, TF, TF_STATIC, SceneTopics
 from facet0_ros.wire import encode_expert_view, encode_task_frames
 from facet0_ros.wire.task import TaskFrames
 from facet0_sim.cell import Cell, CellConfig
@@ -146,3 +146,20 @@ def test_plan_is_two_line_strips(geometry):
     markers = _decode(data, "visualization_msgs/msg/MarkerArray").markers
     assert topic == PLAN and [m.ns for m in markers] == ["proposed", "safety_targets"]
     assert [len(m.points) for m in markers] == [50, 3] and markers[1].points[2].x == pytest.approx(0.52)
+
+
+def test_force_is_the_judges_contact_force_against_the_subgoals_f_max(geometry):
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue  # noqa: PLC0415 (this test only)
+    from geometry_msgs.msg import WrenchStamped  # noqa: PLC0415 (this test only)
+
+    core = SceneTopics(geometry)
+    subgoal = DiagnosticStatus(values=[KeyValue(key="f_max", value="70.0"), KeyValue(key="task_frame", value="world")])
+    core.on_message("/task/subgoal", serialize(subgoal), 0)
+    wrench = WrenchStamped()
+    wrench.wrench.force.x, wrench.wrench.force.z = 3.0, 4.0
+    assert core.on_message("/ft/wrench", serialize(wrench), 1) == []
+    judge = DiagnosticStatus(values=[KeyValue(key="wrench_norm", value="12.5")])
+    (topic, data, _), = core.on_message("/task/judge", serialize(judge), 2)
+    msg = _decode(data, "std_msgs/msg/Float64MultiArray")
+    assert topic == FORCE and [d.label for d in msg.layout.dim] == list(FORCE_LABELS)
+    assert msg.data.tolist() == [12.5, 70.0, 5.0]

@@ -12,7 +12,7 @@ from facet0_ros.share import params_dir
 from facet0_ros.viewer.core import ViewerCore
 from facet0_ros.viewer.launching import ViewerError, ViewOptions, viewer_params_file, with_viewer
 from facet0_ros.viewer.layout import layout_topics
-from facet0_ros.viewer.scene_topics import MARKERS_TYPE, PLAN, SCENE, TF, TF_STATIC, TF_TYPE
+from facet0_ros.viewer.scene_topics import FORCE, FORCE_TYPE, MARKERS_TYPE, PLAN, SCENE, TF, TF_STATIC, TF_TYPE
 from facet0_ros.viewer.server import CAPABILITIES, ExposedViewerWarning, ServedTopic, ViewerServer, exposure_warning
 
 
@@ -68,7 +68,7 @@ def test_a_taken_port_is_a_clear_error_not_a_traceback():
 
 def test_the_derived_topics_are_the_contracts_bag_topics():
     bag_topics = {spec.name: spec.type for spec in load_contract().bag_topics}
-    assert bag_topics == {TF: TF_TYPE, TF_STATIC: TF_TYPE, SCENE: MARKERS_TYPE, PLAN: MARKERS_TYPE}
+    assert bag_topics == {TF: TF_TYPE, TF_STATIC: TF_TYPE, SCENE: MARKERS_TYPE, PLAN: MARKERS_TYPE, FORCE: FORCE_TYPE}
     assert not set(bag_topics) & set(load_contract().topic_names())
 
 
