@@ -6,4 +6,4 @@ viewer:
     port: 8765  # TCP port of the WebSocket server (0: any free port; the Foxglove app's default is 8765)
     camera_rate_hz: 5.0  # [Hz] rate at which each camera's images and camera info are served (timers on the cell's clock; the cameras publish 15 Hz)
     task: ram  # the task whose fixture the 3-D scene shows (facet0 run and launch pass theirs) {ram, cpu, disk, gpu, lever}
-    scene: true  # serve the transform tree and the 3-D scene (/tf, /tf_static, /viewer/scene, /viewer/plan)
+    scene: true  # serve the transform tree and the 3-D scene (/tf, /tf_static, /viewer/scene, /viewer/plan, /viewer/force)

@@ -22,7 +22,7 @@ class ViewerConfig:
     task: str = param("ram", "the task whose fixture the 3-D scene shows (facet0 run and launch pass theirs)",
                       choices=TASKS.names())
     scene: bool = param(True, "serve the transform tree and the 3-D scene (/tf, /tf_static, /viewer/scene, "
-                              "/viewer/plan)")
+                              "/viewer/plan, /viewer/force)")
 
     def __post_init__(self) -> None:
         check_config(self)
