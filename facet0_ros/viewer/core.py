@@ -62,13 +62,15 @@ class ViewerCore:
     def on_message(self, topic: str, data: bytes, log_time_ns: int,
                    wanted: Callable[[str], bool] = lambda topic: True) -> list[Output]:
         """The messages to send for one contract message: itself (unless a camera's throttle holds it back, or no
-        client wants it) and what the scene derives from it (its inputs are read whether or not anyone watches)."""
+        client wants it) and what the scene derives from it (an input read only for derived topics nobody wants is
+        skipped: FK and encoding cost nothing while no client watches the 3-D panel)."""
         out: list[Output] = []
         if topic.startswith(CAMERA_PREFIX) and not self.cameras.admit(topic):
             self.counters.throttled += 1
         elif wanted(topic):
             out.append((topic, data, log_time_ns))
-        if self.scene is not None and topic in self.scene.inputs:
+        outputs = self.scene.only_output(topic) if self.scene is not None else ()
+        if self.scene is not None and topic in self.scene.inputs and (not outputs or any(map(wanted, outputs))):
             errors = self.scene.errors
             out += [o for o in self.scene.on_message(topic, data, log_time_ns) if wanted(o[0])]
             self.counters.scene_errors += self.scene.errors - errors

@@ -43,6 +43,8 @@ _PROPOSED_RGBA = (0.2, 0.6, 1.0, 1.0)
 _TARGET_RGBA = (1.0, 0.3, 0.2, 1.0)
 
 Output = tuple[str, bytes, int]  # (topic, CDR, log time ns)
+_ONLY_OUTPUT = {"/joint_states": (TF, TF_STATIC, SCENE), "/sim/expert_view": (TF,), "/task/judge": (FORCE,),
+                "/policy/refined_chunk": (PLAN,)}
 
 
 def make(type_name: str, **fields: Any) -> Any:
@@ -195,6 +197,12 @@ class SceneTopics:
     def inputs(self) -> tuple[str, ...]:
         """The contract topics it reads."""
         return tuple(self._handlers)
+
+    @staticmethod
+    def only_output(topic: str) -> tuple[str, ...]:
+        """The derived topics that are all an input is read for (empty: it also keeps state another needs), so a
+        viewer with no client for them need not read it."""
+        return _ONLY_OUTPUT.get(topic, ())
 
     def on_message(self, topic: str, data: bytes, log_time_ns: int) -> list[Output]:
         """The derived messages one contract message gives (none for a topic it does not read, or a bad message)."""

@@ -81,3 +81,17 @@ def test_facet0_view_wants_a_bag_or_a_domain(argv, capsys):
 def test_facet0_view_of_a_missing_bag_says_so(tmp_path, capsys):
     assert cli_main(["view", str(tmp_path / "nope")]) == 1
     assert "facet0 view: error:" in capsys.readouterr().err
+
+
+def test_no_client_for_the_3d_panel_means_no_kinematics():
+    from sensor_msgs.msg import JointState  # noqa: PLC0415 (this test only)
+
+    from facet0_ros.bag.cdr import serialize  # noqa: PLC0415 (this test only)
+    from facet0_ros.viewer.frames import CellGeometry  # noqa: PLC0415 (this test only)
+    from facet0_ros.viewer.scene_topics import SceneTopics  # noqa: PLC0415 (this test only)
+
+    core = ViewerCore(SceneTopics(CellGeometry.for_task("ram")))
+    joints = serialize(JointState(name=[f"joint{i}" for i in range(1, 8)], position=[0.0] * 7))
+    assert core.on_message("/joint_states", joints, 0, wanted=lambda topic: False) == []
+    # Had the scene read that first message, it would not send the shapes again for a second: it did not.
+    assert {t for t, _, _ in core.on_message("/joint_states", joints, 0)} == {"/joint_states", TF, TF_STATIC, SCENE}
