@@ -71,7 +71,7 @@ class FoxgloveClient:
             with self._lock:
                 self.channels.update({channel["topic"]: channel for channel in message["channels"]})
 
-    def wait_for(self, topics: list[str], timeout_s: float = 10.0) -> bool:
+    def wait_for(self, topics: list[str], timeout_s: float = 30.0) -> bool:
         """Until every topic of ``topics`` is advertised (and serverInfo has come)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:

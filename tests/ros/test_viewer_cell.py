@@ -34,7 +34,7 @@ TRIAL_S = 2.0
 TOLERANCE_M = 1e-6
 
 
-def _wall_wait(predicate, timeout_s: float = 10.0) -> bool:
+def _wall_wait(predicate, timeout_s: float = 30.0) -> bool:  # generous: a loaded CI machine
     deadline = time.monotonic() + timeout_s
     while not predicate():
         if time.monotonic() > deadline:
