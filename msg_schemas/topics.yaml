@@ -7,6 +7,11 @@ frames:
   base: base_link        # robot base = world; z up
   tcp: tcp               # tool centre point between the fingertips
   ft: ft_sensor          # F/T sensor frame, z out of the flange
+  # Ground-truth frames of the sim (viewer and bags only: facet0_ros/viewer/frames.py)
+  chassis: chassis       # the chassis origin (top surface centre), from /sim/task_frames
+  slot: slot             # the slot entrance (z into the slot), from /sim/expert_view
+  part: part             # the part's body frame, from /sim/expert_view
+  subgoal: subgoal_frame # the task frame of the sub-goal in force (/task/subgoal's task_frame)
 
 # The action–wrench chunk: H rows of [x y z rx ry rz gripper | fx fy fz tx ty tz], one row per
 # 1/15 s on the data timeline. Carried as trajectory_msgs/JointTrajectory: joint_names = columns,
@@ -242,13 +247,52 @@ topics:
       name: task_frames
       hardware_id: task
       values: [task, reset_id, seed, "frame.<name>: p (3,) m then R (3, 3) row-major, 12 numbers"]
-    description: the trial's task frames (world and every sub-goal's task_frame), published at each reset; the supervisor fills task_frame_rotation from it
+    description: the trial's task frames (world, every sub-goal's task_frame, and chassis, the chassis origin), published at each reset; the supervisor fills task_frame_rotation from it
   - name: /diagnostics
     type: diagnostic_msgs/msg/DiagnosticArray
     rate_hz: 1
     qos: event
     publisher: every node
     layout: {status: "one per node: rate_hz, deadline_misses, input_staleness_s"}
+
+# Bag-only topics: derived from the topics above (facet0_ros/viewer/scene_topics.py) and written into bags by the
+# recorder and served by the viewer, never published over DDS: tf2_msgs has no Python type in the ROS wheels, and
+# a lockstep cell is isolated anyway (docs/bags.md, "Frames and scene").
+bag_topics:
+  - name: /tf
+    type: tf2_msgs/msg/TFMessage
+    rate_hz: 220   # one per /joint_states (200 Hz) and one per /sim/expert_view (20 Hz)
+    qos: sensor
+    publisher: viewer
+    frame: base_link
+    description: "the arm's links from /joint_states by Pinocchio (base_link -> link1 .. link7 -> hand -> fingers); slot and part from /sim/expert_view"
+  - name: /tf_static
+    type: tf2_msgs/msg/TFMessage
+    rate_hz: 0     # at the first joint state, at each reset and at each change of sub-goal frame
+    qos: latched
+    publisher: viewer
+    frame: base_link
+    description: "hand -> tcp, ft_sensor, wrist_optical; base_link -> scene_left_optical, scene_right_optical, chassis (/sim/task_frames), subgoal_frame (the task frame of /task/subgoal)"
+  - name: /viewer/scene
+    type: visualization_msgs/msg/MarkerArray
+    rate_hz: 1
+    qos: latched
+    publisher: viewer
+    layout: {markers: "namespace cell: one marker per geom MuJoCo simulates (a capsule: a cylinder and two spheres), frame-locked to its link, chassis, part or base_link"}
+  - name: /viewer/plan
+    type: visualization_msgs/msg/MarkerArray
+    rate_hz: 20    # one per /policy/refined_chunk
+    qos: sensor
+    publisher: viewer
+    frame: base_link
+    layout: {markers: "line strips: proposed = the refined chunk's TCP positions; safety_targets = the last 60 /safety/target positions"}
+  - name: /viewer/force
+    type: std_msgs/msg/Float64MultiArray
+    rate_hz: 15    # one per /task/judge
+    qos: sensor
+    publisher: viewer
+    units: {data: N}
+    layout: {dim: [contact_force (1 x 1), f_max (1 x 1), ft_force (1 x 1)], encoding: "the judge's contact force (/task/judge wrench_norm), the F_max of the sub-goal in force (/task/subgoal f_max), |force| of the latest /ft/wrench; numbers a plot panel draws (the contract carries the first two as text)"}
 
 services:
   - {name: /ft_driver/tare, type: std_srvs/srv/Trigger, server: ft_driver}

@@ -16,16 +16,10 @@ from typing import Any, Callable
 
 import numpy as np
 
+from facet0_ros.bag.typestore import typestore
+
 _Convert = Callable[[Any], Any]
 _STRINGS = ("string", "wstring")
-
-
-@lru_cache(maxsize=1)
-def typestore() -> Any:
-    """The ``rosbags`` type store the bags are written and checked with (ROS 2 Jazzy's types)."""
-    from rosbags.typesys import Stores, get_typestore  # noqa: PLC0415 (builds the store: only when a bag is written or read)
-
-    return get_typestore(Stores.ROS2_JAZZY)
 
 
 def type_name_of(msg: Any) -> str:

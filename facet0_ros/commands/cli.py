@@ -13,7 +13,7 @@ from typing import Sequence
 # (group name, module providing add_parser). Add one line per group.
 COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("cell", "facet0_ros.commands.cell"),
-    ("launch", "facet0_ros.launch.launcher"),
+    ("launch", "facet0_ros.launch.command"),
     ("bag", "facet0_ros.bag.cli"),
     ("topic", "facet0_ros.topic_tools.cli"),
     ("run", "facet0_ros.commands.run"),
@@ -24,6 +24,7 @@ COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("adapt", "facet0_ros.commands.adapt"),
     ("dataset", "facet0_policy.data.cli"),
     ("train", "facet0_policy.train.cli"),
+    ("view", "facet0_ros.viewer.cli"),
 )
 
 

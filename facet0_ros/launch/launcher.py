@@ -27,7 +27,6 @@ from typing import Any, Callable, Mapping, TextIO
 import yaml
 
 from facet0_ros.plumbing.signals import StopRequest
-from msg_schemas.share import params_dir
 
 # A node stopped by the very signal the launcher sent it has shut down as asked.
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -340,30 +339,3 @@ def _reaped(pid: int) -> bool:
 def clean_exit(code: int) -> bool:
     """0, or death by the stop signal the launcher sent (a node still starting up has no handler yet)."""
     return code == 0 or -code in _STOP_SIGNALS
-
-
-def launch(path: Path | str) -> int:
-    """Run the cell of ``path`` until Ctrl-C or a node dies, on a domain of its own; the process exit code."""
-    from facet0_ros.plumbing.domain import (  # noqa: PLC0415 (rclpy, only once a cell is to start)
-        DomainBusy,
-        choose_domain,
-    )
-
-    description = load_cell_description(path)
-    try:
-        choose_domain(say=lambda line: print(f"[launcher] {line}", flush=True))
-    except DomainBusy as error:
-        print(f"facet0 launch: {error}", file=sys.stderr, flush=True)
-        return 2
-    report = Launcher(description).run()
-    if report.failed_node is not None:
-        return 1
-    return 0 if all(clean_exit(code) for code in report.exit_codes.values()) else 1
-
-
-def add_parser(subparsers: Any) -> None:
-    """The ``facet0 launch [CELL_YAML]`` command."""
-    parser = subparsers.add_parser("launch", help="start every node of a cell description as its own process")
-    parser.add_argument("description", nargs="?", default=None,
-                        help="cell description YAML (default: the shipped params/cell.yaml)")
-    parser.set_defaults(func=lambda args: launch(args.description or params_dir() / "cell.yaml"))
