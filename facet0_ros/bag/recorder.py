@@ -312,6 +312,12 @@ class Recorder:
     def recorded_topics(self) -> tuple[str, ...]:
         return tuple(self._subscriptions)
 
+    def matched(self) -> bool:
+        """Whether every subscription has matched each publisher the graph shows on its topic (so a latched
+        topic's last sample has reached it or is on its way: the bag's start no longer depends on discovery)."""
+        return all(subscription.get_publisher_count() >= self._node.count_publishers(name)
+                   for name, subscription in self._subscriptions.items())
+
     def start(self) -> None:
         """Create the bag and subscribe."""
         import rclpy  # noqa: PLC0415 (the bag package loads without rclpy: the light reader, facet0 --help)

@@ -280,6 +280,10 @@ def record_lockstep(plan: EpisodePlan, out_dir: Path, params_dir: str = "", max_
                             custom_data=_custom_data(plan, LOCKSTEP))
         recorder.start()
         try:
+            # Discovery runs on its own thread: whether the latched samples from before the trial (cell_sim's
+            # frames at start-up) reach the bag must not depend on when it completes.
+            if not cell.settle(recorder.matched, 30.0):
+                raise RuntimeError("lockstep: the recorder did not match the cell's publishers within 30 s")
             start_trial(client, cell.run_until, 1)
             if not cell.run_until(lambda: bool(client.results), max_trial_time + 5.0):
                 raise RuntimeError(f"{plan.name}: no trial result within {max_trial_time + 5.0} s of sim time")

@@ -298,12 +298,16 @@ class Launcher:
                 time.sleep(_POLL_S)
         for running in self._running:
             running.exit_code = running.process.wait()
-            self._signal_group(running.process, signal.SIGKILL)  # whatever the node left in its group
             running.reader.join(timeout=1.0)
             self.log("launcher", f"{running.spec.name} exited with code {running.exit_code}")
+        # What the nodes started gets time to end on its own: a killed cell_sim's resource tracker unlinks its
+        # shared memory, and SIGKILL of its group at once left the segment in /dev/shm.
         left = self.reap_orphans(_REAP_WAIT_S)
         if left:
-            self.log("launcher", f"processes the nodes started still running after {_REAP_WAIT_S:g} s: {left}")
+            self.log("launcher", f"processes the nodes started still running after {_REAP_WAIT_S:g} s: {left}; SIGKILL")
+        for running in self._running:
+            self._signal_group(running.process, signal.SIGKILL)  # whatever is still left in a node's group
+        self.reap_orphans(_REAP_WAIT_S if left else 0.0)
         _set_child_subreaper(False)
 
     def reap_orphans(self, wait_s: float = 0.0) -> list[int]:

@@ -249,12 +249,13 @@ def test_sigkill_of_a_running_facet0_run_leaves_no_node_and_no_segment(tmp_path)
     try:
         _wait_for_line(launcher, "cell ready", 120.0)
         nodes = _children(launcher.pid)
-        segments_before = {name for name in os.listdir("/dev/shm") if name.startswith("facet0")}
+        own = f"facet0_run_{launcher.pid}_"  # the run's session segment (new_session_name), not another test's
+        segments_before = [name for name in os.listdir("/dev/shm") if name.startswith(own)]
         gone_after = _kill_and_wait(launcher, nodes)
     finally:
         if launcher.poll() is None:
             launcher.kill()
     assert len(nodes) == 9 and not _alive(nodes), _describe(_alive(nodes))
     assert gone_after < 5.0
-    leftover = {name for name in os.listdir("/dev/shm") if name.startswith("facet0")} & segments_before
-    assert not leftover
+    assert len(segments_before) == 1
+    assert not [name for name in os.listdir("/dev/shm") if name.startswith(own)]
