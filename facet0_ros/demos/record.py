@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Sequence
 
-from msg_schemas.wire import INTERVENTION, PERTURBATION, TASK_FRAMES
+from msg_schemas.wire import EXPERT_VIEW, INTERVENTION, PERTURBATION, TASK_FRAMES
 
 PLAIN, LOCKSTEP = "plain", "lockstep"
 MODES = (PLAIN, LOCKSTEP)
@@ -29,10 +29,11 @@ EPISODE_FILE = "episode.json"
 CAMERA_TOPICS = tuple(f"/camera/{view}/{kind}" for view in ("scene_left", "scene_right", "wrist")
                       for kind in ("image_raw", "camera_info"))
 # What a policy and a critic are trained from: observations, the executed safe targets, the task's
-# labels and the trial's outcome (the policy chunks, commands and diagnostics are left out).
+# labels and the trial's outcome (the policy chunks, commands and diagnostics are left out); the privileged
+# /sim/expert_view the expert decided on, which `facet0 dataset info --learnability` aligns with the samples.
 DEMO_TOPICS = (*CAMERA_TOPICS, "/joint_states", "/arm/ee_pose", "/gripper/state", "/ft/wrench", "/safety/target",
                "/safety/events", "/task/instruction", "/task/subgoal", "/task/judge", "/task/trial", TASK_FRAMES,
-               PERTURBATION, INTERVENTION)
+               EXPERT_VIEW, PERTURBATION, INTERVENTION)
 
 
 @dataclass(frozen=True)

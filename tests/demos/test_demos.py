@@ -146,6 +146,7 @@ def test_plain_bags_carry_the_demo_topics_with_the_contracts_types_and_qos(tmp_p
             assert info.offered_qos_profiles[0]["durability"] == spec.qos.durability
         assert topics["/camera/wrist/image_raw"].message_count >= 2 * 15 - 1  # 15 Hz over the 2 s trial
         assert topics["/ft/wrench"].message_count >= 2 * 200
+        assert topics["/sim/expert_view"].message_count >= 2 * 20 - 1  # the privileged view, 20 Hz
         assert outcome.reason == "timeout" and not outcome.success and outcome.bag_bytes > 0
         assert reader.metadata().custom_data["facet0_episode"] == name
 
