@@ -281,6 +281,17 @@ def _messages(path: Path, topics: tuple[str, ...]) -> Iterator[tuple[str, float,
             raise EpisodeError(f"{path.parent.name}: corrupt ({type(error).__name__}: {error})") from None
 
 
+def decoded_messages(bag_dir: Path, topics: tuple[str, ...]) -> Iterator[tuple[str, float, Any]]:
+    """(topic, log time s, decoded message) of ``topics`` in file order; EpisodeError for a truncated or corrupt file.
+
+    Args:
+        bag_dir: a rosbag2-style directory (metadata.yaml and one MCAP file).
+        topics: the topics to read.
+    """
+    for topic, log_s, raw in _messages(mcap_path(Path(bag_dir)), topics):
+        yield topic, log_s, raw()
+
+
 def _trial(name: str, events: list[tuple[float, Any]]) -> tuple[Any, float, float, bool]:
     """(start event, start s, stop s, success) of the bag's one trial."""
     starts = [(t, e) for t, e in events if e.event == "start"]
