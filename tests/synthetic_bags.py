@@ -3,7 +3,8 @@
 Every stream encodes its own time so a test can tell which message a sample used: the TCP x of
 ``/arm/ee_pose`` is its stamp, ``fx`` of ``/ft/wrench`` is its stamp, ``x`` of a ``/safety/target``
 is its log time (the time it was applied; its header stamp is ``target_lag_s`` earlier, the
-observation time), and a frame's pixels are its index mod 256.
+observation time), a frame's pixels are its index mod 256, and the part's x in a ``/sim/expert_view``
+(20 Hz, with ``expert_view``) is its stamp.
 """
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from facet0_ros.observation import GripperToOpening, ImageToArray, PoseToTcp, Wr
 from facet0_ros.plumbing import messages
 from facet0_sim.tasks import TASKS
 from msg_schemas.wire import (
+    ExpertView,
     JudgeVerdict,
     Perturbation,
     SubgoalCommand,
@@ -29,6 +31,7 @@ from msg_schemas.wire import (
     TrialEvent,
     TrialMetrics,
     TrialRecord,
+    encode_expert_view,
     encode_judge,
     encode_perturbation,
     encode_subgoal,
@@ -43,7 +46,10 @@ TYPES = {
     "/safety/target": "trajectory_msgs/msg/JointTrajectory", "/task/instruction": "std_msgs/msg/String",
     "/task/subgoal": "diagnostic_msgs/msg/DiagnosticStatus", "/task/judge": "diagnostic_msgs/msg/DiagnosticStatus",
     "/task/trial": "diagnostic_msgs/msg/DiagnosticStatus", "/demo/perturbation": "diagnostic_msgs/msg/DiagnosticStatus",
+    "/sim/expert_view": "std_msgs/msg/Float64MultiArray",
 }
+OPTIONAL = ("/demo/perturbation", "/sim/expert_view")  # written only when the spec asks for them
+VIEW_PERIOD_S = 0.05  # /sim/expert_view at 20 Hz, as cell_sim publishes it
 SIZES = {"scene_left": 96, "scene_right": 96, "wrist": 128}  # the wrist view a different size on purpose
 OPENING = 0.5
 CONTACT_FROM_S = 1.5  # the judge reports contact (phase "insert") from here on
@@ -61,6 +67,7 @@ class BagSpec:
         wrench_gap: [from, to) s with no /ft/wrench sample; image_gap: [from, to) with no frame of any view.
         perturbation: a /demo/perturbation window, or None.
         success: the result's verdict; skip: topics not written; seed: the trial's seed.
+        expert_view: also write ``/sim/expert_view`` (the part, not held, at x = the view's stamp).
     """
 
     start_s: float = 0.2
@@ -77,6 +84,7 @@ class BagSpec:
     skip: tuple[str, ...] = ()
     seed: int = 7
     views: dict[str, int] = field(default_factory=lambda: dict(SIZES))
+    expert_view: bool = False
 
 
 def _ns(seconds: float) -> int:
@@ -140,11 +148,26 @@ def _event_messages(spec: BagSpec) -> list[tuple[float, str, object]]:
     return out
 
 
+def _view_messages(spec: BagSpec) -> list[tuple[float, str, object]]:
+    if not spec.expert_view:
+        return []
+    out, slot = [], (np.array([0.4, 0.0, 0.1]), np.eye(3))
+    for n in range(int(round(spec.end_s / VIEW_PERIOD_S)) + 1):
+        t = n * VIEW_PERIOD_S
+        view = ExpertView(t, (np.array([t, -0.1, 0.05]), np.eye(3)), False, slot, slot,
+                          ((np.array([0.4, 0.02, 0.1]), np.eye(3)), (np.array([0.4, -0.02, 0.1]), np.eye(3))),
+                          (False, t > 2.0))
+        out.append((t, "/sim/expert_view", messages.to_msg(encode_expert_view(view))))
+    return out
+
+
 def write_bag(bag_dir: Path, spec: BagSpec = BagSpec()) -> Path:
     """Write one synthetic episode bag; returns its directory."""
     writer = BagWriter(bag_dir)
-    rows = sorted(_sensor_messages(spec) + _target_messages(spec) + _event_messages(spec), key=lambda r: r[0])
-    topics = [t for t in TYPES if t not in spec.skip and (t != "/demo/perturbation" or spec.perturbation)]
+    rows = sorted(_sensor_messages(spec) + _target_messages(spec) + _event_messages(spec) + _view_messages(spec),
+                  key=lambda r: r[0])
+    wanted = {"/demo/perturbation": spec.perturbation is not None, "/sim/expert_view": spec.expert_view}
+    topics = [t for t in TYPES if t not in spec.skip and (t not in OPTIONAL or wanted[t])]
     for topic in topics:
         writer.add_topic(TopicInfo(topic, TYPES[topic]))
     for log_s, topic, msg in rows:

@@ -134,7 +134,8 @@ def test_importing_a_base_module_loads_no_ros_mujoco_or_torch(module: str) -> No
 # The dataset tools (layer 2): torch only in the loader, never rclpy, ROS messages, mujoco or pinocchio.
 DATA = ("facet0_policy.data", "facet0_policy.data.bag", "facet0_policy.data.sampling", "facet0_policy.data.store",
         "facet0_policy.data.build", "facet0_policy.data.info", "facet0_policy.data.transforms",
-        "facet0_policy.data.cli", "facet0_policy.data.loader")
+        "facet0_policy.data.cli", "facet0_policy.data.loader", "facet0_policy.data.privileged",
+        "facet0_policy.data.learnability")
 
 
 @pytest.mark.parametrize("module", DATA)
