@@ -298,6 +298,8 @@ def format_report(report: dict[str, Any]) -> str:
     for task, lag in report["lag"].items():
         spread_ = f"{lag['episode_p50_min_ms']:.1f}-{lag['episode_p50_max_ms']:.1f}"
         lines.append(f"{task:<5} {len(lag['episodes']):>8d} {lag['p50_ms']:>6.1f} {spread_:>20} {lag['max_ms']:>6.1f}")
+    if report.get("samples_without_view"):
+        lines.append(f"{report['samples_without_view']} sample(s) left out: no /sim/expert_view yet at their tick")
     return "\n".join(lines)
 
 
