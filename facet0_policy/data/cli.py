@@ -55,7 +55,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     info.add_argument("--learnability", action="store_true",
                       help="instead: how well the privileged state predicts the labels, per sub-goal (below); "
                            "reads /sim/expert_view from the bags the dataset was built from")
-    info.add_argument("--epochs", type=int, default=200, help="--learnability: epochs per fit (default 200)")
+    info.add_argument("--epochs", type=int, help="--learnability: epochs per fit (default: FitConfig.epochs)")
     info.add_argument("--threads", type=int, default=1, help="--learnability: torch threads (default 1)")
     info.add_argument("--json", action="store_true", help="print the report as JSON")
     info.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -99,7 +99,8 @@ def _learnability(args: argparse.Namespace) -> int:
         return lambda items: tqdm(items, desc=desc, unit=unit, file=sys.stderr, disable=args.no_progress)
 
     torch.set_num_threads(args.threads)
-    report = report_for_dataset(args.dataset, FitConfig(epochs=args.epochs), progress=bar("fits", "fit"),
+    config = FitConfig() if args.epochs is None else FitConfig(epochs=args.epochs)
+    report = report_for_dataset(args.dataset, config, progress=bar("fits", "fit"),
                                 episode_progress=bar("episodes", "ep"))
     print(json.dumps(_no_nan(report), indent=1) if args.json else format_report(report))
     return 0

@@ -35,7 +35,7 @@ def _samples(labels: str, episodes: int = 8, per_episode: int = 60, seed: int = 
     rng = np.random.default_rng(seed)
     n, r = episodes * per_episode, len(ROWS)
     episode = np.repeat([f"ep{i}" for i in range(episodes)], per_episode).astype(object)
-    code = np.repeat(rng.normal(size=(episodes, 3)), per_episode, axis=0)
+    code = np.repeat(rng.normal(size=(episodes, 3)), per_episode, axis=0) * (labels == "episode")
     tcp, part = rng.uniform(-0.02, 0.02, (n, 3)), rng.uniform(-0.02, 0.02, (n, 3))
     tcp_rotation = exp3(rng.uniform(-0.1, 0.1, (n, 3)))
     features = np.concatenate([tcp, tcp_rotation.reshape(n, 9), part, code], axis=1)
@@ -116,6 +116,8 @@ def test_the_command_prints_the_table_and_json(tmp_path):
     assert {g["subgoal"] for g in report["groups"]} == {0, 1} and report["groups"][0]["folds"] == 2
     assert set(report["groups"][0]["rows"]) == {"0", "7", "49"}
     assert report["lag"]["ram"]["episodes"].keys() == {"a", "b"}
+    info = subprocess.run([*command[:-4], "--json"], capture_output=True, text=True, timeout=60)
+    assert json.loads(info.stdout)["samples"] == sum(g["samples"] for g in report["groups"])
     helped = subprocess.run([sys.executable, "-m", "facet0_ros.commands.cli", "dataset", "info", "--help"],
                             capture_output=True, text=True, timeout=60).stdout
     assert "stationary" in helped and "res/spr" in helped and "lag" in helped
