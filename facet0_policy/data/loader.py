@@ -4,8 +4,8 @@ A sample is a dict: ``images`` (view -> (H, W, 3) uint8, each view its own size)
 ``wrench_history`` (K, 6) with ``wrench_history_mask`` (K,), ``target`` (H, 13) with ``action_mask``
 and ``wrench_mask`` (H,), all in physical units (a ``transform`` may re-express them first, e.g.
 :class:`~facet0_policy.data.transforms.RelativeChunk`), and the labels: ``instruction`` (task level),
-``next_instruction``, ``subgoal_index``, ``verb``, ``subgoal_instruction``, ``phase``, ``contact``, ``task``, ``episode``,
-``seed``, ``success``, ``time_s``.
+``next_instruction``, ``subgoal_index``, ``verb``, ``subgoal_instruction``, ``phase``, ``contact``, ``task``,
+``episode``, ``seed``, ``success``, ``time_s``.
 """
 from __future__ import annotations
 
@@ -74,7 +74,8 @@ class SampleDataset(Dataset):
         sample.update(
             instruction=info["instruction"], next_instruction=next_instruction(chain, goal), subgoal_index=goal,
             verb=chain[goal][0] if 0 <= goal < len(chain) else "",
-            subgoal_instruction=chain[goal][1] if 0 <= goal < len(chain) else "", phase=timeline.phases[phase] if phase >= 0 else "",
+            subgoal_instruction=chain[goal][1] if 0 <= goal < len(chain) else "",
+            phase=timeline.phases[phase] if phase >= 0 else "",
             contact=bool(timeline.contact[tick]), task=info["task"], episode=info["id"], seed=int(info["seed"]),
             success=bool(info["success"]), time_s=float(timeline.tick_time(tick)))
         return sample

@@ -1,4 +1,4 @@
-"""The privileged state at each stored sample: the bag's ``/sim/expert_view`` and TCP poses aligned to the sample's tick.
+"""The privileged state at each stored sample: the bag's ``/sim/expert_view`` and TCP poses at the sample's tick.
 
 The dataset store keeps what a policy sees (frames, state, wrench) and the labels; the privileged view the
 scripted expert decided on is read back from the episode's bag (``facet0 demos record`` records it). At
