@@ -9,6 +9,7 @@ both run it, so a bag and a live view show the same frames and shapes.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
@@ -42,9 +43,7 @@ _MARKER = {"box": 1, "sphere": 2, "cylinder": 3, "line_strip": 4, "ellipsoid": 2
 _PROPOSED_RGBA = (0.2, 0.6, 1.0, 1.0)
 _TARGET_RGBA = (1.0, 0.3, 0.2, 1.0)
 
-Output = tuple[str, bytes, int]  # (topic, CDR, log time ns)
-_ONLY_OUTPUT = {"/joint_states": (TF, TF_STATIC, SCENE), "/sim/expert_view": (TF,), "/task/judge": (FORCE,),
-                "/policy/refined_chunk": (PLAN,)}
+Output = tuple[str, bytes, int]  # (topic, serialised message, log time ns)
 
 
 def make(type_name: str, **fields: Any) -> Any:
@@ -93,6 +92,38 @@ def encode_tf(transforms: Iterable[FrameTransform], stamp_ns: int) -> bytes:
                                    rotation=_quaternion(t.quaternion())))
                for t in transforms]
     return bytes(typestore().serialize_cdr(make(TF_TYPE, transforms=stamped), TF_TYPE))
+
+
+def decode_tf(data: bytes) -> list[tuple[FrameTransform, int]]:
+    """Each transform of a ``tf2_msgs/msg/TFMessage`` CDR with its stamp (ns): :func:`encode_tf` undone."""
+    out = []
+    for t in typestore().deserialize_cdr(data, TF_TYPE).transforms:
+        q, v = t.transform.rotation, t.transform.translation
+        transform = FrameTransform(t.header.frame_id, t.child_frame_id, np.array([v.x, v.y, v.z]),
+                                   FrameTransform.from_quaternion((q.x, q.y, q.z, q.w)))
+        out.append((transform, _ns(t.header.stamp)))
+    return out
+
+
+@dataclass(frozen=True)
+class FrameTopics:
+    """Where the transform tree goes and how it is serialised.
+
+    Args:
+        dynamic: the topic of the moving frames; static: the topic of the fixed ones (may be the same).
+        encode: ``(transforms, stamp ns) -> bytes``, every transform stamped ``stamp ns``.
+    """
+
+    dynamic: str
+    static: str
+    encode: Callable[[Iterable[FrameTransform], int], bytes]
+
+    @property
+    def topics(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys((self.dynamic, self.static)))
+
+
+BAG_FRAMES = FrameTopics(TF, TF_STATIC, encode_tf)  # the bags' /tf and /tf_static
 
 
 def _color(rgba: Sequence[float]) -> Any:
@@ -165,14 +196,17 @@ def _ns(stamp: Any) -> int:
 
 
 class SceneTopics:
-    """Derives the bag-only topics from contract messages (CDR in, CDR out; see the module docstring).
+    """Derives the bag-only topics from contract messages (CDR in, CDR out but for ``frames``; see the module
+    docstring).
 
     Args:
         geometry: the task's cell geometry (:meth:`CellGeometry.for_task`).
+        frames: where and how the transform tree goes (the bags' ``/tf`` and ``/tf_static`` by default).
     """
 
-    def __init__(self, geometry: CellGeometry) -> None:
+    def __init__(self, geometry: CellGeometry, frames: FrameTopics = BAG_FRAMES) -> None:
         self.geometry = geometry
+        self.frames = frames
         self.tree = FrameTree(geometry)
         self.base = contract_frame("base")
         self._gripper_width = 0.0
@@ -192,17 +226,18 @@ class SceneTopics:
             "/task/subgoal": self._on_subgoal, "/policy/refined_chunk": self._on_chunk,
             "/safety/target": self._on_target, "/task/judge": self._on_judge, "/ft/wrench": self._on_wrench,
         }
+        self._only_output = {"/joint_states": (*frames.topics, SCENE), "/sim/expert_view": (frames.dynamic,),
+                             "/task/judge": (FORCE,), "/policy/refined_chunk": (PLAN,)}
 
     @property
     def inputs(self) -> tuple[str, ...]:
         """The contract topics it reads."""
         return tuple(self._handlers)
 
-    @staticmethod
-    def only_output(topic: str) -> tuple[str, ...]:
+    def only_output(self, topic: str) -> tuple[str, ...]:
         """The derived topics that are all an input is read for (empty: it also keeps state another needs), so a
         viewer with no client for them need not read it."""
-        return _ONLY_OUTPUT.get(topic, ())
+        return self._only_output.get(topic, ())
 
     def on_message(self, topic: str, data: bytes, log_time_ns: int) -> list[Output]:
         """The derived messages one contract message gives (none for a topic it does not read, or a bad message)."""
@@ -220,12 +255,13 @@ class SceneTopics:
                                         subgoal_frame=self._task_frames.get(self._subgoal_frame))
         self._static_sent = True
         log_time_ns = stamp_ns if log_time_ns is None else log_time_ns
-        return [(TF_STATIC, encode_tf((*self.geometry.static, *extra), stamp_ns), log_time_ns)]
+        return [(self.frames.static, self.frames.encode((*self.geometry.static, *extra), stamp_ns), log_time_ns)]
 
     def _on_joint_states(self, data: bytes, log_time_ns: int) -> list[Output]:
         msg = _deserialize(data, "sensor_msgs/msg/JointState")
         stamp_ns = _ns(msg.header.stamp)
-        out = [(TF, encode_tf(self.tree.links(msg.position, self._gripper_width), stamp_ns), log_time_ns)]
+        links = self.tree.links(msg.position, self._gripper_width)
+        out = [(self.frames.dynamic, self.frames.encode(links, stamp_ns), log_time_ns)]
         if not self._static_sent or log_time_ns >= self._next_scene_ns:  # again each period: a late client, a seek
             self._next_scene_ns = log_time_ns + SCENE_PERIOD_NS
             out += self._static(stamp_ns, log_time_ns)
@@ -240,7 +276,7 @@ class SceneTopics:
         view = decode_expert_view(_deserialize(data, "std_msgs/msg/Float64MultiArray"))
         stamp_ns = round(view.stamp_s * 1e9)
         transforms = ground_truth_transforms(self.base, slot=view.slot_frame, part=view.part_pose)
-        return [(TF, encode_tf(transforms, stamp_ns), log_time_ns)]
+        return [(self.frames.dynamic, self.frames.encode(transforms, stamp_ns), log_time_ns)]
 
     def _on_task_frames(self, data: bytes, log_time_ns: int) -> list[Output]:
         frames = decode_task_frames(_deserialize(data, "diagnostic_msgs/msg/DiagnosticStatus"))
