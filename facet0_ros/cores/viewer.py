@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
+from facet0_ros.viewer.live_frames import live_bag_topics
 from facet0_ros.viewer.scene_topics import Output, SceneTopics
 from facet0_ros.viewer.server import ServedTopic
 from msg_schemas.contract import Contract, load_contract
@@ -13,10 +14,11 @@ CAMERA_PREFIX = "/camera/"
 
 
 def served_topics(contract: Contract | None = None, scene: bool = True) -> tuple[ServedTopic, ...]:
-    """What a viewer advertises: every contract topic, and the bag-only topics when it serves the scene."""
+    """What a viewer advertises: every contract topic, and the bag-only topics when it serves the scene (the tree as
+    Foxglove ``FrameTransforms``, :mod:`facet0_ros.viewer.live_frames`)."""
     contract = contract or load_contract()
-    specs = (*contract.topics, *(contract.bag_topics if scene else ()))
-    return tuple(ServedTopic(spec.name, spec.type) for spec in specs)
+    return (*(ServedTopic(spec.name, spec.type) for spec in contract.topics),
+            *(live_bag_topics(contract) if scene else ()))
 
 
 @dataclass
@@ -49,7 +51,8 @@ class ViewerCore:
     """What the viewer serves of each message.
 
     Args:
-        scene: the derived topics' maker (None: serve the contract topics only).
+        scene: the derived topics' maker (None: serve the contract topics only), made with
+            ``frames=LIVE_FRAMES`` (the tree as the topics it advertises).
         contract: the topic contract (default: the shipped one).
     """
 

@@ -1,6 +1,7 @@
 """viewer: serves the cell to the Foxglove app over the Foxglove SDK's WebSocket server (not foxglove_bridge).
 
-Core (:class:`facet0_ros.cores.viewer.ViewerCore`, no rclpy): the camera throttle and the derived frames and scene.
+Core (:class:`facet0_ros.cores.viewer.ViewerCore`, no rclpy): the camera throttle and the derived frames (as Foxglove
+``FrameTransforms`` on ``/viewer/frames``) and scene.
 Node (:class:`ViewerNode`): a raw subscription to every contract topic (the CDR as it comes off the wire, never
 deserialised here), a timer on the cell's clock at ``camera_rate_hz`` that opens the cameras' throttle and tells
 the clients the time, and the server (:class:`facet0_ros.viewer.server.ViewerServer`: 127.0.0.1 by default, no
@@ -26,6 +27,7 @@ from facet0_ros.plumbing.lifecycle import run_node
 from facet0_ros.plumbing.qos import profile
 from facet0_ros.plumbing.ros_params import LiveConfig, declare_parameters, overrides_to_parameters
 from facet0_ros.viewer.frames import CellGeometry
+from facet0_ros.viewer.live_frames import LIVE_FRAMES
 from facet0_ros.viewer.scene_topics import SceneTopics
 from facet0_ros.viewer.server import ExposedViewerWarning, ViewerServer, exposure_warning
 from msg_schemas.contract import load_contract
@@ -53,7 +55,7 @@ class ViewerNode(topics.WithoutQosEventHandlers, Node):
                          start_parameter_services=remote_services(context))
         declare_parameters(self, SCHEMA)
         config: ViewerConfig = LiveConfig(self, SCHEMA, ViewerConfig).config
-        scene = SceneTopics(geometry or CellGeometry.for_task(config.task)) if config.scene else None
+        scene = SceneTopics(geometry or CellGeometry.for_task(config.task), LIVE_FRAMES) if config.scene else None
         self.core = ViewerCore(scene)
         warning = exposure_warning(config.host)
         if warning:

@@ -4,7 +4,9 @@ The server advertises every topic of the bag with its recorded schema and ``play
 so the app shows a timeline; it answers the app's play, pause, seek and speed requests (:class:`BagPlayback` is
 the server's listener) and sends each message at its recorded log time, divided by the speed. A bag recorded
 without the bag-only topics (``facet0 demos record``, older bags) gets them derived as it plays, on the fixture of
-the task its ``/sim/task_frames`` names.
+the task its ``/sim/task_frames`` names. The tree goes to the app as a live view's: Foxglove ``FrameTransforms`` on
+``/viewer/frames``, each recorded ``/tf`` and ``/tf_static`` message decoded and encoded again (same values, same
+stamps); the bag's own ``/tf`` and ``/tf_static`` are not advertised.
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ from foxglove.websocket import PlaybackCommand, PlaybackState, PlaybackStatus
 from facet0_ros.bag.reader import BagMessage, BagReader
 from facet0_ros.config.viewer import LOCALHOST
 from facet0_ros.viewer.frames import CellGeometry
+from facet0_ros.viewer.live_frames import FRAMES, FRAMES_TYPE, LIVE_FRAMES, RECORDED_FRAMES, from_tf, live_bag_topics
 from facet0_ros.viewer.scene_topics import TF, SceneTopics
 from facet0_ros.viewer.server import ServedTopic, ViewerServer
 from msg_schemas.contract import load_contract
@@ -57,11 +60,15 @@ class BagPlayback:
         self.loop = loop
         self.position = PlaybackPosition(self.start_ns, speed)
         self._lock = threading.Lock()
-        topics = [ServedTopic(name, info.type) for name, info in sorted(self.reader.topics().items())]
+        recorded = self.reader.topics()
+        topics = [ServedTopic(name, info.type) for name, info in sorted(recorded.items())
+                  if name not in RECORDED_FRAMES]
+        if set(RECORDED_FRAMES) & set(recorded):
+            topics.append(ServedTopic(FRAMES, FRAMES_TYPE))
         self._derive = self._scene_for_bag()
-        self.derived_topics = ()
+        self.derived_topics: tuple[ServedTopic, ...] = ()
         if self._derive is not None:
-            self.derived_topics = tuple(ServedTopic(spec.name, spec.type) for spec in load_contract().bag_topics)
+            self.derived_topics = live_bag_topics(load_contract())
             topics += self.derived_topics
         self.server = ViewerServer(topics, host, port, playback_time_range=(self.start_ns, self.end_ns),
                                    listener=self, backlog=BACKLOG)
@@ -77,16 +84,19 @@ class BagPlayback:
         if first is None:
             return None
         task = status_values(typestore().deserialize_cdr(first.data, first.type)).get("task", "")
-        return SceneTopics(CellGeometry.for_task(task)).on_message if task else None
+        return SceneTopics(CellGeometry.for_task(task), LIVE_FRAMES).on_message if task else None
 
     def _send(self, message: BagMessage) -> int:
-        """Send one recorded message and what is derived from it; the number sent."""
-        out = [(message.topic, message.data, message.log_time_ns)]
-        if self._derive is not None:
-            out += self._derive(message.topic, message.data, message.log_time_ns)
-        for topic, data, log_time_ns in out:
+        """Send one recorded message (a recorded /tf or /tf_static as FrameTransforms on FRAMES) and what is derived
+        from it; the number sent."""
+        if message.topic not in RECORDED_FRAMES:
+            self.server.log(message.topic, message.data, message.log_time_ns)
+        elif self.server.wanted(FRAMES):  # no client for the tree: no re-encoding
+            self.server.log(FRAMES, from_tf(message.data), message.log_time_ns)
+        derived = self._derive(message.topic, message.data, message.log_time_ns) if self._derive is not None else []
+        for topic, data, log_time_ns in derived:
             self.server.log(topic, data, log_time_ns)
-        return len(out)
+        return 1 + len(derived)
 
     # -- the app's requests (the server's thread) ----------------------------------------------------------------
     def on_playback_control_request(self, request: object) -> PlaybackState:

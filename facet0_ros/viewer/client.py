@@ -1,10 +1,12 @@
 """A minimal client of the Foxglove WebSocket protocol (subprotocol foxglove.sdk.v1) on ``websockets`` (tests, bench).
 
 It reads the server's ``serverInfo`` and ``advertise`` messages, subscribes to channels by topic, and keeps every
-message data frame (opcode 1) it receives, decoded with the channel's advertised ``ros2msg`` schema by rosbags.
+message data frame (opcode 1) it receives, decoded with the channel's advertised schema: ``ros2msg`` (CDR) by
+rosbags, ``protobuf`` (a base64 ``FileDescriptorSet``, as the SDK advertises its own schemas) by ``protobuf``.
 """
 from __future__ import annotations
 
+import base64
 import json
 import struct
 import threading
@@ -98,7 +100,11 @@ class FoxgloveClient:
     def decoded(self, topic: str) -> list[Any]:
         """The topic's messages, decoded with the schema its channel advertised (no other type knowledge)."""
         channel = self.channels[topic]
-        assert (channel["encoding"], channel["schemaEncoding"]) == ("cdr", "ros2msg"), channel
+        encodings = (channel["encoding"], channel["schemaEncoding"])
+        if encodings == ("protobuf", "protobuf"):
+            message_class = protobuf_class(channel["schemaName"], base64.b64decode(channel["schema"]))
+            return [message_class.FromString(m.data) for m in self.messages(topic)]
+        assert encodings == ("cdr", "ros2msg"), channel
         store = get_typestore(Stores.EMPTY)
         store.register(get_types_from_msg(channel["schema"], channel["schemaName"]))
         return [store.deserialize_cdr(m.data, channel["schemaName"]) for m in self.messages(topic)]
@@ -106,3 +112,14 @@ class FoxgloveClient:
     def close(self) -> None:
         self._stack.close()
         self._thread.join(timeout=5)
+
+
+def protobuf_class(name: str, descriptor_set: bytes) -> Any:
+    """The message class ``name`` (``foxglove.FrameTransforms``) of a serialised ``FileDescriptorSet``."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # noqa: PLC0415 (protobuf channels)
+
+    files = descriptor_pb2.FileDescriptorSet.FromString(descriptor_set)
+    pool = descriptor_pool.DescriptorPool()
+    for file in files.file:
+        pool.Add(file)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))

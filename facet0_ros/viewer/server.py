@@ -1,5 +1,6 @@
 """The viewer's Foxglove WebSocket server (foxglove-sdk; no rclpy): one ``cdr`` channel per topic with its ``ros2msg``
-schema, the one the bags carry, so the Foxglove app decodes a live cell as it decodes its bags.
+schema, the one the bags carry, so the Foxglove app decodes a live cell as it decodes its bags; a topic of a type
+the SDK defines (``foxglove.FrameTransforms``) gets the SDK's schema and encoding (protobuf) instead.
 
 Safe by default: it binds 127.0.0.1 unless told otherwise (and then warns), and it offers clients nothing but to
 subscribe: no client publishing, no services, no parameters (only the ``time`` capability, so the app follows the
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 from typing import Iterable
 
 import foxglove
+from foxglove import messages
 from foxglove.websocket import Capability
 
 from facet0_ros.bag.definitions import message_definition
@@ -20,6 +22,7 @@ from facet0_ros.config.viewer import LOCALHOST
 from facet0_ros.viewer.launching import ViewerError
 
 SERVER_NAME = "facet0 viewer"
+SDK_PREFIX = "foxglove."  # a type of foxglove.messages: its schema (protobuf) and the SDK's own encoding
 CAPABILITIES = (Capability.Time,)  # never ClientPublish, Services or Parameters: a viewer must not move the arm
 
 
@@ -29,7 +32,7 @@ class ExposedViewerWarning(UserWarning):
 
 @dataclass(frozen=True)
 class ServedTopic:
-    """A topic the server advertises: its name and ``pkg/msg/Type``."""
+    """A topic the server advertises: its name and ``pkg/msg/Type`` (or an SDK schema's ``foxglove.Name``)."""
 
     name: str
     type: str
@@ -76,6 +79,9 @@ class ViewerServer:
                               f"(--view-port, --port, or the viewer's port parameter; 0 takes a free one)") from None
 
     def _channel(self, topic: ServedTopic) -> foxglove.Channel:
+        if topic.type.startswith(SDK_PREFIX):
+            schema = getattr(messages, topic.type[len(SDK_PREFIX):]).get_schema()
+            return foxglove.Channel(topic.name, schema=schema, message_encoding=schema.encoding, context=self.context)
         schema = foxglove.Schema(name=topic.type, encoding="ros2msg",
                                  data=message_definition(topic.type).encode("utf-8"))
         return foxglove.Channel(topic.name, schema=schema, message_encoding="cdr", context=self.context)
@@ -90,7 +96,8 @@ class ViewerServer:
         return channel is not None and channel.has_sinks()
 
     def log(self, topic: str, data: bytes, log_time_ns: int) -> None:
-        """Send one message's CDR to the clients subscribed to ``topic`` (nothing for a topic it does not serve)."""
+        """Send one serialised message (CDR, or the SDK's protobuf) to the clients subscribed to ``topic`` (nothing
+        for a topic it does not serve)."""
         channel = self.channels.get(topic)
         if channel is not None:
             channel.log(data, log_time=log_time_ns)

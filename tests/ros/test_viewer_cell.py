@@ -1,7 +1,9 @@
-"""The viewer on a lockstep cell: a Foxglove WebSocket client decodes what it serves with the advertised schemas, and
-a trial's bag carries /tf, /tf_static and the scene, which rosbags decodes (one short cell for the module)."""
+"""The viewer on a lockstep cell: a Foxglove WebSocket client decodes what it serves with the advertised schemas (the
+tree as Foxglove FrameTransforms, protobuf), and a trial's bag carries /tf, /tf_static and the scene, which rosbags
+decodes (one short cell for the module)."""
 from __future__ import annotations
 
+import base64
 import json
 import socket
 import threading
@@ -11,6 +13,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from foxglove import messages
 from lockstep_helpers import probe, start_trial
 from rosbags.highlevel import AnyReader
 
@@ -24,12 +27,13 @@ from facet0_ros.viewer.bag_view import BagPlayback
 from facet0_ros.viewer.client import FoxgloveClient
 from facet0_ros.viewer.frames import FrameTransform, frame_in
 from facet0_ros.viewer.layout import layout_topics
+from facet0_ros.viewer.live_frames import FRAMES, FRAMES_TYPE
 from facet0_ros.viewer.recording import scene_deriver
 from msg_schemas.contract import load_contract
 
 pytestmark = pytest.mark.slow
 WATCHED = ("/ft/wrench", "/camera/wrist/image_raw", "/arm/ee_pose")
-SUBSCRIBED = [*WATCHED, "/tf", "/tf_static", "/viewer/scene", "/viewer/plan"]
+SUBSCRIBED = [*WATCHED, FRAMES, "/viewer/scene", "/viewer/plan"]
 TRIAL_S = 2.0
 TOLERANCE_M = 1e-6
 
@@ -76,43 +80,80 @@ def session(tmp_path_factory):
         cell.close()
 
 
-def _transforms(messages) -> list[FrameTransform]:
-    out = []
-    for message in messages:
-        for t in message.transforms:
-            q, v = t.transform.rotation, t.transform.translation
-            out.append(FrameTransform(t.header.frame_id, t.child_frame_id, np.array([v.x, v.y, v.z]),
-                                      FrameTransform.from_quaternion((q.x, q.y, q.z, q.w))))
-    return out
+Stamped = list[tuple[FrameTransform, int]]  # one message's transforms, each with its stamp (ns)
+
+
+def _transform(parent: str, child: str, v, q) -> FrameTransform:
+    """A transform of a translation ``v`` and a quaternion ``q`` (both formats name their fields x, y, z, w)."""
+    rotation = FrameTransform.from_quaternion((q.x, q.y, q.z, q.w))
+    return FrameTransform(parent, child, np.array([v.x, v.y, v.z]), rotation)
+
+
+def _from_tf(messages) -> list[Stamped]:
+    """rosbags-decoded ``tf2_msgs/msg/TFMessage`` messages."""
+    return [[(_transform(t.header.frame_id, t.child_frame_id, t.transform.translation, t.transform.rotation),
+              _stamp(t.header)) for t in message.transforms] for message in messages]
+
+
+def _from_frame_transforms(messages) -> list[Stamped]:
+    """protobuf-decoded ``foxglove.FrameTransforms`` messages."""
+    return [[(_transform(t.parent_frame_id, t.child_frame_id, t.translation, t.rotation),
+              t.timestamp.seconds * 1_000_000_000 + t.timestamp.nanos) for t in message.transforms]
+            for message in messages]
 
 
 def _stamp(header) -> int:
     return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
 
 
-def _assert_tcp_is_ee_pose(tf_messages, static_messages, ee_poses) -> int:
-    """Compose base_link -> tcp from each /tf of the links with the static frames; compare with /arm/ee_pose of the
-    same stamp. The number compared."""
-    static = _transforms(static_messages[-1:])
+def _links(messages: list[Stamped]) -> list[Stamped]:
+    """The messages of the arm's links (each /joint_states gives one)."""
+    return [m for m in messages if m and m[0][0].child == "link1"]
+
+
+def _assert_tcp_is_ee_pose(messages: list[Stamped], ee_poses) -> int:
+    """Compose base_link -> tcp from each message of the links with the last one of the static frames; compare with
+    /arm/ee_pose of the same stamp. The number compared."""
+    static = [t for t, _ in [m for m in messages if any(t.child == "tcp" for t, _ in m)][-1]]
     poses = {_stamp(p.header): p.pose.position for p in ee_poses}
     compared = 0
-    for message in tf_messages:
-        stamp = _stamp(message.transforms[0].header)
-        if message.transforms[0].child_frame_id != "link1" or stamp not in poses:
+    for message in _links(messages):
+        stamp = message[0][1]
+        if stamp not in poses:
             continue
-        position, _ = frame_in(_transforms([message]) + static, "base_link", "tcp")
+        position, _ = frame_in([t for t, _ in message] + static, "base_link", "tcp")
         p = poses[stamp]
         assert np.abs(position - [p.x, p.y, p.z]).max() < TOLERANCE_M
         compared += 1
     return compared
 
 
+def _bag_messages(bag: Path) -> dict[str, list]:
+    """Every message of ``bag`` by topic, decoded by rosbags."""
+    decoded: dict[str, list] = {}
+    with AnyReader([bag]) as reader:
+        for connection, _, raw in reader.messages():
+            decoded.setdefault(connection.topic, []).append(reader.deserialize(raw, connection.msgtype))
+    return decoded
+
+
 def test_every_contract_topic_is_advertised_with_the_bags_schema(session):
     contract = load_contract()
+    channels = session.client.channels
     for spec in (*contract.topics, *contract.bag_topics):
-        channel = session.client.channels[spec.name]
+        if spec.name in ("/tf", "/tf_static"):
+            assert spec.name not in channels  # the tree goes live as FrameTransforms only: never a frame twice
+            continue
+        channel = channels[spec.name]
         assert (channel["encoding"], channel["schemaEncoding"], channel["schemaName"]) == ("cdr", "ros2msg", spec.type)
         assert channel["schema"] == message_definition(spec.type)
+
+
+def test_the_tree_is_advertised_with_the_sdks_frame_transforms_schema(session):
+    channel = session.client.channels[FRAMES]
+    assert (channel["encoding"], channel["schemaEncoding"], channel["schemaName"]) == (
+        "protobuf", "protobuf", FRAMES_TYPE)
+    assert base64.b64decode(channel["schema"]) == bytes(messages.FrameTransforms.get_schema().data)
 
 
 def test_every_topic_of_the_shipped_layout_is_advertised(session):
@@ -143,10 +184,10 @@ def test_wrist_camera_is_throttled_and_decodes_to_the_published_image(session):
 
 def test_live_frames_compose_the_tcp_the_arm_driver_publishes(session):
     client = session.client
-    compared = _assert_tcp_is_ee_pose(client.decoded("/tf"), client.decoded("/tf_static"),
-                                      session.published["/arm/ee_pose"])
+    frames = _from_frame_transforms(client.decoded(FRAMES))
+    compared = _assert_tcp_is_ee_pose(frames, session.published["/arm/ee_pose"])
     assert compared >= 0.9 * TRIAL_S * 200
-    children = {t.child for t in _transforms(client.decoded("/tf") + client.decoded("/tf_static"))}
+    children = {t.child for message in frames for t, _ in message}
     assert {"tcp", "ft_sensor", "wrist_optical", "scene_left_optical", "chassis", "slot", "part", "subgoal_frame",
             "left_finger"} <= children
     assert client.decoded("/viewer/scene")[-1].markers
@@ -192,13 +233,10 @@ def test_a_client_sending_garbage_or_leaving_mid_message_costs_the_cell_nothing(
 def test_the_bag_carries_frames_and_scene_that_rosbags_decodes(session):
     bag: Path = session.bag
     assert check_bag(bag).ok, check_bag(bag).errors
-    decoded: dict[str, list] = {}
-    with AnyReader([bag]) as reader:
-        for connection, _, raw in reader.messages():
-            decoded.setdefault(connection.topic, []).append(reader.deserialize(raw, connection.msgtype))
+    decoded = _bag_messages(bag)
     for name in ("/tf", "/tf_static", "/viewer/scene", "/viewer/plan"):
         assert decoded.get(name), name
-    compared = _assert_tcp_is_ee_pose(decoded["/tf"], decoded["/tf_static"], decoded["/arm/ee_pose"])
+    compared = _assert_tcp_is_ee_pose(_from_tf(decoded["/tf"] + decoded["/tf_static"]), decoded["/arm/ee_pose"])
     assert compared == len(decoded["/arm/ee_pose"]) >= 0.9 * TRIAL_S * 200
 
 
@@ -215,12 +253,15 @@ def _play(bag: Path, topics: list[str]) -> tuple[BagPlayback, FoxgloveClient, in
 
 
 def test_facet0_view_bag_derives_the_frames_of_a_bag_recorded_without_them(session):
-    playback, client, _ = _play(session.plain_bag, ["/tf", "/viewer/scene"])
+    playback, client, _ = _play(session.plain_bag, [FRAMES, "/viewer/scene"])
     try:
         assert "/tf" not in playback.reader.topics() and playback.derived_topics
-        with AnyReader([session.bag]) as reader:
-            recorded = sum(1 for c, _, _ in reader.messages() if c.topic == "/tf")
-        assert _wall_wait(lambda: len(client.messages("/tf")) == recorded)
+        assert "/tf" not in client.channels and "/tf_static" not in client.channels
+        recorded = _bag_messages(session.bag)
+        links = len(_links(_from_tf(recorded["/tf"])))
+        assert _wall_wait(lambda: len(_links(_from_frame_transforms(client.decoded(FRAMES)))) == links)
+        ee_poses = _bag_messages(session.plain_bag)["/arm/ee_pose"]
+        assert _assert_tcp_is_ee_pose(_from_frame_transforms(client.decoded(FRAMES)), ee_poses) == len(ee_poses)
         assert client.decoded("/viewer/scene")[0].markers
     finally:
         client.close()
@@ -228,14 +269,19 @@ def test_facet0_view_bag_derives_the_frames_of_a_bag_recorded_without_them(sessi
 
 
 def test_facet0_view_bag_serves_the_recorded_bag_on_its_timeline(session):
-    playback, client, sent = _play(session.bag, ["/tf", "/ft/wrench", "/viewer/scene"])
+    playback, client, sent = _play(session.bag, [FRAMES, "/ft/wrench", "/viewer/scene"])
     try:
         assert "playbackControl" in client.server_info["capabilities"] and not playback.derived_topics
         counts = {name: info.message_count for name, info in playback.reader.topics().items()}
         assert sent == sum(counts.values())
         assert _wall_wait(lambda: len(client.messages("/ft/wrench")) == counts["/ft/wrench"])
-        served = client.messages("/tf")
-        assert len(served) == counts["/tf"] and all(a.log_time_ns <= b.log_time_ns for a, b in zip(served, served[1:]))
+        frames = counts["/tf"] + counts["/tf_static"]  # each recorded one as FrameTransforms, on the one channel
+        assert _wall_wait(lambda: len(client.messages(FRAMES)) == frames)
+        served = client.messages(FRAMES)
+        assert all(a.log_time_ns <= b.log_time_ns for a, b in zip(served, served[1:]))
+        assert "/tf" not in client.channels and "/tf_static" not in client.channels
+        ee_poses = _bag_messages(session.bag)["/arm/ee_pose"]
+        assert _assert_tcp_is_ee_pose(_from_frame_transforms(client.decoded(FRAMES)), ee_poses) == len(ee_poses)
         assert client.decoded("/viewer/scene")[0].markers
     finally:
         client.close()

@@ -3,11 +3,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from foxglove import messages
 from sensor_msgs.msg import JointState
 
 from facet0_ros.bag.cdr import serialize, typestore
 from facet0_ros.expert_view import view_of_fixture
 from facet0_ros.plumbing.messages import to_msg
+from facet0_ros.viewer.client import protobuf_class
 from facet0_ros.viewer.frames import (
     CHASSIS_FRAME,
     PART_FRAME,
@@ -18,7 +20,8 @@ from facet0_ros.viewer.frames import (
     FrameTree,
     frame_in,
 )
-from facet0_ros.viewer.scene_topics import FORCE, FORCE_LABELS, PLAN, SCENE, TF, TF_STATIC, SceneTopics
+from facet0_ros.viewer.live_frames import FRAMES, LIVE_FRAMES, from_tf
+from facet0_ros.viewer.scene_topics import FORCE, FORCE_LABELS, PLAN, SCENE, TF, TF_STATIC, SceneTopics, decode_tf
 from facet0_sim.cell import Cell, CellConfig
 from facet0_sim.fixtures import make_fixture
 from facet0_sim.robot import ARM_JOINT_NAMES
@@ -163,3 +166,38 @@ def test_force_is_the_judges_contact_force_against_the_subgoals_f_max(geometry):
     msg = _decode(data, "std_msgs/msg/Float64MultiArray")
     assert topic == FORCE and [d.label for d in msg.layout.dim] == list(FORCE_LABELS)
     assert msg.data.tolist() == [12.5, 70.0, 5.0]
+
+
+def _live(data: bytes) -> list[tuple[FrameTransform, int]]:
+    """A ``foxglove.FrameTransforms`` decoded with the SDK's advertised schema (a FileDescriptorSet)."""
+    schema = messages.FrameTransforms.get_schema()
+    message = protobuf_class(schema.name, bytes(schema.data)).FromString(data)
+    return [(FrameTransform(t.parent_frame_id, t.child_frame_id,
+                            np.array([t.translation.x, t.translation.y, t.translation.z]),
+                            FrameTransform.from_quaternion((t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w))),
+             t.timestamp.seconds * 1_000_000_000 + t.timestamp.nanos) for t in message.transforms]
+
+
+def _same(a: list[tuple[FrameTransform, int]], b: list[tuple[FrameTransform, int]]) -> None:
+    assert [(t.parent, t.child, stamp) for t, stamp in a] == [(t.parent, t.child, stamp) for t, stamp in b]
+    for (x, _), (y, _) in zip(a, b):
+        assert np.abs(x.translation - y.translation).max() == 0.0
+        assert np.abs(x.rotation - y.rotation).max() < 1e-12
+
+
+def test_the_live_frames_are_the_bags_frames_in_foxglove_frame_transforms(cell, geometry):
+    bag, live = SceneTopics(geometry), SceneTopics(geometry, LIVE_FRAMES)
+    q = cell.true_arm_joint_positions() + 0.2
+    joints = JointState(name=list(ARM_JOINT_NAMES), position=q.tolist())
+    joints.header.stamp.sec, joints.header.stamp.nanosec = 3, 250
+    recorded = bag.on_message("/joint_states", serialize(joints), 3_000_000_250)
+    served = live.on_message("/joint_states", serialize(joints), 3_000_000_250)
+    assert [t for t, _, _ in recorded] == [TF, TF_STATIC, SCENE]
+    assert [t for t, _, _ in served] == [FRAMES, FRAMES, SCENE]
+    for (_, cdr, _), (_, proto, _) in zip(recorded[:2], served[:2]):
+        _same(decode_tf(cdr), _live(proto))
+        _same(_live(from_tf(cdr)), _live(proto))  # a served bag's /tf: the same message
+    assert recorded[2][1] == served[2][1]
+    transforms = [t for _, proto, _ in served[:2] for t, _ in _live(proto)]
+    cell.set_arm_configuration(q, opening=0.0)
+    assert np.abs(frame_in(transforms, "base_link", "tcp")[0] - cell.tcp_pose()[0]).max() < TOLERANCE_M

@@ -6,10 +6,11 @@ import warnings
 import pytest
 
 from facet0_ros.commands.cli import main as cli_main
-from facet0_ros.cores.viewer import ViewerCore
+from facet0_ros.cores.viewer import ViewerCore, served_topics
 from facet0_ros.launch.launcher import load_cell_description
 from facet0_ros.viewer.launching import ViewerError, ViewOptions, viewer_params_file, with_viewer
 from facet0_ros.viewer.layout import layout_topics
+from facet0_ros.viewer.live_frames import FRAMES, FRAMES_TYPE, LIVE_FRAMES
 from facet0_ros.viewer.scene_topics import FORCE, FORCE_TYPE, MARKERS_TYPE, PLAN, SCENE, TF, TF_STATIC, TF_TYPE
 from facet0_ros.viewer.server import CAPABILITIES, ExposedViewerWarning, ServedTopic, ViewerServer, exposure_warning
 from msg_schemas.contract import load_contract
@@ -32,6 +33,20 @@ def test_cameras_pass_once_per_tick_and_other_topics_always():
 def test_the_layout_names_only_served_topics():
     served = {t.name for t in ViewerCore(scene=None).topics} | {t.name for t in load_contract().bag_topics}
     assert set(layout_topics()) <= served
+
+
+def test_the_live_tree_is_one_frame_transforms_channel_not_tf():
+    assert FRAMES not in {t.name for t in served_topics(scene=False)}  # no scene, no tree
+    served = {t.name: t.type for t in served_topics()}
+    assert served[FRAMES] == FRAMES_TYPE and not {TF, TF_STATIC} & set(served)
+    assert {SCENE, PLAN, FORCE} <= set(served)
+    server = ViewerServer([ServedTopic(FRAMES, FRAMES_TYPE)], port=0)
+    try:
+        schema = server.channels[FRAMES].schema()
+        assert (schema.name, schema.encoding, server.channels[FRAMES].message_encoding) == (
+            FRAMES_TYPE, "protobuf", "protobuf")
+    finally:
+        server.stop()
 
 
 def test_only_localhost_is_quiet_and_no_client_capability_is_offered():
@@ -90,8 +105,8 @@ def test_no_client_for_the_3d_panel_means_no_kinematics():
     from facet0_ros.viewer.frames import CellGeometry  # noqa: PLC0415 (this test only)
     from facet0_ros.viewer.scene_topics import SceneTopics  # noqa: PLC0415 (this test only)
 
-    core = ViewerCore(SceneTopics(CellGeometry.for_task("ram")))
+    core = ViewerCore(SceneTopics(CellGeometry.for_task("ram"), LIVE_FRAMES))
     joints = serialize(JointState(name=[f"joint{i}" for i in range(1, 8)], position=[0.0] * 7))
     assert core.on_message("/joint_states", joints, 0, wanted=lambda topic: False) == []
     # Had the scene read that first message, it would not send the shapes again for a second: it did not.
-    assert {t for t, _, _ in core.on_message("/joint_states", joints, 0)} == {"/joint_states", TF, TF_STATIC, SCENE}
+    assert {t for t, _, _ in core.on_message("/joint_states", joints, 0)} == {"/joint_states", FRAMES, SCENE}
