@@ -3,7 +3,8 @@
 Figures: the controller's period p50/p99 and missed deadlines in both runs and the p99's rise (target: at most
 0.5 ms), the viewer process's CPU share, the machine's load (the probe's share includes the client's: both run in
 this process; "other work" is what else runs on the machine), and what the client received. The client subscribes
-to every topic the shipped layout names (the three views at the viewer's camera rate, the wrench, the 3-D scene).
+to every topic the shipped layout names (the three views at the viewer's camera rate, the wrench, the 3-D scene) and
+to the transform tree (``/viewer/frames``, which the app's 3-D panel reads without the layout naming it).
 """
 from __future__ import annotations
 
@@ -18,11 +19,17 @@ from bench.bench_cell import CellBenchConfig, Figure, run_realtime_cell
 from facet0_ros.viewer.client import FoxgloveClient
 from facet0_ros.viewer.launching import ViewOptions, viewer_params_file, with_viewer
 from facet0_ros.viewer.layout import layout_topics
+from facet0_ros.viewer.live_frames import FRAMES
 
 _KEPT = ("controller period p50", "controller period p99 (node, median", "controller period p99 (node, worst",
          "controller missed deadlines in the window", "realtime factor", "CPU, whole machine busy", "CPU, viewer",
          "CPU, this probe", "CPU, other work")
 _CONNECT_TIMEOUT_S = 60.0
+
+
+def _watched() -> list[str]:
+    """What the app's panels subscribe to with the shipped layout: its topics and the tree."""
+    return [*layout_topics(), FRAMES]
 
 
 def _free_port() -> int:
@@ -46,10 +53,10 @@ class _Watcher:
                 break
             except OSError:
                 time.sleep(0.5)
-        if self.client is None or not self.client.wait_for(list(layout_topics())):
-            self.error = "the viewer did not advertise the layout's topics"
+        if self.client is None or not self.client.wait_for(_watched()):
+            self.error = "the viewer did not advertise the layout's topics and the tree"
             return
-        self.client.subscribe(list(layout_topics()))
+        self.client.subscribe(_watched())
 
     @contextmanager
     def watching(self) -> Iterator[None]:
