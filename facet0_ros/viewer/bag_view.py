@@ -87,8 +87,8 @@ class BagPlayback:
         return SceneTopics(CellGeometry.for_task(task), LIVE_FRAMES).on_message if task else None
 
     def _send(self, message: BagMessage) -> int:
-        """Send one recorded message (a recorded /tf or /tf_static as FrameTransforms on FRAMES) and what is derived
-        from it; the number sent."""
+        """Send one recorded message (a recorded /tf or /tf_static as FrameTransforms on FRAMES, when a client
+        subscribes to it) and what is derived from it; the number of messages played (the recorded one counts)."""
         if message.topic not in RECORDED_FRAMES:
             self.server.log(message.topic, message.data, message.log_time_ns)
         elif self.server.wanted(FRAMES):  # no client for the tree: no re-encoding

@@ -120,6 +120,7 @@ class FrameTopics:
 
     @property
     def topics(self) -> tuple[str, ...]:
+        """The one or two topics the tree goes on."""
         return tuple(dict.fromkeys((self.dynamic, self.static)))
 
 
