@@ -49,6 +49,7 @@ from facet0_ros.launch.launcher import Launcher, NodeDeath, load_cell_descriptio
 from facet0_ros.plumbing import topics
 from facet0_ros.plumbing.diagnostics import DEVICE_FAULT_KEY
 from facet0_ros.plumbing.domain import DomainBusy, choose_domain
+from facet0_ros.plumbing.signals import interrupt_on_sigterm
 from facet0_ros.viewer.launching import (
     ViewerError,
     ViewOptions,
@@ -674,7 +675,8 @@ def _command(args: argparse.Namespace) -> int:
     except USER_ERRORS as error:
         print(f"facet0 run: {error.args[0]}", file=sys.stderr)
         return 2
-    return run(options, json_output=args.json)
+    with interrupt_on_sigterm():  # a service manager's stop ends the run as Ctrl-C does: nodes stopped, bag closed
+        return run(options, json_output=args.json)
 
 
 def add_parser(subparsers: Any) -> None:

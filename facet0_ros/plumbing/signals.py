@@ -1,10 +1,12 @@
-"""Stop requests from signals, safe in a signal handler: what a node process and the launcher stop on."""
+"""Stop requests from signals, safe in a signal handler (what a node process and the launcher stop on), and
+SIGTERM as Ctrl-C for a command."""
 from __future__ import annotations
 
 import math
 import signal
 import time
-from typing import Any, Sequence
+from contextlib import contextmanager
+from typing import Any, Iterator, Sequence
 
 _REPEAT_S = 0.5  # stop signals closer together than this are one request (a dying launcher sends a burst)
 # s from a node's stop request to SIGALRM ending it: past the launcher's SIGINT -> SIGTERM -> SIGKILL steps (5 s each)
@@ -56,3 +58,22 @@ def stop_on_signals(signals: Sequence[signal.Signals] = (signal.SIGINT, signal.S
     for sig in signals:
         signal.signal(sig, handle)
     return stop
+
+
+@contextmanager
+def interrupt_on_sigterm() -> Iterator[None]:
+    """While in the block, SIGTERM interrupts as Ctrl-C does (KeyboardInterrupt: the command's cleanup runs, its
+    bags are closed); a SIGTERM after the first is ignored, so that cleanup is not cut short. Restored after."""
+    interrupted = False
+
+    def handle(signum: int, frame: Any) -> None:
+        nonlocal interrupted
+        if not interrupted:
+            interrupted = True
+            raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, handle)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -166,6 +166,16 @@ def test_a_burst_of_stop_signals_is_one_request_and_never_deadlocks() -> None:
     assert child.returncode == 0 and out.split() == ["stopped"], err
 
 
+def test_sigterm_interrupts_a_command_once_as_ctrl_c_does_and_is_restored_after() -> None:
+    code = ("import os, signal, time\nfrom facet0_ros.plumbing.signals import interrupt_on_sigterm\n"
+            "with interrupt_on_sigterm():\n    try:\n        os.kill(os.getpid(), signal.SIGTERM)\n"
+            "        time.sleep(5)\n    except KeyboardInterrupt:\n        print('interrupted')\n"
+            "    os.kill(os.getpid(), signal.SIGTERM)\n    time.sleep(0.1)\n    print('ignored')\n"
+            "print(signal.getsignal(signal.SIGTERM) == signal.SIG_DFL)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert result.stdout.split() == ["interrupted", "ignored", "True"], result.stderr
+
+
 # A node process whose timer callback is 1 s long: the signal arrives in the middle of it. run_node checks the
 # command line against a schema; any node's serves, the command line carries no parameters.
 _SLOW_CALLBACK_NODE = """
