@@ -14,9 +14,10 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from facet0_ros.bag.cdr import known_type, typestore
+from facet0_ros.bag.cdr import known_type
 from facet0_ros.bag.errors import BagError
 from facet0_ros.bag.reader import BagReader
+from facet0_ros.bag.typestore import typestore
 
 
 @dataclass

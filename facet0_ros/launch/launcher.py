@@ -227,7 +227,8 @@ class Launcher:
     def start(self) -> None:
         """Start every node, in description order (call from the thread that lives as long as the launcher:
         the kernel's parent-death signal follows the thread that started a child). Until :meth:`shutdown`,
-        this process is the subreaper of what the nodes start: it reaps what a dead node leaves behind."""
+        this process is the subreaper of what the nodes start, and the shutdown reaps what a dead node left behind
+        (not each poll: a scan of /proc costs about 1 ms)."""
         _set_child_subreaper(True)
         for spec in self.description.nodes:
             process = subprocess.Popen(
@@ -274,7 +275,6 @@ class Launcher:
     def _supervise(self) -> str | None:
         while not self._stop.is_set():
             time.sleep(_POLL_S)
-            self.reap_orphans()
             death = self.first_death()
             if death is not None:
                 self.log("launcher", f"{death.describe()}\nstopping the cell")

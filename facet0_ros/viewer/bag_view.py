@@ -78,7 +78,7 @@ class BagPlayback:
         topics = self.reader.topics()
         if TF in topics or "/joint_states" not in topics or TASK_FRAMES not in topics:
             return None
-        from facet0_ros.bag.cdr import typestore  # noqa: PLC0415 (rosbags: only for such a bag)
+        from facet0_ros.bag.typestore import typestore  # noqa: PLC0415 (rosbags: only for such a bag)
 
         first = next(self.reader.messages([TASK_FRAMES]), None)
         if first is None:

@@ -15,7 +15,7 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 from rosbags.serde import SerdeError
 
-from facet0_ros.bag.cdr import typestore
+from facet0_ros.bag.typestore import typestore
 from facet0_ros.viewer.frames import (
     CellGeometry,
     FrameTransform,

@@ -13,11 +13,12 @@ from samples import sample_message
 from std_msgs.msg import String
 from synthetic_bags import edited_copy
 
-from facet0_ros.bag.cdr import serialize, typestore
+from facet0_ros.bag.cdr import serialize
 from facet0_ros.bag.check import check_bag, trailing_bytes
 from facet0_ros.bag.cli import main as bag_main
 from facet0_ros.bag.reader import BagReader
 from facet0_ros.bag.sink import MessageBag
+from facet0_ros.bag.typestore import typestore
 from facet0_ros.cores.camera_driver import image_msg
 from facet0_ros.plumbing.messages import to_msg
 from facet0_sim.tasks import TASKS

@@ -22,8 +22,8 @@ import pinocchio as pin
 import pytest
 
 from facet0_ros.bag import BagReader
-from facet0_ros.bag.cdr import typestore
 from facet0_ros.bag.check import check_bag
+from facet0_ros.bag.typestore import typestore
 from facet0_ros.demos.record import LOCKSTEP, PLAIN, EpisodePlan, record_batch
 from msg_schemas.wire import decode_subgoal, decode_target
 

@@ -6,7 +6,8 @@ import pytest
 from foxglove import messages
 from sensor_msgs.msg import JointState
 
-from facet0_ros.bag.cdr import serialize, typestore
+from facet0_ros.bag.cdr import serialize
+from facet0_ros.bag.typestore import typestore
 from facet0_ros.expert_view import view_of_fixture
 from facet0_ros.plumbing.messages import to_msg
 from facet0_ros.viewer.client import protobuf_class
