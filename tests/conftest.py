@@ -3,14 +3,17 @@
 A hung test must fail, never hang the suite. pytest-timeout (``timeout`` in pyproject.toml) fails a
 test that overruns, with every thread's stack, whenever the main thread still runs Python. A hang
 inside C code that holds the GIL (a middleware deadlock) stops every Python thread, pytest-timeout's
-included; for that, faulthandler's C watchdog dumps every thread's stack and exits the run a margin
-later. Each test runs under a frame whose file name is the test's id, so the dump names the test.
+included; for that, faulthandler's C watchdog dumps every thread's stack a margin later, and its
+relay (tests/watchdog_relay.py) adds the native stacks and ends the run. Each test runs under a frame
+whose file name is the test's id, so the dump names the test.
 """
 from __future__ import annotations
 
 import faulthandler
 import os
+import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from _pytest.runner import runtestprotocol
@@ -31,16 +34,26 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 
 @pytest.hookimpl(trylast=True)
 def pytest_configure(config: pytest.Config) -> None:
-    """Keep a handle on the real stderr: during a test, fd 2 goes to pytest's capture file, which is
-    lost when the watchdog exits the process."""
+    """Start the watchdog's relay (tests/watchdog_relay.py) on the real stderr: during a test, fd 2 goes to
+    pytest's capture file, which is lost when the run is ended. faulthandler writes its dump to the relay,
+    which adds the native stacks, ends the run and prints a summary last, where a CI log's tail shows it."""
     capture = config.pluginmanager.getplugin("capturemanager")
     if capture is not None:
         capture.suspend_global_capture()
     try:
-        _watchdog_output["file"] = os.fdopen(os.dup(sys.__stderr__.fileno()), "w")
+        relay = subprocess.Popen([sys.executable, str(Path(__file__).with_name("watchdog_relay.py")), str(os.getpid())],
+                                 stdin=subprocess.PIPE, stdout=sys.__stderr__, stderr=sys.__stderr__)
     finally:
         if capture is not None:
             capture.resume_global_capture()
+    _watchdog_output["relay"] = relay
+    _watchdog_output["file"] = relay.stdin
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    relay = _watchdog_output.pop("relay", None)
+    if relay is not None:
+        relay.stdin.close()  # end of input: the relay exits (later, if a forked child still holds the pipe)
 
 
 def _watchdog_limit_s(item: pytest.Item) -> float:
@@ -60,8 +73,11 @@ def _named_frame(nodeid: str) -> object:
 def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> bool:
     """pytest's own protocol, run under the watchdog and a frame named after the test."""
     limit_s = _watchdog_limit_s(item)
+    relay = _watchdog_output.get("relay")
+    relayed = relay is not None and relay.poll() is None  # without a relay, faulthandler itself ends the run
     if limit_s > 0:
-        faulthandler.dump_traceback_later(limit_s, exit=True, file=_watchdog_output["file"])
+        faulthandler.dump_traceback_later(limit_s, exit=not relayed,
+                                          file=_watchdog_output["file"] if relayed else sys.__stderr__)
     try:
         item.ihook.pytest_runtest_logstart(nodeid=item.nodeid, location=item.location)
         _named_frame(item.nodeid)(lambda: runtestprotocol(item, nextitem=nextitem))

@@ -1,6 +1,7 @@
 """A hung test fails and names itself; a blocked ROS teardown fails the test instead of hanging the suite."""
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -15,7 +16,7 @@ TESTS = Path(__file__).resolve().parent
 
 def _run_pytest(tmp_path: Path, body: str, *options: str) -> subprocess.CompletedProcess:
     """Run one generated test file under this suite's conftest (copied beside it)."""
-    for name in ("conftest.py", "ros_harness.py"):
+    for name in ("conftest.py", "ros_harness.py", "watchdog_relay.py"):
         (tmp_path / name).write_text((TESTS / name).read_text())
     (tmp_path / "test_generated.py").write_text(textwrap.dedent(body))
     return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--rootdir", str(tmp_path),
@@ -47,6 +48,13 @@ def test_a_hang_the_timeout_cannot_interrupt_is_dumped_naming_the_test_and_ends_
     assert result.returncode != 0
     assert "Timeout" in result.stderr and "<test test_generated.py::test_blocks_in_c>" in result.stderr
     assert "in test_blocks_in_c" in result.stderr
+    # the relay's summary comes last, where a CI log's tail keeps it: the main thread's innermost frames, the test
+    tail = result.stderr.rstrip().splitlines()
+    assert tail[-1] == ("==== watchdog: test_generated.py::test_blocks_in_c hung past its timeout; "
+                        "the run was ended ====")
+    assert any(line.startswith("python ") and "test_blocks_in_c (test_generated.py:" in line for line in tail[-12:])
+    if shutil.which("gdb"):  # the native stacks: the main thread sleeping in the C library
+        assert any(line.startswith("native thread 1 ") for line in tail[-12:])
 
 
 class _BlockingNode:
