@@ -3,6 +3,7 @@ executor and nodes, on a per-process domain id, and its teardown cannot block fo
 from __future__ import annotations
 
 import faulthandler
+import gc
 import os
 import sys
 import threading
@@ -124,6 +125,11 @@ class RosHarness:
                                   f"(stacks of every thread above; the blocked thread is 'ros-harness-teardown')")
         if errors:
             raise errors[0]
+        nodes.clear()
+        # A node or executor caught in a reference cycle keeps its context, and with it a Fast DDS participant (its
+        # threads, its discovery), alive until the collector runs: 8 of them had piled up by test_topics in a full
+        # run, and participants of one process in one domain is where Fast DDS deadlocks.
+        gc.collect()
 
 
 def _make_harness(executor_type: str) -> RosHarness:

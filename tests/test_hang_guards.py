@@ -78,3 +78,27 @@ def test_a_teardown_that_blocks_raises_with_every_stack_instead_of_hanging(ros, 
         harness.close(timeout_s=0.5)
     stuck.release.set()
     assert "in destroy_node" in capfd.readouterr().err
+
+
+def _participant_threads() -> int:
+    """Fast DDS event threads of this process: one per live DomainParticipant."""
+    names = []
+    for task in Path("/proc/self/task").iterdir():
+        try:
+            names.append((task / "comm").read_text().strip())
+        except OSError:  # the thread ended while listed
+            pass
+    return sum(name.startswith("dds.ev") for name in names)
+
+
+def test_a_closed_harness_leaves_no_participant_behind_even_with_its_node_in_a_reference_cycle() -> None:
+    from rclpy.lifecycle import LifecycleNode  # noqa: PLC0415 (ROS only in the tests that use it)
+    from ros_harness import _make_harness  # noqa: PLC0415 (the harness's own constructor, which the fixtures use)
+
+    before = _participant_threads()
+    harness = _make_harness("single")
+    node = harness.add(LifecycleNode("cyclic", context=harness.context))  # its state machine calls back into it
+    assert _participant_threads() == before + 1
+    del node  # as the test's frame is gone when its fixtures are torn down
+    harness.close()
+    assert _participant_threads() <= before
