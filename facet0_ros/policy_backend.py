@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -75,9 +76,9 @@ class ScriptedBackend:
     """The force-aware scripted expert behind the policy interface (stands in for teleoperation).
 
     ``infer`` needs the privileged view (``observation.privileged``, decoded from
-    ``/sim/expert_view``) and the sub-goal. Chunk: row 0 is the expert's 7-D target (its
-    ``act()``); the expert re-plans every decision and holds an absolute waypoint until it is
-    reached, so rows 1..H-1 repeat that target. The wrench columns are the wrench the sensor is
+    ``/sim/expert_view``) and the sub-goal. Chunk: the expert's plan (``ScriptedExpert.plan``), the
+    trajectory it means the TCP to follow from the measured pose, one row per row period, made again
+    at every decision from that decision's state alone. The wrench columns are the wrench the sensor is
     expected to measure one step later, the same on every row: in contact (a measured force of
     at least ``contact_force_n`` on a sub-goal with force-regulated axes) the reaction to the
     sub-goal's setpoint on its force axes, ``-R_tcpᵀ R_task (S f_set)`` for force and torque (R_task:
@@ -101,11 +102,13 @@ class ScriptedBackend:
                              "weights; leave checkpoint empty")
         self.config = config
         self.fixture = fixture or make_fixture(config.task)
+        expert_config = expert_config or ExpertConfig()
+        if expert_config.horizon != config.horizon:
+            expert_config = replace(expert_config, horizon=config.horizon)
         self.expert = ScriptedExpert(self.fixture, expert_config)
-        self._chunk = np.zeros((config.horizon, CHUNK_WIDTH))
 
     def reset(self) -> None:
-        self.expert.reset()
+        """Nothing to forget: the expert's plan is a function of each observation alone."""
 
     def infer(self, observation: PolicyObservation) -> np.ndarray:
         view = observation.privileged
@@ -113,10 +116,10 @@ class ScriptedBackend:
             raise MissingInput("the scripted backend needs a fresh /sim/expert_view and TCP pose")
         if observation.subgoal is None:
             raise MissingInput("the scripted backend needs the sub-goal (/task/subgoal)")
-        target = self.expert.act(view)
-        self._chunk[:, :EXECUTABLE_COLUMNS] = target
-        self._chunk[:, EXECUTABLE_COLUMNS:] = self.expected_wrench(observation)
-        return self._chunk.copy()
+        chunk = np.empty((self.config.horizon, CHUNK_WIDTH))
+        chunk[:, :EXECUTABLE_COLUMNS] = self.expert.plan(view)
+        chunk[:, EXECUTABLE_COLUMNS:] = self.expected_wrench(observation)
+        return chunk
 
     def expected_wrench(self, observation: PolicyObservation) -> np.ndarray:
         """(6,) N, N·m in the tool frame: what the sensor should read one step later (see the class doc)."""

@@ -4,7 +4,7 @@ safety_operator:
   ros__parameters:
     decision_rate_hz: 20.0  # [Hz] one safety step per decision: on a new chunk, else at this rate on the held chunk
     workspace_min: [0.25, -0.4, 0.0]  # [m] lower corner of the workspace box (base frame)
-    workspace_max: [0.75, 0.4, 0.45]  # [m] upper corner of the workspace box (base frame)
+    workspace_max: [0.75, 0.4, 0.5]  # [m] upper corner of the workspace box (base frame; the home posture's TCP, 0.467 m up, lies inside)
     keep_out_enabled: true  # gate free-space targets around the keep-out box
     keep_out_min: [0.37, -0.16, 0.0]  # [m] lower corner of the keep-out box over the chassis
     keep_out_max: [0.63, 0.16, 0.042]  # [m] upper corner of the keep-out box; its z is the height free space stays above

@@ -23,7 +23,8 @@ class SafetyOperatorNodeConfig:
                                           "held chunk", unit="Hz", range=(1.0, 200.0))
     workspace_min: Vector3 = param((0.25, -0.4, 0.0), "lower corner of the workspace box (base frame)",
                                    unit="m", range=(-2.0, 2.0))
-    workspace_max: Vector3 = param((0.75, 0.4, 0.45), "upper corner of the workspace box (base frame)",
+    workspace_max: Vector3 = param((0.75, 0.4, 0.5), "upper corner of the workspace box (base frame; the home "
+                                   "posture's TCP, 0.467 m up, lies inside)",
                                    unit="m", range=(-2.0, 2.0))
     keep_out_enabled: bool = param(True, "gate free-space targets around the keep-out box")
     keep_out_min: Vector3 = param((0.37, -0.16, 0.0), "lower corner of the keep-out box over the chassis",

@@ -84,7 +84,7 @@ def test_the_loop_runs_the_configured_backend_in_both_slots_at_the_nodes_rates()
     SpyBackend.calls = []
     registry = BackendRegistry(entry_points=[FakeEntryPoint("spy", BackendEntry(SpyBackend, privileged=True))])
     params = CellParams.load().for_task("ram", coarse_policy="spy", refinement_expert="spy")
-    loop = CellLoop("ram", LoopConfig(max_trial_time=8.0), params=params, backends=registry)
+    loop = CellLoop("ram", LoopConfig(max_trial_time=24.0), params=params, backends=registry)
     try:
         report = loop.run_trial(0)
     finally:
@@ -93,7 +93,7 @@ def test_the_loop_runs_the_configured_backend_in_both_slots_at_the_nodes_rates()
     refined = np.array([t for t, refining in SpyBackend.calls if refining])
     # the coarse slot decides at coarse_policy.rate_hz (10 Hz) from the first view on
     np.testing.assert_allclose(np.diff(coarse), 1.0 / params.coarse_policy.rate_hz, atol=1e-6)
-    assert coarse.size >= 8.0 * params.coarse_policy.rate_hz - 2
+    assert coarse.size >= 24.0 * params.coarse_policy.rate_hz - 2
     # the refinement slot infers only on contact-critical sub-goals, at refinement_expert.rate_hz, given the
     # coarse chunk advanced to now; elsewhere it passes the coarse chunk through
     assert refined.size > 0
@@ -109,7 +109,7 @@ def test_expert_config_rejects_out_of_range_values_naming_the_field() -> None:
 def test_the_refinement_slots_expert_first_asked_at_the_align_completes_it() -> None:
     """The refinement slot's scripted expert is first asked on the first contact-critical sub-goal; it must
     take the same reference wrist orientation as the coarse slot's (RAM seed 90 stalled in the align)."""
-    trial = CellLoop("ram", LoopConfig(max_trial_time=14.0))
+    trial = CellLoop("ram", LoopConfig(max_trial_time=34.0))
     try:
         report = trial.run_trial(90)
     finally:

@@ -11,7 +11,9 @@ from facet0_ros.config.cell import CellParams
 from facet0_sim.tasks import TASKS
 
 SEED = 11
-HELD_M = 1e-3  # the TCP moves less than this over 0.5 s, from 0.25 s after an ft_fault stop
+# the TCP moves less than this over 0.5 s, from 0.25 s after an ft_fault stop: a tool held against the lever's spring
+# (the expert of issue #24 reaches it by a quarter into the first press) gives 1.45 mm to the hold's impedance
+HELD_M = 2e-3
 
 
 @pytest.mark.slow

@@ -203,7 +203,7 @@ def test_worker_processes_and_ray_record_the_same_episodes_as_one_process(tmp_pa
 
 
 def test_a_perturbed_episode_marks_its_windows_and_executes_the_offset(tmp_path: Path) -> None:
-    common = ["--task", "ram", "--episodes", "1", "--seed", "5", "--timeout", "8"]
+    common = ["--task", "ram", "--episodes", "1", "--seed", "5", "--timeout", "22"]
     for out, fraction in (("recovery", "1"), ("plain", "0")):
         result = demos(*common, "--perturb", fraction, "-o", str(tmp_path / out))
         assert result.returncode == 0, result.stderr

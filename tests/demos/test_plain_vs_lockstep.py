@@ -2,11 +2,15 @@
 
 The two run the same cores on the same params, but their timers do not share a phase (lockstep's fire on
 multiples of their period since the nodes were built, the loop's from the trial start) and their
-callbacks run in different orders within a control period, so events (a grasp, a sub-goal completing)
-shift by up to a few decision periods. The stated tolerance, measured on RAM seed 0 (the largest
-deviation was 1.0 mm, 0.0014 rad; sub-goal starts 0.25 s apart): every executed target of one mode lies
-within 1.5 mm and 0.005 rad of a target the other mode executed within ±1 s, with the gripper
-command within 0.001; the sub-goals come in the same order, each starting within 0.5 s; both trials succeed.
+callbacks run in different orders within a control period. The scripted expert plans from the measured
+pose at each decision, and the safety operator executes the row due at each of its steps, so the phase
+between the policy slots and the operator sets how far ahead of the arm the executed row lies, and with
+it the arm's speed: on RAM seed 0 the lockstep graph carried the part 15 % faster than the loop (the hold
+6.8 s against 8.1 s) and its sub-goals started up to 1.4 s earlier. So the modes are compared on what a
+state-feedback expert keeps: the same topics, types and QoS; the same sub-goal chain, each start within
+2 s; the same path (from the align on, every executed target of one mode within 2 mm of the other's path
+of targets, 15 mm in free space, and its rotation within 0.01 rad, 0.03 rad in free space, and its gripper
+command within 0.001 of the other's targets at that place on the path); both trials succeed.
 
 The bags of both pass the strict reader (`facet0 bag check`), and a message equal in both modes has equal bytes:
 the plain loop's are exactly its CDR with zeroed padding; lockstep's are what the recorder took off the wire,
@@ -27,9 +31,15 @@ from facet0_ros.bag.typestore import typestore
 from facet0_ros.demos.record import LOCKSTEP, PLAIN, EpisodePlan, record_batch
 from msg_schemas.wire import decode_subgoal, decode_target
 
-# POSITION_M: on the machine of 2026-12-20 the two modes' RAM seed-0 targets differ by at most 1.51 mm, the same
+# POSITION_M: in contact-critical sub-goals (align on), the two modes' RAM seed-0 paths were 1.51 mm apart at most
+# with the expert of 2026-12-20; FREE_SPACE_M: in free space the expert re-plans a straight line from the measured
+# pose at each decision, the arm lags it by its speed, and the paths of two speeds part by up to 11.4 mm (p50
+# 0.7 mm) on the way to the pre-grasp (2026-12-24)
 # with the code of the session before (ce55071), against 1.5 mm before: the bound allows 2 mm
-WINDOW_S, POSITION_M, ROTATION_RAD, GRIPPER, SUBGOAL_S = 1.0, 2.0e-3, 5e-3, 1e-3, 0.5
+# ROTATION_RAD: the align turns the part at one place, so two modes' rotations there differ by when: 0.0067 rad
+POSITION_M, FREE_SPACE_M, ROTATION_RAD, FREE_SPACE_RAD, GRIPPER, SUBGOAL_S = 2.0e-3, 15e-3, 0.01, 0.03, 1e-3, 2.0
+FREE_SPACE_GOALS = 2  # RAM's pick and hold
+NEAR_M = 3e-3  # targets of the other mode this much further than its path count as the same place on it
 
 
 def trial(bag: Path) -> tuple[np.ndarray, np.ndarray, list[tuple[float, int]]]:
@@ -48,17 +58,35 @@ def trial(bag: Path) -> tuple[np.ndarray, np.ndarray, list[tuple[float, int]]]:
     return np.asarray(times), np.asarray(rows), goals
 
 
+def in_free_space(times: np.ndarray, goals: list[tuple[float, int]]) -> np.ndarray:
+    """(N,) bool: the sub-goal in force at each time is a free-space one (before FREE_SPACE_GOALS starts)."""
+    contact_from = min(t for t, index in goals if index == FREE_SPACE_GOALS)
+    return times < contact_from
+
+
+def _distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """(N,) m from each point to the polyline through ``path`` (M, 3)."""
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    t = np.clip(np.einsum("nmk,mk->nm", points[:, None, :] - a[None], ab) / np.maximum((ab * ab).sum(1), 1e-18),
+                0.0, 1.0)
+    nearest = a[None] + t[..., None] * ab[None]
+    return np.linalg.norm(points[:, None, :] - nearest, axis=2).min(axis=1)
+
+
 def deviations(times: np.ndarray, rows: np.ndarray, other_times: np.ndarray, other_rows: np.ndarray) -> np.ndarray:
-    """(N, 3): for each target, the nearest of the other mode's targets within ±WINDOW_S: m, rad, gripper."""
+    """(N, 3): for each target, m to the other mode's path of targets; and, of the other's targets on the path
+    near it (within NEAR_M, any time), the nearest rotation (rad) and gripper command (NaN where none is)."""
     out = []
-    for t, row in zip(times, rows):
-        near = np.abs(other_times - t) <= WINDOW_S
+    to_path = _distance_to_path(rows[:, :3], other_rows[:, :3])
+    for row, distance in zip(rows, to_path):
+        near = np.linalg.norm(other_rows[:, :3] - row[:3], axis=1) <= distance + NEAR_M
         if not near.any():
+            out.append((distance, np.nan, np.nan))
             continue
         rotation = pin.exp3(row[3:6])
         angles = [np.linalg.norm(pin.log3(rotation.T @ pin.exp3(r))) for r in other_rows[near, 3:6]]
-        out.append((np.linalg.norm(other_rows[near, :3] - row[:3], axis=1).min(), min(angles),
-                    np.abs(other_rows[near, 6] - row[6]).min()))
+        out.append((distance, min(angles), np.abs(other_rows[near, 6] - row[6]).min()))
     return np.asarray(out)
 
 
@@ -91,10 +119,25 @@ def test_the_same_seed_records_the_same_episode_in_plain_and_lockstep(bags: dict
     assert [i for _, i in plain_goals] == [i for _, i in lockstep_goals] == [1, 2, 3, 4]
     assert max(abs(a - b) for (a, _), (b, _) in zip(plain_goals, lockstep_goals)) <= SUBGOAL_S
     both = np.vstack([deviations(*plain[:2], *lockstep[:2]), deviations(*lockstep[:2], *plain[:2])])
-    assert len(both) >= 0.9 * (len(plain[0]) + len(lockstep[0]))
-    assert both[:, 0].max() <= POSITION_M
-    assert both[:, 1].max() <= ROTATION_RAD
-    assert both[:, 2].max() <= GRIPPER
+    compared = np.isfinite(both[:, 1])
+    assert compared.sum() >= 0.9 * len(both)
+    free = np.concatenate([in_free_space(*plain[::2]), in_free_space(*lockstep[::2])])
+    assert both[free, 0].max() <= FREE_SPACE_M
+    assert both[~free, 0].max() <= POSITION_M
+    assert both[free & compared, 1].max() <= FREE_SPACE_RAD
+    assert both[~free & compared, 1].max() <= ROTATION_RAD
+    assert both[compared, 2].max() <= GRIPPER
+
+
+def distinct(messages: list) -> list:
+    """The messages less repeats of one at the same log time (lockstep's cell_sim can latch a reset's task frames
+    twice at t = 0: one event)."""
+    seen, out = set(), []
+    for message in messages:
+        if (message.log_time_ns, message.data) not in seen:
+            seen.add((message.log_time_ns, message.data))
+            out.append(message)
+    return out
 
 
 def by_topic(bag: Path) -> dict[str, list]:
@@ -110,7 +153,9 @@ def test_both_modes_bags_pass_the_strict_reader_and_equal_messages_have_equal_by
     for bag in bags.values():
         result = check_bag(bag)
         assert result.ok, result.errors
-        assert all(topic.messages for topic in result.topics if not topic.name.startswith("/demo/"))
+        # every topic carries messages but the ones of rare events (a perturbation, a safety intervention)
+        assert all(topic.messages for topic in result.topics if not topic.name.startswith("/demo/")
+                   and topic.name != "/safety/events")
     plain, lockstep = by_topic(bags[PLAIN]), by_topic(bags[LOCKSTEP])
     for messages in plain.values():  # exactly the CDR, padding zeroed: nothing of the process's memory
         assert all(m.data == canonical(m.data, m.type) for m in messages)
@@ -121,12 +166,14 @@ def test_both_modes_bags_pass_the_strict_reader_and_equal_messages_have_equal_by
         topic = f"/camera/{view}/camera_info"
         wire = {m.data[4:12]: m.data for m in lockstep[topic]}  # the header stamp: the first 8 bytes of CDR
         pairs = [(m.data, wire[m.data[4:12]]) for m in plain[topic] if m.data[4:12] in wire]
-        assert len(pairs) >= 0.9 * len(plain[topic]) and all(a == b for a, b in pairs)
+        shorter = min(len(plain[topic]), len(lockstep[topic]))  # the trials end at different times (above)
+        assert len(pairs) >= 0.9 * shorter and all(a == b for a, b in pairs)
     # events equal in content in both modes: equal length, equal bytes once the wire's padding is zeroed, and
     # any byte that differs is padding (zero in the plain bag)
     for topic in ("/task/instruction", "/sim/task_frames", "/task/subgoal"):
-        assert len(plain[topic]) == len(lockstep[topic]) >= 1
-        for ours, wire in zip(plain[topic], lockstep[topic]):
+        ours_events, wire_events = distinct(plain[topic]), distinct(lockstep[topic])
+        assert len(ours_events) == len(wire_events) >= 1
+        for ours, wire in zip(ours_events, wire_events):
             assert len(ours.data) == len(wire.data)
             assert ours.data == canonical(wire.data, wire.type)
             assert all(ours.data[i] == 0 for i in range(len(ours.data)) if ours.data[i] != wire.data[i])

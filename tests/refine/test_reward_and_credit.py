@@ -112,7 +112,7 @@ def test_positive_labels_are_drawn_within_each_regime_where_a_global_threshold_t
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(480)  # a whole-cell recording: 9 s of sim time in the plain loop
+@pytest.mark.timeout(480)  # a whole-cell recording: 22 s of sim time in the plain loop
 def test_a_recorded_trials_rewards_pay_each_completed_sub_goal_once_as_its_duration_says(tmp_path) -> None:
     from facet0_policy.data.bag import read_episode  # noqa: PLC0415 (only this test)
     from facet0_policy.data.config import SampleConfig  # noqa: PLC0415 (as above)
@@ -120,10 +120,10 @@ def test_a_recorded_trials_rewards_pay_each_completed_sub_goal_once_as_its_durat
     from facet0_policy.refine.labels import episode_rewards, judge_trace, label_episode  # noqa: PLC0415 (as above)
     from facet0_ros.demos.record import PLAIN, EpisodePlan, record_batch  # noqa: PLC0415 (as above)
 
-    (outcome,) = record_batch([EpisodePlan("ram", 3, False)], str(tmp_path), PLAIN, max_trial_time=9.0)
+    (outcome,) = record_batch([EpisodePlan("ram", 3, False)], str(tmp_path), PLAIN, max_trial_time=22.0)
     episode = read_episode(tmp_path / outcome.name)
     marks = sorted(episode.subgoals, key=lambda m: m.time_s)
-    assert [m.index for m in marks] == list(range(len(marks))) and len(marks) >= 3  # pick and hold within 9 s
+    assert [m.index for m in marks] == list(range(len(marks))) and len(marks) >= 3  # pick and hold within 22 s
     timeline = cut_episode(episode, SampleConfig.from_params())
     config = RewardConfig.load(REPO / "params" / "refine" / "reward.yaml")
     rewards = episode_rewards(episode, timeline.tick_time(np.arange(timeline.ticks)), config)

@@ -76,9 +76,9 @@ def test_nan_far_and_huge_step_chunks_never_reach_the_controller_and_events_say_
     assert np.all(targets[:, :3] >= low - 1e-9) and np.all(targets[:, :3] <= high + 1e-9)
     steps = np.linalg.norm(np.diff(targets[:, :3], axis=0), axis=1)
     assert steps.max() <= box.max_step_translation + 1e-9
-    # the arm never leaves the box further than where it started (home is 17 mm above the box's top) and
-    # ends inside it
+    # the arm starts inside the box (home is 33 mm below its top), leaves it by no more than it overshoots a
+    # target on the box's face (1.7 mm measured) and ends inside it
     outside = np.maximum(low - poses, 0.0).max(axis=1) + np.maximum(poses - high, 0.0).max(axis=1)
-    assert outside.max() <= outside[0] + 1e-3 and outside[-1] < 1e-3
+    assert outside[0] == 0.0 and outside.max() <= 3e-3 and outside[-1] < 1e-3
     # every kind of intervention is named
     assert {"rejected_chunk", "workspace_clip", "translation_limit"} <= set(events), sorted(set(events))

@@ -99,7 +99,7 @@ def test_publishes_the_experts_chunks_at_its_rate(ros, rate_hz: float) -> None:
     assert abs(len(published) - 2.0 * rate_hz) <= 1, len(published)
     stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in published])
     assert np.allclose(np.diff(stamps), 1.0 / rate_hz, atol=0.011)  # sim time, one clock step of slack
-    expected = ScriptedExpert(make_fixture("ram")).act(RamScene().view(0, stamps[0]))  # the pre-grasp pose
+    expected = ScriptedExpert(make_fixture("ram")).plan(RamScene().view(0, stamps[0]))  # toward the pre-grasp pose
     chunk = decode_chunk(published[-1])
     assert chunk.shape == (50, 13) and np.allclose(chunk[:, :7], expected)
     assert np.all(chunk[:, 7:] == 0.0)  # free space: no wrench expected

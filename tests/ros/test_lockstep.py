@@ -41,8 +41,7 @@ def test_config_is_validated_naming_the_field():
 
 
 def _expert_node(context):
-    """A deterministic decider: the scripted expert on /sim/expert_view, one chunk (its target on every row)
-    per 50 ms."""
+    """A deterministic decider: the scripted expert on /sim/expert_view, one chunk (its plan) per 50 ms."""
     node = sim_time_node("expert", context)
     expert, latest = ScriptedExpert(make_fixture("ram")), {}
     for name in ("/sim/expert_view", "/arm/ee_pose", "/gripper/state", "/task/subgoal"):
@@ -65,7 +64,7 @@ def _expert_node(context):
             latest["/gripper/state"].position[0] / GRIPPER_MAX_WIDTH,
         )
         chunk = np.zeros((50, 13))
-        chunk[:, :7] = expert.act(view)
+        chunk[:, :7] = expert.plan(view)
         chunks.publish(to_msg(encode_chunk(chunk), now.to_msg()))
 
     node.create_timer(0.05, decide)

@@ -82,30 +82,28 @@ def test_scripted_backend_refuses_an_unknown_task_and_a_checkpoint(tmp_path) -> 
 
 
 @pytest.mark.parametrize("index", range(5))
-def test_scripted_chunk_has_the_contract_layout_and_row_0_is_the_experts_act(index: int) -> None:
+def test_scripted_chunk_has_the_contract_layout_and_is_the_experts_plan(index: int) -> None:
     layout = load_contract().chunk_layout
     backend = make_backend("scripted", BackendConfig(task="ram"))
     reference = ScriptedExpert(make_fixture("ram"))
-    for step in range(3):  # the script advances the same way in both
-        view = ram_view(index, held=index in (1, 2, 3), time=1.0 + 0.05 * step)
-        chunk = backend.infer(observation(view, index))
-        expected = reference.act(view)
-        assert chunk.shape == (layout.horizon, len(layout.columns)) and chunk.dtype == np.float64
-        assert np.all(np.isfinite(chunk))
-        assert np.array_equal(chunk[0, :7], expected)
-        assert np.all(chunk[:, :7] == chunk[0, :7])  # the expert holds its waypoint: rows repeat it
-        assert np.array_equal(decode_chunk(to_msg(encode_chunk(chunk))), chunk)  # encodes per the contract
+    view = ram_view(index, held=index in (1, 2, 3))
+    chunk = backend.infer(observation(view, index))
+    assert chunk.shape == (layout.horizon, len(layout.columns)) and chunk.dtype == np.float64
+    assert np.all(np.isfinite(chunk))
+    assert np.array_equal(chunk[:, :7], reference.plan(view))
+    assert np.array_equal(decode_chunk(to_msg(encode_chunk(chunk))), chunk)  # encodes per the contract
 
 
-def test_scripted_backend_holds_without_the_privileged_view_and_resets_its_script() -> None:
+def test_scripted_backend_needs_the_privileged_view_and_keeps_no_state_between_decisions() -> None:
     backend = ScriptedBackend(BackendConfig(task="ram"))
     with pytest.raises(MissingInput, match="expert_view"):
         backend.infer(observation(None, 0))
     first = backend.infer(observation(ram_view(0, time=1.0), 0))
-    later = backend.infer(observation(ram_view(0, time=9.0), 0))  # waypoint timed out: next waypoint
-    assert not np.array_equal(first[0], later[0])
+    for later in (ram_view(1, held=True, time=5.0), ram_view(0, time=9.0)):
+        backend.infer(observation(later, later.subgoal_index))
+    assert np.array_equal(backend.infer(observation(ram_view(0, time=20.0), 0)), first)  # time and history unused
     backend.reset()
-    assert np.array_equal(backend.infer(observation(ram_view(0, time=1.0), 0))[0], first[0])
+    assert np.array_equal(backend.infer(observation(ram_view(0, time=1.0), 0)), first)
 
 
 @pytest.mark.parametrize("yaw", [0.0, math.pi / 2, 2.5])

@@ -58,9 +58,9 @@ def test_core_passes_through_shifted_rows_in_free_space() -> None:
 def test_core_refines_contact_critical_subgoals_with_the_expert() -> None:
     core = RefinementCore(RefinementConfig(), ScriptedBackend(BackendConfig()), PERIOD)
     decision = core.step(_observation(10.05, subgoal_index=2), StampedChunk(10.0, coarse_chunk()))
-    expected = ScriptedExpert(make_fixture("ram")).act(HELD.view(2, 10.05))
+    expected = ScriptedExpert(make_fixture("ram")).plan(HELD.view(2, 10.05))
     assert decision.mode == "refine" and decision.stamp_s == 10.0  # the rows of the coarse chunk it was given
-    assert np.array_equal(decision.chunk[0, :7], expected)
+    assert np.array_equal(decision.chunk[:, :7], expected)
     assert not np.allclose(decision.chunk[0, :7], coarse_chunk()[1, :7])
     no_coarse = core.step(_observation(10.1, subgoal_index=2), None)  # active mode does not need it
     assert no_coarse.mode == "refine"
@@ -120,10 +120,10 @@ def test_node_refines_contact_critical_subgoals(ros) -> None:
     inputs.publish("/policy/coarse_chunk", to_msg(encode_chunk(coarse_chunk()), time_msg(inputs.now)))
     inputs.advance(1.1)
     assert len(refined) >= 15  # 20 Hz for ~1 s
-    expected = ScriptedExpert(make_fixture("ram")).act(HELD.view(2, inputs.now))
+    expected = ScriptedExpert(make_fixture("ram")).plan(HELD.view(2, inputs.now))
     for msg in refined[-5:]:
         chunk = decode_chunk(msg)
-        assert np.allclose(chunk[0, :7], expected) and not np.allclose(chunk[0, :7], coarse_chunk()[0, :7])
+        assert np.allclose(chunk[:, :7], expected) and not np.allclose(chunk[0, :7], coarse_chunk()[0, :7])
     status = latest_status(diagnostics, NODE)
     assert status is not None and status_values(status)["mode"] == "refine"
     assert float(status_values(status)["inference_latency_ms_p50"]) > 0.0

@@ -1,0 +1,122 @@
+"""The scripted expert as a state-feedback planner: its plan is a function of the observation alone, its rows never
+step more than the safety operator passes, and it completes the chain from perturbed free-space and align states."""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from facet0_ros.cell_loop import CellLoop
+from facet0_ros.config.cell import CellParams
+from facet0_ros.demos.perturbation import (
+    ALIGN,
+    FREE_SPACE,
+    INSERT,
+    PHASE_OF_VERB,
+    PerturbationConfig,
+    PhaseBounds,
+    RecoveryPerturbation,
+)
+from facet0_sim.expert import ExpertConfig, ExpertObservation, ScriptedExpert
+from facet0_sim.fixtures import make_fixture
+from facet0_sim.tasks import TASKS
+
+LIMITED = {"translation_limit", "rotation_limit", "workspace_clip"}  # a plan's rows must never trigger these
+
+
+class _Recording:
+    """Every (observation, plan) the expert makes in a trial, and every safety event kind by count."""
+
+    def __init__(self, loop: CellLoop, monkeypatch: pytest.MonkeyPatch) -> None:
+        self.plans: list[tuple[ExpertObservation, np.ndarray]] = []
+        self.events: dict[str, int] = {}
+        plan, step = ScriptedExpert.plan, loop.safety.step
+
+        def recorded_plan(expert: ScriptedExpert, observation: ExpertObservation) -> np.ndarray:
+            rows = plan(expert, observation)
+            self.plans.append((observation, rows.copy()))
+            return rows
+
+        def counted_step(*args, **kwargs):
+            output = step(*args, **kwargs)
+            for event in () if output is None else output.events:
+                self.events[event.kind] = self.events.get(event.kind, 0) + 1
+            return output
+
+        monkeypatch.setattr(ScriptedExpert, "plan", recorded_plan)
+        monkeypatch.setattr(loop.safety, "step", counted_step)
+
+
+@pytest.fixture(scope="module", params=["ram", "cpu"])  # every verb: pick, hold, rotate, align, place, push, press
+def trial(request: pytest.FixtureRequest):
+    loop = CellLoop(request.param)
+    with pytest.MonkeyPatch.context() as monkeypatch:
+        recording = _Recording(loop, monkeypatch)
+        report = loop.run_trial(3)
+    loop.close()
+    return request.param, report, recording
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(pin.log3(pin.exp3(a).T @ pin.exp3(b))))
+
+
+@pytest.mark.slow
+def test_the_expert_completes_the_trial_and_no_row_of_its_is_limited_or_clipped(trial) -> None:
+    task, report, recording = trial
+    assert report.result.success and not report.result.violation
+    assert not LIMITED & set(recording.events), recording.events
+    assert {g.verb for g in TASKS.get(task).subgoals} <= {TASKS.get(task).subgoals[o.subgoal_index].verb
+                                                           for o, _ in recording.plans
+                                                           if o.subgoal_index < len(TASKS.get(task).subgoals)}
+
+
+@pytest.mark.slow
+def test_the_same_observation_gives_the_same_plan_whatever_came_before(trial) -> None:
+    task, _, recording = trial
+    fresh = ScriptedExpert(make_fixture(task))  # static geometry only, no sim: as the backend builds it
+    order = np.random.default_rng(0).permutation(len(recording.plans))
+    for i in order[:400]:
+        observation, rows = recording.plans[i]
+        assert np.array_equal(fresh.plan(observation), rows)
+
+
+@pytest.mark.slow
+def test_no_row_steps_more_than_the_safety_operator_passes_in_one_row_period(trial) -> None:
+    _, _, recording = trial
+    config = ExpertConfig()
+    for observation, rows in recording.plans:
+        start = np.concatenate([observation.tcp_pose[0], pin.log3(observation.tcp_pose[1])])
+        path = np.vstack([start, rows[:, :6]])
+        assert np.all(np.linalg.norm(np.diff(path[:, :3], axis=0), axis=1) <= config.max_row_translation + 1e-9)
+        assert max(_angle(a, b) for a, b in zip(path[:-1, 3:6], path[1:, 3:6])) <= config.max_row_rotation + 1e-9
+
+
+def test_the_row_limits_are_within_what_the_safety_operator_passes_in_a_row_period() -> None:
+    params = CellParams.load()
+    safety, config = params.safety_operator, ExpertConfig()
+    steps_per_row = safety.decision_rate_hz * config.row_period  # the per-step limits, scaled to a row period
+    assert config.max_row_translation <= safety.max_step_translation * min(steps_per_row, 1.0)  # and two steps can
+    assert config.max_row_rotation <= safety.max_step_rotation * min(steps_per_row, 1.0)  # fall in one row period
+
+
+# An insertion perturbation (1 mm lateral inside a 0.1-0.3 mm clearance) jams the part: recovering would mean
+# backing out and inserting again, which the expert does not do (CPU's place stuck, Disk's at 21 N > 20 N F_max).
+WITHOUT_INSERTIONS = PerturbationConfig(probability=1.0, bounds=(
+    (FREE_SPACE, PhaseBounds(0.02, 0.08)), (ALIGN, PhaseBounds(0.003, 0.02)), (INSERT, PhaseBounds(0.0, 0.0))))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", [name for name in TASKS.names() if name != "lever"])  # the lever: presses only
+def test_the_expert_completes_every_subgoal_from_perturbed_free_space_and_align_states(task: str) -> None:
+    spec = TASKS.get(task)
+    perturbation = RecoveryPerturbation(spec, WITHOUT_INSERTIONS)
+    loop = CellLoop(task, perturbation=perturbation)
+    try:
+        report = loop.run_trial(5)
+    finally:
+        loop.close()
+    perturbed = {mark.verb for mark in perturbation.marks if any(mark.offset)}
+    assert perturbed == {g.verb for g in spec.subgoals if PHASE_OF_VERB.get(g.verb) in (FREE_SPACE, ALIGN)}
+    assert [s.completed for s in report.subgoals] == [True] * len(spec.subgoals), report.subgoals
+    assert report.result.success and not report.result.violation
