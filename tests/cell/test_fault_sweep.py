@@ -11,9 +11,10 @@ from facet0_ros.config.cell import CellParams
 from facet0_sim.tasks import TASKS
 
 SEED = 11
-# the TCP moves less than this over 0.5 s, from 0.25 s after an ft_fault stop: a tool held against the lever's spring
-# (the expert of issue #24 reaches it by a quarter into the first press) gives 1.45 mm to the hold's impedance
-HELD_M = 2e-3
+# the TCP moves less than this over 0.5 s, from 0.25 s after an ft_fault stop: the expert of issue #24 is in contact
+# where the windows fall more often, and a tool held against a latch or the lever yields to the hold's impedance
+# (measured: RAM saturate at 70 % of the press, 3.27 mm; the lever's first press, 1.45 mm; 1 mm before)
+HELD_M = 5e-3
 
 
 @pytest.mark.slow

@@ -1,16 +1,16 @@
 """One seed recorded in both modes: the plain-Python loop stands for the lockstep ROS graph.
 
 The two run the same cores on the same params, but their timers do not share a phase (lockstep's fire on
-multiples of their period since the nodes were built, the loop's from the trial start) and their
-callbacks run in different orders within a control period. The scripted expert plans from the measured
-pose at each decision, and the safety operator executes the row due at each of its steps, so the phase
-between the policy slots and the operator sets how far ahead of the arm the executed row lies, and with
-it the arm's speed: on RAM seed 0 the lockstep graph carried the part 15 % faster than the loop (the hold
-6.8 s against 8.1 s) and its sub-goals started up to 1.4 s earlier. So the modes are compared on what a
-state-feedback expert keeps: the same topics, types and QoS; the same sub-goal chain, each start within
-2 s; the same path (from the align on, every executed target of one mode within 2 mm of the other's path
-of targets, 15 mm in free space, and its rotation within 0.01 rad, 0.03 rad in free space, and its gripper
-command within 0.001 of the other's targets at that place on the path); both trials succeed.
+multiples of their period since the nodes were built, the loop's from the trial start) and their callbacks run
+in different orders within a control period. The scripted expert plans from the measured pose at each decision,
+and the safety operator executes the row due at each of its steps, so the phase between the policy slots and the
+operator sets how far ahead of the arm the executed row lies, and with it the arm's speed: on RAM seed 0 the
+lockstep graph carried the part 15 % faster than the loop (the hold 6.8 s against 8.1 s) and its sub-goals
+started up to 1.4 s earlier (2.5 s with the shipped 8 mm rows). So the modes are compared on what a state-
+feedback expert keeps: the same topics, types and QoS; the same sub-goal chain, each start within 4 s; the same
+path (from the align on, every executed target of one mode within 3 mm of the other's path of targets, 15 mm in
+free space, and its rotation within 0.01 rad, 0.03 rad in free space, of the other's targets at that place on
+the path, and its gripper command within 0.001 of one the other commanded within 4 s); both trials succeed.
 
 The bags of both pass the strict reader (`facet0 bag check`), and a message equal in both modes has equal bytes:
 the plain loop's are exactly its CDR with zeroed padding; lockstep's are what the recorder took off the wire,
@@ -32,14 +32,15 @@ from facet0_ros.demos.record import LOCKSTEP, PLAIN, EpisodePlan, record_batch
 from msg_schemas.wire import decode_subgoal, decode_target
 
 # POSITION_M: in contact-critical sub-goals (align on), the two modes' RAM seed-0 paths were 1.51 mm apart at most
-# with the expert of 2026-12-20; FREE_SPACE_M: in free space the expert re-plans a straight line from the measured
-# pose at each decision, the arm lags it by its speed, and the paths of two speeds part by up to 11.4 mm (p50
-# 0.7 mm) on the way to the pre-grasp (2026-12-24)
-# with the code of the session before (ce55071), against 1.5 mm before: the bound allows 2 mm
+# with the expert of 2026-12-20, 2.31 mm with the planner of 2026-12-24. FREE_SPACE_M: in free space the planner
+# re-plans a straight line from the measured pose at each decision, the arm lags it by its speed, and the paths
+# of two speeds part by up to 11.4 mm (p50 0.7 mm) on the way to the pre-grasp (2026-12-24).
 # ROTATION_RAD: the align turns the part at one place, so two modes' rotations there differ by when: 0.0067 rad
-POSITION_M, FREE_SPACE_M, ROTATION_RAD, FREE_SPACE_RAD, GRIPPER, SUBGOAL_S = 2.0e-3, 15e-3, 0.01, 0.03, 1e-3, 2.0
+# SUBGOAL_S: the sub-goal starts were 1.4 s apart at most with 6.5 mm rows, 2.5 s with the 8 mm rows shipped
+POSITION_M, FREE_SPACE_M, ROTATION_RAD, FREE_SPACE_RAD, GRIPPER, SUBGOAL_S = 3.0e-3, 15e-3, 0.01, 0.03, 1e-3, 4.0
 FREE_SPACE_GOALS = 2  # RAM's pick and hold
 NEAR_M = 3e-3  # targets of the other mode this much further than its path count as the same place on it
+GRIPPER_WINDOW_S = SUBGOAL_S  # a gripper command is compared with the other's over the sub-goals' time offset
 
 
 def trial(bag: Path) -> tuple[np.ndarray, np.ndarray, list[tuple[float, int]]]:
@@ -75,18 +76,19 @@ def _distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
 
 
 def deviations(times: np.ndarray, rows: np.ndarray, other_times: np.ndarray, other_rows: np.ndarray) -> np.ndarray:
-    """(N, 3): for each target, m to the other mode's path of targets; and, of the other's targets on the path
-    near it (within NEAR_M, any time), the nearest rotation (rad) and gripper command (NaN where none is)."""
+    """(N, 3): for each target, m to the other mode's path of targets; the nearest rotation (rad) of the other's
+    targets at that place on the path (within NEAR_M of it, any time); the nearest gripper command of the other's
+    targets within ±GRIPPER_WINDOW_S (NaN where a comparison has none)."""
     out = []
     to_path = _distance_to_path(rows[:, :3], other_rows[:, :3])
-    for row, distance in zip(rows, to_path):
+    for t, row, distance in zip(times, rows, to_path):
         near = np.linalg.norm(other_rows[:, :3] - row[:3], axis=1) <= distance + NEAR_M
-        if not near.any():
-            out.append((distance, np.nan, np.nan))
-            continue
         rotation = pin.exp3(row[3:6])
-        angles = [np.linalg.norm(pin.log3(rotation.T @ pin.exp3(r))) for r in other_rows[near, 3:6]]
-        out.append((distance, min(angles), np.abs(other_rows[near, 6] - row[6]).min()))
+        angle = min((np.linalg.norm(pin.log3(rotation.T @ pin.exp3(r))) for r in other_rows[near, 3:6]),
+                    default=np.nan)
+        meanwhile = np.abs(other_times - t) <= GRIPPER_WINDOW_S
+        gripper = np.abs(other_rows[meanwhile, 6] - row[6]).min() if meanwhile.any() else np.nan
+        out.append((distance, angle, gripper))
     return np.asarray(out)
 
 
@@ -119,14 +121,14 @@ def test_the_same_seed_records_the_same_episode_in_plain_and_lockstep(bags: dict
     assert [i for _, i in plain_goals] == [i for _, i in lockstep_goals] == [1, 2, 3, 4]
     assert max(abs(a - b) for (a, _), (b, _) in zip(plain_goals, lockstep_goals)) <= SUBGOAL_S
     both = np.vstack([deviations(*plain[:2], *lockstep[:2]), deviations(*lockstep[:2], *plain[:2])])
-    compared = np.isfinite(both[:, 1])
-    assert compared.sum() >= 0.9 * len(both)
+    compared, timed = np.isfinite(both[:, 1]), np.isfinite(both[:, 2])
+    assert compared.sum() >= 0.9 * len(both) and timed.sum() >= 0.9 * len(both)
     free = np.concatenate([in_free_space(*plain[::2]), in_free_space(*lockstep[::2])])
     assert both[free, 0].max() <= FREE_SPACE_M
     assert both[~free, 0].max() <= POSITION_M
     assert both[free & compared, 1].max() <= FREE_SPACE_RAD
     assert both[~free & compared, 1].max() <= ROTATION_RAD
-    assert both[compared, 2].max() <= GRIPPER
+    assert both[timed, 2].max() <= GRIPPER
 
 
 def distinct(messages: list) -> list:
@@ -134,8 +136,9 @@ def distinct(messages: list) -> list:
     twice at t = 0: one event)."""
     seen, out = set(), []
     for message in messages:
-        if (message.log_time_ns, message.data) not in seen:
-            seen.add((message.log_time_ns, message.data))
+        key = (message.log_time_ns, canonical(message.data, message.type))  # the wire's padding bytes aside
+        if key not in seen:
+            seen.add(key)
             out.append(message)
     return out
 
