@@ -131,16 +131,18 @@ def test_the_same_seed_records_the_same_episode_in_plain_and_lockstep(bags: dict
     assert both[timed, 2].max() <= GRIPPER
 
 
-def distinct(messages: list) -> list:
-    """The messages less repeats of one at the same log time (lockstep's cell_sim can latch a reset's task frames
-    twice at t = 0: one event)."""
-    seen, out = set(), []
-    for message in messages:
-        key = (message.log_time_ns, canonical(message.data, message.type))  # the wire's padding bytes aside
-        if key not in seen:
-            seen.add(key)
-            out.append(message)
-    return out
+def of_the_trial(messages: list) -> list:
+    """The messages less those of an earlier reset: a lockstep bag can open with the start-up reset's latched
+    /sim/task_frames (reset_id 0, before the trial's reset 1), when the recorder matched cell_sim before that reset's
+    frames were replaced; the plain loop records from the trial's reset."""
+    def reset_id(message) -> int:
+        values = typestore().deserialize_cdr(message.data, message.type).values
+        return next((int(kv.value) for kv in values if kv.key == "reset_id"), -1)
+
+    if not messages or not messages[0].topic == "/sim/task_frames":
+        return messages
+    last = max(reset_id(m) for m in messages)
+    return [m for m in messages if reset_id(m) == last]
 
 
 def by_topic(bag: Path) -> dict[str, list]:
@@ -174,7 +176,7 @@ def test_both_modes_bags_pass_the_strict_reader_and_equal_messages_have_equal_by
     # events equal in content in both modes: equal length, equal bytes once the wire's padding is zeroed, and
     # any byte that differs is padding (zero in the plain bag)
     for topic in ("/task/instruction", "/sim/task_frames", "/task/subgoal"):
-        ours_events, wire_events = distinct(plain[topic]), distinct(lockstep[topic])
+        ours_events, wire_events = of_the_trial(plain[topic]), of_the_trial(lockstep[topic])
         assert len(ours_events) == len(wire_events) >= 1
         for ours, wire in zip(ours_events, wire_events):
             assert len(ours.data) == len(wire.data)
