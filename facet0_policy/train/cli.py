@@ -75,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
         return 130
     finally:
         signal.signal(signal.SIGTERM, previous)
+        trainer.dist.close()
     print(f"{config.kind} checkpoint at step {trainer.step}: {checkpoint}")
     return 0
 

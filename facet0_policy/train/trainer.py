@@ -73,6 +73,12 @@ class Distributed:
             torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
         return Distributed(torch.distributed.get_rank(), world)
 
+    def close(self) -> None:
+        """Tear the process group down before the process exits: gloo's threads left to the interpreter's exit
+        aborted a rank ("terminate called without an active exception", exit -6) in one CI run."""
+        if self.world > 1 and torch.distributed.is_initialized():
+            torch.distributed.destroy_process_group()
+
 
 def model_config(config: TrainConfig, dataset: SampleConfig, guided: bool = False
                  ) -> CoarseModelConfig | RefinementModelConfig:
