@@ -369,8 +369,7 @@ class ScriptedExpert:
         p_tcp = obs.tcp_pose[0]
         for point, rotation in obs.press_points:
             axis = rotation[:, 2]
-            along = float(axis @ (p_tcp - point))  # < 0 above the point
-            off_axis = float(np.linalg.norm((p_tcp - point) - axis * along))
+            along, off_axis = _along_and_off(p_tcp, point, axis)
             if -cfg.transit_clearance + cfg.position_tolerance < along and off_axis < 0.015:
                 # slow at first: the press it ends pushed the other way, and the target must not jump back
                 return [Waypoint((point - axis * cfg.transit_clearance, obs.tcp_pose[1]), CLOSED,
@@ -394,9 +393,7 @@ class ScriptedExpert:
         """m the tool has backed off along its axis from the part's grasp pose, while it is still on the grip tab
         (less than ``release_clearance`` back and on its axis); None when it is clear."""
         grasp = self._grasp_pose(obs)
-        axis = grasp[1][:, 2]
-        along = float(axis @ (obs.tcp_pose[0] - grasp[0]))  # < 0 above the grasp
-        off_axis = float(np.linalg.norm((obs.tcp_pose[0] - grasp[0]) - axis * along))
+        along, off_axis = _along_and_off(obs.tcp_pose[0], grasp[0], grasp[1][:, 2])
         if along < -self.config.release_clearance + self.config.position_tolerance or off_axis > 0.01:
             return None
         return max(0.0, -along)
@@ -472,9 +469,7 @@ class ScriptedExpert:
         """The TCP is on ``pose``'s approach axis (its z), at most ``height`` before it (and ``off_axis`` m off it),
         oriented as it (within the tolerances times ``scale``)."""
         cfg = self.config
-        axis = pose[1][:, 2]
-        along = float(axis @ (here[0] - pose[0]))  # < 0 before the pose
-        distance_off = float(np.linalg.norm((here[0] - pose[0]) - axis * along))
+        along, distance_off = _along_and_off(here[0], pose[0], pose[1][:, 2])
         tolerance = cfg.position_tolerance * scale
         return (-height - tolerance <= along <= tolerance and distance_off < (off_axis or tolerance)
                 and _angle_between(here[1], pose[1]) < cfg.angle_tolerance * scale)
@@ -531,6 +526,12 @@ class ScriptedExpert:
         """``r_goal`` turned about its z to the part's current yaw about that axis."""
         x = r_goal.T @ obs.part_pose[1][:, 0]
         return r_goal @ pin.exp3(np.array([0.0, 0.0, math.atan2(x[1], x[0])]))
+
+
+def _along_and_off(p: np.ndarray, origin: np.ndarray, axis: np.ndarray) -> tuple[float, float]:
+    """m of ``p - origin`` along the unit ``axis`` (< 0 before ``origin``, the approach side) and m off that axis."""
+    along = float(axis @ (p - origin))
+    return along, float(np.linalg.norm((p - origin) - axis * along))
 
 
 def _raised(pose: Pose, height: float) -> Pose:

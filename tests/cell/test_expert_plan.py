@@ -66,9 +66,9 @@ def test_the_expert_completes_the_trial_and_no_row_of_its_is_limited_or_clipped(
     task, report, recording = trial
     assert report.result.success and not report.result.violation
     assert not LIMITED & set(recording.events), recording.events
-    assert {g.verb for g in TASKS.get(task).subgoals} <= {TASKS.get(task).subgoals[o.subgoal_index].verb
-                                                           for o, _ in recording.plans
-                                                           if o.subgoal_index < len(TASKS.get(task).subgoals)}
+    goals = TASKS.get(task).subgoals
+    planned = {goals[o.subgoal_index].verb for o, _ in recording.plans if o.subgoal_index < len(goals)}
+    assert {g.verb for g in goals} <= planned  # every verb of the chain was planned
 
 
 @pytest.mark.slow
