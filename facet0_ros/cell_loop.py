@@ -193,7 +193,9 @@ class CellLoop:
         self.arm = ArmDriverCore(p.arm_driver, driver_kinematics)
         self.ft = FTDriverCore(p.ft_driver, driver_kinematics)
         self.camera = self._camera_core()
-        self.camera_grid = PublishGrid(1.0 / p.camera_driver.rate_hz)
+        # Frames at the last step at or before each point of the absolute 15 Hz grid the dataset's ticks sit on:
+        # a frame and the state of a tick then come from one control step (image-to-state lag 0).
+        self.camera_grid = PublishGrid(1.0 / p.camera_driver.rate_hz, step_s=self.config.cell.control_period)
         registry = backends if backends is not None else default_backends()
         self.coarse = PolicySlot("coarse_policy", build_policy(
             p.coarse_policy, registry, CoarsePolicyCore,

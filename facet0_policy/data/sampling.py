@@ -48,6 +48,8 @@ class Timeline:
         phases: the phase names the episode's verdicts used.
         accepted: (N,) tick indices (0..T-1) of the samples kept.
         rejected: reason -> ticks rejected for it (each tick under its first failing reason).
+        plan: (T, H, 7) float32, each tick's own chunk of absolute targets from a label source (NaN where it has
+            none; :mod:`facet0_policy.data.labels`), or None where the labels are the executed targets.
     """
 
     first_tick: int
@@ -66,6 +68,7 @@ class Timeline:
     phases: tuple[str, ...]
     accepted: np.ndarray
     rejected: Mapping[str, int] = field(default_factory=dict)
+    plan: np.ndarray | None = None
 
     @property
     def ticks(self) -> int:
@@ -77,8 +80,9 @@ class Timeline:
 
 
 def latest_at(stamps_s: np.ndarray, times_s: np.ndarray) -> np.ndarray:
-    """Index of the latest stamp at or before each time (-1 if none): never a later one."""
-    return np.searchsorted(stamps_s, times_s, side="right") - 1
+    """Index of the latest stamp at or before each time (-1 if none): never a later one. A stamp on the time up to
+    float error counts (a header stamp of 0.6 s reads back as 0.6000000000000001, tick 9 at 15 Hz is 0.6)."""
+    return np.searchsorted(stamps_s, np.asarray(times_s) + _TICK_EPS, side="right") - 1
 
 
 def _ages(stamps_s: np.ndarray, index: np.ndarray, times_s: np.ndarray) -> np.ndarray:
@@ -187,7 +191,20 @@ def next_instruction(chain: tuple[tuple[str, str], ...], index: int) -> str:
     return chain[index + 1][1] if index + 1 < len(chain) else DONE_INSTRUCTION
 
 
-ACTION_TARGETS = ("commanded", "reached")  # what a target row's pose is: the executed target, or the pose reached
+# What a target row's action is: the executed target, the pose reached, or the label source's plan for the tick.
+ACTION_TARGETS = ("commanded", "reached", "planned")
+
+
+def _planned(timeline: Timeline, tick: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """((horizon, 7) the tick's chunk label, (horizon,) its finite rows)."""
+    if timeline.plan is None:
+        raise ValueError("action_target = 'planned' needs chunk labels: build the dataset with a label source "
+                         "(facet0 dataset build --labels plan)")
+    if horizon > timeline.plan.shape[1]:
+        raise ValueError(f"horizon = {horizon} rows, the chunk labels have {timeline.plan.shape[1]}")
+    action = timeline.plan[tick, :horizon].astype(np.float64)
+    valid = np.all(np.isfinite(action), axis=1)
+    return np.where(valid[:, None], action, 0.0), valid
 
 
 def sample_window(timeline: Timeline, tick: int, horizon: int, action_target: str = "commanded"
@@ -199,7 +216,9 @@ def sample_window(timeline: Timeline, tick: int, horizon: int, action_target: st
             measured at tick t+k+1, the pose that target led to (the gripper column stays the command).
             The commanded target of the scripted expert runs up to ~0.17 m ahead of the arm in free space
             (the controller caps the speed), a lead nothing in the observation shows; the reached pose
-            carries no such hidden state.
+            carries no such hidden state. "planned": row k is row k of the tick's own chunk label
+            (``timeline.plan``, e.g. the expert's plan for the state at t), masked where it is NaN;
+            ValueError for a timeline without one or a horizon longer than its chunks.
 
     Returns:
         state (7,); wrench_history (K, 6) N, N·m at ticks t-K+1..t and wrench_history_mask (K,);
@@ -214,7 +233,9 @@ def sample_window(timeline: Timeline, tick: int, horizon: int, action_target: st
     wrench_rows = np.minimum(wrench_ticks, count - 1) + k - 1
     action = timeline.action[action_rows]
     action_mask = (rows < count) & timeline.action_valid[action_rows]
-    if action_target == "reached":
+    if action_target == "planned":
+        action, action_mask = _planned(timeline, tick, horizon)
+    elif action_target == "reached":
         action = np.concatenate([timeline.state[np.minimum(rows + 1, count - 1), :6], action[:, 6:]], axis=1)
         action_mask &= rows + 1 < count
     elif action_target != "commanded":

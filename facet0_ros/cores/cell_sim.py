@@ -24,22 +24,31 @@ class PublishGrid:
 
     Args:
         period_s: s between grid points.
+        step_s: 0 for the behaviour above; a control period to fall due at the *last* step at or before
+            each point of the absolute grid (whole multiples of ``period_s``) instead, so that a stream
+            published there is stamped at most one step before the point, never after it.
+            :meth:`restart` still fires at once, and counts a grid point within one step as served.
     """
 
-    def __init__(self, period_s: float) -> None:
+    def __init__(self, period_s: float, step_s: float = 0.0) -> None:
+        if not 0.0 <= step_s < period_s:
+            raise ValueError(f"PublishGrid.step_s = {step_s} s, allowed [0, period_s = {period_s} s)")
         self.period_s = period_s
+        self._lead = 0.999 * step_s  # a step this close before a point is the last one at or before it
         self._next = 0.0
 
     def restart(self, now_s: float) -> None:
-        self._next = now_s
+        self._next = now_s + self._lead
 
     def is_due(self, now_s: float) -> bool:
         """Whether :meth:`due` would fire at ``now_s`` (without consuming the grid point)."""
-        return now_s >= self._next - 1e-9
+        return now_s >= self._next - self._lead - 1e-9
 
     def due(self, now_s: float) -> bool:
         if not self.is_due(now_s):
             return False
+        if self._lead:
+            self._next = (math.floor((now_s + self._lead) / self.period_s + 1e-9) + 1) * self.period_s
         while self._next <= now_s + 1e-9:
             self._next += self.period_s
         return True

@@ -8,7 +8,7 @@ operator sets how far ahead of the arm the executed row lies, and with it the ar
 lockstep graph carried the part 15 % faster than the loop (the hold 6.8 s against 8.1 s) and its sub-goals
 started up to 1.4 s earlier (2.5 s with the shipped 8 mm rows). So the modes are compared on what a state-
 feedback expert keeps: the same topics, types and QoS; the same sub-goal chain, each start within 4 s; the same
-path (from the align on, every executed target of one mode within 3 mm of the other's path of targets, 15 mm in
+path (from the align on, every executed target of one mode within 4.5 mm of the other's path of targets, 15 mm in
 free space, and its rotation within 0.01 rad, 0.03 rad in free space, of the other's targets at that place on
 the path, and its gripper command within 0.001 of one the other commanded within 4 s); both trials succeed.
 
@@ -32,12 +32,14 @@ from facet0_ros.demos.record import LOCKSTEP, PLAIN, EpisodePlan, record_batch
 from msg_schemas.wire import decode_subgoal, decode_target
 
 # POSITION_M: in contact-critical sub-goals (align on), the two modes' RAM seed-0 paths were 1.51 mm apart at most
-# with the expert of 2026-12-20, 2.31 mm with the planner of 2026-12-24. FREE_SPACE_M: in free space the planner
+# with the expert of 2026-12-20, 2.31 mm with the planner of 2026-12-24, 3.67 mm once its hold ended over the
+# nominal chassis' slot (the align then corrects the trial's chassis offset, up to 4 mm, while it descends, and a
+# mode that moves 15 % faster takes another line through that correction). FREE_SPACE_M: in free space the planner
 # re-plans a straight line from the measured pose at each decision, the arm lags it by its speed, and the paths
 # of two speeds part by up to 11.4 mm (p50 0.7 mm) on the way to the pre-grasp (2026-12-24).
 # ROTATION_RAD: the align turns the part at one place, so two modes' rotations there differ by when: 0.0067 rad
 # SUBGOAL_S: the sub-goal starts were 1.4 s apart at most with 6.5 mm rows, 2.5 s with the 8 mm rows shipped
-POSITION_M, FREE_SPACE_M, ROTATION_RAD, FREE_SPACE_RAD, GRIPPER, SUBGOAL_S = 3.0e-3, 15e-3, 0.01, 0.03, 1e-3, 4.0
+POSITION_M, FREE_SPACE_M, ROTATION_RAD, FREE_SPACE_RAD, GRIPPER, SUBGOAL_S = 4.5e-3, 15e-3, 0.01, 0.03, 1e-3, 4.0
 FREE_SPACE_GOALS = 2  # RAM's pick and hold
 NEAR_M = 3e-3  # targets of the other mode this much further than its path count as the same place on it
 GRIPPER_WINDOW_S = SUBGOAL_S  # a gripper command is compared with the other's over the sub-goals' time offset
@@ -166,13 +168,13 @@ def test_both_modes_bags_pass_the_strict_reader_and_equal_messages_have_equal_by
         assert all(m.data == canonical(m.data, m.type) for m in messages)
     # the same length on the wire and in the plain loop's bag (rclpy's buffer made a target 188 bytes, not 176)
     assert {len(m.data) for m in plain["/safety/target"]} == {len(m.data) for m in lockstep["/safety/target"]}
-    # camera_info at the same header stamp: the same bytes, the wire's included
+    # camera_info: the same bytes, the wire's included, but for the header stamp (the first 8 bytes of CDR): the
+    # loop renders at the last step at or before each point of the absolute 15 Hz grid the dataset's ticks sit
+    # on, lockstep's cell_sim at the first step at or past each point of a grid from its reset
     for view in ("scene_left", "scene_right", "wrist"):
         topic = f"/camera/{view}/camera_info"
-        wire = {m.data[4:12]: m.data for m in lockstep[topic]}  # the header stamp: the first 8 bytes of CDR
-        pairs = [(m.data, wire[m.data[4:12]]) for m in plain[topic] if m.data[4:12] in wire]
-        shorter = min(len(plain[topic]), len(lockstep[topic]))  # the trials end at different times (above)
-        assert len(pairs) >= 0.9 * shorter and all(a == b for a, b in pairs)
+        unstamped = {m.data[:4] + m.data[12:] for mode in (plain, lockstep) for m in mode[topic]}
+        assert len(unstamped) == 1, f"{topic}: {len(unstamped)} different messages"
     # events equal in content in both modes: equal length, equal bytes once the wire's padding is zeroed, and
     # any byte that differs is padding (zero in the plain bag)
     for topic in ("/task/instruction", "/sim/task_frames", "/task/subgoal"):

@@ -34,7 +34,7 @@ def test_a_lockstep_run_bag_builds_into_samples_paired_within_one_tick(tmp_path)
         applied = timeline.action_time_s[np.minimum(tick + rows, timeline.ticks - 1)]
         lags.append(timeline.tick_time(tick + rows) - applied)
     lags = np.concatenate(lags)
-    assert lags.size and np.all(lags >= 0.0) and np.all(lags < 1.0 / 15.0)  # applied in the tick before
+    assert lags.size and np.all(lags >= -1e-9) and np.all(lags < 1.0 / 15.0)  # applied at or before the tick
     sample = dataset.sample(len(dataset) // 2)
     assert sample["instruction"] == "pick up the RAM and install it" and sample["target"].shape == (50, 13)
     assert {v: sample["images"][v].ndim for v in ("scene_left", "scene_right", "wrist")} == \

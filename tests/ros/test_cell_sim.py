@@ -131,3 +131,14 @@ def test_lockstep_node_advances_clock_publishes_judge_view_and_resets(ros):
     verdict = decode_judge(judges[-1])
     assert verdict.reset_id == 1 and verdict.subgoal_index == 0 and verdict.time_s == pytest.approx(1.0)
     assert decode_task_frames(frames[-1]).seed == 3
+
+
+def test_a_stepped_grid_falls_due_at_the_last_step_at_or_before_each_absolute_point():
+    step, period = 0.005, 1.0 / 15.0
+    grid = PublishGrid(period, step_s=step)
+    grid.restart(202 * step)
+    fired = np.array([k * step for k in range(202, 801) if grid.due(k * step)])
+    assert fired[0] == 202 * step  # a restart fires at once
+    points = np.arange(16, 61) * period  # the grid points after 1.01 s up to 4 s
+    assert fired[1:].size == points.size
+    assert np.all(fired[1:] <= points + 1e-9) and np.all(points - fired[1:] < step - 1e-9)
