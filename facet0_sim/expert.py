@@ -28,6 +28,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from facet0_sim.cell import CellConfig
 from facet0_sim.fixtures.assembly import AssemblyFixture
 from facet0_sim.robot import ArmKinematics
 
@@ -48,10 +49,11 @@ class ExpertConfig:
         approach_height: m, the pre-grasp pose is this far above the grasp pose.
         lift_height: m, a picked part is lifted this far above where it is grasped.
         transport_clearance: m, the part's bottom edge is this far above the slot entrance while held.
-        hold_offset: m, the hold ends up to this far off the slot's axis (laterally, per axis) ...
-        hold_yaw_offset: rad, ... and turned up to this much about it: where a student's hold would end,
-            so that every align corrects from there. A pseudo-random function of the slot's pose (so of
-            the state: the same observation gives the same plan), drawn anew each trial with the chassis.
+        hold_offset: m, the hold ends over where the slot would be on the nominal chassis, up to this far off
+            the slot's axis (laterally, per axis) ...
+        hold_yaw_offset: rad, ... and turned as that slot is, by up to this much about the vertical: where a
+            student that went to the average slot would end, so that every align corrects from there by the
+            trial's chassis offset (drawn anew each trial; a function of the slot's pose, so of the state).
         align_clearance: m, the part's bottom edge stops this far above the entrance to align.
         align_descend_error: m, the align lowers the part to align_clearance once it is this close to the
             slot's axis ...
@@ -228,6 +230,9 @@ class ScriptedExpert:
         # model rather than an observation: every plan chooses the same grasp and goal twins, whichever state
         # it is asked from (with the wrist at the align's start as its reference it stalled in the align).
         self._nominal_tcp = ArmKinematics.from_mjcf().tcp_pose()[1]
+        # the slot on the chassis at its nominal pose (x y m, yaw rad in the base frame): where the hold goes
+        slot = fixture.layout.slot
+        self._nominal_slot = np.r_[np.asarray(CellConfig().chassis_position[:2]) + slot.position, slot.yaw]
 
     def plan(self, observation: ExpertObservation) -> np.ndarray:
         """(horizon, 7) targets [x y z rx ry rz gripper]: row k is due k row periods after the observation and
@@ -282,7 +287,7 @@ class ScriptedExpert:
         if keep_yaw:
             rotation = self._yaw_preserved(obs, rotation)
         elif hold_yaw:  # a rotate sub-goal is judged on the yaw itself
-            rotation = rotation @ pin.exp3(np.array([0.0, 0.0, yaw]))
+            rotation = pin.exp3(np.array([0.0, 0.0, yaw])) @ rotation
         target = self._tcp_for_part(obs, (above, rotation))
         return [*self._carry(obs.tcp_pose, target), Waypoint(target, CLOSED, final=True)]
 
@@ -309,7 +314,8 @@ class ScriptedExpert:
 
     def _place(self, obs: ExpertObservation) -> list[Waypoint]:
         """Line the part up on the slot's axis, then insert toward a point past the seat, at the guarded speed
-        slowing with the distance to the seat; the force law takes over on contact."""
+        slowing with the distance to the next contact (the chamfer's foot, then the seat); the force law takes over
+        on contact."""
         cfg = self.config
         p_goal = obs.part_goal_pose[0]
         p_slot, r_slot = obs.slot_frame
@@ -320,8 +326,11 @@ class ScriptedExpert:
             level = self._tcp_for_part(obs, (p_slot + r_slot[:, 2] * height, rotation))
             return [Waypoint(level, CLOSED, speed=cfg.guarded_speed, final=True)]  # onto the axis before it enters
         beyond = self._tcp_for_part(obs, (p_goal + r_slot[:, 2] * cfg.press_overshoot, rotation))
-        to_seat = float(r_slot[:, 2] @ (p_goal - obs.part_pose[0]))  # m, the distance to contact with the seat
-        speed = cfg.guarded_speed * float(np.clip(to_seat / cfg.contact_margin, SEAT_SPEED_FRACTION, 1.0))
+        # m to the next contact the part may meet: the foot of the chamfer, where the walls begin (a part within the
+        # chamfer's width but off by more than the clearance touches there), then the seat
+        to_walls = self.fixture.layout.slot.chamfer - float(part_in_slot[2])
+        to_contact = to_walls if to_walls > 0.0 else float(r_slot[:, 2] @ (p_goal - obs.part_pose[0]))
+        speed = cfg.guarded_speed * float(np.clip(to_contact / cfg.contact_margin, SEAT_SPEED_FRACTION, 1.0))
         return [Waypoint(beyond, CLOSED, speed=speed, final=True)]
 
     def _press(self, obs: ExpertObservation, index: int) -> list[Waypoint]:
@@ -475,12 +484,14 @@ class ScriptedExpert:
                 and _angle_between(here[1], pose[1]) < cfg.angle_tolerance * scale)
 
     def _hold_offset(self, obs: ExpertObservation) -> tuple[np.ndarray, float]:
-        """The trial's hold offset (m in the slot's x y, rad about its z): pseudo-random in the slot's pose."""
+        """The trial's hold offset (m in the slot's x y, rad about the base's vertical): from the slot to where it
+        would be on the nominal chassis, clipped to the configured ranges."""
         cfg = self.config
-        key = np.round(obs.slot_frame[0] * 1e4).astype(np.int64)  # 0.1 mm cells of the slot's position
-        rng = np.random.default_rng(np.abs(key) + 1)
-        return rng.uniform(-cfg.hold_offset, cfg.hold_offset, 2), float(rng.uniform(-cfg.hold_yaw_offset,
-                                                                                     cfg.hold_yaw_offset))
+        p_slot, r_slot = obs.slot_frame
+        lateral = (r_slot.T @ np.r_[self._nominal_slot[:2] - p_slot[:2], 0.0])[:2]
+        yaw = math.remainder(self._nominal_slot[2] - math.atan2(r_slot[1, 0], r_slot[0, 0]), 2.0 * math.pi)
+        return (np.clip(lateral, -cfg.hold_offset, cfg.hold_offset),
+                float(np.clip(yaw, -cfg.hold_yaw_offset, cfg.hold_yaw_offset)))
 
     def _grasp_pose(self, obs: ExpertObservation) -> Pose:
         """TCP pose for grasping the part where it lies: of the two symmetric grasps, the one whose wrist stays
