@@ -47,7 +47,8 @@ check: $(STAMP)
 	$(VENV)/bin/facet0 cell check --task all --trials 20 --seed 0 --jobs 2
 
 # The demonstration set the learned policies train on (docs/data.md): DEMO_EPISODES per task, seeds from 0
-# (evaluation seeds start at 100000), 20 % recovery episodes, then the dataset built from the bags.
+# (evaluation seeds start at 100000), 20 % recovery episodes, then the dataset built from the bags, every tick
+# labelled with the expert's plan for its recorded state (--labels plan).
 # Resumable: rerun after an interruption. Neither folder goes into git.
 DEMOS ?= data/demos
 DATASET ?= data/dataset
@@ -55,7 +56,7 @@ DEMO_EPISODES ?= 240
 JOBS ?= 2
 demos: $(STAMP)
 	$(VENV)/bin/facet0 demos record --task all --episodes $(DEMO_EPISODES) --seed 0 --perturb 0.2 --jobs $(JOBS) -o $(DEMOS)
-	$(VENV)/bin/facet0 dataset build $(DEMOS) -o $(DATASET)
+	$(VENV)/bin/facet0 dataset build $(DEMOS) -o $(DATASET) --labels plan
 	$(VENV)/bin/facet0 dataset info $(DATASET)
 
 # DAgger-style takeover episodes (docs/data.md): the shipped learned policy TAKEOVER_POLICY drives in windows of

@@ -8,6 +8,7 @@ excluded and has no samples.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -16,6 +17,7 @@ from typing import Callable, Iterable, Sequence
 
 from facet0_policy.data.bag import EpisodeError, read_episode
 from facet0_policy.data.config import SampleConfig
+from facet0_policy.data.labels import EXECUTED, chunk_labels, default_label_sources
 from facet0_policy.data.sampling import REJECTION_REASONS, cut_episode
 from facet0_policy.data.store import (
     BagRecord,
@@ -135,6 +137,9 @@ def _build_one(root: Path, bag: Path, episode_id: str, record: BagRecord, option
         return {**entry_of(record, episode_id, options.config, "excluded"), "task": episode.task,
                 "seed": episode.seed, "success": False, "samples": 0}
     timeline = cut_episode(episode, options.config)
+    plan = chunk_labels(options.config.labels, bag, episode, timeline, options.config.horizon)
+    if plan is not None:
+        timeline = dataclasses.replace(timeline, plan=plan)
     entry = write_episode(root, episode_id, episode, timeline, record, options.config)
     report.built.append(episode_id)
     report.samples_built += entry["samples"]
@@ -153,6 +158,8 @@ def build_dataset(bag_paths: Iterable[Path], root: Path, options: BuildOptions |
         progress: wraps the iteration over bags (e.g. ``tqdm``); None for none.
     """
     options = options or BuildOptions()
+    if options.config.labels != EXECUTED:
+        default_label_sources().get(options.config.labels)  # an unknown source fails before any bag is read
     start, root = time.perf_counter(), Path(root)
     bags = find_bags(bag_paths)
     manifest = _open_manifest(root, options)

@@ -44,6 +44,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                        help="share of episodes in the validation split, chosen by episode id (default 0.1)")
     build.add_argument("--include-failed", action="store_true",
                        help="keep failed trials (labelled success: false) instead of excluding them")
+    build.add_argument("--labels", default="executed", metavar="SOURCE",
+                       help="what a target row's action is: 'executed' (default: the target the safety operator "
+                            "applied, as recorded) or a label source: 'plan', the scripted expert's plan for "
+                            "each tick's recorded state (needs /sim/expert_view in the bags)")
     build.add_argument("--no-progress", action="store_true", help="no progress bar")
     build.set_defaults(func=_guarded("build", _build))
 
@@ -83,7 +87,10 @@ def _build(args: argparse.Namespace) -> int:
     def progress(bags: list) -> Any:
         return tqdm(bags, desc="episodes", unit="bag", file=sys.stderr, disable=args.no_progress)
 
-    options = BuildOptions(val_fraction=args.val_fraction, include_failed=args.include_failed)
+    from facet0_policy.data.config import SampleConfig  # noqa: PLC0415
+
+    options = BuildOptions(SampleConfig.from_params(labels=args.labels), val_fraction=args.val_fraction,
+                           include_failed=args.include_failed)
     report = build_dataset(args.bags, args.output, options, progress=progress)
     print(report.summary())
     return 1 if report.skipped else 0

@@ -34,6 +34,9 @@ class SampleConfig:
         state_tolerance_s: s, ... whose latest TCP pose or gripper state is older than this, (0, 1].
         wrench_tolerance_s: s, ... whose latest wrench is older than this, (0, 1].
         views: the camera views, in order.
+        labels: what a target row's action is: "executed" (the target the safety operator applied, as the bag
+            recorded it) or the name of a label source (entry-point group ``facet0.label_sources``:
+            "plan", the scripted expert's plan for each tick's recorded state; :mod:`facet0_policy.data.labels`).
     """
 
     history_length: int = 10
@@ -44,6 +47,7 @@ class SampleConfig:
     state_tolerance_s: float = 2.0 * CONTROL_PERIOD_S
     wrench_tolerance_s: float = 2.0 * CONTROL_PERIOD_S
     views: tuple[str, ...] = VIEWS
+    labels: str = "executed"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "views", tuple(self.views))
@@ -59,6 +63,8 @@ class SampleConfig:
                 raise ValueError(f"SampleConfig.{name} = {value} s, allowed (0, 1]")
         if not self.views or len(set(self.views)) != len(self.views):
             raise ValueError(f"SampleConfig.views = {self.views}, expected distinct view names")
+        if not self.labels or not self.labels.replace("-", "_").isidentifier():
+            raise ValueError(f"SampleConfig.labels = {self.labels!r}, expected 'executed' or a label source's name")
 
     @classmethod
     def from_params(cls, **overrides: Any) -> SampleConfig:

@@ -25,7 +25,6 @@ from msg_schemas.wire import EXPERT_VIEW, ExpertView, decode_expert_view
 LABEL_ROWS = (0, 7, 49)  # the chunk rows the learnability report scores
 STATIONARY_M = 1e-4  # m: row 0 within 0.1 mm of the TCP ...
 STATIONARY_GRIPPER = 1e-3  # ... and its gripper command within this of the previous tick's: a stationary sample
-STAMP_EPS_S = 1e-9  # s: a view stamped on the tick (up to float error: stamps are sums of control periods) counts
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,7 +148,7 @@ def privileged_features(tcp: np.ndarray, tcp_rotation: np.ndarray, opening: np.n
         stream: the bag's privileged stream; view: (N,) index of each sample's view in it (>= 0).
         subgoal: (N,) the sub-goal in force.
     """
-    pose = latest_at(stream.pose_s, stream.view_s[view] + STAMP_EPS_S)
+    pose = latest_at(stream.pose_s, stream.view_s[view])
     tcp_then, tcp_then_rotation = stream.pose[np.maximum(pose, 0)], stream.pose_rotation[np.maximum(pose, 0)]
     grip, grip_rotation = _in_frame(tcp_then, tcp_then_rotation, stream.part[view], stream.part_rotation[view])
     held = stream.held[view]
@@ -166,9 +165,14 @@ def privileged_features(tcp: np.ndarray, tcp_rotation: np.ndarray, opening: np.n
     return np.concatenate([np.asarray(b, np.float64).reshape(n, -1) for b in blocks], axis=1)
 
 
+def label_target(stored: StoredEpisode) -> str:
+    """The action target of the episode's labels: its chunk labels where it carries them, else the executed targets."""
+    return "commanded" if stored.timeline.plan is None else "planned"
+
+
 def _labels(stored: StoredEpisode, ticks: np.ndarray, rows: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
     """((N, R, 7) target rows ``rows`` of each sample, (N, R) their action masks), cut by ``sample_window``."""
-    windows = [sample_window(stored.timeline, int(t), max(rows) + 1) for t in ticks]
+    windows = [sample_window(stored.timeline, int(t), max(rows) + 1, label_target(stored)) for t in ticks]
     target = np.array([w["target"][list(rows), :7] for w in windows]).reshape(len(ticks), len(rows), 7)
     valid = np.array([w["action_mask"][list(rows)] for w in windows], bool).reshape(len(ticks), len(rows))
     return target, valid
@@ -176,11 +180,9 @@ def _labels(stored: StoredEpisode, ticks: np.ndarray, rows: tuple[int, ...]) -> 
 
 def _stationary(stored: StoredEpisode, ticks: np.ndarray) -> np.ndarray:
     """(N,) row 0's position within STATIONARY_M of the TCP and its gripper command unchanged since t - 1."""
-    timeline = stored.timeline
-    action, state = timeline.action[ticks], timeline.state[ticks]
-    previous = timeline.action[np.maximum(ticks - 1, 0)]
-    still = np.linalg.norm(action[:, :3] - state[:, :3], axis=1) < STATIONARY_M
-    return timeline.action_valid[ticks] & still & (np.abs(action[:, 6] - previous[:, 6]) < STATIONARY_GRIPPER)
+    (row, valid), (previous, _) = _labels(stored, ticks, (0,)), _labels(stored, np.maximum(ticks - 1, 0), (0,))
+    still = np.linalg.norm(row[:, 0, :3] - stored.timeline.state[ticks, :3], axis=1) < STATIONARY_M
+    return valid[:, 0] & still & (np.abs(row[:, 0, 6] - previous[:, 0, 6]) < STATIONARY_GRIPPER)
 
 
 def _lag(stored: StoredEpisode, stream: PrivilegedStream, ticks: np.ndarray, times: np.ndarray) -> np.ndarray:
@@ -203,7 +205,7 @@ def episode_samples(stored: StoredEpisode, rows: tuple[int, ...] = LABEL_ROWS,
     timeline, chain = stored.timeline, stored.info["subgoals"]
     accepted = timeline.accepted
     times = np.asarray(timeline.tick_time(accepted), np.float64)
-    view = latest_at(stream.view_s, times + STAMP_EPS_S)
+    view = latest_at(stream.view_s, times)
     ticks, times, view = accepted[view >= 0], times[view >= 0], view[view >= 0]
     state, subgoal = timeline.state[ticks], timeline.subgoal_index[ticks]
     tcp_rotation = exp3(state[:, 3:6])

@@ -180,6 +180,8 @@ def write_episode(root: Path, episode_id: str, episode: Episode, timeline: Timel
     shutil.rmtree(temporary, ignore_errors=True)
     temporary.mkdir(parents=True)
     arrays = {name: getattr(timeline, name) for name in _TIMELINE_ARRAYS}
+    if timeline.plan is not None:
+        arrays["plan"] = timeline.plan
     for view in config.views:
         frame_arrays, blob = _frame_arrays(episode, timeline, view)
         arrays.update(frame_arrays)
@@ -245,7 +247,7 @@ class StoredEpisode:
         self.timeline = Timeline(
             self.info["first_tick"], self.config.data_rate_hz, self.config.history_length,
             frame_index={v: self.arrays[f"frame_index.{v}"] for v in self.config.views},
-            phases=tuple(self.info["phases"]), rejected=self.info["rejected"],
+            phases=tuple(self.info["phases"]), rejected=self.info["rejected"], plan=self.arrays.get("plan"),
             **{name: self.arrays[name] for name in _TIMELINE_ARRAYS})
 
     @property

@@ -29,11 +29,12 @@ EPISODE_FILE = "episode.json"
 CAMERA_TOPICS = tuple(f"/camera/{view}/{kind}" for view in ("scene_left", "scene_right", "wrist")
                       for kind in ("image_raw", "camera_info"))
 # What a policy and a critic are trained from: observations, the executed safe targets, the task's
-# labels and the trial's outcome (the policy chunks, commands and diagnostics are left out); the privileged
-# /sim/expert_view the expert decided on, which `facet0 dataset info --learnability` aligns with the samples.
+# labels and the trial's outcome (the commands and diagnostics are left out); the privileged /sim/expert_view
+# the expert decided on, from which `facet0 dataset build --labels plan` labels every tick; the coarse chunks the
+# policy published (the expert's plans, for inspection and plots: the refined chunk passes them through).
 DEMO_TOPICS = (*CAMERA_TOPICS, "/joint_states", "/arm/ee_pose", "/gripper/state", "/ft/wrench", "/safety/target",
                "/safety/events", "/task/instruction", "/task/subgoal", "/task/judge", "/task/trial", TASK_FRAMES,
-               EXPERT_VIEW, PERTURBATION, INTERVENTION)
+               EXPERT_VIEW, "/policy/coarse_chunk", PERTURBATION, INTERVENTION)
 
 
 @dataclass(frozen=True)
