@@ -35,6 +35,7 @@ from facet0_policy.interface import (
     data_ticks,
     make_backend,
 )
+from facet0_policy.interface.scene import SCENE_WIDTH
 from facet0_policy.presets import BUILD_HINT, DEFAULT_LEARNED, POLICIES, resolve_checkpoint, resolve_policy
 from facet0_sim.tasks import TASKS
 from msg_schemas.share import params_dir
@@ -184,7 +185,23 @@ def inference_figures(decisions: int) -> list[Figure]:
                                               f", {two.size} decisions"),
                             (f"{name}: infer() p50, 2 threads / {INFERENCE_THREADS}",
                              float(np.median(two) / np.median(times)), "(< 1: the second thread helps)")]
+        figures += state_student_figures(decisions, Path(work))
     return figures
+
+
+def state_student_figures(decisions: int, work: Path) -> list[Figure]:
+    """infer() latency of the privileged-state student (``--policy state``: the scene features, no views) at batch 1,
+    beside the image policy's coarse figures above."""
+    preset = POLICIES.get("state")
+    path, source = checkpoint_for(preset.coarse_checkpoint, work)
+    backend = make_backend(preset.coarse_backend, BackendConfig(task="ram", checkpoint=path))
+    scene = np.random.default_rng(0).normal(size=SCENE_WIDTH).astype(np.float32)
+    observation = dataclasses.replace(decision_observation(backend.model_config.history_length), images={},
+                                      image_age_s={}, image_mask=np.zeros(0, bool), views=(), scene_features=scene)
+    times = time_us(lambda _: backend.infer(observation), decisions, DECISION_WARMUP)
+    return _latency_figures(f"{preset.coarse_backend} ({preset.coarse_checkpoint}, {source}): infer() at "
+                            f"{backend.model_config.flow_steps} flow steps", times, TARGET_MS["coarse"],
+                            f", {times.size} decisions")
 
 
 # ----- training -------------------------------------------------------------------------------------------

@@ -27,6 +27,7 @@ from facet0_policy.interface import (
     MissingInput,
     PolicyObservation,
 )
+from facet0_policy.interface.scene import SCENE_WIDTH
 from facet0_policy.model.coarse import CoarsePolicyModel, Guidance
 from facet0_policy.model.config import CoarseModelConfig, RefinementModelConfig
 from facet0_policy.model.inputs import REQUIRED_STATS, observation_features
@@ -78,6 +79,8 @@ class _LearnedBackend:
     def _batch(self, observation: PolicyObservation) -> dict[str, torch.Tensor]:
         if not observation.state_valid:
             raise MissingInput("kinematic state stale or missing")
+        if getattr(self.model_config, "privileged", False) and observation.scene_features is None:
+            raise MissingInput("no fresh privileged /sim/expert_view (the scene features)")
         fresh = dict(zip(observation.views, observation.image_mask))
         stale = [v for v in self.model_config.views if v not in observation.images or not fresh.get(v, False)]
         if stale:
@@ -100,9 +103,14 @@ class FlowBackend(_LearnedBackend):
     ``guidance_scale`` > 0, each step runs both branches of classifier-free guidance in one batch)."""
 
     kind = "coarse"
+    privileged = False  # the entry's: whether the node gives it the privileged view (FLOW_STATE) or not (FLOW)
 
     def __init__(self, config: BackendConfig) -> None:
         super().__init__(config, CoarsePolicyModel, CoarseModelConfig)
+        if self.model_config.privileged != self.privileged:
+            right = "flow-state" if self.model_config.privileged else "flow"
+            raise ValueError(f"checkpoint {config.checkpoint} is a {self.model_config.scene_input}-scene model: "
+                             f"load it with the {right!r} backend")
         self.guidance_scale = config.guidance_scale
         if self.guidance_scale > 0 and POSITIVE_TAG not in self.model_config.vocabulary:
             raise ValueError(f"guidance_scale = {self.guidance_scale}: checkpoint {config.checkpoint} was not trained "
@@ -123,6 +131,13 @@ class FlowBackend(_LearnedBackend):
         if not self.model_config.wrench_target:
             chunk[:, WRENCH_COLUMNS] = 0.0  # an ablation predicts no wrench: the column is zero, not a guess
         return chunk
+
+
+class FlowStateBackend(FlowBackend):
+    """The privileged-state student: the coarse policy reading the privileged scene features (from
+    ``/sim/expert_view``) instead of the views; an upper bound for the image policy, never the default."""
+
+    privileged = True
 
 
 class FlowRefineBackend(_LearnedBackend):
@@ -156,12 +171,16 @@ def warm_up(backend: FlowBackend | FlowRefineBackend) -> None:
         image_age_s={v: 0.0 for v in config.views}, image_mask=np.ones(len(config.views), bool), instruction="",
         subgoal=None, subgoal_index=0, task_rotation=np.eye(3), kinematic_state=state, state_valid=True,
         wrench_ticks_s=np.zeros(history), wrench_history=np.zeros((history, 6)), wrench_mask=np.ones(history, bool),
-        coarse_chunk=coarse, views=tuple(config.views))
+        coarse_chunk=coarse, views=tuple(config.views),
+        scene_features=np.zeros(SCENE_WIDTH, np.float32) if getattr(config, "privileged", False) else None)
     backend.infer(observation)
     backend.reset()
 
 
 FLOW = BackendEntry(FlowBackend, description="coarse flow-matching policy over the action–wrench chunk "
                                              "(needs `checkpoint`)")
+FLOW_STATE = BackendEntry(FlowStateBackend, privileged=True, cameras=False,
+                          description="privileged learned: the coarse flow policy on the privileged scene features "
+                                      "of /sim/expert_view instead of the views (needs `checkpoint`)")
 FLOW_REFINE = BackendEntry(FlowRefineBackend, description="20 Hz refinement expert: a learned correction of the "
                                                           "coarse chunk near contact (needs `checkpoint`)")

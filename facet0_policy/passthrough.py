@@ -41,5 +41,6 @@ class PassThroughBackend:
 
 
 # The entry point of the facet0.policy_backends group (setup.cfg).
-PASSTHROUGH = BackendEntry(PassThroughBackend, description="the refinement slot's pass-through: the coarse chunk "
-                                                           "advanced to the decision, unrefined")
+PASSTHROUGH = BackendEntry(PassThroughBackend, cameras=False,
+                           description="the refinement slot's pass-through: the coarse chunk advanced to the decision, "
+                                       "unrefined")

@@ -39,6 +39,8 @@ class PolicyPreset:
         execution_horizon_s: s each coarse chunk runs before the next replaces it (the coarse node's
             ``execution_horizon_s``; 0: a new chunk at every decision).
         guidance_scale: s of classifier-free guidance (the coarse node's ``guidance_scale``; 0: unguided).
+        privileged: a learned policy that reads the privileged ``/sim/expert_view`` (the state student): an upper
+            bound for the image policy, marked so in every report, never the default or ``learned``.
     """
 
     name: str
@@ -50,6 +52,7 @@ class PolicyPreset:
     alias_of: str = ""
     execution_horizon_s: float = 0.0
     guidance_scale: float = 0.0
+    privileged: bool = False
 
     def __post_init__(self) -> None:
         for field in ("name", "coarse_backend", "refinement_backend"):
@@ -76,12 +79,15 @@ class ResolvedPolicy:
     description: str = ""
     execution_horizon_s: float = 0.0
     guidance_scale: float = 0.0
+    privileged: bool = False
 
     @property
     def label(self) -> str:
-        """The name as reports print it: ``learned -> align`` for an alias, `` (s = 1.5)`` for a guided one."""
+        """The name as reports print it: ``learned -> align`` for an alias, `` (s = 1.5)`` for a guided one,
+        `` [privileged]`` for a learned policy on the privileged view."""
         name = f"{self.name} -> {self.alias_of}" if self.alias_of else self.name
-        return f"{name} (s = {self.guidance_scale:g})" if self.guidance_scale else name
+        name = f"{name} (s = {self.guidance_scale:g})" if self.guidance_scale else name
+        return f"{name} [privileged]" if self.privileged else name
 
     def backends(self) -> dict[str, str]:
         """Slot -> backend name."""
@@ -90,7 +96,7 @@ class ResolvedPolicy:
     def report_fields(self) -> dict[str, Any]:
         """What a results table or JSON says about the policy: its label and both checkpoints."""
         return {"policy": self.label, "checkpoint": self.coarse_checkpoint,
-                "refinement_checkpoint": self.refinement_checkpoint}
+                "refinement_checkpoint": self.refinement_checkpoint, "privileged": self.privileged}
 
 
 def _alias(name: str, target: PolicyPreset, description: str) -> PolicyPreset:
@@ -118,11 +124,16 @@ def _presets() -> Registry[PolicyPreset]:
                      **learned, guidance_scale=RL_GUIDANCE_SCALE),
         PolicyPreset("rl-awr", "flow", "rl_awr_coarse", "flow-refine", "align_refine",
                      "baseline: align refined on the same rollouts by advantage-weighted regression", **learned),
+        PolicyPreset("state", "flow-state", "state_coarse", "passthrough", "",
+                     "privileged learned: the state student on the privileged /sim/expert_view (no views), its "
+                     "chunk passed through; an upper bound for the image policy", privileged=True),
         PolicyPreset("rl-vision-critic", "flow", "rl_vision_critic_coarse", "flow-refine", "align_refine",
                      "baseline: as rl, its critic reading vision and state but not the wrench columns",
                      **learned, guidance_scale=RL_GUIDANCE_SCALE),
     ):
         registry.register(preset.name, preset)
+    if registry.get(DEFAULT_LEARNED).privileged:
+        raise ValueError(f"DEFAULT_LEARNED = {DEFAULT_LEARNED!r} is privileged: `learned` names a deployable policy")
     registry.register("learned", _alias("learned", registry.get(DEFAULT_LEARNED),
                                         f"the default learned policy (an alias of {DEFAULT_LEARNED!r})"))
     return registry
@@ -193,7 +204,7 @@ def resolve_policy(name: str, checkpoint: str | None = None,
                           coarse_backend=preset.coarse_backend, coarse_checkpoint=values["coarse"],
                           refinement_backend=preset.refinement_backend, refinement_checkpoint=values["refinement"],
                           description=preset.description, execution_horizon_s=preset.execution_horizon_s,
-                          guidance_scale=preset.guidance_scale)
+                          guidance_scale=preset.guidance_scale, privileged=preset.privileged)
 
 
 def _learned_names() -> str:

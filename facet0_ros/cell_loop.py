@@ -290,7 +290,7 @@ class CellLoop:
         now = self.clock_s
         self._drivers(now)
         stopped = self._watch_wrench(now)
-        if self.camera_grid.due(now):
+        if self.camera_grid.due(now) and self._cameras_wanted():
             self._cameras(now)
         if self.coarse.grid.due(now):
             self._coarse_decision(now)
@@ -390,7 +390,8 @@ class CellLoop:
             msg = self._publish(image_topic(view), image_msg(image, stamp, frame_id), now)
             self._publish(info_topic(view), camera_info_msg(self.camera.intrinsics(view, width, height), width,
                                                             height, stamp, frame_id), now)
-            self.coarse.assembler.on_image(view, msg)
+            if view in self.coarse.assembler.config.views:  # the views each node subscribes for its backend
+                self.coarse.assembler.on_image(view, msg)
             if view in refinement_views(self.refinement.parts.entry):
                 self.refinement.assembler.on_image(view, msg)
 
@@ -483,6 +484,12 @@ class CellLoop:
         self._contact_critical, self._subgoal_verb = command.subgoal.contact_critical, command.subgoal.verb
         for slot in (self.coarse, self.refinement):
             slot.assembler.on_subgoal(msg)
+
+    def _cameras_wanted(self) -> bool:
+        """Frames are rendered while a slot's backend reads them or a bag records them (rendering is most of a
+        control period's cost: a scripted or state-student trial without a bag runs with the cameras off)."""
+        return (any(slot.parts.entry.cameras for slot in (self.coarse, self.refinement))
+                or any(self._recorded(image_topic(view)) for view in self._camera_frames))
 
     def _recorded(self, topic: str) -> bool:
         return self.sink is not None and topic in self.sink.topics

@@ -39,6 +39,7 @@ from facet0_policy.interface import (
     quaternion_matrix,
 )
 from facet0_policy.interface import kinematic_state as state_vector
+from facet0_policy.interface.scene import scene_features
 from facet0_sim.expert import ExpertObservation
 from facet0_sim.gripper import GRIPPER_MAX_WIDTH, opening_fraction
 from msg_schemas.wire import SubgoalCommand, decode_subgoal, encode_subgoal
@@ -210,7 +211,7 @@ class ObservationConfig:
         state_max_age_s: s, a TCP pose or gripper state older than this is invalid, (0, 10].
         expert_view_max_age_s: s, a privileged expert view older than this is not used, (0, 10].
         data_rate_hz: Hz, the data timeline the wrench history is sampled on.
-        views: camera views, in order.
+        views: camera views, in order (none for a backend that reads no camera frames).
         gripper_max_width: m, the width of a fully open gripper.
     """
 
@@ -236,9 +237,9 @@ class ObservationConfig:
         if not 15.0 <= self.wrench_stream_rate_hz <= 5000.0:
             raise ValueError(f"ObservationConfig.wrench_stream_rate_hz = {self.wrench_stream_rate_hz} Hz, "
                              "allowed [15, 5000]")
-        if not (self.data_rate_hz > 0.0 and self.gripper_max_width > 0.0 and self.views):
+        if not (self.data_rate_hz > 0.0 and self.gripper_max_width > 0.0):
             raise ValueError(f"ObservationConfig: data_rate_hz = {self.data_rate_hz}, gripper_max_width = "
-                             f"{self.gripper_max_width}, views = {self.views}: expected > 0, > 0, non-empty")
+                             f"{self.gripper_max_width}: expected > 0, > 0")
 
     @property
     def ring_capacity(self) -> int:
@@ -248,6 +249,20 @@ class ObservationConfig:
 
 
 _IDENTITY_POSE: Pose = (np.zeros(3), np.eye(3))
+
+
+def observed_scene(view: ExpertObservation, view_tcp: Pose | None) -> np.ndarray:
+    """(SCENE_WIDTH,) the scene features of a completed view; a held part carried along with the TCP since the view
+    (``view_tcp``: the TCP pose measured when it arrived), as the dataset builder carries it to each tick."""
+    tcp, tcp_rotation = view.tcp_pose
+    part, part_rotation = view.part_pose
+    if view.part_held and view_tcp is not None:
+        grip, grip_rotation = view_tcp[1].T @ (part - view_tcp[0]), view_tcp[1].T @ part_rotation
+        part, part_rotation = tcp + tcp_rotation @ grip, tcp_rotation @ grip_rotation
+    press = np.array([p for p, _ in view.press_points], np.float64).reshape(1, -1, 3)
+    return scene_features(tcp[None], tcp_rotation[None], part[None], part_rotation[None], np.array([view.part_held]),
+                          view.slot_frame[0][None], view.slot_frame[1][None], press,
+                          np.array(view.latches_clicked, np.float64)[None])[0]
 
 
 def decode_expert_view(msg: Any) -> ExpertObservation:
@@ -291,6 +306,7 @@ class ObservationAssembler:
         self._pose_reading: tuple[float, Pose] | None = None
         self._opening: tuple[float, float] | None = None
         self._expert_view: tuple[float, ExpertObservation] | None = None
+        self._view_tcp: Pose | None = None  # the TCP pose measured when the latest view arrived
         self.wrench.clear()
 
     # ----- inputs: each converts at arrival and returns the message's stamp (s) ------------------
@@ -331,6 +347,7 @@ class ObservationAssembler:
         if not self.privileged:
             raise ObservationError("this assembler does not accept the privileged expert view")
         self._expert_view = (received_s, decode_expert_view(msg))
+        self._view_tcp = None if self._pose_reading is None else self._pose_reading[1]
 
     # ----- the observation ---------------------------------------------------------------------
     def build(self, now_s: float, coarse_chunk: np.ndarray | None = None) -> PolicyObservation:
@@ -353,6 +370,7 @@ class ObservationAssembler:
         ticks = data_ticks(now_s, cfg.wrench_history_length, cfg.data_rate_hz)
         history, wrench_mask = self.wrench.resample(ticks, cfg.wrench_max_gap_s)
         command = self.subgoal
+        privileged = self._privileged(now_s, (pose[1], opening[1]) if state_valid else None)
         return PolicyObservation(
             time_s=now_s, images={v: np.array(image) for v, (_, image) in self._images.items()}, image_age_s=ages,
             image_mask=mask, instruction=self.instruction,
@@ -362,8 +380,8 @@ class ObservationAssembler:
             kinematic_state=state, state_valid=state_valid, wrench_ticks_s=ticks,
             wrench_history=history, wrench_mask=wrench_mask,
             coarse_chunk=None if coarse_chunk is None else np.array(coarse_chunk, dtype=np.float64),
-            privileged=self._privileged(now_s, (pose[1], opening[1]) if state_valid else None),
-            views=cfg.views)
+            privileged=privileged, views=cfg.views,
+            scene_features=None if privileged is None else observed_scene(privileged, self._view_tcp))
 
     def _privileged(self, now_s: float, state: tuple[Pose, float] | None) -> ExpertObservation | None:
         """The latest fresh view completed with the time, the sub-goal index and the measured TCP

@@ -236,7 +236,7 @@ topics:
     layout:
       encoding: "layout.dim[i] = one field in this order: label = field, size = item count, stride = float64 values per item; data_offset 0; a pose = p (3,) then R (3, 3) row-major"
       dim: [stamp (1 x 1), part_pose (1 x 12), part_held (1 x 1), part_goal_pose (1 x 12), slot_frame (1 x 12), press_points (N_press x 12), latches_clicked (N_latch x 1)]
-    description: privileged teleoperator view for the scripted expert behind the policy nodes (codec ExpertView in msg_schemas/wire/expert.py); never read by a learned policy
+    description: "privileged teleoperator view (codec ExpertView in msg_schemas/wire/expert.py), read only by a privileged backend (BackendEntry.privileged): the scripted expert, and the privileged learned state student (flow-state, --policy state, reported as [privileged]: an upper bound, never the default); a real cell's pose estimator would publish it. No other learned policy reads it"
   - name: /sim/task_frames
     type: diagnostic_msgs/msg/DiagnosticStatus
     rate_hz: 0

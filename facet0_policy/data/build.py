@@ -8,17 +8,19 @@ excluded and has no samples.
 """
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
+import numpy as np
+
 from facet0_policy.data.bag import EpisodeError, read_episode
 from facet0_policy.data.config import SampleConfig
 from facet0_policy.data.labels import EXECUTED, chunk_labels, default_label_sources
-from facet0_policy.data.sampling import REJECTION_REASONS, cut_episode
+from facet0_policy.data.privileged import read_privileged, tick_scene
+from facet0_policy.data.sampling import REJECTION_REASONS, Timeline, cut_episode, with_chunk_labels
 from facet0_policy.data.store import (
     BagRecord,
     Manifest,
@@ -138,13 +140,21 @@ def _build_one(root: Path, bag: Path, episode_id: str, record: BagRecord, option
                 "seed": episode.seed, "success": False, "samples": 0}
     timeline = cut_episode(episode, options.config)
     plan = chunk_labels(options.config.labels, bag, episode, timeline, options.config.horizon)
-    if plan is not None:
-        timeline = dataclasses.replace(timeline, plan=plan)
+    timeline = with_chunk_labels(timeline, plan, _scene(bag, timeline))
     entry = write_episode(root, episode_id, episode, timeline, record, options.config)
     report.built.append(episode_id)
     report.samples_built += entry["samples"]
     report.rejected.update(timeline.rejected)
     return entry
+
+
+def _scene(bag: Path, timeline: Timeline) -> np.ndarray | None:
+    """The privileged scene features at each tick, None for a bag without ``/sim/expert_view``."""
+    try:
+        stream = read_privileged(bag)
+    except EpisodeError:
+        return None
+    return tick_scene(stream, timeline)
 
 
 def build_dataset(bag_paths: Iterable[Path], root: Path, options: BuildOptions | None = None,

@@ -11,6 +11,9 @@ from facet0_policy.interface import DATA_RATE_HZ, HORIZON, VIEWS
 from msg_schemas.params import load_params_file
 from msg_schemas.share import params_dir
 
+# What a target row's action is (facet0_policy.data.sampling.sample_window): the executed target, the pose
+# reached, or the label source's chunk for the tick
+ACTION_TARGETS = ("commanded", "reached", "planned")
 CONTROL_PERIOD_S = 1.0 / 200.0  # s, the 200 Hz controller's period (the state and wrench streams' rate)
 _POLICY_NODE = "coarse_policy"  # the node whose params file holds the assembler's history settings
 

@@ -5,7 +5,8 @@ A sample is a dict: ``images`` (view -> (H, W, 3) uint8, each view its own size)
 and ``wrench_mask`` (H,), all in physical units (a ``transform`` may re-express them first, e.g.
 :class:`~facet0_policy.data.transforms.RelativeChunk`), and the labels: ``instruction`` (task level),
 ``next_instruction``, ``subgoal_index``, ``verb``, ``subgoal_instruction``, ``phase``, ``contact``, ``task``,
-``episode``, ``seed``, ``success``, ``time_s``.
+``episode``, ``seed``, ``success``, ``time_s``; and ``scene`` (SCENE_WIDTH,) the privileged scene features
+where the episode has them (NaN before the first view; facet0_policy.interface.scene).
 """
 from __future__ import annotations
 
@@ -66,6 +67,8 @@ class SampleDataset(Dataset):
         episode, tick = self.locate(index)
         timeline, info = episode.timeline, episode.info
         sample = sample_window(timeline, tick, self.config.horizon, self.action_target)
+        if timeline.scene is not None:
+            sample["scene"] = timeline.scene[tick].astype(np.float64)
         if self.images:
             sample["images"] = {v: episode.image_at(v, tick) for v in self.config.views}
         goal = int(timeline.subgoal_index[tick])

@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from facet0_policy.data.bag import POSE, EpisodeError, decoded_messages, stamp_seconds
-from facet0_policy.data.sampling import latest_at, sample_window
+from facet0_policy.data.sampling import Timeline, latest_at, sample_window
 from facet0_policy.data.store import StoredEpisode
 from facet0_policy.interface import exp3, quaternion_matrix
+from facet0_policy.interface.scene import SCENE_WIDTH, scene_features
 from msg_schemas.wire import EXPERT_VIEW, ExpertView, decode_expert_view
 
 LABEL_ROWS = (0, 7, 49)  # the chunk rows the learnability report scores
@@ -137,6 +138,34 @@ def _in_frame(position: np.ndarray, rotation: np.ndarray, other: np.ndarray, oth
     return np.einsum("...ij,...j->...i", transpose, other - position), transpose @ other_rotation
 
 
+def _carried(stream: PrivilegedStream, view: np.ndarray, tcp: np.ndarray, tcp_rotation: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(part in the gripper at the view: position, rotation; the part's pose at the TCP pose given: position,
+    rotation): a held part moves with the TCP since the view (the TCP then: the latest pose at or before it)."""
+    pose = np.maximum(latest_at(stream.pose_s, stream.view_s[view]), 0)
+    grip, grip_rotation = _in_frame(stream.pose[pose], stream.pose_rotation[pose], stream.part[view],
+                                    stream.part_rotation[view])
+    held = stream.held[view]
+    part = np.where(held[:, None], tcp + np.einsum("nij,nj->ni", tcp_rotation, grip), stream.part[view])
+    part_rotation = np.where(held[:, None, None], tcp_rotation @ grip_rotation, stream.part_rotation[view])
+    return grip, grip_rotation, part, part_rotation
+
+
+def tick_scene(stream: PrivilegedStream, timeline: Timeline) -> np.ndarray:
+    """(T, SCENE_WIDTH) float32, the scene features (:func:`facet0_policy.interface.scene.scene_features`) at each
+    tick: the latest view at or before it, seen from the tick's TCP; NaN before the first view."""
+    times = np.asarray(timeline.tick_time(np.arange(timeline.ticks)), np.float64)
+    view = latest_at(stream.view_s, times)
+    out = np.full((timeline.ticks, SCENE_WIDTH), np.nan, np.float32)
+    ticks, view = np.flatnonzero(view >= 0), view[view >= 0]
+    if ticks.size:
+        tcp, tcp_rotation = timeline.state[ticks, :3], exp3(timeline.state[ticks, 3:6])
+        _, _, part, part_rotation = _carried(stream, view, tcp, tcp_rotation)
+        out[ticks] = scene_features(tcp, tcp_rotation, part, part_rotation, stream.held[view], stream.slot[view],
+                                    stream.slot_rotation[view], stream.press[view], stream.latches[view])
+    return out
+
+
 def privileged_features(tcp: np.ndarray, tcp_rotation: np.ndarray, opening: np.ndarray, stream: PrivilegedStream,
                         view: np.ndarray, subgoal: np.ndarray) -> np.ndarray:
     """(N, F) features: TCP pose and opening, part pose, held flag, part in the gripper, slot frame, slot in the
@@ -148,12 +177,8 @@ def privileged_features(tcp: np.ndarray, tcp_rotation: np.ndarray, opening: np.n
         stream: the bag's privileged stream; view: (N,) index of each sample's view in it (>= 0).
         subgoal: (N,) the sub-goal in force.
     """
-    pose = latest_at(stream.pose_s, stream.view_s[view])
-    tcp_then, tcp_then_rotation = stream.pose[np.maximum(pose, 0)], stream.pose_rotation[np.maximum(pose, 0)]
-    grip, grip_rotation = _in_frame(tcp_then, tcp_then_rotation, stream.part[view], stream.part_rotation[view])
+    grip, grip_rotation, part, part_rotation = _carried(stream, view, tcp, tcp_rotation)
     held = stream.held[view]
-    part = np.where(held[:, None], tcp + np.einsum("nij,nj->ni", tcp_rotation, grip), stream.part[view])
-    part_rotation = np.where(held[:, None, None], tcp_rotation @ grip_rotation, stream.part_rotation[view])
     slot, slot_rotation = stream.slot[view], stream.slot_rotation[view]
     slot_tcp, slot_tcp_rotation = _in_frame(tcp, tcp_rotation, slot, slot_rotation)
     part_slot, part_slot_rotation = _in_frame(slot, slot_rotation, part, part_rotation)

@@ -13,6 +13,7 @@ state or wrench is older than its tolerance is rejected, never interpolated.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Mapping
@@ -20,12 +21,12 @@ from typing import Mapping
 import numpy as np
 
 from facet0_policy.data.bag import Episode, EpisodeError, Stream
-from facet0_policy.data.config import SampleConfig
+from facet0_policy.data.config import ACTION_TARGETS, SampleConfig
 from facet0_policy.interface import WrenchRing
 from facet0_sim.tasks import TASKS
 
 DONE_INSTRUCTION = "done"  # the next instruction once the last sub-goal is in force
-REJECTION_REASONS = ("image_skew", "state_skew", "wrench_skew")
+REJECTION_REASONS = ("image_skew", "state_skew", "wrench_skew", "no_label")  # no_label: no chunk label at the tick
 _TICK_EPS = 1e-9  # as facet0_policy.interface.data_ticks: an instant on a tick (up to float error) counts it
 
 
@@ -50,6 +51,9 @@ class Timeline:
         rejected: reason -> ticks rejected for it (each tick under its first failing reason).
         plan: (T, H, 7) float32, each tick's own chunk of absolute targets from a label source (NaN where it has
             none; :mod:`facet0_policy.data.labels`), or None where the labels are the executed targets.
+        scene: (T, SCENE_WIDTH) float32, the privileged scene features at each tick
+            (:func:`facet0_policy.data.privileged.tick_scene`; NaN before the first view), or None for a bag
+            without ``/sim/expert_view``.
     """
 
     first_tick: int
@@ -69,6 +73,7 @@ class Timeline:
     accepted: np.ndarray
     rejected: Mapping[str, int] = field(default_factory=dict)
     plan: np.ndarray | None = None
+    scene: np.ndarray | None = None
 
     @property
     def ticks(self) -> int:
@@ -136,7 +141,7 @@ def _rejections(episode: Episode, config: SampleConfig, times: np.ndarray, frame
     failing = (image_age > config.image_tolerance_s, state_age > config.state_tolerance_s,
                wrench_age > config.wrench_tolerance_s)
     rejected, taken = {}, np.zeros(times.shape, bool)
-    for reason, fails in zip(REJECTION_REASONS, failing):
+    for reason, fails in zip(REJECTION_REASONS[:3], failing):
         rejected[reason] = int(np.count_nonzero(fails & ~taken))
         taken |= fails
     return np.flatnonzero(~taken), rejected
@@ -191,8 +196,6 @@ def next_instruction(chain: tuple[tuple[str, str], ...], index: int) -> str:
     return chain[index + 1][1] if index + 1 < len(chain) else DONE_INSTRUCTION
 
 
-# What a target row's action is: the executed target, the pose reached, or the label source's plan for the tick.
-ACTION_TARGETS = ("commanded", "reached", "planned")
 
 
 def _planned(timeline: Timeline, tick: int, horizon: int) -> tuple[np.ndarray, np.ndarray]:
@@ -205,6 +208,17 @@ def _planned(timeline: Timeline, tick: int, horizon: int) -> tuple[np.ndarray, n
     action = timeline.plan[tick, :horizon].astype(np.float64)
     valid = np.all(np.isfinite(action), axis=1)
     return np.where(valid[:, None], action, 0.0), valid
+
+
+def with_chunk_labels(timeline: Timeline, plan: np.ndarray | None, scene: np.ndarray | None) -> Timeline:
+    """The timeline with its chunk labels and scene features; with labels, an accepted tick without one (no view
+    yet: before the first) is rejected as ``no_label``."""
+    if plan is None:
+        return dataclasses.replace(timeline, scene=scene)
+    labelled = np.all(np.isfinite(plan[timeline.accepted, 0]), axis=1)
+    rejected = {**timeline.rejected, "no_label": int(np.count_nonzero(~labelled))}
+    return dataclasses.replace(timeline, plan=plan, scene=scene, accepted=timeline.accepted[labelled],
+                               rejected=rejected)
 
 
 def sample_window(timeline: Timeline, tick: int, horizon: int, action_target: str = "commanded"

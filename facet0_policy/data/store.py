@@ -180,8 +180,9 @@ def write_episode(root: Path, episode_id: str, episode: Episode, timeline: Timel
     shutil.rmtree(temporary, ignore_errors=True)
     temporary.mkdir(parents=True)
     arrays = {name: getattr(timeline, name) for name in _TIMELINE_ARRAYS}
-    if timeline.plan is not None:
-        arrays["plan"] = timeline.plan
+    for optional in ("plan", "scene"):
+        if getattr(timeline, optional) is not None:
+            arrays[optional] = getattr(timeline, optional)
     for view in config.views:
         frame_arrays, blob = _frame_arrays(episode, timeline, view)
         arrays.update(frame_arrays)
@@ -248,6 +249,7 @@ class StoredEpisode:
             self.info["first_tick"], self.config.data_rate_hz, self.config.history_length,
             frame_index={v: self.arrays[f"frame_index.{v}"] for v in self.config.views},
             phases=tuple(self.info["phases"]), rejected=self.info["rejected"], plan=self.arrays.get("plan"),
+            scene=self.arrays.get("scene"),
             **{name: self.arrays[name] for name in _TIMELINE_ARRAYS})
 
     @property

@@ -101,17 +101,23 @@ class BackendEntry:
 
     Args:
         factory: config -> a Policy.
-        privileged: the backend reads the sim's privileged ``/sim/expert_view`` (the node then
-            subscribes it and fills ``observation.privileged``); a learned backend never does.
+        privileged: the backend reads the sim's privileged ``/sim/expert_view`` (the node then subscribes it
+            and fills ``observation.privileged`` and ``observation.scene_features``): the scripted expert, and a
+            *privileged learned* backend (``flow-state``: a student on the privileged scene features, an upper
+            bound for the image policy; its presets and results rows are marked privileged, and it is never the
+            default or the ``learned`` policy). Any other learned backend never reads it.
         description: one line for listings.
         views: camera views the backend reads in the refinement slot besides the wrist view (the refinement
             node subscribes them; e.g. the local actor, which encodes the coarse model's three views).
+        cameras: the backend reads camera frames at all (the plain loop renders none while no slot's backend
+            does and no bag records them: the scripted expert, the pass-through and the state student).
     """
 
     factory: Callable[[BackendConfig], Policy]
     privileged: bool = False
     description: str = ""
     views: tuple[str, ...] = ()
+    cameras: bool = True
 
 
 def _backend_entry(loaded: Any) -> BackendEntry:

@@ -49,6 +49,9 @@ class PolicyObservation:
         coarse_chunk: (H, 13) the coarse chunk advanced to this decision (refinement input), or None.
         privileged: opaque, the sim's privileged view for the scripted backend only (a
             ``facet0_sim.expert.ExpertObservation``); None for every other backend.
+        scene_features: (SCENE_WIDTH,) float32, the privileged scene features
+            (:func:`facet0_policy.interface.scene.scene_features`) a privileged learned backend reads instead of
+            the views; None where the node has no fresh privileged view (or the backend is not privileged).
         views: the camera views, in ``image_mask`` order.
     """
 
@@ -68,6 +71,7 @@ class PolicyObservation:
     coarse_chunk: np.ndarray | None = None
     privileged: Any = None
     views: tuple[str, ...] = VIEWS
+    scene_features: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         k = self.wrench_mask.shape

@@ -21,6 +21,7 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
+from facet0_policy.interface.scene import SCENE_GROUPS
 from facet0_policy.model.config import ACTION_WIDTH, RELATIVE_WIDTH, STATE_FEATURES, CoarseModelConfig
 from facet0_policy.model.flow import euler_integrate, interpolate, masked_mse, sample_tau
 from facet0_policy.model.inputs import VERB_IDS
@@ -77,8 +78,13 @@ class CoarsePolicyModel(nn.Module):
         super().__init__()
         self.config = config
         width, heads, layers = config.width, config.heads, config.prefix_layers
-        self.image_encoder = ImageEncoder(config)
-        self.view_embedding = nn.Parameter(torch.zeros(len(config.views), self.image_encoder.tokens_per_view, width))
+        if config.privileged:  # one token per group of the scene features, in place of the views' tokens
+            self.scene_encoders = nn.ModuleList(mlp(size, width, width) for _, size in SCENE_GROUPS)
+            self.view_embedding = nn.Parameter(torch.zeros(1, len(SCENE_GROUPS), width))
+        else:
+            self.image_encoder = ImageEncoder(config)
+            self.view_embedding = nn.Parameter(torch.zeros(len(config.views), self.image_encoder.tokens_per_view,
+                                                           width))
         self.word_embedding = nn.Embedding(len(config.vocabulary), width)
         self.instruction_position = nn.Parameter(torch.zeros(config.instruction_length, width))
         self.prefix_blocks = nn.ModuleList(Block(width, heads) for _ in range(layers))
@@ -104,7 +110,8 @@ class CoarsePolicyModel(nn.Module):
 
     # ----- parameter groups (each branch has its own optimiser) -----
     def prefix_parameters(self) -> list[nn.Parameter]:
-        modules = (self.image_encoder, self.word_embedding, self.prefix_blocks)
+        scene = self.scene_encoders if self.config.privileged else self.image_encoder
+        modules = (scene, self.word_embedding, self.prefix_blocks)
         return [self.view_embedding, self.instruction_position, *(p for m in modules for p in m.parameters())]
 
     def action_parameters(self) -> list[nn.Parameter]:
@@ -123,10 +130,10 @@ class CoarsePolicyModel(nn.Module):
 
     # ----- streams -----
     def prefix(self, batch: Batch) -> tuple[list[tuple[Tensor, Tensor]], Tensor]:
-        """(per-depth prefix keys and values, (B, M) valid): the views and the task instruction."""
-        images = batch["images"]
-        b, v = images.shape[:2]
-        visual = self.image_encoder(images.flatten(0, 1)).view(b, v, -1, self.config.width) + self.view_embedding
+        """(per-depth prefix keys and values, (B, M) valid): the views (or the privileged scene) and the task
+        instruction."""
+        visual = self._scene_tokens(batch)
+        b = visual.shape[0]
         words = batch["instruction"]
         tokens = torch.cat([visual.flatten(1, 2), self.word_embedding(words) + self.instruction_position], 1)
         valid = torch.cat([torch.ones(b, visual.shape[1] * visual.shape[2], dtype=torch.bool, device=words.device),
@@ -137,6 +144,16 @@ class CoarsePolicyModel(nn.Module):
             tokens, kv = block(tokens, mask=mask)
             keys_values.append(kv)
         return keys_values, valid
+
+    def _scene_tokens(self, batch: Batch) -> Tensor:
+        """(B, V, T, width): the views' tokens, or (B, 1, G, width) the scene feature groups' tokens."""
+        if self.config.privileged:
+            groups = torch.split(batch["scene"], [size for _, size in SCENE_GROUPS], dim=-1)
+            tokens = torch.stack([encode(g) for encode, g in zip(self.scene_encoders, groups)], 1)
+            return (tokens + self.view_embedding)[:, None]
+        images = batch["images"]
+        b, v = images.shape[:2]
+        return self.image_encoder(images.flatten(0, 1)).view(b, v, -1, self.config.width) + self.view_embedding
 
     def context(self, batch: Batch) -> Context:
         """The prefix and the action expert's condition tokens [W_h, E_s(state), sub-goal], encoded once."""

@@ -13,6 +13,7 @@ from facet0_policy.fields import check_known_fields, check_range
 from facet0_policy.interface import CHUNK_COLUMNS, HORIZON, VIEWS
 
 VARIANTS = ("joint", "wrench_input", "action_only")  # the Facet-0 model and the paper's two controls
+SCENE_INPUTS = ("views", "privileged")  # what the coarse prefix encodes of the scene
 DEPENDS_ON = ("columns", "horizon", "history_length", "image_size", "views", "vocabulary")
 RELATIVE_WIDTH = 16  # a relative chunk row: offset 3, 6-D rotation 6, gripper 1, wrench 6
 ACTION_WIDTH = 10
@@ -58,7 +59,7 @@ class EncoderConfig:
             raise ValueError(f"{owner}.width = {self.width} is not a multiple of heads = {self.heads}")
         if len(self.channels) != 4 or min(self.channels) < 1:
             raise ValueError(f"{owner}.channels = {self.channels}, expected four positive conv widths")
-        if not self.views:
+        if not self.views and getattr(self, "scene_input", "views") == "views":
             raise ValueError(f"{owner}.views is empty")
         if len(self.vocabulary) < 7:
             raise ValueError(f"{owner}.vocabulary has {len(self.vocabulary)} tokens: build it with task_vocabulary()")
@@ -100,6 +101,9 @@ class CoarseModelConfig(EncoderConfig, _Stored):
             the centre of the noise distribution, so consecutive decisions on nearly the same observation
             give nearly the same chunk (no switching between modes, e.g. the two grasp twins, at every
             decision); 1 samples the learned distribution.
+        scene_input: what the prefix sees of the scene: "views" (the camera views' tokens) or "privileged"
+            (one token per group of the privileged scene features, facet0_policy.interface.scene; no views:
+            the privileged-state student, an upper bound for the image policy, never the default policy).
     """
 
     variant: str = "joint"
@@ -113,8 +117,11 @@ class CoarseModelConfig(EncoderConfig, _Stored):
     tau_alpha: float = 1.5
     tau_beta: float = 1.0
     inference_noise: float = 0.0
+    scene_input: str = "views"
 
     def __post_init__(self) -> None:
+        if self.scene_input not in SCENE_INPUTS:
+            raise ValueError(f"CoarseModelConfig.scene_input = {self.scene_input!r}, allowed {SCENE_INPUTS}")
         self.check("CoarseModelConfig")
         check_range("CoarseModelConfig", "inference_noise", self.inference_noise, 0.0, 1.0)
         if self.variant not in VARIANTS:
@@ -126,6 +133,11 @@ class CoarseModelConfig(EncoderConfig, _Stored):
         check_range("CoarseModelConfig", "tau_beta", self.tau_beta, 0.01, 100.0)
         check_range("CoarseModelConfig", "instruction_length", self.instruction_length, 1, 256)
         check_range("CoarseModelConfig", "answer_length", self.answer_length, 4, 256)
+
+    @property
+    def privileged(self) -> bool:
+        """The model reads the privileged scene features instead of the views."""
+        return self.scene_input == "privileged"
 
     @property
     def wrench_input(self) -> bool:

@@ -2,7 +2,8 @@
 
 Both paths end in :func:`features`, so a model sees in the cell exactly what it was trained on:
 
-- ``images`` (V, S, S, 3) uint8 in the model's view order;
+- ``images`` (V, S, S, 3) uint8 in the model's view order, or for a model whose scene input is ``privileged``
+  ``scene`` (SCENE_WIDTH,) the privileged scene features (facet0_policy.interface.scene) instead;
 - ``state`` (10,) the kinematic state in a continuous form: normalised position, the 6-D rotation
   (first two columns of R, which has no wrap at pi) and the normalised gripper opening;
 - ``wrench_history`` (K, 6) normalised, 0 where masked, with ``wrench_history_mask`` (K,);
@@ -20,6 +21,7 @@ import numpy as np
 
 from facet0_policy.data.transforms import relative_chunk
 from facet0_policy.interface import Normalizer, PolicyObservation, exp3
+from facet0_policy.interface.scene import SCENE_WIDTH
 from facet0_policy.model.config import EncoderConfig
 from facet0_policy.model.vocab import Tokenizer
 
@@ -45,11 +47,20 @@ def verb_id(verb: str) -> int:
 
 def features(config: EncoderConfig, normalizer: Normalizer, tokenizer: Tokenizer, *, images: Mapping[str, np.ndarray],
              state: np.ndarray, wrench_history: np.ndarray, wrench_mask: np.ndarray, subgoal_index: int, verb: str,
-             instruction: str, instruction_length: int = 12, max_subgoals: int = 8) -> dict[str, np.ndarray]:
-    """The model inputs of one decision or sample (see the module docstring)."""
+             instruction: str, instruction_length: int = 12, max_subgoals: int = 8,
+             scene: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The model inputs of one decision or sample (see the module docstring); a model whose scene input is
+    ``privileged`` reads ``scene`` (SCENE_WIDTH,) instead of the views (ValueError without a finite one)."""
     history = np.where(wrench_mask[:, None], normalizer.normalize("wrench_history", wrench_history), 0.0)
+    if getattr(config, "scene_input", "views") == "privileged":
+        if scene is None or scene.shape != (SCENE_WIDTH,) or not np.all(np.isfinite(scene)):
+            raise ValueError(f"the model reads the privileged scene features: expected ({SCENE_WIDTH},) finite, "
+                             f"got {None if scene is None else scene.shape}")
+        visual = {"scene": np.asarray(scene, np.float32)}
+    else:
+        visual = {"images": np.stack([_frame(images, v, config.image_size) for v in config.views])}
     return {
-        "images": np.stack([_frame(images, v, config.image_size) for v in config.views]),
+        **visual,
         "state": state_features(normalizer, state),
         "wrench_history": history.astype(np.float32),
         "wrench_history_mask": np.asarray(wrench_mask, bool),
@@ -76,18 +87,19 @@ def observation_features(config: EncoderConfig, normalizer: Normalizer, tokenize
     return features(config, normalizer, tokenizer, images=observation.images, state=observation.kinematic_state,
                     wrench_history=observation.wrench_history, wrench_mask=observation.wrench_mask,
                     subgoal_index=observation.subgoal_index, verb=verb, instruction=observation.instruction,
-                    instruction_length=instruction_length, max_subgoals=max_subgoals)
+                    instruction_length=instruction_length, max_subgoals=max_subgoals,
+                    scene=observation.scene_features)
 
 
 def sample_features(config: EncoderConfig, normalizer: Normalizer, tokenizer: Tokenizer, sample: Mapping[str, Any],
                     instruction_length: int = 12, max_subgoals: int = 8, answer_length: int = 32
                     ) -> dict[str, np.ndarray]:
     """The model inputs and targets of a dataset sample (``SampleDataset.sample``, physical units)."""
-    out = features(config, normalizer, tokenizer, images=sample["images"], state=sample["state"],
+    out = features(config, normalizer, tokenizer, images=sample.get("images", {}), state=sample["state"],
                    wrench_history=sample["wrench_history"], wrench_mask=sample["wrench_history_mask"],
                    subgoal_index=int(sample["subgoal_index"]), verb=sample["verb"],
                    instruction=sample["instruction"], instruction_length=instruction_length,
-                   max_subgoals=max_subgoals)
+                   max_subgoals=max_subgoals, scene=sample.get("scene"))
     target = normalizer.normalize("relative_chunk", relative_chunk(sample["state"], sample["target"]))
     out.update(target=target.astype(np.float32), action_mask=np.asarray(sample["action_mask"], bool),
                wrench_mask=np.asarray(sample["wrench_mask"], bool),

@@ -10,10 +10,10 @@ from typing import Any, Mapping
 
 import yaml
 
+from facet0_policy.data.config import ACTION_TARGETS
 from facet0_policy.fields import check_known_fields, check_range
 
 KINDS = ("coarse", "refinement")
-ACTION_TARGETS = ("commanded", "reached")  # as facet0_policy.data.sampling (which loads the task suite: not here)
 TIERS = ("fundamental", "precision", "recovery")  # the mixture pyramid's tiers
 
 
@@ -43,8 +43,9 @@ class TrainConfig:
         normalizer_samples: samples the normalisation statistics are fitted on.
         per_row_stats: the relative chunk normalised per row (H, 16) rather than pooled over the rows
             (16,) (see facet0_policy.data.transforms.fit_normalizer).
-        action_target: "commanded" (the executed target) or "reached" (the TCP pose it led to) as the
-            pose of a target row (facet0_policy.data.sampling.sample_window).
+        action_target: "commanded" (the executed target), "reached" (the TCP pose it led to) or "planned" (the
+            tick's own chunk label: a dataset built with ``--labels plan``) as a target row's action
+            (facet0_policy.data.sampling.sample_window).
         centre_offsets: the relative chunk's position offsets normalised about their mean (True) or about 0,
             "stay" (False; facet0_policy.data.transforms.fit_normalizer).
         state_noise_m: m, std of a Gaussian offset added (per axis, clipped at 3 std) to the TCP position a

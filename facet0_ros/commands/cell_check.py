@@ -48,6 +48,7 @@ class TaskSummary:
     policy: str = ""  # its label ("learned -> align" for an alias)
     checkpoint: str = ""  # the coarse slot's checkpoint folder ("" for none)
     refinement_checkpoint: str = ""
+    privileged: bool = False  # a learned policy on the privileged /sim/expert_view (the state student)
     ft_fault_rate: float = 0.0  # trials ended by a protective stop on a lost F/T wrench
     ended: tuple[str, ...] = ()  # "seed N: reason" of each trial that did not complete
 

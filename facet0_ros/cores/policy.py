@@ -1,6 +1,7 @@
 """The policy nodes' shared core (no rclpy): observation config, decisions, slots."""
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -86,10 +87,17 @@ class PolicyParts:
     core: Any
 
 
+def observed_views(entry: BackendEntry | None, views: tuple[str, ...]) -> tuple[str, ...]:
+    """The camera views a policy node assembles for its backend: ``views``, or none for one that reads no frames
+    (``BackendEntry.cameras``: the node then subscribes no camera and never holds on a stale one)."""
+    return tuple(views) if entry is None or entry.cameras else ()
+
+
 def build_policy(config: Any, backends: BackendRegistry, make_core: Callable[[Any, Policy], Any],
                  observation: ObservationConfig) -> PolicyParts:
     """The backend named by ``config.backend`` (KeyError naming the closest), its assembler and the core."""
     entry = backends.get(config.backend)
+    observation = dataclasses.replace(observation, views=observed_views(entry, observation.views))
     backend = TimedBackend(backends.make(config.backend, config.backend_config()))
     return PolicyParts(entry, backend, ObservationAssembler(observation, privileged=entry.privileged),
                        make_core(config, backend))

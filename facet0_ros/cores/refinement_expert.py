@@ -21,7 +21,10 @@ REFINEMENT_VIEW = "wrist"  # the view the refinement node subscribes (a learned 
 
 
 def refinement_views(entry: BackendEntry | None) -> tuple[str, ...]:
-    """The camera views the refinement slot subscribes for its backend: the wrist view and those it declares."""
+    """The camera views the refinement slot subscribes for its backend: the wrist view and those it declares (none
+    for a backend that reads no frames)."""
+    if entry is not None and not entry.cameras:
+        return ()
     return tuple(dict.fromkeys((REFINEMENT_VIEW, *(entry.views if entry is not None else ()))))
 
 

@@ -20,7 +20,7 @@ from facet0_policy.interface import (
 )
 from facet0_ros.config.coarse_policy import CoarsePolicyConfig
 from facet0_ros.cores.coarse_policy import CoarsePolicyCore
-from facet0_ros.cores.policy import PolicyDecision, observation_config
+from facet0_ros.cores.policy import PolicyDecision, observation_config, observed_views
 from facet0_ros.observation import (
     VIEWS,
     ObservationConfig,
@@ -60,11 +60,12 @@ class CoarsePolicyNode(PolicyNode):
     def _subscribe_extra(self, config: CoarsePolicyConfig) -> list[Any]:
         images = [self._input(topic, lambda msg, view=view: self.assembler.on_image(view, msg),
                               config.image_max_age_s)
-                  for view, topic in zip(VIEWS, IMAGE_TOPICS)]
+                  for view, topic in zip(VIEWS, IMAGE_TOPICS) if view in observed_views(self.backend_entry, VIEWS)]
         return [*images, self._input(INSTRUCTION, self.assembler.on_instruction)]
 
     def _extra_inputs(self, config: CoarsePolicyConfig) -> Mapping[str, float]:
-        return {topic: config.image_max_age_s for topic in IMAGE_TOPICS}
+        return {topic: config.image_max_age_s for view, topic in zip(VIEWS, IMAGE_TOPICS)
+                if view in observed_views(self.backend_entry, VIEWS)}
 
     def _decide(self, now_s: float) -> PolicyDecision:
         return self.core.step(self.assembler.build(now_s))

@@ -4,7 +4,7 @@ Frames use the contract's ids (``msg_schemas/topics.yaml``, ``frames``). The arm
 the F/T sensor come from the joint states by Pinocchio forward kinematics of the robot MJCF (the arm driver's model,
 fingers included); the cameras' optical frames and the shapes are read once from the cell's MuJoCo model; the
 chassis, the slot, the sub-goal's task frame and the part come from the sim's ground truth (``/sim/task_frames``,
-``/sim/expert_view``), which no learned policy reads.
+``/sim/expert_view``), which no deployable learned policy reads.
 
 Static transforms (the TCP, the F/T sensor and the wrist camera on the hand, the scene cameras on the base) are
 :attr:`CellGeometry.static`; the rest :meth:`FrameTree.links` and :func:`ground_truth_transforms` give per sample.

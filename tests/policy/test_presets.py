@@ -36,7 +36,7 @@ REPO = Path(__file__).resolve().parents[2]
 def shipped(tmp_path, monkeypatch) -> Path:
     """A checkpoints folder holding the shipped names (empty folders), in place of the package's."""
     folder = tmp_path / "checkpoints"
-    for name in ("align_coarse", "align_refine", "action_only_coarse", "wrench_input_coarse"):
+    for name in ("align_coarse", "align_refine", "action_only_coarse", "wrench_input_coarse", "state_coarse"):
         (folder / name).mkdir(parents=True)
     monkeypatch.setattr(presets, "checkpoints_dir", lambda: folder)
     return folder
@@ -44,7 +44,7 @@ def shipped(tmp_path, monkeypatch) -> Path:
 
 def test_every_preset_names_its_slots() -> None:
     assert set(POLICIES.names()) == {"scripted", "align", "align-coarse-only", "align-action-only",
-                                     "align-wrench-input", "rl", "rl-awr", "rl-vision-critic", "learned"}
+                                     "align-wrench-input", "rl", "rl-awr", "rl-vision-critic", "state", "learned"}
     assert POLICIES.get("rl").guidance_scale == POLICIES.get("rl-vision-critic").guidance_scale > 0.0
     assert POLICIES.get("rl-awr").guidance_scale == 0.0  # AWR trains no guided branch
     scripted = POLICIES.get("scripted")
@@ -55,11 +55,21 @@ def test_every_preset_names_its_slots() -> None:
     assert POLICIES.get("align-wrench-input").coarse_checkpoint == "wrench_input_coarse"
 
 
+def test_the_state_student_is_marked_privileged_wherever_it_is_reported_and_never_learned(shipped) -> None:
+    state = resolve_policy("state")
+    assert (state.coarse_backend, state.refinement_backend) == ("flow-state", "passthrough")
+    assert state.privileged and state.label == "state [privileged]"
+    assert state.report_fields()["privileged"] and state.report_fields()["policy"] == "state [privileged]"
+    assert not resolve_policy("learned").privileged and "[privileged]" not in resolve_policy("learned").label
+    assert [n for n in POLICIES.names() if POLICIES.get(n).privileged] == ["state"]
+
+
 def test_scripted_resolves_without_checkpoints() -> None:
     policy = resolve_policy("scripted")
     assert policy.label == "scripted" and policy.alias_of == ""
     assert (policy.coarse_checkpoint, policy.refinement_checkpoint) == ("", "")
-    assert policy.report_fields() == {"policy": "scripted", "checkpoint": "", "refinement_checkpoint": ""}
+    assert policy.report_fields() == {"policy": "scripted", "checkpoint": "", "refinement_checkpoint": "",
+                                      "privileged": False}
 
 
 def test_learned_is_an_alias_of_align_and_says_so(shipped) -> None:

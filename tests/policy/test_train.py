@@ -87,8 +87,8 @@ def test_bad_configs_fail_with_one_line_naming_the_field(tmp_path, dataset, caps
         TrainConfig(kind="coarse", mixture={"transit": 1.0})
     with pytest.raises(ValueError, match=r"unknown field\(s\) \['epochs'\]"):
         TrainConfig.from_dict({"kind": "coarse", "epochs": 3})
-    with pytest.raises(ValueError, match=r"TrainConfig.action_target = 'planned', allowed \('commanded', 'reached'\)"):
-        TrainConfig(kind="coarse", action_target="planned")
+    with pytest.raises(ValueError, match=r"action_target = 'executed', allowed \('commanded', 'reached', 'planned'\)"):
+        TrainConfig(kind="coarse", action_target="executed")
 
 
 def test_the_mixture_pyramid_weights_tiers_not_durations(dataset) -> None:

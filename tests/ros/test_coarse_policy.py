@@ -139,11 +139,12 @@ def test_the_core_keeps_the_chunk_in_force_within_its_horizon_and_forgets_it_on_
 
 
 def test_holds_on_stale_images_and_warns(ros) -> None:
-    node = ros.add(CoarsePolicyNode(context=ros.context, parameter_overrides={**SIM_TIME, "image_max_age_s": 0.2}))
+    node = ros.add(CoarsePolicyNode(context=ros.context, parameter_overrides={
+        **SIM_TIME, "image_max_age_s": 0.2, "backend": "recording"}, backends=_recording_registry()))
     chunks = ros.collect("/policy/coarse_chunk")
     diagnostics = ros.collect("/diagnostics")
     inputs = PolicyInputs(ros)
-    inputs.wait_for()
+    inputs.wait_for(privileged=False)
     inputs.set_subgoal(0)
     inputs.advance(1.2)
     assert chunks and latest_status(diagnostics, NODE).level == b"\x00"  # OK while frames arrive
@@ -160,6 +161,23 @@ def test_holds_on_stale_images_and_warns(ros) -> None:
     count = len(chunks)
     inputs.advance(0.5)
     assert len(chunks) >= count + 3
+
+
+def test_a_backend_that_reads_no_frames_subscribes_no_camera_and_never_holds_for_one(ros) -> None:
+    registry = BackendRegistry(entry_points=())
+    registry.register("blind", BackendEntry(ZeroPolicy, cameras=False, description="test: reads no frames"))
+    node = ros.add(CoarsePolicyNode(context=ros.context, parameter_overrides={**SIM_TIME, "backend": "blind"},
+                                    backends=registry))
+    chunks = ros.collect("/policy/coarse_chunk")
+    inputs = PolicyInputs(ros)
+    inputs.images_on = False  # no camera at all
+    inputs.wait_for(privileged=False)
+    inputs.set_subgoal(0)
+    inputs.advance(1.5)
+    assert not node.backend_entry.cameras and node.assembler.config.views == ()
+    assert not [name for name, _ in node.get_subscriber_names_and_types_by_node(NODE, "/")
+                if name.startswith("/camera/")]
+    assert len(chunks) >= 12 and "images" not in node.last_decision.reason
 
 
 def test_deactivate_stops_chunks_and_forgets_inputs(ros) -> None:

@@ -17,8 +17,12 @@ from msg_schemas.wire import STOP_FT_FAULT, decode_stop_state, decode_subgoal, d
 
 PLACE, PRESS = 3, 4  # the RAM chain: pick, hold, align, place, press
 WINDOW_S = 1.2  # each fault's window: long enough to hold a 1 Hz /diagnostics publication
-GAP_S = 0.8  # between windows: the stream recovers, the press goes on
+GAP_S = 0.5  # between windows: the stream recovers, the press goes on
 ERROR, WARN = 2, 1
+# s recorded after the last window, for a 1 Hz /diagnostics publication after it: the press must outlast it (with
+# 0.8 s gaps, seed 0's ended 0.79 s after the last window once the hold ended over the nominal chassis' slot,
+# 2026-12-24: the gaps are 0.5 s since)
+TAIL_S = 1.0
 CONTACT_N = 10.0  # the judge's contact force once the tool presses on the module (F_d 28 N, F_max 70 N)
 
 
@@ -93,7 +97,7 @@ def _open_window(cell: LockstepCell, recording: Recording, kind: str, after_s: f
 def press_faults() -> Recording:
     """One RAM trial: once the tool presses on the module (judge contact force > CONTACT_N in the press), the
     F/T stream stops, then reads NaN, then saturates, each for WINDOW_S with GAP_S of normal stream between;
-    recorded to 1 s after the last window (sim ~27 s, ~100 s wall on 2 loaded cores). The safety operator's
+    recorded to TAIL_S after the last window (sim ~27 s, ~100 s wall on 2 loaded cores). The safety operator's
     ft_fault stop (after ft_loss_stop_s, 0.2 s) is set back to 5 s here, so that these windows show what the
     controller and the drivers do while the wrench is missing; the stop has its own test below."""
     holder: dict = {}
@@ -110,7 +114,7 @@ def press_faults() -> Recording:
         assert cell.run_until(pressing, 20.0), "the tool never pressed on the part"
         schedule = [("stop", 0.1), ("nan", 0.1 + WINDOW_S + GAP_S), ("saturate", 0.1 + 2 * (WINDOW_S + GAP_S))]
         press_start = cell.time_s
-        end = press_start + schedule[-1][1] + WINDOW_S + 1.0
+        end = press_start + schedule[-1][1] + WINDOW_S + TAIL_S
         while cell.time_s < end and not recording.results:
             for kind, after in schedule:
                 if kind not in recording.windows and cell.time_s >= press_start + after - 0.1:

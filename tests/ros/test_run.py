@@ -37,7 +37,7 @@ from msg_schemas.wire import INSTRUCTION, SubgoalResult, SubgoalStats, TrialMetr
     (["--task", "ram", "--trials", "0"], "--trials 0 out of range"),
     (["--task", "ram", "--mode", "fast"], "--mode 'fast' not one of"),
     (["--task", "ram", "--seed", "-3"], "--seed -3 out of range"),
-    (["--task", "ram", "--policy", "bogus"], r"unknown policy 'bogus' \(known: align, .*scripted\)"),
+    (["--task", "ram", "--policy", "bogus"], r"unknown policy 'bogus' \(known: align, .*scripted, state\)"),
     (["--task", "ram", "--policy", "scripted", "--checkpoint", "/"], "'scripted' takes no checkpoint"),
 ])
 def test_bad_options_exit_non_zero_naming_the_option(argv, message):
