@@ -21,6 +21,7 @@ COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("demos", "facet0_ros.demos.cli"),
     ("rollouts", "facet0_ros.demos.rollouts"),
     ("refine", "facet0_ros.commands.refine"),
+    ("dagger", "facet0_ros.commands.dagger"),
     ("adapt", "facet0_ros.commands.adapt"),
     ("dataset", "facet0_policy.data.cli"),
     ("train", "facet0_policy.train.cli"),

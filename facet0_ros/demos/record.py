@@ -55,6 +55,9 @@ class EpisodePlan:
         guidance_scale: the rollout's coarse guidance scale instead of its preset's (None: the preset's).
         refinement: (backend, checkpoint) of the rollout's refinement slot instead of its preset's (() for the
             preset's; ``facet0 adapt`` runs the local actor there).
+        dagger_beta: with ``takeover``, a DAgger episode instead of takeover windows: the expert's plan is
+            executed in this share of the coarse decisions, the learned policy's chunk in the others
+            (facet0_ros.demos.takeover.DecisionMix; ``checkpoint`` the learned coarse slot's); None for none.
     """
 
     task: str
@@ -66,11 +69,14 @@ class EpisodePlan:
     checkpoint: str = ""
     guidance_scale: float | None = None
     refinement: tuple[str, str] = ()
+    dagger_beta: float | None = None
 
     @property
-    def kind(self) -> tuple[str, str, bool, str, float | None, tuple[str, str]]:
-        """What a recorder is built for: takeover, rollout, intervene, checkpoint, guidance_scale, refinement."""
-        return self.takeover, self.rollout, self.intervene, self.checkpoint, self.guidance_scale, self.refinement
+    def kind(self) -> tuple[str, str, bool, str, float | None, tuple[str, str], float | None]:
+        """What a recorder is built for: takeover, rollout, intervene, checkpoint, guidance_scale, refinement,
+        dagger_beta."""
+        return (self.takeover, self.rollout, self.intervene, self.checkpoint, self.guidance_scale, self.refinement,
+                self.dagger_beta)
 
     @property
     def name(self) -> str:
@@ -162,16 +168,19 @@ class PlainRecorder:
         intervene: in a rollout, the supervisor takes over where it leaves a sub-goal's envelope.
         checkpoint, guidance_scale, refinement: the rollout policy's coarse checkpoint, guidance scale and
             refinement (backend, checkpoint) instead of its preset's ("", None, (): the preset's).
+        dagger_beta: with ``takeover``, DAgger's expert share of the decisions instead of takeover windows.
     """
 
     def __init__(self, task: str, params_dir: str = "", max_trial_time: float = 40.0, takeover: str = "",
                  rollout: str = "", intervene: bool = False, checkpoint: str = "",
-                 guidance_scale: float | None = None, refinement: tuple[str, str] = ()) -> None:
+                 guidance_scale: float | None = None, refinement: tuple[str, str] = (),
+                 dagger_beta: float | None = None) -> None:
         from facet0_ros.cell_loop import CellLoop, LoopConfig  # noqa: PLC0415 (the sim loads mujoco: only in a worker)
         from facet0_ros.config.cell import CellParams  # noqa: PLC0415 (with the loop)
 
         self.task, self.params_dir = task, params_dir
-        self.kind = (takeover, rollout, intervene, checkpoint, guidance_scale, tuple(refinement))
+        self.kind = (takeover, rollout, intervene, checkpoint, guidance_scale, tuple(refinement), dagger_beta)
+        self._dagger_beta = dagger_beta
         params = CellParams.load(params_dir or None)
         self.switch, backends = None, None
         if takeover or rollout:
@@ -197,8 +206,13 @@ class PlainRecorder:
         from facet0_sim.tasks import TASKS  # noqa: PLC0415 (mujoco: only in a worker)
 
         spec = TASKS.get(task)
-        self.switch = switch.TakeoverSchedule(spec) if takeover else intervention.InterventionSupervisor(
-            spec, intervention.InterventionConfig.load(intervention.config_path(self.params_dir)))
+        if takeover and self._dagger_beta is not None:
+            self.switch = switch.DecisionMix(self._dagger_beta, 1.0 / params.coarse_policy.rate_hz)
+        elif takeover:
+            self.switch = switch.TakeoverSchedule(spec)
+        else:
+            self.switch = intervention.InterventionSupervisor(
+                spec, intervention.InterventionConfig.load(intervention.config_path(self.params_dir)))
         params = dataclasses.replace(params, **{node: dataclasses.replace(getattr(params, node), checkpoint="")
                                                 for node in ("coarse_policy", "refinement_expert")})
         params = params.for_task(task, coarse_policy=switch.TAKEOVER_COARSE,
@@ -210,7 +224,8 @@ class PlainRecorder:
         from facet0_ros.demos.perturbation import RecoveryPerturbation  # noqa: PLC0415 (pinocchio: only in a worker)
 
         if plan.kind != self.kind:
-            raise ValueError(f"{plan.name}: (takeover, rollout, intervene, checkpoint, guidance_scale, refinement) = "
+            raise ValueError(f"{plan.name}: (takeover, rollout, intervene, checkpoint, guidance_scale, refinement, "
+                             f"dagger_beta) = "
                              f"{plan.kind}, but this recorder was built for {self.kind}")
         partial = _fresh(out_dir / PARTIAL_DIR / plan.name)
         bag = MessageBag(partial, DEMO_TOPICS, _custom_data(plan, PLAIN))

@@ -119,8 +119,42 @@ class TakeoverSchedule:
                                     self.spec.subgoals[index].verb)
 
 
+class DecisionMix:
+    """DAgger's mixture (``facet0 dagger``): at each coarse decision the expert's plan is executed with probability
+    ``beta``, the learned policy's chunk otherwise; the loop's ``ChunkPerturbation`` too (it offsets and marks
+    nothing: every tick of such an episode is labelled with the expert's plan for its state, whoever drove).
+
+    The draw is a function of the episode's seed and the decision's index on the coarse grid, so both slots
+    of one decision period agree and a seed replays.
+
+    Args:
+        beta: the expert's share of the decisions, [0, 1].
+        decision_period_s: s between coarse decisions (1 / the coarse node's rate_hz).
+    """
+
+    def __init__(self, beta: float, decision_period_s: float) -> None:
+        if not 0.0 <= beta <= 1.0:
+            raise ValueError(f"DecisionMix.beta = {beta}, allowed [0, 1]")
+        if not decision_period_s > 0.0:
+            raise ValueError(f"DecisionMix.decision_period_s = {decision_period_s} s, expected > 0")
+        self.beta, self.decision_period_s = beta, decision_period_s
+        self.marks: list[Perturbation] = []
+        self.reset(0)
+
+    def reset(self, seed: int) -> None:
+        self._seed, self.marks = seed, []
+
+    def learned_drives_at(self, observation: PolicyObservation) -> bool:
+        decision = int(np.floor(observation.time_s / self.decision_period_s + 1e-6))
+        return float(np.random.default_rng([self._seed, decision, 0xDA6]).random()) >= self.beta
+
+    def apply(self, chunk: np.ndarray, now_s: float, subgoal_index: int) -> tuple[np.ndarray, Perturbation | None]:
+        return chunk, None
+
+
 class Switch(Protocol):
-    """Who drives at an observation: a takeover episode's windows, a rollout's supervisor (both slots share one)."""
+    """Who drives at an observation: a takeover episode's windows, a rollout's supervisor, DAgger's mixture (both
+    slots share one)."""
 
     def learned_drives_at(self, observation: PolicyObservation) -> bool: ...
 
