@@ -10,7 +10,7 @@ endif
 export MUJOCO_GL
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install run lint test test-quick bench check demos takeover train train-ablations refine evaluate clean
+.PHONY: install run lint test test-quick bench check demos takeover train train-state dagger train-ablations refine evaluate clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -90,6 +90,19 @@ train: $(STAMP)
 	$(call train_model,coarse,align_coarse,--init $(TRAIN_RUNS)/align_coarse_stage1/checkpoint)
 	$(call train_run,refinement,align_refine_stage1,align_refine_stage1)
 	$(call train_model,refinement,align_refine,--init $(TRAIN_RUNS)/align_refine_stage1/checkpoint)
+
+# The privileged-state student (docs/policy.md, `--policy state`): the coarse policy on the privileged scene features,
+# trained from $(DATASET) (plan labels: `make demos`) into $(TRAIN_RUNS)/state_coarse, then shipped; then rounds of
+# DAgger from it ($(DAGGER_RUNS): its table, and each round's checkpoint). An upper bound, never the default policy.
+DAGGER_RUNS ?= runs/dagger/state
+DAGGER_ROUNDS ?= 3
+DAGGER_EPISODES ?= 20
+train-state: $(STAMP)
+	$(call train_model,coarse,state_coarse)
+
+dagger: $(STAMP)
+	$(VENV)/bin/facet0 dagger --policy state --task all --rounds $(DAGGER_ROUNDS) --episodes $(DAGGER_EPISODES) \
+		--beta 0.5 --demos $(DEMOS) --eval-trials 20 --jobs $(JOBS) -o $(DAGGER_RUNS)
 
 train-ablations: $(STAMP)
 	$(call train_model,coarse,action_only_coarse)
