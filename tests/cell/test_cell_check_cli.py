@@ -90,7 +90,8 @@ def no_trials(monkeypatch) -> None:
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--policy", "bogus"], r"argument --policy: unknown policy 'bogus' \(known: align, .*learned, .*scripted, state\)"),
+    (["--policy", "bogus"], r"argument --policy: unknown policy 'bogus' \(known: align, .*learned, .*scripted, "
+                            r"state\)"),
     (["--policy", "algin"], r"did you mean 'align'\?"),
     (["--policy", "align"], r"facet0 cell check: error: policy 'align', coarse slot: checkpoint 'align_coarse' "
                             r"not found.*make train"),
