@@ -16,31 +16,15 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import pinocchio as pin
 
-from facet0_policy.data.bag import POSE, Episode, EpisodeError, decoded_messages, stamp_seconds
+from facet0_policy.data.bag import Episode
+from facet0_policy.data.privileged import read_views
 from facet0_policy.data.sampling import Timeline, latest_at
 from facet0_policy.interface import exp3
 from facet0_ros.expert_view import expert_observation
 from facet0_sim.expert import ExpertConfig, ScriptedExpert
 from facet0_sim.fixtures import make_fixture
-from msg_schemas.wire import EXPERT_VIEW, ExpertView, decode_expert_view
-
-
-def _recorded(bag_dir: Path) -> tuple[list[ExpertView], np.ndarray, np.ndarray]:
-    """(views by stamp, (N,) ee_pose header stamps s, (N, 7) [x y z qx qy qz qw]) of a bag."""
-    views, poses = [], []
-    for topic, _, msg in decoded_messages(bag_dir, (EXPERT_VIEW, POSE)):
-        if topic == EXPERT_VIEW:
-            views.append(decode_expert_view(msg))
-        else:
-            p, q = msg.pose.position, msg.pose.orientation
-            poses.append((stamp_seconds(msg.header.stamp), p.x, p.y, p.z, q.x, q.y, q.z, q.w))
-    if not views:
-        raise EpisodeError(f"{Path(bag_dir).name}: no {EXPERT_VIEW} recorded, so no expert-plan labels "
-                           f"(record it: `facet0 demos record` does; or build with --labels executed)")
-    rows = np.array(sorted(poses), np.float64).reshape(-1, 8)
-    return sorted(views, key=lambda v: v.stamp_s), rows[:, 0], rows[:, 1:]
+from msg_schemas.wire import ExpertView
 
 
 def _part_at(view: ExpertView, tcp_then: tuple[np.ndarray, np.ndarray] | None,
@@ -65,20 +49,18 @@ def plan_labels(bag_dir: Path, episode: Episode, timeline: Timeline, horizon: in
         horizon: rows per plan (the store's H).
         config: the expert's configuration (default: the one the scripted backend runs).
     """
-    views, pose_s, poses = _recorded(bag_dir)
+    views, pose_s, pose, pose_rotation = read_views(bag_dir)
     expert = ScriptedExpert(make_fixture(episode.task), replace(config or ExpertConfig(), horizon=horizon))
     times = np.asarray(timeline.tick_time(np.arange(timeline.ticks)), np.float64)
     view_index = latest_at(np.array([v.stamp_s for v in views]), times)
+    view_tcp = latest_at(pose_s, np.array([v.stamp_s for v in views]))  # the TCP when each view was read out
     labels = np.full((timeline.ticks, horizon, 7), np.nan, np.float32)
     for tick in np.flatnonzero((view_index >= 0) & (timeline.subgoal_index >= 0)):
-        view = views[view_index[tick]]
+        view, then = views[view_index[tick]], view_tcp[view_index[tick]]
         state = timeline.state[tick]
         tcp = (state[:3].copy(), exp3(state[3:6]))
-        then = latest_at(pose_s, np.array([view.stamp_s]))[0]
-        tcp_then = None if then < 0 else (poses[then, :3], pin.Quaternion(poses[then, 6], *poses[then, 3:6])
-                                          .normalized().toRotationMatrix())
         observed = expert_observation(view, int(timeline.subgoal_index[tick]), tcp, float(times[tick]),
                                       gripper_opening=float(state[6]))
-        observed = replace(observed, part_pose=_part_at(view, tcp_then, tcp))
-        labels[tick] = expert.plan(observed)
+        tcp_then = None if then < 0 else (pose[then], pose_rotation[then])
+        labels[tick] = expert.plan(replace(observed, part_pose=_part_at(view, tcp_then, tcp)))
     return labels

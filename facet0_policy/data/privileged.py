@@ -67,8 +67,9 @@ def _views(views: list[ExpertView]) -> dict[str, np.ndarray]:
     }
 
 
-def read_privileged(bag_dir: Path) -> PrivilegedStream:
-    """The privileged view and TCP poses a bag recorded; EpisodeError if it holds no ``/sim/expert_view``.
+def read_views(bag_dir: Path) -> tuple[list[ExpertView], np.ndarray, np.ndarray, np.ndarray]:
+    """(the decoded ``/sim/expert_view`` messages by stamp, (N,) ``/arm/ee_pose`` header stamps s, (N, 3) m and
+    (N, 3, 3) TCP poses by stamp) of a bag; EpisodeError if it holds no view or no pose.
 
     Args:
         bag_dir: the episode's bag directory.
@@ -84,8 +85,13 @@ def read_privileged(bag_dir: Path) -> PrivilegedStream:
         raise EpisodeError(f"{Path(bag_dir).name}: no {EXPERT_VIEW if not views else POSE} recorded (bags of "
                            f"`facet0 demos record` carry {EXPERT_VIEW} since the learnability report came in)")
     rows = np.array(sorted(poses, key=lambda r: r[0]))
-    return PrivilegedStream(**_views(views), pose_s=rows[:, 0], pose=rows[:, 1:4],
-                            pose_rotation=quaternion_matrix(rows[:, 4:8]))
+    return sorted(views, key=lambda v: v.stamp_s), rows[:, 0], rows[:, 1:4], quaternion_matrix(rows[:, 4:8])
+
+
+def read_privileged(bag_dir: Path) -> PrivilegedStream:
+    """The privileged view and TCP poses a bag recorded as arrays (:func:`read_views`)."""
+    views, pose_s, pose, pose_rotation = read_views(bag_dir)
+    return PrivilegedStream(**_views(views), pose_s=pose_s, pose=pose, pose_rotation=pose_rotation)
 
 
 @dataclass(frozen=True, eq=False)
