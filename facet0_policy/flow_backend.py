@@ -48,6 +48,11 @@ def open_checkpoint(config: BackendConfig, kind: str) -> Checkpoint:
                            required_stats=REQUIRED_STATS, log=_LOG.info)
 
 
+def _verb(observation: PolicyObservation) -> str | None:
+    """The verb of the observation's sub-goal (the chunk stats of its own where the checkpoint has them)."""
+    return observation.subgoal.verb if observation.subgoal is not None else None
+
+
 def _device(name: str) -> torch.device:
     device = torch.device(name)
     if device.type == "cuda" and not torch.cuda.is_available():
@@ -91,7 +96,8 @@ class _LearnedBackend:
         return {k: torch.from_numpy(np.asarray(v))[None].to(self.device) for k, v in features.items()}
 
     def _absolute(self, observation: PolicyObservation, output: torch.Tensor) -> np.ndarray:
-        return denormalize_chunk(self.normalizer, observation.kinematic_state, output[0].float().cpu().numpy())
+        return denormalize_chunk(self.normalizer, observation.kinematic_state, output[0].float().cpu().numpy(),
+                                 _verb(observation))
 
     def describe(self) -> dict[str, Any]:
         return {"checkpoint": str(self.checkpoint.path), "step": self.checkpoint.provenance.get("step"),
@@ -154,7 +160,8 @@ class FlowRefineBackend(_LearnedBackend):
             raise MissingInput("no coarse chunk to refine")
         batch = self._batch(observation)
         coarse = self.normalizer.normalize("relative_chunk",
-                                           relative_chunk(observation.kinematic_state, observation.coarse_chunk))
+                                           relative_chunk(observation.kinematic_state, observation.coarse_chunk),
+                                           _verb(observation))
         with torch.inference_mode():
             output = self.model(batch, torch.from_numpy(coarse.astype(np.float32))[None].to(self.device))
         return self._absolute(observation, output)

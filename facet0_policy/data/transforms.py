@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from facet0_policy.interface import EXECUTABLE_COLUMNS, FieldStats, Normalizer, exp3, log3
+from facet0_policy.interface.normalization import group_field
 
 OFFSET_PART = slice(0, 3)  # the position offset p_k - p_t
 ACTION_PART = slice(0, 10)  # relative columns of the action: offset 3, rotation 6, gripper 1
@@ -88,23 +89,25 @@ class Normalize:
         history = np.where(sample["wrench_history_mask"][:, None],
                            n.normalize("wrench_history", sample["wrench_history"]), 0.0)
         return {**sample, "state": n.normalize("kinematic_state", sample["state"]), "wrench_history": history,
-                "target": n.normalize("relative_chunk", sample["target"])}
+                "target": n.normalize("relative_chunk", sample["target"], sample.get("verb"))}
 
 
-def denormalize_chunk(normalizer: Normalizer, state: np.ndarray, output: np.ndarray) -> np.ndarray:
+def denormalize_chunk(normalizer: Normalizer, state: np.ndarray, output: np.ndarray,
+                      verb: str | None = None) -> np.ndarray:
     """(H, 13) absolute chunk (physical units) of a model's normalised relative output (H, 16).
 
     Args:
         normalizer: the one the model was trained with.
         state: (7,) the physical kinematic state of the observation.
         output: (H, 16) normalised relative rows.
+        verb: the sub-goal's verb (its own chunk stats where the normalizer has them).
     """
-    return absolute_chunk(state, normalizer.denormalize("relative_chunk", output))
+    return absolute_chunk(state, normalizer.denormalize("relative_chunk", output, verb))
 
 
 def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, seed: int = 0,
                    per_row: bool = True, min_row_samples: int = 100, action_target: str = "commanded",
-                   centre_offsets: bool = True) -> Normalizer:
+                   centre_offsets: bool = True, per_verb: bool = False) -> Normalizer:
     """Stats of the state, the valid wrench history and the valid relative target entries of a split.
 
     Args:
@@ -121,6 +124,10 @@ def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, s
         centre_offsets: the position offsets centred on their mean; False: scaled about 0 (their RMS), so
             the normalised 0 a model falls back on where it is unsure means "stay", not the data's mean
             motion (which is 2-7 mm forward and 4-12 mm down in the rows a 0.5 s horizon executes).
+        per_verb: also the relative chunk's stats of each sub-goal verb with ``min_row_samples`` samples or more
+            (``relative_chunk@VERB``). Pooled over the verbs, a pick's and a press's spread (row 0: 2-4 mm)
+            sets the scale, and the 0.5 mm an align still has to correct, or a place's 0.1 mm rows, cost a
+            tenth of a standard deviation or less.
     """
     from facet0_policy.data.loader import SampleDataset  # noqa: PLC0415 (torch, only when a normalizer is fitted)
 
@@ -135,13 +142,27 @@ def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, s
     targets = np.stack([s["target"] for s in samples])
     action_mask = np.stack([s["action_mask"] for s in samples])
     wrench_mask = np.stack([s["wrench_mask"] for s in samples])
+    chunk_stats = {"relative_chunk": _relative_chunk_stats(targets, action_mask, wrench_mask, per_row,
+                                                           min_row_samples, centre_offsets)}
+    verbs = np.array([s["verb"] for s in samples])
+    for verb in sorted(set(verbs.tolist()) if per_verb else ()):
+        members = verbs == verb
+        valid = min(action_mask[members].any(axis=1).sum(), wrench_mask[members].any(axis=1).sum())
+        if verb and valid >= min_row_samples:
+            chunk_stats[group_field("relative_chunk", verb)] = _relative_chunk_stats(
+                targets[members], action_mask[members], wrench_mask[members], per_row, min_row_samples,
+                centre_offsets)
+    return Normalizer({"kinematic_state": FieldStats.from_samples(states),
+                       "wrench_history": FieldStats.from_samples(history), **chunk_stats})
+
+
+def _relative_chunk_stats(targets: np.ndarray, action_mask: np.ndarray, wrench_mask: np.ndarray, per_row: bool,
+                          min_row_samples: int, centre_offsets: bool) -> FieldStats:
+    """The relative chunk's stats of (N, H, 16) targets (see :func:`fit_normalizer`)."""
     chunk = _chunk_stats(targets, action_mask, wrench_mask)
     if per_row:
         chunk = FieldStats(*_per_row(targets, action_mask, wrench_mask, chunk, min_row_samples))
-    if not centre_offsets:
-        chunk = offsets_about_zero(chunk)
-    return Normalizer({"kinematic_state": FieldStats.from_samples(states),
-                       "wrench_history": FieldStats.from_samples(history), "relative_chunk": chunk})
+    return chunk if centre_offsets else offsets_about_zero(chunk)
 
 
 def _chunk_stats(targets: np.ndarray, action_mask: np.ndarray, wrench_mask: np.ndarray) -> FieldStats:

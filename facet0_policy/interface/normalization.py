@@ -24,6 +24,12 @@ RELATIVE_CHUNK_WIDTH = 16
 FIELD_WIDTHS: Mapping[str, int] = {"kinematic_state": 7, "wrench_history": 6, "chunk": CHUNK_WIDTH,
                                    "relative_chunk": RELATIVE_CHUNK_WIDTH}
 PER_ROW_FIELDS = frozenset({"chunk", "relative_chunk"})  # fields whose stats may be (H, D), one row per chunk row
+GROUP_SEPARATOR = "@"  # "relative_chunk@align": a field's stats for one group of samples (a sub-goal's verb)
+
+
+def group_field(name: str, group: str) -> str:
+    """The stats name of field ``name`` for samples of ``group`` (e.g. ``relative_chunk@align``)."""
+    return f"{name}{GROUP_SEPARATOR}{group}"
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,33 +74,53 @@ class Normalizer:
     """Field name (of FIELD_WIDTHS) -> stats; ``normalize`` and ``denormalize`` are exact inverses.
 
     Args:
-        stats: the normalised fields.
+        stats: the normalised fields; a field may also have stats per group of samples, named
+            ``FIELD@GROUP`` (:func:`group_field`; the relative chunk per sub-goal verb, so an align's
+            sub-millimetre rows are scaled by their own spread, not a pick's), used where a caller names the group.
     """
 
     stats: Mapping[str, FieldStats] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for name, field_stats in self.stats.items():
-            if name not in FIELD_WIDTHS:
-                raise ValueError(f"Normalizer: unknown field {name!r}, known: {sorted(FIELD_WIDTHS)}")
-            if field_stats.mean.shape[-1] != FIELD_WIDTHS[name]:
+            field_name = name.split(GROUP_SEPARATOR, 1)[0]
+            if field_name not in FIELD_WIDTHS:
+                raise ValueError(f"Normalizer: unknown field {name!r}, known: {sorted(FIELD_WIDTHS)} "
+                                 f"(each optionally {GROUP_SEPARATOR}GROUP)")
+            if field_name != name and field_name not in self.stats:
+                raise ValueError(f"Normalizer.{name}: group stats without the field's own {field_name!r}")
+            if field_stats.mean.shape[-1] != FIELD_WIDTHS[field_name]:
                 raise ValueError(f"Normalizer.{name}: stats of width {field_stats.mean.shape[-1]}, "
-                                 f"expected {FIELD_WIDTHS[name]}")
-            if field_stats.mean.ndim == 2 and name not in PER_ROW_FIELDS:
+                                 f"expected {FIELD_WIDTHS[field_name]}")
+            if field_stats.mean.ndim == 2 and field_name not in PER_ROW_FIELDS:
                 raise ValueError(f"Normalizer.{name}: per-row stats {field_stats.mean.shape}, allowed only for "
                                  f"{sorted(PER_ROW_FIELDS)}")
         object.__setattr__(self, "stats", dict(self.stats))
 
-    def normalize(self, name: str, values: np.ndarray) -> np.ndarray:
-        """``(values - mean) / std`` along the last axis (a new array); unchanged copy if ``name`` has no stats."""
+    def field_stats(self, name: str, group: str | None = None) -> FieldStats | None:
+        """The stats of ``name`` for samples of ``group`` where it has its own, else the field's (None: none)."""
+        if group:
+            grouped = self.stats.get(group_field(name, group))
+            if grouped is not None:
+                return grouped
+        return self.stats.get(name)
+
+    def groups(self, name: str) -> tuple[str, ...]:
+        """The groups ``name`` has stats of its own for."""
+        prefix = f"{name}{GROUP_SEPARATOR}"
+        return tuple(k[len(prefix):] for k in self.stats if k.startswith(prefix))
+
+    def normalize(self, name: str, values: np.ndarray, group: str | None = None) -> np.ndarray:
+        """``(values - mean) / std`` along the last axis (a new array), with ``group``'s stats where it has its own;
+        unchanged copy if ``name`` has no stats."""
         values = np.array(values, dtype=np.float64)
-        stats = self.stats.get(name)
+        stats = self.field_stats(name, group)
         return values if stats is None else (values - stats.mean) / stats.std
 
-    def denormalize(self, name: str, values: np.ndarray) -> np.ndarray:
+    def denormalize(self, name: str, values: np.ndarray, group: str | None = None) -> np.ndarray:
         """``values * std + mean`` along the last axis (a new array), the inverse of :meth:`normalize`."""
         values = np.array(values, dtype=np.float64)
-        stats = self.stats.get(name)
+        stats = self.field_stats(name, group)
         return values if stats is None else values * stats.std + stats.mean
 
     def observation(self, observation: PolicyObservation) -> PolicyObservation:

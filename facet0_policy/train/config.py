@@ -43,6 +43,8 @@ class TrainConfig:
         normalizer_samples: samples the normalisation statistics are fitted on.
         per_row_stats: the relative chunk normalised per row (H, 16) rather than pooled over the rows
             (16,) (see facet0_policy.data.transforms.fit_normalizer).
+        per_verb_stats: the relative chunk normalised with its sub-goal verb's own stats as well (an align's or
+            a place's sub-millimetre rows at their own scale; fit_normalizer's ``per_verb``).
         action_target: "commanded" (the executed target), "reached" (the TCP pose it led to) or "planned" (the
             tick's own chunk label: a dataset built with ``--labels plan``) as a target row's action
             (facet0_policy.data.sampling.sample_window).
@@ -82,6 +84,7 @@ class TrainConfig:
     bf16: bool = False
     normalizer_samples: int = 20000
     per_row_stats: bool = True
+    per_verb_stats: bool = False
     action_target: str = "commanded"
     centre_offsets: bool = True
     state_noise_m: float = 0.0

@@ -150,6 +150,24 @@ def sample_tiers(samples: SampleDataset) -> np.ndarray:
     return np.concatenate(tiers) if tiers else np.zeros(0, np.int64)
 
 
+def verb_samples(samples: SampleDataset, verb: str, per_task: int, seed: int = 0) -> dict[str, np.ndarray]:
+    """task -> up to ``per_task`` indices of ``samples`` taken in a ``verb`` sub-goal, drawn by ``seed``
+    (sorted; tasks without such samples left out)."""
+    found: dict[str, list[np.ndarray]] = {}
+    start = 0
+    for episode in samples.episodes:
+        accepted = episode.timeline.accepted
+        verbs = np.array([v for v, _ in episode.info["subgoals"]] + [""])
+        goals = episode.timeline.subgoal_index[accepted]
+        members = np.flatnonzero(verbs[np.where(goals >= 0, goals, len(verbs) - 1)] == verb)
+        found.setdefault(episode.info["task"], []).append(start + members)
+        start += accepted.size
+    rng = np.random.default_rng(seed)
+    picked = {task: np.concatenate(parts) for task, parts in found.items()}
+    return {task: np.sort(rng.permutation(indices)[:per_task]) for task, indices in sorted(picked.items())
+            if indices.size}
+
+
 def mixture_weights(tiers: np.ndarray, mixture: Mapping[str, float]) -> np.ndarray:
     """(N,) sampling weights: each tier's weight shared equally by its samples (a tier without samples gets none)."""
     weights = np.zeros(tiers.size)

@@ -35,11 +35,18 @@ from facet0_policy.data.transforms import fit_normalizer, offsets_centred
 from facet0_policy.interface import Normalizer
 from facet0_policy.model.coarse import CoarsePolicyModel
 from facet0_policy.model.config import CoarseModelConfig, RefinementModelConfig
-from facet0_policy.model.inputs import REQUIRED_STATS
+from facet0_policy.model.inputs import REQUIRED_STATS, VERB_IDS
 from facet0_policy.model.refinement import RefinementModel
 from facet0_policy.model.vocab import Tokenizer, guided_vocabulary, task_vocabulary
 from facet0_policy.train.config import TrainConfig
-from facet0_policy.train.data import ModelSamples, SampleLabels, StateNoise, mixture_weights, sample_tiers
+from facet0_policy.train.data import (
+    ModelSamples,
+    SampleLabels,
+    StateNoise,
+    mixture_weights,
+    sample_tiers,
+    verb_samples,
+)
 
 _LOG = logging.getLogger("facet0.train")
 LOG_FILE = "train_log.csv"
@@ -183,8 +190,11 @@ def load_optimizers(folder: Path, optimizers_: dict[str, torch.optim.Optimizer])
 
 
 # ----- the loop -----
-def _layout(per_row: bool) -> str:
-    return "per row" if per_row else "pooled"
+ALIGN_PROBE_SAMPLES = 32  # validation align samples per task whose generated rows' lateral error is reported
+
+
+def _layout(per_row: bool, per_verb: bool) -> str:
+    return ("per row" if per_row else "pooled") + (" and per verb" if per_verb else "")
 
 
 def _origin(centred: bool) -> str:
@@ -236,6 +246,8 @@ class Trainer:
         if len(self.train_set) == 0:
             raise ValueError(f"{self.dataset}: the train split has no samples")
         self.weights = mixture_weights(sample_tiers(self.train_set.samples), config.mixture)
+        self.align_probe = (verb_samples(self.val_set.samples, "align", ALIGN_PROBE_SAMPLES, config.seed)
+                            if config.kind == "coarse" else {})
         self.objective: nn.Module = Objective(self.model)
         if self.dist.world > 1:
             self.objective = nn.parallel.DistributedDataParallel(self.objective, find_unused_parameters=True)
@@ -244,7 +256,7 @@ class Trainer:
     def _fit_normalizer(self) -> Normalizer:
         return fit_normalizer(self.dataset, "train", self.config.normalizer_samples, self.config.seed,
                               per_row=self.config.per_row_stats, action_target=self.config.action_target,
-                              centre_offsets=self.config.centre_offsets)
+                              centre_offsets=self.config.centre_offsets, per_verb=self.config.per_verb_stats)
 
     def _load_start(self, folder: Path, fine_tune: bool) -> Normalizer:
         """The weights of ``folder`` loaded; its statistics, or freshly fitted ones when fine-tuning from stats of
@@ -257,9 +269,10 @@ class Trainer:
         self.model.load_state_dict(self._grown(checkpoint.state_dict,
                                                tuple(checkpoint.model_config.get("vocabulary", ())), folder))
         chunk = checkpoint.normalizer.stats["relative_chunk"]
-        trained = (_layout(chunk.mean.ndim == 2), checkpoint.train_config.get("action_target", "commanded"),
-                   _origin(offsets_centred(chunk)))
-        wanted = (_layout(self.config.per_row_stats), self.config.action_target, _origin(self.config.centre_offsets))
+        trained = (_layout(chunk.mean.ndim == 2, bool(checkpoint.normalizer.groups("relative_chunk"))),
+                   checkpoint.train_config.get("action_target", "commanded"), _origin(offsets_centred(chunk)))
+        wanted = (_layout(self.config.per_row_stats, self.config.per_verb_stats), self.config.action_target,
+                  _origin(self.config.centre_offsets))
         if fine_tune and trained != wanted:
             _LOG.info("%s: its chunk stats are %s of the %s pose with the offsets about their %s, the config asks "
                       "for %s of the %s pose about their %s: fitting them again", folder, *trained, *wanted)
@@ -338,6 +351,7 @@ class Trainer:
         result = {f"val_{k}": float(np.mean(v)) for k, v in totals.items()}
         if first is not None:
             result["val_position_mm"] = self.position_error_mm(first)
+        result.update(self.align_lateral_mm())
         torch.manual_seed(self.config.seed + self.step)
         return result
 
@@ -347,11 +361,31 @@ class Trainer:
             output = self.model.sample(batch)
         else:
             output = self.model(batch, self.model.corrupt(batch["target"]))
-        stats = self.normalizer.stats["relative_chunk"]
-        std = torch.tensor(np.atleast_2d(stats.std)[:10, :3], dtype=output.dtype)  # pooled (1, 3) or per row
-        error = (output[:, :10, :3] - batch["target"][:, :10, :3]) * std
+        error = (output[:, :10, :3] - batch["target"][:, :10, :3]) * self._position_std(batch["verb"], output.dtype)
         mask = batch["action_mask"][:, :10]
         return float(error.norm(dim=-1)[mask].mean() * 1e3) if mask.any() else math.nan
+
+    def align_lateral_mm(self) -> dict[str, float]:
+        """mm per task, the mean lateral (x-y) distance of the first 10 generated rows of align samples from their
+        labels (the slots' axes are vertical: the lateral plane of the slot frame), sampled with fixed noise."""
+        result = {}
+        for task, indices in self.align_probe.items():
+            batch = next(iter(DataLoader(torch.utils.data.Subset(self.val_set, indices.tolist()), len(indices))))
+            batch = {k: v.to(self.device) for k, v in batch.items()}
+            torch.manual_seed(self.config.seed + 2)
+            output = self.model.sample(batch)
+            error = (output[:, :10, :3] - batch["target"][:, :10, :3]) * self._position_std(batch["verb"],
+                                                                                           output.dtype)
+            mask = batch["action_mask"][:, :10]
+            if mask.any():
+                result[f"val_align_lateral_mm_{task}"] = float(error[..., :2].norm(dim=-1)[mask].mean() * 1e3)
+        return result
+
+    def _position_std(self, verbs: Tensor, dtype: torch.dtype) -> Tensor:
+        """(B, 10 or 1, 3) the std of the first 10 rows' positions each sample was normalised with (its verb's)."""
+        rows = [np.atleast_2d(self.normalizer.field_stats("relative_chunk", VERB_IDS[int(v)]).std)[:10, :3]
+                for v in verbs.cpu()]
+        return torch.tensor(np.stack(rows), dtype=dtype, device=verbs.device)
 
     def save(self) -> None:
         if not self.dist.main:

@@ -10,7 +10,8 @@ behaviour-cloning row of the table. Everything is kept per round and resumes::
 
     OUT/bc/evaluation.json        the starting checkpoint's held-out trials (plain BC)
     OUT/round_R/episodes/         that round's episode bags
-    OUT/round_R/dataset/          the demonstrations and rounds 0..R, plan-labelled
+    OUT/round_R/dataset/          the demonstrations and rounds 0..R, plan-labelled (started from a hard-linked
+                                  copy of round R-1's, or of --dataset: only the new bags are built)
     OUT/round_R/train/checkpoint  the fine-tuned student (kept)
     OUT/round_R/evaluation.json   its held-out trials
     OUT/table.md                  one row per stage: success per task, mean, violations (Wilson 95 % intervals)
@@ -20,6 +21,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
+import shutil
 import sys
 from pathlib import Path
 from typing import Any
@@ -57,6 +60,9 @@ def add_parser(subparsers: Any) -> None:
                              f"(default {DEFAULT_SEED})")
     parser.add_argument("--demos", type=Path, action="append", default=[], metavar="DIR",
                         help="demonstration bags every round's dataset includes (repeatable; default: none)")
+    parser.add_argument("--dataset", type=Path, default=None, metavar="DIR",
+                        help="a dataset already built from the --demos bags with --labels plan: round 0's starts "
+                             "from a copy of it (hard links) and builds only the bags it lacks (default: none)")
     parser.add_argument("--train-config", type=Path, default=None, metavar="YAML",
                         help="the fine-tuning config (default: params/train/<its coarse checkpoint's name>.yaml)")
     parser.add_argument("--steps", type=int_in_range("--steps", 1, 10**7), default=1500,
@@ -78,6 +84,8 @@ def _problem(args: argparse.Namespace) -> str | None:
         return f"--beta = {args.beta}, allowed [0, 1]"
     if args.seed + args.rounds * args.episodes > EVALUATION_SEEDS_FROM:
         return f"--seed {args.seed} + --rounds x --episodes reaches the evaluation seeds ({EVALUATION_SEEDS_FROM})"
+    if args.dataset is not None and not (args.dataset / "dataset.json").is_file():
+        return f"--dataset: {args.dataset} is not a built dataset (no dataset.json)"
     missing = [str(d) for d in args.demos if not d.is_dir()]
     return problem or (f"--demos: no such folder {', '.join(missing)}" if missing else None)
 
@@ -100,8 +108,9 @@ def run(args: argparse.Namespace) -> int:
         code = _collect(args, index, round_dir / "episodes", policy.name, checkpoint)
         if code:
             return code
+        start = args.dataset if index == 0 else out / f"round_{index - 1}" / "dataset"
         dataset = _dataset(args.demos + [out / f"round_{k}" / "episodes" for k in range(index + 1)],
-                           round_dir / "dataset")
+                           round_dir / "dataset", start)
         checkpoint = _fine_tune(config, dataset, round_dir / "train", checkpoint, args.steps)
         print(f"round {index}: fine-tuned coarse checkpoint {checkpoint}", file=sys.stderr)
         evaluation = _evaluate(dataclasses.replace(policy, coarse_checkpoint=str(checkpoint)), args,
@@ -127,19 +136,31 @@ def _collect(args: argparse.Namespace, index: int, folder: Path, policy: str, ch
     return record_plans(plans, argparse.Namespace(**{**vars(args), "output": folder}), unit=f"round {index}")
 
 
-def _dataset(bags: list[Path], root: Path) -> Path:
+def _dataset(bags: list[Path], root: Path, start: Path | None = None) -> Path:
     """Every tick of ``bags`` labelled with the expert's plan for its state; failed trials kept (their labels are the
-    expert's all the same)."""
+    expert's all the same). A new ``root`` starts as a copy of the dataset ``start`` (None: empty)."""
     from tqdm import tqdm  # noqa: PLC0415
 
     from facet0_policy.data.build import BuildOptions, build_dataset  # noqa: PLC0415
     from facet0_policy.data.config import SampleConfig  # noqa: PLC0415
 
     options = BuildOptions(SampleConfig.from_params(labels="plan"), include_failed=True)
+    if start is not None and not (root / "dataset.json").exists():
+        copy_dataset(start, root)
     report = build_dataset(bags, root, options, progress=lambda items: tqdm(items, desc="dataset", unit="bag",
                                                                             file=sys.stderr))
     print(report.summary(), file=sys.stderr)
     return root
+
+
+def copy_dataset(source: Path, target: Path) -> None:
+    """``source``'s dataset at ``target``: its episode files hard-linked (a build replaces an episode's folder, never
+    writes into its files), its manifest copied (rewritten in place by each build)."""
+    partial = target.with_name(target.name + ".partial")
+    shutil.rmtree(partial, ignore_errors=True)
+    shutil.copytree(source, partial, copy_function=os.link, ignore=shutil.ignore_patterns("dataset.json"))
+    shutil.copy2(source / "dataset.json", partial / "dataset.json")
+    partial.rename(target)
 
 
 def _fine_tune(config: Path, dataset: Path, run_dir: Path, init: Path, steps: int) -> Path:

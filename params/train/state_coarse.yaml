@@ -14,6 +14,7 @@ model:
   flow_steps: 10
   lambda_pre: 0.1
 action_target: planned
+per_verb_stats: true       # each verb's chunk at its own scale: an align's 0.5 mm and a place's 0.1 mm rows, not a pick's 3-9 mm
 steps: 6000
 batch_size: 64
 lr: 3.0e-4

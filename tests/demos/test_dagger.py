@@ -49,10 +49,17 @@ def test_a_tiny_round_runs_end_to_end_and_labels_every_tick_with_the_experts_pla
     config = tmp_path / "tiny_state.yaml"
     config.write_text(yaml.safe_dump({**tiny_config("coarse", **STATE).to_dict(), "action_target": "planned"}))
     out = tmp_path / "dagger"
+    before = (tmp_path / "synthetic" / "dataset.json").read_bytes()
     code = main(["dagger", "--policy", "state", "--checkpoint", str(student), "--task", "ram", "--rounds", "1",
                  "--episodes", "1", "--beta", "0.5", "--steps", "12", "--eval-trials", "1", "--timeout", "4",
-                 "--train-config", str(config), "-o", str(out)])
+                 "--train-config", str(config), "--dataset", str(tmp_path / "synthetic"), "-o", str(out)])
     assert code == 0
+    # round 0's dataset started as a hard-linked copy of --dataset; its build (the synthetic bags are not among its
+    # bags, so it drops them) left the source as it was
+    assert (tmp_path / "synthetic" / "dataset.json").read_bytes() == before
+    assert len(Manifest.load(tmp_path / "synthetic").built()) == 4
+    for entry in Manifest.load(tmp_path / "synthetic").built():
+        assert StoredEpisode(episode_dir(tmp_path / "synthetic", entry["id"])).timeline.accepted.size
     table = (out / "table.md").read_text()
     assert "| plain BC |" in table and "| DAgger round 0 (beta 0.5) |" in table
     assert (out / "round_0" / "train" / "checkpoint" / "checkpoint.json").is_file()
@@ -75,3 +82,23 @@ def test_a_tiny_round_runs_end_to_end_and_labels_every_tick_with_the_experts_pla
     assert student_ticks.size > 5
     moved = np.linalg.norm(timeline.action[student_ticks, :3] - timeline.plan[student_ticks, 0, :3], axis=1)
     assert np.median(moved) > 1e-3  # where the student drove, the executed rows are not the labels
+
+
+def test_a_copied_dataset_shares_the_episode_files_and_a_build_into_it_leaves_the_source_as_it_was(tmp_path) -> None:
+    from synthetic_bags import BagSpec, write_bag  # noqa: PLC0415
+
+    from facet0_ros.commands.dagger import copy_dataset  # noqa: PLC0415
+
+    bags = [write_bag(tmp_path / "bags" / f"ram_{seed:06d}", BagSpec(seed=seed)) for seed in range(1, 4)]
+    options = BuildOptions(config=SampleConfig(), val_fraction=0.25)
+    build_dataset(bags[:2], tmp_path / "source", options)
+    manifest = (tmp_path / "source" / "dataset.json").read_bytes()
+    copy_dataset(tmp_path / "source", tmp_path / "copy")
+    shared = [p for p in (tmp_path / "copy" / "episodes").rglob("*") if p.is_file()]
+    assert shared and all(p.stat().st_nlink == 2 for p in shared)  # linked, not copied
+    assert (tmp_path / "copy" / "dataset.json").stat().st_nlink == 1  # the manifest: a copy of its own
+    report = build_dataset(bags, tmp_path / "copy", options)
+    assert sorted(report.unchanged) == sorted(e["id"] for e in Manifest.load(tmp_path / "source").built())
+    assert len(report.built) == 1  # only the bag the source lacks
+    assert (tmp_path / "source" / "dataset.json").read_bytes() == manifest
+    assert len(Manifest.load(tmp_path / "copy").built()) == 3

@@ -265,3 +265,43 @@ def test_offsets_about_zero_keep_the_spread_and_move_only_the_position_offsets_o
     normalised = about_zero.normalize("relative_chunk", relative_chunk(state, stay))
     assert np.all(normalised[:, :3] == 0.0)  # a normalised 0 means "stay"
     assert np.allclose(denormalize_chunk(about_zero, state, normalised), stay, atol=1e-9)
+
+
+def test_per_verb_chunk_stats_are_each_verbs_own_and_a_sample_is_normalised_with_its_verbs(tmp_path):
+    _dataset(tmp_path, {"ram_000001": BagSpec(), "ram_000002": BagSpec(seed=3, wrench_gap=(1.0, 1.4))})
+    dataset = SampleDataset(tmp_path / "ds", "all", images=False)
+    samples = [RelativeChunk()(dataset.sample(i)) for i in range(len(dataset))]
+    verbs = np.array([s["verb"] for s in samples])
+    normalizer = fit_normalizer(tmp_path / "ds", "all", per_row=False, min_row_samples=20, per_verb=True)
+    counts = {v: int((verbs == v).sum()) for v in set(verbs.tolist()) if v}
+    assert set(normalizer.groups("relative_chunk")) == {v for v, n in counts.items() if n >= 20} != set()
+    pooled = normalizer.stats["relative_chunk"]
+    for verb in normalizer.groups("relative_chunk"):
+        members = [s for s in samples if s["verb"] == verb]
+        targets = np.stack([s["target"] for s in members])
+        masks = np.stack([s["action_mask"] for s in members])
+        own = normalizer.field_stats("relative_chunk", verb)
+        assert np.allclose(own.mean[:10], targets[masks][:, :10].mean(axis=0), atol=1e-9)
+        assert not np.allclose(own.std[:3], pooled.std[:3])
+        sample = members[0]
+        normalised = Normalize(normalizer)(sample)["target"]
+        assert np.allclose(normalised, (sample["target"] - own.mean) / own.std)
+        state = sample["state"]
+        absolute = denormalize_chunk(normalizer, state, normalised, verb)
+        assert np.allclose(relative_chunk(state, absolute)[masks[0]], sample["target"][masks[0]], atol=1e-9)
+    assert normalizer.field_stats("relative_chunk", "no-such-verb") is pooled  # a verb without its own: the field's
+    assert normalizer.field_stats("relative_chunk", None) is pooled
+    loaded = Normalizer.from_dict(normalizer.to_dict())
+    assert loaded.groups("relative_chunk") == normalizer.groups("relative_chunk")
+    assert set(fit_normalizer(tmp_path / "ds", "all", per_row=False).stats) == {"kinematic_state", "wrench_history",
+                                                                              "relative_chunk"}
+
+
+def test_group_stats_need_their_fields_own_and_its_width():
+    stats = FieldStats(np.zeros(16), np.ones(16))
+    with pytest.raises(ValueError, match="group stats without the field's own 'relative_chunk'"):
+        Normalizer({"relative_chunk@align": stats})
+    with pytest.raises(ValueError, match="unknown field 'speed@align'"):
+        Normalizer({"speed@align": stats})
+    with pytest.raises(ValueError, match="relative_chunk@align: stats of width 7, expected 16"):
+        Normalizer({"relative_chunk": stats, "relative_chunk@align": FieldStats(np.zeros(7), np.ones(7))})

@@ -189,3 +189,24 @@ def test_target_rows_beyond_the_clip_train_neither_their_action_nor_their_wrench
     clip_rows(features, 10.0)
     assert features["action_mask"].tolist() == [True, False, True, False]  # row 3 stays masked as it was
     assert features["wrench_mask"].tolist() == [True, True, False, True]
+
+
+def test_per_verb_stats_are_saved_and_the_align_probe_reports_the_lateral_error_of_its_samples(tmp_path,
+                                                                                              monkeypatch) -> None:
+    from facet0_policy.train.data import verb_samples  # noqa: PLC0415 (only this test)
+
+    dataset = tiny_dataset(tmp_path / "tiny", episodes=12)  # a verb needs 100 samples for stats of its own
+    config = tiny_config("coarse", 2)
+    config = TrainConfig(**{**config.to_dict(), "per_verb_stats": True, "normalizer_samples": 10**4})
+    trainer = Trainer(config, dataset, tmp_path / "run", progress=False)
+    checkpoint = load_checkpoint(trainer.run(), kind="coarse")
+    assert set(checkpoint.normalizer.groups("relative_chunk")) == {"pick", "hold"}  # the tiny episodes' verbs
+    assert trainer.align_probe == {}  # the tiny episodes have no align
+    probe = verb_samples(trainer.val_set.samples, "hold", 5)
+    assert list(probe) == ["ram"] and len(probe["ram"]) == 5
+    assert all(trainer.val_set.samples.sample(int(i))["verb"] == "hold" for i in probe["ram"])
+    trainer.align_probe = probe
+    error = trainer.align_lateral_mm()["val_align_lateral_mm_ram"]
+    assert np.isfinite(error) and error > 0.0
+    monkeypatch.setattr(trainer.model, "sample", lambda batch: batch["target"].clone())
+    assert trainer.align_lateral_mm() == {"val_align_lateral_mm_ram": 0.0}  # the labels themselves: no error
