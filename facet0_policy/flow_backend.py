@@ -97,7 +97,7 @@ class _LearnedBackend:
 
     def _absolute(self, observation: PolicyObservation, output: torch.Tensor) -> np.ndarray:
         return denormalize_chunk(self.normalizer, observation.kinematic_state, output[0].float().cpu().numpy(),
-                                 _verb(observation))
+                                 _verb(observation), self.model_config.chunk_rotation)
 
     def describe(self) -> dict[str, Any]:
         return {"checkpoint": str(self.checkpoint.path), "step": self.checkpoint.provenance.get("step"),
@@ -160,7 +160,8 @@ class FlowRefineBackend(_LearnedBackend):
             raise MissingInput("no coarse chunk to refine")
         batch = self._batch(observation)
         coarse = self.normalizer.normalize("relative_chunk",
-                                           relative_chunk(observation.kinematic_state, observation.coarse_chunk),
+                                           relative_chunk(observation.kinematic_state, observation.coarse_chunk,
+                                                          self.model_config.chunk_rotation),
                                            _verb(observation))
         with torch.inference_mode():
             output = self.model(batch, torch.from_numpy(coarse.astype(np.float32))[None].to(self.device))

@@ -103,8 +103,9 @@ def build_adaptation_data(dataset: Path, checkpoint: Checkpoint, reward: RewardC
         physical = [samples.samples.sample(i) for i in range(start, start + count)]
         columns["representation"].append(torch.cat([h for h, _ in encoded]).numpy())
         proposals = torch.cat([p[:, 0] for _, p in encoded]).numpy()
-        columns["reference"].append(np.stack([denormalize_chunk(normalizer, s["state"], y, s["verb"])[0, :7]
-                                              for s, y in zip(physical, proposals)]))
+        columns["reference"].append(np.stack([
+            denormalize_chunk(normalizer, s["state"], y, s["verb"], config.chunk_rotation)[0, :7]
+            for s, y in zip(physical, proposals)]))
         columns["state"].append(np.stack([normalizer.normalize("kinematic_state", s["state"]) for s in physical]))
         columns["wrench"].append(np.stack([normalizer.normalize("wrench_history", s["wrench_history"][-1])
                                            for s in physical]))

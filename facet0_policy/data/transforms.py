@@ -6,9 +6,13 @@ The store keeps physical, absolute quantities. :class:`RelativeChunk` re-express
 continuous 6-D rotation, base frame) | gripper (1) | wrench (6, N, N·m)]``, where p_t is the sample's
 TCP position; :func:`absolute_chunk` is its exact inverse (Gram–Schmidt, then log3). The absolute
 rotation vector jumps where the tool points straight down (|r| near pi); the 6-D rotation does not.
-The rotation stays absolute, not relative to the current one: a relative rotation has nothing to
-anchor it, and in closed loop its errors compound into a drift of the tool's yaw (seen with the
-first trained policy), while the demonstrations hold the tool in a few absolute orientations.
+By default (``rotation="absolute"``) the rotation stays absolute, not relative to the current one: with
+labels that are the targets a timed script executed, a relative rotation has nothing to anchor it, and in
+closed loop its errors compound into a drift of the tool's yaw (seen with the first trained policy), while
+those demonstrations hold the tool in a few absolute orientations. ``rotation="relative"`` expresses each
+row's rotation as ``R_k R_t^T`` (base frame), as the positions are offsets: for labels that are a function
+of the observed state (the planner's), where a rotate's 3.4° rows are a tenth of a standard deviation of the
+absolute rotation (a student stalled 5° short of the CPU's yaw) and the goal is in what the model observes.
 :func:`fit_normalizer` fits per-column stats (for the chunk, per row as well) on the valid entries only
 (action columns under ``action_mask``, wrench columns under ``wrench_mask``, history under its mask).
 """
@@ -42,36 +46,57 @@ def _from_six_d(six: np.ndarray) -> np.ndarray:
     return np.stack([x, y, np.cross(x, y)], axis=-1)
 
 
-def relative_chunk(state: np.ndarray, chunk: np.ndarray) -> np.ndarray:
+CHUNK_ROTATIONS = ("absolute", "relative")  # a relative chunk's rotation: R_k, or R_k R_t^T (see the module doc)
+
+
+def relative_chunk(state: np.ndarray, chunk: np.ndarray, rotation: str = "absolute") -> np.ndarray:
     """(H, 16) the chunk's positions relative to the position in ``state``, its rotations in 6-D.
 
     Args:
         state: (7,) [x y z, rx ry rz, opening], the current kinematic state.
         chunk: (H, 13) absolute rows [x y z, rx ry rz, gripper | wrench].
+        rotation: "absolute" (R_k) or "relative" (R_k R_t^T, R_t the state's).
     """
     rotations = exp3(chunk[:, 3:6])
+    if _relative_rotation(rotation):
+        rotations = rotations @ exp3(state[3:6]).T
     return np.concatenate([chunk[:, :3] - state[:3], _six_d(rotations), chunk[:, 6:7], chunk[:, EXECUTABLE_COLUMNS:]],
                           axis=1)
 
 
-def absolute_chunk(state: np.ndarray, relative: np.ndarray) -> np.ndarray:
+def absolute_chunk(state: np.ndarray, relative: np.ndarray, rotation: str = "absolute") -> np.ndarray:
     """(H, 13) the absolute chunk of :func:`relative_chunk`'s output (its inverse).
 
     Args:
         state: (7,) the kinematic state the chunk is relative to.
         relative: (H, 16).
+        rotation: how ``relative`` holds the rotation (:data:`CHUNK_ROTATIONS`).
     """
     rotations = _from_six_d(relative[:, 3:9])
+    if _relative_rotation(rotation):
+        rotations = rotations @ exp3(state[3:6])
     return np.concatenate([relative[:, :3] + state[:3], log3(rotations), relative[:, 9:10], relative[:, WRENCH_PART]],
                           axis=1)
 
 
+def _relative_rotation(rotation: str) -> bool:
+    if rotation not in CHUNK_ROTATIONS:
+        raise ValueError(f"chunk rotation {rotation!r}, allowed {CHUNK_ROTATIONS}")
+    return rotation == "relative"
+
+
 @dataclass(frozen=True)
 class RelativeChunk:
-    """Sample transform: ``target`` (H, 13) -> (H, 16) relative to the sample's state (masks unchanged)."""
+    """Sample transform: ``target`` (H, 13) -> (H, 16) relative to the sample's state (masks unchanged).
+
+    Args:
+        rotation: :data:`CHUNK_ROTATIONS`.
+    """
+
+    rotation: str = "absolute"
 
     def __call__(self, sample: dict[str, Any]) -> dict[str, Any]:
-        return {**sample, "target": relative_chunk(sample["state"], sample["target"])}
+        return {**sample, "target": relative_chunk(sample["state"], sample["target"], self.rotation)}
 
 
 @dataclass(frozen=True)
@@ -93,7 +118,7 @@ class Normalize:
 
 
 def denormalize_chunk(normalizer: Normalizer, state: np.ndarray, output: np.ndarray,
-                      verb: str | None = None) -> np.ndarray:
+                      verb: str | None = None, rotation: str = "absolute") -> np.ndarray:
     """(H, 13) absolute chunk (physical units) of a model's normalised relative output (H, 16).
 
     Args:
@@ -101,13 +126,14 @@ def denormalize_chunk(normalizer: Normalizer, state: np.ndarray, output: np.ndar
         state: (7,) the physical kinematic state of the observation.
         output: (H, 16) normalised relative rows.
         verb: the sub-goal's verb (its own chunk stats where the normalizer has them).
+        rotation: how the model's rows hold the rotation (its config's ``chunk_rotation``).
     """
-    return absolute_chunk(state, normalizer.denormalize("relative_chunk", output, verb))
+    return absolute_chunk(state, normalizer.denormalize("relative_chunk", output, verb), rotation)
 
 
 def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, seed: int = 0,
                    per_row: bool = True, min_row_samples: int = 100, action_target: str = "commanded",
-                   centre_offsets: bool = True, per_verb: bool = False) -> Normalizer:
+                   centre_offsets: bool = True, per_verb: bool = False, rotation: str = "absolute") -> Normalizer:
     """Stats of the state, the valid wrench history and the valid relative target entries of a split.
 
     Args:
@@ -128,6 +154,7 @@ def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, s
             (``relative_chunk@VERB``). Pooled over the verbs, a pick's and a press's spread (row 0: 2-4 mm)
             sets the scale, and the 0.5 mm an align still has to correct, or a place's 0.1 mm rows, cost a
             tenth of a standard deviation or less.
+        rotation: how the relative chunk holds the rotation (:data:`CHUNK_ROTATIONS`).
     """
     from facet0_policy.data.loader import SampleDataset  # noqa: PLC0415 (torch, only when a normalizer is fitted)
 
@@ -136,7 +163,7 @@ def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, s
         raise ValueError(f"fit_normalizer: split {split!r} of {root} has no samples")
     rng = np.random.default_rng(seed)
     picks = rng.choice(len(dataset), size=min(max_samples, len(dataset)), replace=False)
-    samples = [RelativeChunk()(dataset.sample(int(i))) for i in np.sort(picks)]
+    samples = [RelativeChunk(rotation)(dataset.sample(int(i))) for i in np.sort(picks)]
     states = np.stack([s["state"] for s in samples])
     history = np.concatenate([s["wrench_history"][s["wrench_history_mask"]] for s in samples]).reshape(-1, 6)
     targets = np.stack([s["target"] for s in samples])

@@ -35,6 +35,8 @@ class EncoderConfig:
         heads: attention heads.
         channels: the image encoder's conv widths (four layers).
         grid: the image encoder pools each view to grid x grid tokens (plus one keypoint token).
+        chunk_rotation: how the relative chunk's rows hold the rotation: "absolute" (R_k) or "relative"
+            (R_k R_t^T; facet0_policy.data.transforms).
     """
 
     columns: tuple[str, ...] = CHUNK_COLUMNS
@@ -47,6 +49,7 @@ class EncoderConfig:
     heads: int = 4
     channels: tuple[int, ...] = (24, 48, 64, 96)
     grid: int = 3
+    chunk_rotation: str = "absolute"
 
     def check(self, owner: str) -> None:
         check_range(owner, "horizon", self.horizon, 1, 1000)
@@ -61,6 +64,8 @@ class EncoderConfig:
             raise ValueError(f"{owner}.channels = {self.channels}, expected four positive conv widths")
         if not self.views and getattr(self, "scene_input", "views") == "views":
             raise ValueError(f"{owner}.views is empty")
+        if self.chunk_rotation not in ("absolute", "relative"):
+            raise ValueError(f"{owner}.chunk_rotation = {self.chunk_rotation!r}, allowed ('absolute', 'relative')")
         if len(self.vocabulary) < 7:
             raise ValueError(f"{owner}.vocabulary has {len(self.vocabulary)} tokens: build it with task_vocabulary()")
 

@@ -100,7 +100,9 @@ def sample_features(config: EncoderConfig, normalizer: Normalizer, tokenizer: To
                    subgoal_index=int(sample["subgoal_index"]), verb=sample["verb"],
                    instruction=sample["instruction"], instruction_length=instruction_length,
                    max_subgoals=max_subgoals, scene=sample.get("scene"))
-    target = normalizer.normalize("relative_chunk", relative_chunk(sample["state"], sample["target"]), sample["verb"])
+    target = normalizer.normalize("relative_chunk",
+                                  relative_chunk(sample["state"], sample["target"], config.chunk_rotation),
+                                  sample["verb"])
     out.update(target=target.astype(np.float32), action_mask=np.asarray(sample["action_mask"], bool),
                wrench_mask=np.asarray(sample["wrench_mask"], bool),
                answer=tokenizer.answer(sample.get("subgoal_instruction", sample["verb"]), sample["next_instruction"],

@@ -256,7 +256,8 @@ class Trainer:
     def _fit_normalizer(self) -> Normalizer:
         return fit_normalizer(self.dataset, "train", self.config.normalizer_samples, self.config.seed,
                               per_row=self.config.per_row_stats, action_target=self.config.action_target,
-                              centre_offsets=self.config.centre_offsets, per_verb=self.config.per_verb_stats)
+                              centre_offsets=self.config.centre_offsets, per_verb=self.config.per_verb_stats,
+                              rotation=self.model_config.chunk_rotation)
 
     def _load_start(self, folder: Path, fine_tune: bool) -> Normalizer:
         """The weights of ``folder`` loaded; its statistics, or freshly fitted ones when fine-tuning from stats of
@@ -266,6 +267,10 @@ class Trainer:
                                      expect={k: list(v) if isinstance(v, tuple) else v
                                              for k, v in self.model_config.to_dict().items()
                                              if k in ("columns", "horizon", "history_length", "views")})
+        saved_rotation = checkpoint.model_config.get("chunk_rotation", "absolute")  # older checkpoints: absolute
+        if saved_rotation != self.model_config.chunk_rotation:
+            raise ValueError(f"{folder}: its chunk rows hold the rotation {saved_rotation}, the config asks for "
+                             f"{self.model_config.chunk_rotation} (model.chunk_rotation)")
         self.model.load_state_dict(self._grown(checkpoint.state_dict,
                                                tuple(checkpoint.model_config.get("vocabulary", ())), folder))
         chunk = checkpoint.normalizer.stats["relative_chunk"]

@@ -13,6 +13,7 @@ model:
   prefix_layers: 3
   flow_steps: 10
   lambda_pre: 0.1
+  chunk_rotation: relative # rows turn from the TCP's orientation (R_k R_t^T): a rotate's 3.4 deg rows at their own scale
 action_target: planned
 per_verb_stats: true       # each verb's chunk at its own scale: an align's 0.5 mm and a place's 0.1 mm rows, not a pick's 3-9 mm
 steps: 6000

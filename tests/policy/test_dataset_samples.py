@@ -21,7 +21,7 @@ from facet0_policy.data.transforms import (
     offsets_centred,
     relative_chunk,
 )
-from facet0_policy.interface import FieldStats, Normalizer, exp3
+from facet0_policy.interface import FieldStats, Normalizer, exp3, log3
 from facet0_ros.observation import ObservationAssembler, ObservationConfig, WrenchToArray
 from facet0_sim.tasks import TASKS
 
@@ -215,6 +215,26 @@ def test_the_relative_chunk_round_trips_and_is_continuous_through_pi_in_state_an
     near_flipped[:, 3:6] = flipped[3:6]  # the targets' rotation vectors on the other side of pi
     assert np.allclose(relative_chunk(state, near), relative_chunk(state, near_flipped), atol=3e-3)
     assert not np.allclose(near[:, 3:6], near_flipped[:, 3:6], atol=1.0)  # which the raw columns are not
+
+
+def test_a_relative_rotation_round_trips_is_the_identity_at_the_state_and_ignores_a_common_turn():
+    rng = np.random.default_rng(1)
+    state = np.concatenate([rng.normal(size=3), [np.pi - 0.02, 0.01, 0.3], [0.4]])  # the tool pointing down
+    turns = [exp3(np.array([0.0, 0.0, 0.06 * k])) @ exp3(state[3:6]) for k in range(50)]  # a rotate's rows
+    chunk = np.concatenate([rng.normal(size=(50, 3)), np.stack([log3(r) for r in turns]), rng.uniform(size=(50, 1)),
+                            rng.normal(size=(50, 6))], axis=1)
+    relative = relative_chunk(state, chunk, "relative")
+    assert np.allclose(absolute_chunk(state, relative, "relative"), chunk, atol=1e-10)
+    assert np.allclose(relative[0, 3:9], [1, 0, 0, 0, 1, 0], atol=1e-9)  # row 0 is the state's orientation
+    assert np.allclose(relative[10, 3:9], [np.cos(0.6), np.sin(0.6), 0, -np.sin(0.6), np.cos(0.6), 0], atol=1e-9)
+    turn = exp3(np.array([0.0, 0.0, 1.2]))  # the same scene turned about the vertical: the same relative rows
+    turned_state = np.concatenate([state[:3], log3(turn @ exp3(state[3:6])), state[6:]])
+    turned = chunk.copy()
+    turned[:, 3:6] = np.stack([log3(turn @ r) for r in turns])
+    assert np.allclose(relative_chunk(turned_state, turned, "relative")[:, 3:9], relative[:, 3:9], atol=1e-9)
+    assert not np.allclose(relative_chunk(turned_state, turned)[:, 3:9], relative_chunk(state, chunk)[:, 3:9])
+    with pytest.raises(ValueError, match="chunk rotation 'tcp', allowed"):
+        relative_chunk(state, chunk, "tcp")
 
 
 def test_the_normalizer_fitted_on_the_training_split_inverts_exactly(tmp_path):
