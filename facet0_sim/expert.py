@@ -39,6 +39,7 @@ PLAN_HORIZON = 50  # rows, the contract's chunk horizon
 ROW_PERIOD_S = 1.0 / 15.0  # s between rows, the contract's
 SEAT_SPEED_FRACTION = 0.25  # of the guarded speed, the slowest a part nears its seat
 ALIGN_FUNNEL_M_PER_RAD = 0.05  # an angular error counts as this much lateral error per radian in the align's funnel
+BRAKE_SUBSTEPS = 4  # Euler steps per row of the braking pace (it reaches the end in finite time)
 
 
 @dataclass(frozen=True)
@@ -82,6 +83,11 @@ class ExpertConfig:
             the safety operator's per-step limit scaled to one row period (10 mm per 1/20 s step: 13.3 mm), and
             within one step's limit, since two steps can fall in one row period ...
         max_row_rotation: rad, ... and in rotation.
+        brake_time: s; a plan slows down over the last ``brake_time`` its path takes at those speeds, its pace
+            the square root of the time left over ``brake_time`` (a constant deceleration), so it arrives at
+            rest: its rows are then a continuous function of the distance to go, where at a constant speed
+            the row-0 step jumps from 8 mm to 0 within a millimetre of the goal (a student overshot the
+            grasp by 37 mm). 0: no braking.
         row_period: s between rows (the contract's 1/15 s).
         horizon: rows per plan (the contract's 50).
     """
@@ -113,6 +119,7 @@ class ExpertConfig:
     lever_contact_margin: float = 0.035
     max_row_translation: float = 0.008
     max_row_rotation: float = 0.06
+    brake_time: float = 0.3
     row_period: float = ROW_PERIOD_S
     horizon: int = PLAN_HORIZON
 
@@ -132,7 +139,7 @@ class ExpertConfig:
                                 ("guarded_speed", 1e-4, 0.1), ("contact_margin", 0.0, 0.05),
                                 ("lever_contact_margin", 0.0, 0.1),
                                 ("max_row_translation", 1e-4, 0.1), ("max_row_rotation", 1e-3, 0.5),
-                                ("row_period", 1e-3, 1.0), ("horizon", 1, 1000)):
+                                ("brake_time", 0.0, 5.0), ("row_period", 1e-3, 1.0), ("horizon", 1, 1000)):
             value = getattr(self, name)
             if not (math.isfinite(value) and low <= value <= high):
                 raise ValueError(f"ExpertConfig.{name} = {value} out of range [{low}, {high}]")
@@ -409,39 +416,50 @@ class ScriptedExpert:
 
     # ----- time parameterisation -----------------------------------------------------------
     def _time_parameterise(self, start: Pose, waypoints: list[Waypoint]) -> np.ndarray:
-        """Rows along the path from ``start`` through ``waypoints`` at the row limits and each segment's speed."""
+        """Rows along the path from ``start`` through ``waypoints`` (to the first final one) at the row limits and
+        each segment's speed, braking over the last ``brake_time`` (see ExpertConfig)."""
         cfg = self.config
+        path = self._segments(start, waypoints)
+        total = sum(duration for _, _, duration in path)
+        if path and path[0][1].lead > 0.0:  # the first segment's rows run ahead of the measured pose
+            (p, _), wp, first = path[0]
+            length = float(np.linalg.norm(wp.pose[0] - p))
+            clock = min(first, first * wp.lead / length) if length > 0.0 else 0.0
+        else:
+            clock = 0.0  # s along the path at its nominal speeds
         rows = np.empty((cfg.horizon, 7))
-        p, r = start[0].astype(float), start[1].astype(float)
-        segment, elapsed = 0, 0.0  # the segment in progress and the time spent on it (s)
-        if waypoints and waypoints[0].lead > 0.0:
-            first = self._segment_time(p, r, waypoints[0])
-            length = float(np.linalg.norm(waypoints[0].pose[0] - p))
-            elapsed = min(first, first * waypoints[0].lead / length) if length > 0.0 else 0.0
+        substep = cfg.row_period / BRAKE_SUBSTEPS
         for k in range(cfg.horizon):
-            budget = cfg.row_period
-            while budget > 0.0 and segment < len(waypoints):
-                wp = waypoints[segment]
-                duration = self._segment_time(p, r, wp)
-                if duration - elapsed > budget:
-                    elapsed += budget
-                    budget = 0.0
-                    break
-                budget -= duration - elapsed
-                p, r = wp.pose[0].astype(float), wp.pose[1].astype(float)
-                elapsed = 0.0
-                if wp.final:
-                    break
-                segment += 1
-            wp = waypoints[min(segment, len(waypoints) - 1)]
-            if segment < len(waypoints) and elapsed > 0.0:
-                s = elapsed / self._segment_time(p, r, wp)
-                row_p = p + (wp.pose[0] - p) * s
-                row_r = r @ pin.exp3(pin.log3(r.T @ wp.pose[1]) * s)
-            else:
-                row_p, row_r = p, r
-            rows[k] = pose_to_target((row_p, row_r), wp.gripper)
+            for _ in range(BRAKE_SUBSTEPS):
+                left = total - clock
+                pace = 1.0 if left >= cfg.brake_time else math.sqrt(max(left, 0.0) / cfg.brake_time)
+                clock = min(total, clock + pace * substep)
+            rows[k] = self._row_at(path, clock, start)
         return rows
+
+    def _segments(self, start: Pose, waypoints: list[Waypoint]) -> list[tuple[Pose, Waypoint, float]]:
+        """(the pose each segment starts from, its waypoint, its duration s) up to the first final waypoint."""
+        segments, here = [], (start[0].astype(float), start[1].astype(float))
+        for wp in waypoints:
+            segments.append((here, wp, self._segment_time(here[0], here[1], wp)))
+            here = (wp.pose[0].astype(float), wp.pose[1].astype(float))
+            if wp.final:
+                break
+        return segments
+
+    def _row_at(self, path: list[tuple[Pose, Waypoint, float]], clock: float, start: Pose) -> np.ndarray:
+        """The target row ``clock`` s along ``path``: on the segment then in progress, with its gripper (the last
+        waypoint's once the path is done)."""
+        if not path:
+            return pose_to_target(start, OPEN)
+        for (p, r), wp, duration in path:
+            if clock < duration:
+                s = clock / duration
+                return pose_to_target((p + (wp.pose[0] - p) * s, r @ pin.exp3(pin.log3(r.T @ wp.pose[1]) * s)),
+                                      wp.gripper)
+            clock -= duration
+        wp = path[-1][1]
+        return pose_to_target((wp.pose[0].astype(float), wp.pose[1].astype(float)), wp.gripper)
 
     def _segment_time(self, p: np.ndarray, r: np.ndarray, wp: Waypoint) -> float:
         """s to go from (p, r) to ``wp`` within the row limits and its speed."""
