@@ -64,3 +64,23 @@ def plan_labels(bag_dir: Path, episode: Episode, timeline: Timeline, horizon: in
         tcp_then = None if then < 0 else (pose[then], pose_rotation[then])
         labels[tick] = expert.plan(replace(observed, part_pose=_part_at(view, tcp_then, tcp)))
     return labels
+
+
+def plan_labels_version() -> str:
+    """A fingerprint of what a plan label follows: the expert's, the view reader's and this module's code and the
+    expert's default settings (a dataset labelled by another version is labelled again)."""
+    import hashlib  # noqa: PLC0415
+    import inspect  # noqa: PLC0415
+    import sys  # noqa: PLC0415
+
+    from facet0_ros import expert_view  # noqa: PLC0415
+    from facet0_sim import expert  # noqa: PLC0415
+
+    digest = hashlib.sha256()
+    for module in (expert, expert_view, sys.modules[__name__]):
+        digest.update(inspect.getsource(module).encode())
+    digest.update(repr(ExpertConfig()).encode())
+    return digest.hexdigest()[:16]
+
+
+plan_labels.version = plan_labels_version  # type: ignore[attr-defined]  (facet0_policy.data.labels.label_version)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
@@ -18,7 +18,7 @@ import numpy as np
 
 from facet0_policy.data.bag import EpisodeError, read_episode
 from facet0_policy.data.config import SampleConfig
-from facet0_policy.data.labels import EXECUTED, chunk_labels, default_label_sources
+from facet0_policy.data.labels import EXECUTED, chunk_labels, default_label_sources, label_version
 from facet0_policy.data.privileged import read_privileged, tick_scene
 from facet0_policy.data.sampling import REJECTION_REASONS, Timeline, cut_episode, with_chunk_labels
 from facet0_policy.data.store import (
@@ -170,6 +170,8 @@ def build_dataset(bag_paths: Iterable[Path], root: Path, options: BuildOptions |
     options = options or BuildOptions()
     if options.config.labels != EXECUTED:
         default_label_sources().get(options.config.labels)  # an unknown source fails before any bag is read
+        config = replace(options.config, label_version=label_version(options.config.labels))
+        options = replace(options, config=config)
     start, root = time.perf_counter(), Path(root)
     bags = find_bags(bag_paths)
     manifest = _open_manifest(root, options)

@@ -40,6 +40,9 @@ class SampleConfig:
         labels: what a target row's action is: "executed" (the target the safety operator applied, as the bag
             recorded it) or the name of a label source (entry-point group ``facet0.label_sources``:
             "plan", the scripted expert's plan for each tick's recorded state; :mod:`facet0_policy.data.labels`).
+        label_version: the label source's version its episodes were labelled with (``dataset build`` sets it
+            from :func:`facet0_policy.data.labels.label_version`): an episode labelled by another version of the
+            source, an expert since changed, is labelled again.
     """
 
     history_length: int = 10
@@ -51,6 +54,7 @@ class SampleConfig:
     wrench_tolerance_s: float = 2.0 * CONTROL_PERIOD_S
     views: tuple[str, ...] = VIEWS
     labels: str = "executed"
+    label_version: str = ""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "views", tuple(self.views))

@@ -6,6 +6,8 @@ Any other name is a *label source* from the ``facet0.label_sources`` entry-point
 absolute targets (NaN where it has none), stored with the episode (``Timeline.plan``) and cut by
 ``sample_window(..., "planned")``. ``plan`` (``facet0_ros.expert_labels:plan_labels``) is the scripted
 expert's plan for each tick's recorded state: labels that are a function of the state, whoever drove.
+A source may carry a ``version()`` (a fingerprint of the code and settings its labels follow): the dataset
+stores it, and labels of another version are made again.
 """
 from __future__ import annotations
 
@@ -40,6 +42,14 @@ def label_sources(entry_points: Iterable[Any] | None = None) -> PluginRegistry[L
 def default_label_sources() -> PluginRegistry[LabelSource]:
     """The installed label sources (read once per process)."""
     return label_sources()
+
+
+def label_version(name: str, registry: PluginRegistry[LabelSource] | None = None) -> str:
+    """The version of label source ``name``'s labels ("" for "executed" or a source without ``version()``)."""
+    if name == EXECUTED:
+        return ""
+    version = getattr((registry or default_label_sources()).get(name), "version", None)
+    return str(version()) if callable(version) else ""
 
 
 def chunk_labels(name: str, bag_dir: Path, episode: Episode, timeline: Timeline, horizon: int,

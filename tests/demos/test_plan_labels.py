@@ -96,3 +96,20 @@ def test_each_label_is_the_experts_plan_for_its_ticks_state_not_the_executed_row
     executed, label = timeline.action[perturbed, :3], timeline.plan[perturbed, 0, :3]
     assert np.median(np.linalg.norm(executed - label, axis=1)) > 0.002  # the executed rows carry the offsets
 
+
+
+def test_a_dataset_labels_an_episode_again_when_the_label_sources_version_changes(dataset: StoredEpisode,
+                                                                                   monkeypatch, tmp_path) -> None:
+    from facet0_policy.data import build  # noqa: PLC0415
+    from facet0_ros.expert_labels import plan_labels  # noqa: PLC0415
+
+    bag = Path(dataset.info["bag"])
+    options = BuildOptions(SampleConfig.from_params(labels="plan"), val_fraction=0.0, include_failed=True)
+    version = plan_labels.version()
+    assert len(version) == 16 and Manifest.load(dataset.folder.parent.parent).config.label_version == version
+    assert build_dataset([bag], tmp_path / "ds", options).built
+    assert build_dataset([bag], tmp_path / "ds", options).unchanged  # the same expert: kept
+    monkeypatch.setattr(build, "label_version", lambda name: "another expert")
+    report = build_dataset([bag], tmp_path / "ds", options)
+    assert report.built and not report.unchanged  # labelled again
+    assert Manifest.load(tmp_path / "ds").config.label_version == "another expert"
