@@ -53,8 +53,10 @@ LOG_FILE = "train_log.csv"
 CURVES_FILE = "curves.png"
 CHECKPOINT_DIR = "checkpoint"
 RESUME_DIR = "resume"
+ALIGN_TASKS = ("ram", "cpu", "disk", "gpu")  # the tasks with an align sub-goal (facet0_sim.tasks)
 LOG_FIELDS = ("step", "wall_s", "steps_per_s", "lr", "train_action", "train_wrench", "train_semantic",
-              "val_action", "val_wrench", "val_semantic", "val_answer_accuracy", "val_position_mm")
+              "val_action", "val_wrench", "val_semantic", "val_answer_accuracy", "val_position_mm",
+              *(f"val_align_lateral_mm_{task}" for task in ALIGN_TASKS))
 _LENGTH_FIELDS = ("instruction_length", "max_subgoals", "answer_length")
 # the coarse model's tensors with one row per vocabulary word (grown when a fine-tune adds a word: the tag)
 VOCABULARY_ROWS = ("word_embedding.weight", "answer_out.weight", "answer_out.bias")
@@ -479,13 +481,14 @@ class TrainLog:
         if not rows:
             return
         panels = (("action", ("train_action", "val_action")), ("wrench", ("train_wrench", "val_wrench")),
-                  ("semantic", ("train_semantic", "val_semantic")), ("position mm", ("val_position_mm",)))
+                  ("semantic", ("train_semantic", "val_semantic")), ("position mm", ("val_position_mm",)),
+                  ("align lateral mm", tuple(f"val_align_lateral_mm_{task}" for task in ALIGN_TASKS)))
         figure, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.2))
         for axis, (title, keys) in zip(axes, panels):
             for key in keys:
                 points = [(r["step"], r[key]) for r in rows if key in r]
                 if points:
-                    axis.plot(*zip(*points), label=key.split("_")[0])
+                    axis.plot(*zip(*points), label=key.split("_")[-1 if key.startswith("val_align") else 0])
             axis.set_title(title)
             axis.set_xlabel("step")
             axis.set_yscale("log")

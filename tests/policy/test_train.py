@@ -210,3 +210,12 @@ def test_per_verb_stats_are_saved_and_the_align_probe_reports_the_lateral_error_
     assert np.isfinite(error) and error > 0.0
     monkeypatch.setattr(trainer.model, "sample", lambda batch: batch["target"].clone())
     assert trainer.align_lateral_mm() == {"val_align_lateral_mm_ram": 0.0}  # the labels themselves: no error
+
+
+def test_the_log_has_an_align_lateral_column_for_every_task_with_an_align() -> None:
+    from facet0_policy.train.trainer import ALIGN_TASKS, LOG_FIELDS  # noqa: PLC0415 (only this test)
+    from facet0_sim.tasks import TASKS  # noqa: PLC0415 (as above)
+
+    with_align = {name for name in TASKS.names() if any(g.verb == "align" for g in TASKS.get(name).subgoals)}
+    assert set(ALIGN_TASKS) == with_align
+    assert {f"val_align_lateral_mm_{task}" for task in with_align} <= set(LOG_FIELDS)
