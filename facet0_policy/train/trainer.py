@@ -454,12 +454,18 @@ class TrainLog:
         self.path = path
 
     def append(self, row: dict[str, float]) -> None:
+        """One row; a file begun by an earlier version keeps its own columns (a resumed run continues it)."""
         new = not self.path.exists()
+        fields = LOG_FIELDS if new else self._header()
         with open(self.path, "a", newline="", encoding="utf-8") as stream:
-            writer = csv.DictWriter(stream, LOG_FIELDS, extrasaction="ignore")
+            writer = csv.DictWriter(stream, fields, extrasaction="ignore")
             if new:
                 writer.writeheader()
-            writer.writerow({k: row.get(k, "") for k in LOG_FIELDS})
+            writer.writerow({k: row.get(k, "") for k in fields})
+
+    def _header(self) -> tuple[str, ...]:
+        with open(self.path, encoding="utf-8") as stream:
+            return tuple(next(csv.reader(stream), LOG_FIELDS))
 
     @staticmethod
     def describe(row: dict[str, float]) -> str:
@@ -468,7 +474,8 @@ class TrainLog:
 
     def rows(self) -> list[dict[str, float]]:
         with open(self.path, encoding="utf-8") as stream:
-            return [{k: float(v) for k, v in r.items() if v not in ("", None)} for r in csv.DictReader(stream)]
+            return [{k: float(v) for k, v in r.items() if k is not None and v not in ("", None)}
+                    for r in csv.DictReader(stream)]
 
     def plot(self, png: Path) -> None:
         """The loss curves (train and validation, per branch) and the sampled position error, to ``png``."""

@@ -219,3 +219,16 @@ def test_the_log_has_an_align_lateral_column_for_every_task_with_an_align() -> N
     with_align = {name for name in TASKS.names() if any(g.verb == "align" for g in TASKS.get(name).subgoals)}
     assert set(ALIGN_TASKS) == with_align
     assert {f"val_align_lateral_mm_{task}" for task in with_align} <= set(LOG_FIELDS)
+
+
+def test_a_log_begun_with_other_columns_is_continued_in_its_own(tmp_path) -> None:
+    from facet0_policy.train.trainer import TrainLog  # noqa: PLC0415 (only this test)
+
+    path = tmp_path / LOG_FILE
+    path.write_text("step,wall_s,val_action\n500,10.0,0.5\n", encoding="utf-8")  # an earlier version's columns
+    log = TrainLog(path)
+    log.append({"step": 1000.0, "wall_s": 20.0, "val_action": 0.25, "val_align_lateral_mm_ram": 0.4})
+    assert log.rows() == [{"step": 500.0, "wall_s": 10.0, "val_action": 0.5},
+                          {"step": 1000.0, "wall_s": 20.0, "val_action": 0.25}]
+    log.plot(tmp_path / "curves.png")
+    assert (tmp_path / "curves.png").stat().st_size > 1000
