@@ -39,6 +39,7 @@ PLAN_HORIZON = 50  # rows, the contract's chunk horizon
 ROW_PERIOD_S = 1.0 / 15.0  # s between rows, the contract's
 SEAT_SPEED_FRACTION = 0.25  # of the guarded speed, the slowest a part nears its seat
 ALIGN_FUNNEL_M_PER_RAD = 0.05  # an angular error counts as this much lateral error per radian in the align's funnel
+GRASP_TIE = 0.3  # rad: two grasps whose wrist turns differ by less are a tie, broken by the TCP's orientation
 BRAKE_SUBSTEPS = 4  # Euler steps per row of the braking pace (it reaches the end in finite time)
 
 
@@ -513,7 +514,12 @@ class ScriptedExpert:
 
     def _grasp_pose(self, obs: ExpertObservation) -> Pose:
         """TCP pose for grasping the part where it lies: of the two symmetric grasps, the one whose wrist stays
-        nearer its nominal orientation both here and at the installed pose (keeps joint 7 in range at both)."""
+        nearer its nominal orientation both here and at the installed pose (keeps joint 7 in range at both);
+        where the two are within ``GRASP_TIE`` of each other, the one nearer the TCP's orientation now.
+
+        A part lying a quarter turn from the nominal wrist (the CPU's and the GPU's feeders) has its two grasps
+        equally far from it: chosen by the wrist alone, the grasp flipped with the part's yaw drawn a little
+        either side, half a turn apart, and a student that began turning one way was sent the other way."""
         p_part, r_part = obs.part_pose
         p_grasp, r_grasp = self.fixture.grasp_pose_on_part
         candidates = (r_part @ r_grasp, r_part @ r_grasp @ _HALF_TURN)
@@ -523,7 +529,10 @@ class ScriptedExpert:
             installed = self._goal_rotation(obs, part_in_tcp) @ part_in_tcp.T
             return max(_angle_between(r_tcp, self._nominal_tcp), _angle_between(installed, self._nominal_tcp))
 
-        return p_part + r_part @ p_grasp, min(candidates, key=wrist_turn)
+        turns = [wrist_turn(r) for r in candidates]
+        if abs(turns[0] - turns[1]) < GRASP_TIE:
+            return p_part + r_part @ p_grasp, min(candidates, key=lambda r: _angle_between(r, obs.tcp_pose[1]))
+        return p_part + r_part @ p_grasp, candidates[int(turns[1] < turns[0])]
 
     def _part_in_tcp(self, obs: ExpertObservation) -> Pose | None:
         """The part's pose in the TCP frame, as it is held now (None when it is not held)."""
