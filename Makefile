@@ -102,7 +102,8 @@ train-state: $(STAMP)
 
 dagger: $(STAMP)
 	$(VENV)/bin/facet0 dagger --policy state --task all --rounds $(DAGGER_ROUNDS) --episodes $(DAGGER_EPISODES) \
-		--beta 0.5 --demos $(DEMOS) --eval-trials 20 --jobs $(JOBS) -o $(DAGGER_RUNS)
+		--beta 0.5 --demos $(DEMOS) $(if $(wildcard $(DATASET)/dataset.json),--dataset $(DATASET)) --eval-trials 20 \
+		--jobs $(JOBS) -o $(DAGGER_RUNS)
 
 train-ablations: $(STAMP)
 	$(call train_model,coarse,action_only_coarse)
