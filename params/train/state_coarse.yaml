@@ -13,9 +13,9 @@ model:
   prefix_layers: 3
   flow_steps: 10
   lambda_pre: 0.1
-  chunk_rotation: relative # rows turn from the TCP's orientation (R_k R_t^T): a rotate's 3.4 deg rows at their own scale
+  chunk_rotation: absolute # relative (R_k R_t^T): rotate's row 0 0.46 deg open loop, not 1.72; worse in closed loop so far (docs/policy.md)
 action_target: planned
-per_verb_stats: true       # each verb's chunk at its own scale: an align's 0.5 mm and a place's 0.1 mm rows, not a pick's 3-9 mm
+per_verb_stats: false      # true: the align's and place's rows at their own scale (place row 0 0.02 mm, not 0.31); worse in closed loop so far
 steps: 6000
 batch_size: 64
 lr: 3.0e-4
