@@ -88,7 +88,8 @@ class ExpertConfig:
             the square root of the time left over ``brake_time`` (a constant deceleration), so it arrives at
             rest: its rows are then a continuous function of the distance to go, where at a constant speed
             the row-0 step jumps from 8 mm to 0 within a millimetre of the goal (a student overshot the
-            grasp by 37 mm). 0: no braking.
+            grasp by 37 mm). 0 (the default): no braking; 0.3 stalled a realtime smoke trial in its pick once under
+            a full test run's load (not traced), so it is not yet the default.
         row_period: s between rows (the contract's 1/15 s).
         horizon: rows per plan (the contract's 50).
     """
@@ -120,7 +121,7 @@ class ExpertConfig:
     lever_contact_margin: float = 0.035
     max_row_translation: float = 0.008
     max_row_rotation: float = 0.06
-    brake_time: float = 0.3
+    brake_time: float = 0.0
     row_period: float = ROW_PERIOD_S
     horizon: int = PLAN_HORIZON
 

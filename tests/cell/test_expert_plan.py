@@ -123,3 +123,23 @@ def test_the_expert_completes_every_subgoal_from_perturbed_free_space_and_align_
     # 2 of 11 perturbed ones at 71.6 and 71.9 N, F_max 70 N; docs/data.md): no violation before it
     assert not any(s.violation for s in report.subgoals if s.verb != "press"), report.subgoals
     assert all(s.peak_force < 1.1 * s_goal.f_max for s, s_goal in zip(report.subgoals, spec.subgoals))
+
+
+def test_a_braking_plan_slows_into_its_end_and_arrives_at_rest() -> None:
+    from dataclasses import replace  # noqa: PLC0415
+
+    from facet0_sim.expert import Waypoint  # noqa: PLC0415
+    from facet0_sim.fixtures import make_fixture  # noqa: PLC0415
+
+    start = (np.array([0.4, 0.0, 0.3]), pin.exp3(np.array([np.pi, 0.0, 0.0])))
+    goal = (start[0] + np.array([0.0, 0.0, -0.1]), start[1])
+    steps = {}
+    for brake in (0.0, 0.3):
+        expert = ScriptedExpert(make_fixture("ram"), replace(ExpertConfig(), brake_time=brake))
+        rows = expert._time_parameterise(start, [Waypoint(goal, 1.0, final=True)])
+        steps[brake] = np.linalg.norm(np.diff(np.vstack([start[0], rows[:, :3]]), axis=0), axis=1)
+        np.testing.assert_allclose(rows[-1, :3], goal[0], atol=1e-9)  # both get there within the horizon
+    assert steps[0.0][0] == pytest.approx(0.008) and steps[0.3][0] == pytest.approx(0.008)  # full speed at first
+    last = np.flatnonzero(steps[0.3] > 1e-9)[-1]
+    assert np.all(np.diff(steps[0.3][last - 3:last + 1]) < 0)  # braking: smaller and smaller steps into the end
+    assert steps[0.3][last] < 0.25 * steps[0.0][np.flatnonzero(steps[0.0] > 1e-9)[-1]]
