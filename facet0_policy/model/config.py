@@ -9,6 +9,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Self
 
+from facet0_policy.data.transforms import CHUNK_ROTATIONS
 from facet0_policy.fields import check_known_fields, check_range
 from facet0_policy.interface import CHUNK_COLUMNS, HORIZON, VIEWS
 
@@ -64,8 +65,8 @@ class EncoderConfig:
             raise ValueError(f"{owner}.channels = {self.channels}, expected four positive conv widths")
         if not self.views and getattr(self, "scene_input", "views") == "views":
             raise ValueError(f"{owner}.views is empty")
-        if self.chunk_rotation not in ("absolute", "relative"):
-            raise ValueError(f"{owner}.chunk_rotation = {self.chunk_rotation!r}, allowed ('absolute', 'relative')")
+        if self.chunk_rotation not in CHUNK_ROTATIONS:
+            raise ValueError(f"{owner}.chunk_rotation = {self.chunk_rotation!r}, allowed {CHUNK_ROTATIONS}")
         if len(self.vocabulary) < 7:
             raise ValueError(f"{owner}.vocabulary has {len(self.vocabulary)} tokens: build it with task_vocabulary()")
 

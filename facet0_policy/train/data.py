@@ -11,6 +11,7 @@ import torch
 from torch.utils.data import Dataset
 
 from facet0_policy.data.loader import SampleDataset, to_tensors
+from facet0_policy.data.store import StoredEpisode
 from facet0_policy.interface import Normalizer
 from facet0_policy.model.config import ACTION_WIDTH, EncoderConfig
 from facet0_policy.model.inputs import sample_features
@@ -133,6 +134,13 @@ def clip_rows(features: dict[str, np.ndarray], clip: float) -> None:
     features["wrench_mask"] = features["wrench_mask"] & (target[:, ACTION_WIDTH:].max(1) <= clip)
 
 
+def tick_verbs(episode: StoredEpisode) -> np.ndarray:
+    """(accepted ticks,) the verb of the sub-goal in force at each of the episode's samples ("" before the first)."""
+    verbs = np.array([verb for verb, _ in episode.info["subgoals"]] + [""])
+    goals = episode.timeline.subgoal_index[episode.timeline.accepted]
+    return verbs[np.where(goals >= 0, goals, len(verbs) - 1)]
+
+
 def sample_tiers(samples: SampleDataset) -> np.ndarray:
     """(N,) the mixture tier index of every sample: recovery for a perturbed episode's samples, else precision
     for a contact-critical sub-goal's, else fundamental."""
@@ -142,11 +150,8 @@ def sample_tiers(samples: SampleDataset) -> np.ndarray:
         if episode.info.get("perturbations", 0):
             tiers.append(np.full(accepted.size, TIERS.index("recovery")))
             continue
-        chain = episode.info["subgoals"]
-        precise = np.array([verb in CONTACT_CRITICAL_VERBS for verb, _ in chain] + [False])
-        goals = episode.timeline.subgoal_index[accepted]
-        tiers.append(np.where(precise[np.where(goals >= 0, goals, len(chain))], TIERS.index("precision"),
-                              TIERS.index("fundamental")))
+        precise = np.isin(tick_verbs(episode), list(CONTACT_CRITICAL_VERBS))
+        tiers.append(np.where(precise, TIERS.index("precision"), TIERS.index("fundamental")))
     return np.concatenate(tiers) if tiers else np.zeros(0, np.int64)
 
 
@@ -156,12 +161,9 @@ def verb_samples(samples: SampleDataset, verb: str, per_task: int, seed: int = 0
     found: dict[str, list[np.ndarray]] = {}
     start = 0
     for episode in samples.episodes:
-        accepted = episode.timeline.accepted
-        verbs = np.array([v for v, _ in episode.info["subgoals"]] + [""])
-        goals = episode.timeline.subgoal_index[accepted]
-        members = np.flatnonzero(verbs[np.where(goals >= 0, goals, len(verbs) - 1)] == verb)
-        found.setdefault(episode.info["task"], []).append(start + members)
-        start += accepted.size
+        verbs = tick_verbs(episode)
+        found.setdefault(episode.info["task"], []).append(start + np.flatnonzero(verbs == verb))
+        start += verbs.size
     rng = np.random.default_rng(seed)
     picked = {task: np.concatenate(parts) for task, parts in found.items()}
     return {task: np.sort(rng.permutation(indices)[:per_task]) for task, indices in sorted(picked.items())

@@ -368,9 +368,7 @@ class Trainer:
             output = self.model.sample(batch)
         else:
             output = self.model(batch, self.model.corrupt(batch["target"]))
-        error = (output[:, :10, :3] - batch["target"][:, :10, :3]) * self._position_std(batch["verb"], output.dtype)
-        mask = batch["action_mask"][:, :10]
-        return float(error.norm(dim=-1)[mask].mean() * 1e3) if mask.any() else math.nan
+        return self._rows_error_mm(batch, output, axes=3)
 
     def align_lateral_mm(self) -> dict[str, float]:
         """mm per task, the mean lateral (x-y) distance of the first 10 generated rows of align samples from their
@@ -380,19 +378,20 @@ class Trainer:
             batch = next(iter(DataLoader(torch.utils.data.Subset(self.val_set, indices.tolist()), len(indices))))
             batch = {k: v.to(self.device) for k, v in batch.items()}
             torch.manual_seed(self.config.seed + 2)
-            output = self.model.sample(batch)
-            error = (output[:, :10, :3] - batch["target"][:, :10, :3]) * self._position_std(batch["verb"],
-                                                                                           output.dtype)
-            mask = batch["action_mask"][:, :10]
-            if mask.any():
-                result[f"val_align_lateral_mm_{task}"] = float(error[..., :2].norm(dim=-1)[mask].mean() * 1e3)
+            error = self._rows_error_mm(batch, self.model.sample(batch), axes=2)
+            if math.isfinite(error):
+                result[f"val_align_lateral_mm_{task}"] = error
         return result
 
-    def _position_std(self, verbs: Tensor, dtype: torch.dtype) -> Tensor:
-        """(B, 10 or 1, 3) the std of the first 10 rows' positions each sample was normalised with (its verb's)."""
-        rows = [np.atleast_2d(self.normalizer.field_stats("relative_chunk", VERB_IDS[int(v)]).std)[:10, :3]
-                for v in verbs.cpu()]
-        return torch.tensor(np.stack(rows), dtype=dtype, device=verbs.device)
+    def _rows_error_mm(self, batch: dict[str, Tensor], output: Tensor, axes: int) -> float:
+        """mm, the mean distance over the first ``axes`` position axes (3: x y z; 2: x y) of the first 10 rows of
+        ``output`` from the batch's targets (valid rows; each sample in its verb's stats); NaN without one."""
+        std = [np.atleast_2d(self.normalizer.field_stats("relative_chunk", VERB_IDS[int(v)]).std)[:10, :3]
+               for v in batch["verb"].cpu()]
+        error = (output[:, :10, :3] - batch["target"][:, :10, :3]) * torch.tensor(np.stack(std), dtype=output.dtype,
+                                                                                 device=output.device)
+        mask = batch["action_mask"][:, :10]
+        return float(error[..., :axes].norm(dim=-1)[mask].mean() * 1e3) if mask.any() else math.nan
 
     def save(self) -> None:
         if not self.dist.main:

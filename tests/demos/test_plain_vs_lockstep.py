@@ -38,7 +38,8 @@ from msg_schemas.wire import decode_subgoal, decode_target
 # re-plans a straight line from the measured pose at each decision, the arm lags it by its speed, and the paths
 # of two speeds part by up to 11.4 mm (p50 0.7 mm) on the way to the pre-grasp (2026-12-24).
 # ROTATION_RAD: the align turns the part at one place, so two modes' rotations there differ by when: 0.0067 rad,
-# 0.0158 rad in a full run once the plans brake into their ends (2026-12-24; the cause within the align not traced)
+# 0.0158 rad in a full run with the plans braking into their ends (ExpertConfig.brake_time 0.3 s, 2026-12-24; since
+# off by default, the tolerance kept; the cause within the align not traced)
 # SUBGOAL_S: the sub-goal starts were 1.4 s apart at most with 6.5 mm rows, 2.5 s with the 8 mm rows shipped
 POSITION_M, FREE_SPACE_M, ROTATION_RAD, FREE_SPACE_RAD, GRIPPER, SUBGOAL_S = 4.5e-3, 15e-3, 0.02, 0.03, 1e-3, 4.0
 FREE_SPACE_GOALS = 2  # RAM's pick and hold
