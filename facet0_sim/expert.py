@@ -40,6 +40,7 @@ ROW_PERIOD_S = 1.0 / 15.0  # s between rows, the contract's
 SEAT_SPEED_FRACTION = 0.25  # of the guarded speed, the slowest a part nears its seat
 ALIGN_FUNNEL_M_PER_RAD = 0.05  # an angular error counts as this much lateral error per radian in the align's funnel
 GRASP_TIE = 0.3  # rad: two grasps whose wrist turns differ by less are a tie, broken by the TCP's orientation
+PICK_FUNNEL_ANGLE_SCALE = 3.0  # of the angle tolerance: the wrist may still be turning on the way down to a grasp
 BRAKE_SUBSTEPS = 4  # Euler steps per row of the braking pace (it reaches the end in finite time)
 
 
@@ -49,6 +50,9 @@ class ExpertConfig:
 
     Args:
         approach_height: m, the pre-grasp pose is this far above the grasp pose.
+        pick_capture: m; a TCP below the pre-grasp height and off the grasp's axis by less than a funnel that narrows
+            from this at the pre-grasp height to twice ``position_tolerance`` at the grasp heads straight for the
+            grasp; from outside it, the pick goes back to the pre-grasp pose first.
         lift_height: m, a picked part is lifted this far above where it is grasped.
         transport_clearance: m, the part's bottom edge is this far above the slot entrance while held.
         hold_offset: m, the hold ends over where the slot would be on the nominal chassis, up to this far off
@@ -95,6 +99,7 @@ class ExpertConfig:
     """
 
     approach_height: float = 0.05
+    pick_capture: float = 0.01
     lift_height: float = 0.04
     transport_clearance: float = 0.04
     hold_offset: float = 0.004
@@ -126,7 +131,8 @@ class ExpertConfig:
     horizon: int = PLAN_HORIZON
 
     def __post_init__(self) -> None:
-        for name, low, high in (("approach_height", 0.005, 0.2), ("lift_height", 0.005, 0.2),
+        for name, low, high in (("approach_height", 0.005, 0.2), ("pick_capture", 0.0, 0.05),
+                                ("lift_height", 0.005, 0.2),
                                 ("transport_clearance", 0.005, 0.1), ("hold_offset", 0.0, 0.02),
                                 ("hold_yaw_offset", 0.0, 0.3), ("align_clearance", 0.0, 0.005),
                                 ("align_hover", 0.001, 0.05), ("align_capture", 0.001, 0.1),
@@ -281,7 +287,7 @@ class ScriptedExpert:
         if self._reached(obs.tcp_pose, grasp, 2.0 if closing else 1.0):  # closing: a part nudged by the fingers
             return [Waypoint(grasp, CLOSED, final=True)]
         approach = _raised(grasp, cfg.approach_height)
-        start = obs.tcp_pose if self._over(obs.tcp_pose, grasp, cfg.approach_height) else approach
+        start = obs.tcp_pose if self._in_pick_funnel(obs.tcp_pose, grasp) else approach
         *descend, at_grasp = self._guarded(start, grasp[0], grasp, OPEN)
         close = [*descend, replace(at_grasp, final=False), Waypoint(grasp, CLOSED, final=True)]
         return close if start is obs.tcp_pose else [Waypoint(approach, OPEN)] + close
@@ -502,6 +508,22 @@ class ScriptedExpert:
         tolerance = cfg.position_tolerance * scale
         return (-height - tolerance <= along <= tolerance and distance_off < (off_axis or tolerance)
                 and _angle_between(here[1], pose[1]) < cfg.angle_tolerance * scale)
+
+    def _in_pick_funnel(self, here: Pose, grasp: Pose) -> bool:
+        """The TCP is on its way down to ``grasp``: at most the approach height before it, off its axis by less than
+        the funnel allows at that height (``pick_capture`` at the pre-grasp height, twice the position tolerance at
+        the grasp), oriented within PICK_FUNNEL_ANGLE_SCALE times the angle tolerance. With the axis alone (1.5 mm),
+        a student 2-3 mm off it on its way down was labelled with a climb back to the pre-grasp pose, 50 mm up: a
+        DAgger round taught it to hover 15-40 mm above the part."""
+        cfg = self.config
+        along, off_axis = _along_and_off(here[0], grasp[0], grasp[1][:, 2])
+        if not -cfg.approach_height - cfg.position_tolerance <= along <= cfg.position_tolerance:
+            return False
+        at_grasp = 2.0 * cfg.position_tolerance
+        height = min(1.0, max(0.0, -along) / cfg.approach_height)
+        allowed = at_grasp + max(0.0, cfg.pick_capture - at_grasp) * height
+        return (off_axis < allowed
+                and _angle_between(here[1], grasp[1]) < cfg.angle_tolerance * PICK_FUNNEL_ANGLE_SCALE)
 
     def _hold_offset(self, obs: ExpertObservation) -> tuple[np.ndarray, float]:
         """The trial's hold offset (m in the slot's x y, rad about the base's vertical): from the slot to where it

@@ -100,6 +100,32 @@ def test_the_row_limits_are_within_what_the_safety_operator_passes_in_a_row_peri
     assert config.max_row_rotation <= safety.max_step_rotation * min(steps_per_row, 1.0)  # fall in one row period
 
 
+@pytest.mark.slow
+def test_a_pick_off_the_grasp_axis_on_the_way_down_heads_for_the_grasp_and_from_far_off_climbs_first(trial) -> None:
+    from dataclasses import replace  # noqa: PLC0415
+
+    task, _, recording = trial
+    expert = ScriptedExpert(make_fixture(task))
+    pick = TASKS.get(task).subgoals.index(next(g for g in TASKS.get(task).subgoals if g.verb == "pick"))
+    observation = next(o for o, _ in recording.plans if o.subgoal_index == pick and not o.part_held)
+    grasp = expert._grasp_pose(observation)
+    axis, across = grasp[1][:, 2], grasp[1][:, 0]
+    config = expert.config
+
+    def plan_from(height: float, off_axis: float) -> np.ndarray:
+        tcp = (grasp[0] - axis * height + across * off_axis, grasp[1])
+        return expert.plan(replace(observation, tcp_pose=tcp))
+
+    for height, off_axis in ((0.03, 0.004), (0.01, 0.003), (0.005, 0.0025)):  # inside the funnel: straight down
+        rows = plan_from(height, off_axis)
+        heights = [float(-(row[:3] - grasp[0]) @ axis) for row in rows]
+        assert all(b <= a + 1e-9 for a, b in zip([height, *heights], heights)), (height, off_axis)
+        offs = [float(np.linalg.norm(np.cross(row[:3] - grasp[0], axis))) for row in rows]
+        assert offs[-1] < 1e-6 and rows[-1, 6] < 0.5  # at the grasp, closing
+    climbing = plan_from(0.01, config.pick_capture)  # 10 mm off, 10 mm up: back to the pre-grasp pose first
+    assert max(float(-(row[:3] - grasp[0]) @ axis) for row in climbing) > 0.8 * config.approach_height
+
+
 # An insertion perturbation (1 mm lateral inside a 0.1-0.3 mm clearance) jams the part: recovering would mean
 # backing out and inserting again, which the expert does not do (CPU's place stuck, Disk's at 21 N > 20 N F_max).
 WITHOUT_INSERTIONS = PerturbationConfig(probability=1.0, bounds=(
