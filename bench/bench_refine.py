@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from bench.timing import time_us
-from facet0_policy.adapt.actor import ActorInput, LocalActor, LocalActorConfig
+from facet0_policy.adapt.actor import ActorInput, FacetBottleneck, LocalActor, LocalActorConfig
 from facet0_policy.adapt.td3 import trained_fraction
 from facet0_policy.checkpoint import load_checkpoint
 from facet0_policy.model.coarse import Guidance
@@ -88,9 +88,10 @@ def local_actor() -> list[tuple[str, float, str]]:
     inputs = ActorInput(torch.randn(1, config.facet_width), torch.randn(1, 7), torch.randn(1, 6), torch.randn(1, 7))
     with torch.inference_mode():
         step = time_us(lambda _: actor(actor.features(inputs)), 300, 20)
-    frozen = [sum(v.numel() for v in load_checkpoint(checkpoints_dir() / n).state_dict.values())
-              for n in ("align_coarse", "align_refine")]
+    coarse = sum(v.numel() for v in load_checkpoint(checkpoints_dir() / "align_coarse").state_dict.values())
+    bottleneck = FacetBottleneck(config.representation_width, config.facet_width)
     return [("local actor decision, p50", float(np.percentile(step, 50)) / 1e3, "ms"),
             ("local actor decision, p99", float(np.percentile(step, 99)) / 1e3, "ms"),
             ("local actor: parameters", sum(p.numel() for p in actor.parameters()) / 1e6, "M"),
-            ("local actor: share of the deployed policy", 100.0 * trained_fraction(actor, frozen), "%")]
+            ("local actor: share of the deployed policy", 100.0 * trained_fraction([actor, bottleneck], [coarse]),
+             "%")]

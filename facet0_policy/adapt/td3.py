@@ -6,6 +6,7 @@ trained-parameter fraction, :func:`trained_fraction`).
 from __future__ import annotations
 
 import copy
+from collections.abc import Sequence
 
 import torch
 from torch import nn
@@ -60,9 +61,10 @@ class LocalAdaptation:
         return parts
 
 
-def trained_fraction(actor: LocalActor, deployed: list[nn.Module] | list[int]) -> float:
-    """The deployed actor's parameters over the whole deployed policy's (the frozen modules, or their parameter
-    counts, plus the actor)."""
-    frozen = sum(m if isinstance(m, int) else parameter_count(m) for m in deployed)
-    mine = parameter_count(actor)
-    return mine / (frozen + mine)
+def trained_fraction(trained: Sequence[nn.Module], frozen: Sequence[nn.Module | int]) -> float:
+    """What adaptation trains over what the adapted policy deploys: the parameters of ``trained`` (the local actor and
+    the bottleneck E_z, fitted in each adaptation run) over those plus ``frozen``'s (modules or parameter counts:
+    the coarse model). The refinement expert the actor replaces is not deployed, so it counts in neither."""
+    learned = sum(parameter_count(m) for m in trained)
+    kept = sum(m if isinstance(m, int) else parameter_count(m) for m in frozen)
+    return learned / (learned + kept)

@@ -184,9 +184,10 @@ def _evaluate(policy: Any, actor: Path, args: argparse.Namespace, path: Path) ->
         summary = summarise(args.task, reports, candidate)
         print(format_table([summary]))
         rows[name] = {"success": format_rate(summary.successes, summary.trials), "trials": reports}
-    frozen = [sum(v.numel() for v in load_checkpoint(c).state_dict.values())
-              for c in (policy.coarse_checkpoint, policy.refinement_checkpoint) if c]
-    fraction = trained_fraction(AdaptedActor.load(actor).actor, frozen)
-    print(f"trained parameters: {100 * fraction:.1f} % of the deployed policy (the local actor)", file=sys.stderr)
+    adapted = AdaptedActor.load(actor)
+    coarse = sum(v.numel() for v in load_checkpoint(policy.coarse_checkpoint).state_dict.values())
+    fraction = trained_fraction([adapted.actor, adapted.bottleneck], [coarse])
+    print(f"trained parameters: {100 * fraction:.1f} % of the deployed policy (the local actor and the bottleneck; "
+          "the frozen coarse model)", file=sys.stderr)
     path.write_text(json.dumps({**rows, "trained_fraction": fraction, "actor": str(actor)}, indent=1,
                                default=float), encoding="utf-8")

@@ -2,7 +2,7 @@
 representation_width: 128  # D of h^c: the shipped coarse model's width
 facet_width: 32            # the FACET token z_t
 embedding_width: 256       # each modality's LN(W x), four concatenated to 1024 (the paper's)
-hidden: 108                # the shared MLP: sized so the actor is 6.7 % of the deployed policy (coarse + refinement + actor)
+hidden: 70                 # the shared MLP: sized so what adaptation trains (actor + bottleneck) is 6.6 % of what it deploys (+ the coarse model)
 critic_hidden: 256         # the twin critics' width (training only)
 gamma: 0.98
 tau: 0.005

@@ -15,6 +15,7 @@ from facet0_policy.adapt.actor import (
     LocalActor,
     LocalActorConfig,
     from_box,
+    parameter_count,
     to_box,
 )
 from facet0_policy.adapt.td3 import LocalAdaptation, trained_fraction
@@ -108,7 +109,9 @@ def test_the_bottleneck_reconstructs_and_the_shipped_sizes_give_the_papers_fract
         optimiser.step()
     assert float(loss) < 0.5 * first and bottleneck(h).shape == (256, 4)
     config = LocalActorConfig.load(params_dir() / "adapt" / "local_actor.yaml")
-    frozen = [sum(v.numel() for v in load_checkpoint(checkpoints_dir() / name).state_dict.values())
-              for name in ("align_coarse", "align_refine")]
-    fraction = trained_fraction(LocalActor(config), frozen)
-    assert 0.06 <= fraction <= 0.07, fraction  # the paper trains 6.6 %; the issue asks <= 7 %
+    coarse = sum(v.numel() for v in load_checkpoint(checkpoints_dir() / "align_coarse").state_dict.values())
+    actor, deployed_bottleneck = LocalActor(config), FacetBottleneck(config.representation_width, config.facet_width)
+    learned = parameter_count(actor) + parameter_count(deployed_bottleneck)
+    fraction = trained_fraction([actor, deployed_bottleneck], [coarse])
+    assert fraction == pytest.approx(learned / (learned + coarse))  # the replaced refinement expert counts nowhere
+    assert 0.06 <= fraction <= 0.07, fraction  # the paper trains 6.6 %
