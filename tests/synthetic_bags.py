@@ -3,8 +3,9 @@
 Every stream encodes its own time so a test can tell which message a sample used: the TCP x of
 ``/arm/ee_pose`` is its stamp, ``fx`` of ``/ft/wrench`` is its stamp, ``x`` of a ``/safety/target``
 is its log time (the time it was applied; its header stamp is ``target_lag_s`` earlier, the
-observation time), a frame's pixels are its index mod 256, and the part's x in a ``/sim/expert_view``
-(20 Hz, with ``expert_view``) is its stamp.
+observation time), a frame's pixels are its index mod 256, the part's x in a ``/sim/expert_view``
+(20 Hz, with ``expert_view``) is its stamp, and a ``/policy/coarse_chunk`` (10 Hz from CHUNKS_FROM_S, with
+``coarse_chunks``) has row k's x at its stamp + k row periods and a predicted fz of -(100 + its stamp).
 """
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ from msg_schemas.wire import (
     TrialEvent,
     TrialMetrics,
     TrialRecord,
+    encode_chunk,
     encode_expert_view,
     encode_judge,
     encode_perturbation,
@@ -46,9 +48,10 @@ TYPES = {
     "/safety/target": "trajectory_msgs/msg/JointTrajectory", "/task/instruction": "std_msgs/msg/String",
     "/task/subgoal": "diagnostic_msgs/msg/DiagnosticStatus", "/task/judge": "diagnostic_msgs/msg/DiagnosticStatus",
     "/task/trial": "diagnostic_msgs/msg/DiagnosticStatus", "/demo/perturbation": "diagnostic_msgs/msg/DiagnosticStatus",
-    "/sim/expert_view": "std_msgs/msg/Float64MultiArray",
+    "/sim/expert_view": "std_msgs/msg/Float64MultiArray", "/policy/coarse_chunk": "trajectory_msgs/msg/JointTrajectory",
 }
-OPTIONAL = ("/demo/perturbation", "/sim/expert_view")  # written only when the spec asks for them
+OPTIONAL = ("/demo/perturbation", "/sim/expert_view", "/policy/coarse_chunk")  # only when the spec asks for them
+CHUNKS_FROM_S, CHUNK_PERIOD_S, ROW_PERIOD_S = 0.5, 0.1, 1.0 / 15.0
 VIEW_PERIOD_S = 0.05  # /sim/expert_view at 20 Hz, as cell_sim publishes it
 SIZES = {"scene_left": 96, "scene_right": 96, "wrist": 128}  # the wrist view a different size on purpose
 OPENING = 0.5
@@ -66,8 +69,9 @@ class BagSpec:
         frame_offset_s: each frame's stamp is this much before its 15 Hz tick.
         wrench_gap: [from, to) s with no /ft/wrench sample; image_gap: [from, to) with no frame of any view.
         perturbation: a /demo/perturbation window, or None.
-        success: the result's verdict; skip: topics not written; seed: the trial's seed.
+        success: the result's verdict; reason: why the trial ended; skip: topics not written; seed: the trial's seed.
         expert_view: also write ``/sim/expert_view`` (the part, not held, at x = the view's stamp).
+        coarse_chunks: also write ``/policy/coarse_chunk`` (a rollout's proposals).
     """
 
     start_s: float = 0.2
@@ -81,10 +85,12 @@ class BagSpec:
     image_gap: tuple[float, float] | None = None
     perturbation: tuple[float, float] | None = None
     success: bool = True
+    reason: str = "complete"
     skip: tuple[str, ...] = ()
     seed: int = 7
     views: dict[str, int] = field(default_factory=lambda: dict(SIZES))
     expert_view: bool = False
+    coarse_chunks: bool = False
 
 
 def _ns(seconds: float) -> int:
@@ -137,10 +143,10 @@ def _event_messages(spec: BagSpec) -> list[tuple[float, str, object]]:
         verdict = JudgeVerdict(1, t, int(t >= 1.5), False, "insert" if contact else "approach", contact, 1.0, 0.0,
                                False, SubgoalStats(0.0, 0.0, 0.0, False), metrics)
         out.append((t, "/task/judge", messages.to_msg(encode_judge(verdict, "ram"))))
-    record = TrialRecord("ram", 1, spec.seed, "complete", spec.stop_s - spec.start_s, metrics, ())
+    record = TrialRecord("ram", 1, spec.seed, spec.reason, spec.stop_s - spec.start_s, metrics, ())
     for at, event in ((spec.start_s, TrialEvent("start", "ram", 1, spec.seed)),
-                      (spec.stop_s, TrialEvent("stop", "ram", 1, spec.seed, "complete")),
-                      (spec.stop_s, TrialEvent("result", "ram", 1, spec.seed, "complete", record))):
+                      (spec.stop_s, TrialEvent("stop", "ram", 1, spec.seed, spec.reason)),
+                      (spec.stop_s, TrialEvent("result", "ram", 1, spec.seed, spec.reason, record))):
         out.append((at, "/task/trial", messages.to_msg(encode_trial_event(event))))
     if spec.perturbation is not None:
         mark = Perturbation(spec.perturbation[0], spec.perturbation[1], (0.01, 0.0, 0.0, 0.0, 0.0, 0.0), 0, "pick")
@@ -161,12 +167,28 @@ def _view_messages(spec: BagSpec) -> list[tuple[float, str, object]]:
     return out
 
 
+def _chunk_messages(spec: BagSpec) -> list[tuple[float, str, object]]:
+    if not spec.coarse_chunks:
+        return []
+    out = []
+    for n in range(int(round((spec.end_s - CHUNKS_FROM_S) / CHUNK_PERIOD_S)) + 1):
+        t = CHUNKS_FROM_S + n * CHUNK_PERIOD_S
+        chunk = np.zeros((50, 13))
+        chunk[:, 0], chunk[:, 1], chunk[:, 2], chunk[:, 6] = t + ROW_PERIOD_S * np.arange(50), 0.1, 0.2, 1.0
+        chunk[:, 9] = -(100.0 + t)
+        msg = messages.to_msg(encode_chunk(chunk))
+        msg.header.stamp = time_msg(t)
+        out.append((t + 0.01, "/policy/coarse_chunk", msg))
+    return out
+
+
 def write_bag(bag_dir: Path, spec: BagSpec = BagSpec()) -> Path:
     """Write one synthetic episode bag; returns its directory."""
     writer = BagWriter(bag_dir)
-    rows = sorted(_sensor_messages(spec) + _target_messages(spec) + _event_messages(spec) + _view_messages(spec),
-                  key=lambda r: r[0])
-    wanted = {"/demo/perturbation": spec.perturbation is not None, "/sim/expert_view": spec.expert_view}
+    rows = sorted(_sensor_messages(spec) + _target_messages(spec) + _event_messages(spec) + _view_messages(spec)
+                  + _chunk_messages(spec), key=lambda r: r[0])
+    wanted = {"/demo/perturbation": spec.perturbation is not None, "/sim/expert_view": spec.expert_view,
+              "/policy/coarse_chunk": spec.coarse_chunks}
     topics = [t for t in TYPES if t not in spec.skip and (t not in OPTIONAL or wanted[t])]
     for topic in topics:
         writer.add_topic(TopicInfo(topic, TYPES[topic]))

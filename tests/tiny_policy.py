@@ -21,12 +21,13 @@ TINY_TRAINING = {"batch_size": 4, "warmup_steps": 2, "val_every": 5, "val_batche
                  "threads": 1, "workers": 0, "normalizer_samples": 100}
 
 
-def tiny_dataset(root: Path, episodes: int = 4) -> Path:
+def tiny_dataset(root: Path, episodes: int = 4, coarse_chunks: bool = False) -> Path:
     """A dataset of ``episodes`` synthetic RAM episodes (pick, then hold) with IMAGE_SIZE px frames; the last one
-    is a recovery episode (a perturbation window)."""
+    is a recovery episode (a perturbation window); ``coarse_chunks``: the bags hold a rollout's proposals."""
     views = {"scene_left": IMAGE_SIZE, "scene_right": IMAGE_SIZE, "wrist": IMAGE_SIZE}
     bags = [write_bag(root / "bags" / f"ram_{seed:06d}",
-                      BagSpec(seed=seed, views=views, perturbation=(1.0, 1.3) if seed == episodes else None))
+                      BagSpec(seed=seed, views=views, perturbation=(1.0, 1.3) if seed == episodes else None,
+                              coarse_chunks=coarse_chunks))
             for seed in range(1, episodes + 1)]
     build_dataset(bags, root / "dataset", BuildOptions(config=SampleConfig(), val_fraction=0.25))
     return root / "dataset"

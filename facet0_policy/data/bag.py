@@ -23,6 +23,7 @@ from rosbags.serde import SerdeError
 from facet0_policy.interface import VIEWS, kinematic_state, quaternion_matrix
 from facet0_sim.gripper import opening_fraction
 from msg_schemas.wire import (
+    COARSE_CHUNK,
     INSTRUCTION,
     INTERVENTION,
     JUDGE,
@@ -32,6 +33,7 @@ from msg_schemas.wire import (
     Intervention,
     JudgeVerdict,
     Perturbation,
+    decode_chunk,
     decode_intervention,
     decode_judge,
     decode_perturbation,
@@ -113,6 +115,8 @@ class Episode:
         perturbations: the recovery windows of ``/demo/perturbation`` (none in a plain run).
         interventions: the supervisor's segments of ``/demo/intervention`` (rollouts with interventions only).
         dropped: topic -> messages that failed to convert (non-finite pose, wrong encoding...).
+        complete: the trial ended with its sub-goal chain complete (its result's reason), a violation or not;
+            ``success`` is complete without one.
     """
 
     name: str
@@ -133,6 +137,7 @@ class Episode:
     perturbations: tuple[Perturbation, ...] = ()
     interventions: tuple[Intervention, ...] = ()
     dropped: Mapping[str, int] = field(default_factory=dict)
+    complete: bool = False
 
     @property
     def judge_phase(self) -> tuple[str, ...]:
@@ -292,8 +297,18 @@ def decoded_messages(bag_dir: Path, topics: tuple[str, ...]) -> Iterator[tuple[s
         yield topic, log_s, raw()
 
 
-def _trial(name: str, events: list[tuple[float, Any]]) -> tuple[Any, float, float, bool]:
-    """(start event, start s, stop s, success) of the bag's one trial."""
+def read_chunks(bag_dir: Path, topic: str = COARSE_CHUNK) -> Stream:
+    """The chunks a bag recorded on ``topic`` (the coarse policy's proposals by default): stamps (N,) s, the due time
+    of each chunk's row 0 (the observation it was decided for), increasing, and values (N, H, 13); none: (0,), (0,)."""
+    rows = sorted(((stamp_seconds(msg.header.stamp), decode_chunk(msg))
+                   for _, _, msg in decoded_messages(bag_dir, (topic,))), key=lambda row: row[0])
+    if not rows:
+        return Stream(np.zeros(0), np.zeros(0))
+    return Stream(np.array([t for t, _ in rows]), np.stack([c for _, c in rows]))
+
+
+def _trial(name: str, events: list[tuple[float, Any]]) -> tuple[Any, float, float, bool, bool]:
+    """(start event, start s, stop s, success, chain complete) of the bag's one trial."""
     starts = [(t, e) for t, e in events if e.event == "start"]
     if len(starts) != 1:
         raise EpisodeError(f"{name}: {len(starts)} trial start events on {TRIAL}, expected 1 (one bag, one trial)")
@@ -302,7 +317,8 @@ def _trial(name: str, events: list[tuple[float, Any]]) -> tuple[Any, float, floa
     if not ends:
         raise EpisodeError(f"{name}: the trial never stopped (no stop or result event on {TRIAL})")
     result = next((e for _, e in ends if e.event == "result"), None)
-    return start, start_s, min(t for t, _ in ends), bool(result is not None and result.record.metrics.success)
+    return (start, start_s, min(t for t, _ in ends), bool(result is not None and result.record.metrics.success),
+            bool(result is not None and result.record.reason == "complete"))
 
 
 def read_episode(bag_dir: Path, views: tuple[str, ...] = VIEWS) -> Episode:
@@ -328,7 +344,7 @@ def read_episode(bag_dir: Path, views: tuple[str, ...] = VIEWS) -> Episode:
 def _episode(name: str, c: _Collector) -> Episode:
     for rows in c.rows.values():
         rows.sort(key=lambda row: row[0])  # by log time (or stamp); stable, so ties keep the file order
-    start, start_s, stop_s, success = _trial(name, c.rows[TRIAL])
+    start, start_s, stop_s, success, complete = _trial(name, c.rows[TRIAL])
     instructions = [(t, text) for t, text in c.rows[INSTRUCTION] if t <= stop_s] or c.rows[INSTRUCTION]
     pose = _stream(c.rows[POSE], 7)
     rotations = quaternion_matrix(pose.values[:, 3:])
@@ -346,4 +362,4 @@ def _episode(name: str, c: _Collector) -> Episode:
                        for t, s in c.rows[SUBGOAL]),
         judge_s=np.array([t for t, _ in judges], dtype=np.float64), judges=tuple(j for _, j in judges),
         perturbations=tuple(p for _, p in c.rows[PERTURBATION]),
-        interventions=tuple(m for _, m in c.rows[INTERVENTION]), dropped=dict(c.dropped))
+        interventions=tuple(m for _, m in c.rows[INTERVENTION]), dropped=dict(c.dropped), complete=complete)

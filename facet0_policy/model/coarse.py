@@ -155,14 +155,22 @@ class CoarsePolicyModel(nn.Module):
         b, v = images.shape[:2]
         return self.image_encoder(images.flatten(0, 1)).view(b, v, -1, self.config.width) + self.view_embedding
 
-    def context(self, batch: Batch) -> Context:
-        """The prefix and the action expert's condition tokens [W_h, E_s(state), sub-goal], encoded once."""
+    def context(self, batch: Batch, wrench: bool = True) -> Context:
+        """The prefix and the action expert's condition tokens [W_h, E_s(state), sub-goal], encoded once.
+
+        ``wrench=False`` leaves W_h out (the others keep their positions): a context that reads no wrench at all, for
+        the vision-and-state critic's h; the policy itself was trained with W_h (where it has one) and acts on that.
+        """
         prefix, valid = self.prefix(batch)
         condition = [self.state_encoder(batch["state"]).unsqueeze(1),
                      (self.subgoal_embedding(batch["subgoal"]) + self.verb_embedding(batch["verb"])).unsqueeze(1)]
-        if self.wrench_encoder is not None:
+        positions = self.condition_position[1:3]
+        if self.wrench_encoder is not None and wrench:
             condition.insert(0, self.wrench_encoder(batch["wrench_history"], batch["wrench_history_mask"]))
-        tokens = torch.cat(condition, 1) + self.condition_position[: len(condition)]
+            positions = self.condition_position[:3]
+        elif self.wrench_encoder is None:
+            positions = self.condition_position[:2]
+        tokens = torch.cat(condition, 1) + positions
         n = tokens.shape[1]
         own = torch.ones(n, n, dtype=torch.bool, device=tokens.device)
         mask = _mask(valid, n, own)

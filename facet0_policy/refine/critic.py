@@ -38,6 +38,8 @@ class CriticConfig:
         width: the trunk's width.
         atoms: atoms of the return distribution (>= 2).
         v_min, v_max: the support's ends (returns beyond them land on the end atoms).
+        input_clip: a proposal's normalised columns are clipped to +- this many standard deviations (a third of a
+            rollout's action rows lay beyond 5: a failing policy's chunks, far from the data's range).
     """
 
     representation_width: int
@@ -47,11 +49,14 @@ class CriticConfig:
     atoms: int = 51
     v_min: float = -5.0
     v_max: float = 15.0
+    input_clip: float = 5.0
 
     def __post_init__(self) -> None:
         if self.atoms < 2 or not self.v_max > self.v_min:
             raise ValueError(f"CriticConfig: atoms = {self.atoms} (>= 2) over [{self.v_min}, {self.v_max}] "
                              "(v_max > v_min)")
+        if not self.input_clip > 0.0:
+            raise ValueError(f"CriticConfig: input_clip = {self.input_clip}, allowed > 0")
         if min(self.representation_width, self.horizon, self.width) < 1:
             raise ValueError(f"CriticConfig: widths and horizon must be positive ({self})")
 
@@ -87,7 +92,8 @@ class ActionWrenchCritic(nn.Module):
 
     def forward(self, representation: Tensor, proposal: Tensor) -> CriticOutput:
         """``representation`` (B, D), ``proposal`` (B, H, 16): the critic's output for each pair."""
-        chunk = proposal[..., : self.config.columns].flatten(1)
+        clip = self.config.input_clip
+        chunk = proposal[..., : self.config.columns].clamp(-clip, clip).flatten(1)
         trunk = self.trunk(torch.cat([self.representation_in(representation), self.proposal_in(chunk)], -1))
         aux = self.aux_head(trunk)
         return CriticOutput(logits=self.return_head(trunk), wrench=aux[:, :6], intensity=torch.sigmoid(aux[:, 6]),
@@ -130,7 +136,7 @@ def distributional_td_loss(critic: ActionWrenchCritic, target: ActionWrenchCriti
                            next_proposal: Tensor, gamma: float) -> Tensor:
     """L_Q: the cross-entropy of Z_psi(h, Y) against the projected r + gamma (1 - d) Z_target(h', Y').
 
-    ``proposal`` is the executed one (the safety-filtered chunk the rollout applied); ``next_proposal`` the policy's
+    ``proposal`` is the one the rollout's policy made at the decision; ``next_proposal`` the policy's
     proposal at the successor. ``done`` (B,) bool removes the bootstrap at terminal transitions.
     """
     with torch.no_grad():

@@ -75,4 +75,4 @@ def label_episode(episode: Episode, timeline: Timeline, reward: RewardConfig, cr
     trace = judge_trace(episode)
     return EpisodeLabels(rewards=step_rewards(trace, reward, ticks), intensity=intensity,
                          in_contact=intensity >= credit.contact_threshold, intervened=intervened,
-                         terminal=bool(episode.success), progress=chain_progress(trace, ticks))
+                         terminal=episode.complete, progress=chain_progress(trace, ticks))

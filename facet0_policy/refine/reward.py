@@ -96,10 +96,10 @@ class JudgeTrace:
 def step_rewards(trace: JudgeTrace, config: RewardConfig, tick_times_s: np.ndarray | None = None) -> np.ndarray:
     """r_t: (T,) float, on the verdicts' own steps, or on the ticks ``tick_times_s`` (increasing, s).
 
-    On ticks, a verdict counts at the first tick at or after it (past the last tick: at the last, where the
-    chain's final completion falls as the trial stops): a tick earns every completion since the tick before it,
-    and loses alpha times the worst excess force among them, so the reward does not grow with the judge's
-    publication rate.
+    On ticks, r_t is what follows the decision at tick t: a verdict counts at the last tick before it (before the
+    first tick: at the first; past the last tick: at the last, where the chain's final completion falls as the
+    trial stops), so a tick earns every completion up to the next tick, and loses alpha times the worst excess
+    force among them, and the reward does not grow with the judge's publication rate.
     """
     omega = trace.completions()
     budgets = np.array([config.budget(trace.verbs[i]) if i < len(trace.verbs) else np.inf
@@ -110,22 +110,25 @@ def step_rewards(trace: JudgeTrace, config: RewardConfig, tick_times_s: np.ndarr
     if tick_times_s is None:
         return progress - config.alpha * excess
     ticks = np.asarray(tick_times_s, float)
-    slot = tick_slots(trace, ticks)
+    slot = tick_slots(trace, ticks, caused=True)
     earned, worst = np.zeros(len(ticks)), np.zeros(len(ticks))
     np.add.at(earned, slot, progress)
     np.maximum.at(worst, slot, excess)
     return earned - config.alpha * worst
 
 
-def tick_slots(trace: JudgeTrace, tick_times_s: np.ndarray) -> np.ndarray:
-    """(steps,) the tick each verdict counts at: the first at or after it (past the last tick: the last)."""
+def tick_slots(trace: JudgeTrace, tick_times_s: np.ndarray, caused: bool = False) -> np.ndarray:
+    """(steps,) the tick each verdict counts at: the first at or after it, where the state shows it; ``caused``: the
+    last before it, whose decision led to it (a verdict in (t, t + 1] is the outcome of tick t's). Clipped to the
+    ticks."""
     ticks = np.asarray(tick_times_s, float)
-    return np.minimum(np.searchsorted(ticks, trace.time_s, side="left"), len(ticks) - 1)
+    after = np.searchsorted(ticks, trace.time_s, side="left")
+    return np.clip(after - 1 if caused else after, 0, len(ticks) - 1)
 
 
 def chain_progress(trace: JudgeTrace, tick_times_s: np.ndarray) -> np.ndarray:
-    """(T,) the share of the sub-goal chain complete at each tick, in [0, 1] (verdicts counted as step_rewards
-    counts them)."""
+    """(T,) the share of the sub-goal chain complete at each tick, in [0, 1] (a completion from the first tick at or
+    after it: one tick after step_rewards pays it, to the decision that led to it)."""
     done = np.zeros(len(tick_times_s))
     np.add.at(done, tick_slots(trace, tick_times_s), trace.completions().astype(float))
     return np.cumsum(done) / max(len(trace.verbs), 1)

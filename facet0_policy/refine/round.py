@@ -34,7 +34,7 @@ from facet0_policy.refine.credit import CreditConfig
 from facet0_policy.refine.reward import RewardConfig
 from facet0_policy.refine.transitions import Transitions, build_transitions
 from facet0_policy.refine.update import UpdateConfig, decision_scores, sample_labels
-from facet0_policy.refine.value import CriticTrainConfig, applied_q, load_critic, save_critic, train_critic, values
+from facet0_policy.refine.value import CriticTrainConfig, load_critic, proposed_q, save_critic, train_critic, values
 from facet0_policy.train.config import TrainConfig
 from facet0_policy.train.data import SampleLabels
 
@@ -100,7 +100,8 @@ def refine_round(round_dir: Path, rollouts: Sequence[Path], start: Path, configs
     transitions_path = round_dir / "transitions.npz"
     if not transitions_path.is_file():
         built = build_transitions(dataset, checkpoint, configs.reward, configs.credit, configs.critic.stride,
-                                  configs.critic.proposals, progress=_bar(progress, "encode"))
+                                  configs.critic.proposals, progress=_bar(progress, "encode"),
+                                  read_wrench=configs.critic.read_wrench)
         built.save(transitions_path)
     transitions = Transitions.load(transitions_path)
     summary["transitions"] = describe_transitions(transitions)
@@ -111,7 +112,7 @@ def refine_round(round_dir: Path, rollouts: Sequence[Path], start: Path, configs
         _write_log(critic_dir / "critic_log.csv", log)
     critic = load_critic(critic_dir)
     value = values(critic, transitions)
-    summary["critic"] = describe_critic(transitions, value, applied_q(critic, transitions))
+    summary["critic"] = describe_critic(transitions, value, proposed_q(critic, transitions))
     labels_path = round_dir / "labels.npz"
     scores = decision_scores(transitions, value, configs.credit.credit_horizon, configs.critic.stride)
     if not labels_path.is_file():

@@ -1,5 +1,11 @@
-"""A rollout dataset as the critic's transitions: each decision tick's representation h^c, the proposal the rollout
-applied, the policy's own proposals there, and the labels of the tick (``label_episode``).
+"""A rollout dataset as the critic's transitions: each decision tick's representation h^c, the proposal the rollout's
+coarse policy made for it (as the bag recorded it on ``/policy/coarse_chunk``), the policy's own proposals there,
+and the labels of the tick (``label_episode``).
+
+The critic ranks proposals (the paper's Q(h, Y), Y the chunk and the wrench it is expected to cause), so it trains
+on the proposal itself, not on the dataset's target: that holds the measured wrench over the next 50 ticks and the
+targets applied over them, later decisions and the supervisor's takeovers among them, while a transition spans a
+few ticks. A decision before the bag's first chunk takes the policy's own proposal (``proposal_recorded`` False).
 
 Decisions are every ``stride``-th accepted tick of an episode's timeline; a transition runs from one decision to the
 next and earns the step rewards of the ticks between them. Encoding runs the frozen coarse model once per decision
@@ -16,9 +22,11 @@ import torch
 from torch.utils.data import DataLoader, Subset
 
 from facet0_policy.checkpoint import Checkpoint
-from facet0_policy.data.bag import read_episode
+from facet0_policy.data.bag import Stream, read_chunks, read_episode
 from facet0_policy.data.loader import SampleDataset
 from facet0_policy.data.store import Manifest
+from facet0_policy.data.transforms import relative_chunk
+from facet0_policy.interface import advance_chunk, elapsed_rows
 from facet0_policy.model.coarse import CoarsePolicyModel
 from facet0_policy.model.config import ACTION_WIDTH, CoarseModelConfig
 from facet0_policy.model.flow import euler_integrate
@@ -60,9 +68,10 @@ class Transitions(NpzRecord):
     episode: np.ndarray  # (N,) index into episode_ids
     tick: np.ndarray  # (N,) the tick on the episode's timeline
     representation: np.ndarray  # (N, D) h^c
-    executed: np.ndarray  # (N, H, 16) the applied chunk (the dataset's target), normalised relative
+    proposed: np.ndarray  # (N, H, 16) the proposal the rollout's policy made (recorded), normalised relative
+    proposal_recorded: np.ndarray  # (N,) bool, ``proposed`` is the bag's (False: the policy's own, re-generated)
     proposals: np.ndarray  # (N, K, H, 16) the policy's own proposals at the tick
-    next_wrench: np.ndarray  # (N, 6) the measured wrench of the next row, normalised (0 where not valid)
+    next_wrench: np.ndarray  # (N, 6) the wrench measured one row after the decision, normalised (0 where not valid)
     next_wrench_valid: np.ndarray  # (N,) bool
     reward: np.ndarray  # (N,) the rewards of the ticks up to the next decision
     intensity: np.ndarray  # (N,) c_t
@@ -106,8 +115,9 @@ def coarse_model(checkpoint: Checkpoint) -> CoarsePolicyModel:
 
 @torch.no_grad()
 def encode(model: CoarsePolicyModel, batch: dict[str, torch.Tensor], proposals: int, noise_scale: float,
-           generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """(h^c (B, D), the policy's proposals (B, K, H, 16)) of a batch of model inputs, from one encoding each."""
+           generator: torch.Generator, read_wrench: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """(h^c (B, D), the policy's proposals (B, K, H, 16)) of a batch of model inputs, from one encoding each;
+    ``read_wrench=False``: h from a context without the wrench-history token (the proposals from the policy's own)."""
     context = model.context(batch)
     b, width = batch["state"].shape[0], model.chunk_width
     many = context.repeat(proposals)
@@ -115,12 +125,14 @@ def encode(model: CoarsePolicyModel, batch: dict[str, torch.Tensor], proposals: 
     flow = euler_integrate(lambda x, tau: model.velocity(x, tau, many), noise, model.config.flow_steps)
     if width < 16:
         flow = torch.cat([flow, torch.zeros(*flow.shape[:2], 16 - width)], -1)
-    return model.representation(context), flow.view(b, proposals, *flow.shape[1:])
+    h = model.representation(context if read_wrench else model.context(batch, wrench=False))
+    return h, flow.view(b, proposals, *flow.shape[1:])
 
 
 def build_transitions(dataset: Path, checkpoint: Checkpoint, reward: RewardConfig, credit: CreditConfig,
                       stride: int = 1, proposals: int = 1, batch_size: int = 32, seed: int = 0,
-                      progress: Callable[[Iterable], Iterable] | None = None) -> Transitions:
+                      progress: Callable[[Iterable], Iterable] | None = None, read_wrench: bool = True
+                      ) -> Transitions:
     """The transitions of every built episode of ``dataset`` (all splits) under the coarse policy of ``checkpoint``.
 
     Args:
@@ -133,6 +145,7 @@ def build_transitions(dataset: Path, checkpoint: Checkpoint, reward: RewardConfi
         batch_size: decisions per forward pass.
         seed: of the proposals' noise.
         progress: wraps the iteration over batches (e.g. tqdm).
+        read_wrench: False: h reads no wrench (the vision-and-state critic's; ``CoarsePolicyModel.context``).
     """
     if stride < 1 or proposals < 1:
         raise ValueError(f"build_transitions: stride = {stride}, proposals = {proposals}, allowed >= 1 each")
@@ -140,31 +153,43 @@ def build_transitions(dataset: Path, checkpoint: Checkpoint, reward: RewardConfi
     config = model.config
     samples = ModelSamples(dataset, "all", config, checkpoint.normalizer, Tokenizer(config.vocabulary),
                            {k: getattr(config, k) for k in _LENGTHS})
-    columns, flat = _label_columns(samples.samples, reward, credit, stride)
+
+    def normalised(raw: dict, chunk: np.ndarray) -> np.ndarray:
+        relative = relative_chunk(raw["state"], chunk, config.chunk_rotation)
+        return checkpoint.normalizer.normalize("relative_chunk", relative, raw.get("verb")).astype(np.float32)
+
+    columns, flat, recorded = _label_columns(samples.samples, reward, credit, stride, normalised)
     loader = DataLoader(Subset(samples, flat.tolist()), batch_size)
     generator = torch.Generator().manual_seed(seed)
     noise_scale = 1.0 if proposals > 1 else config.inference_noise
-    parts: dict[str, list[np.ndarray]] = {"representation": [], "executed": [], "proposals": [], "next_wrench": [],
+    parts: dict[str, list[np.ndarray]] = {"representation": [], "proposals": [], "next_wrench": [],
                                           "next_wrench_valid": []}
     for batch in progress(loader) if progress else loader:
-        h, own = encode(model, batch, proposals, noise_scale, generator)
+        h, own = encode(model, batch, proposals, noise_scale, generator, read_wrench)
         valid = batch["wrench_mask"][:, 0]
-        for key, value in (("representation", h), ("executed", batch["target"]), ("proposals", own),
+        for key, value in (("representation", h), ("proposals", own),
                            ("next_wrench", batch["target"][:, 0, ACTION_WIDTH:] * valid[:, None]),
                            ("next_wrench_valid", valid)):
             parts[key].append(value.numpy())
     encoded = {k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
-    return Transitions(**columns, **encoded)
+    proposed = np.where(recorded["proposal_recorded"][:, None, None], recorded["proposed"],
+                        encoded["proposals"][:, 0] if len(flat) else recorded["proposed"])
+    return Transitions(**columns, **encoded, proposed=proposed.astype(np.float32),
+                       proposal_recorded=recorded["proposal_recorded"])
 
 
-def _label_columns(samples: SampleDataset, reward: RewardConfig, credit: CreditConfig, stride: int
-                   ) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """The label columns of every decision and the decisions' flat sample indices in ``samples``."""
+def _label_columns(samples: SampleDataset, reward: RewardConfig, credit: CreditConfig, stride: int,
+                   normalised: Callable[[dict, np.ndarray], np.ndarray]
+                   ) -> tuple[dict[str, np.ndarray], np.ndarray, dict[str, np.ndarray]]:
+    """The label columns of every decision, the decisions' flat sample indices in ``samples``, and the proposal each
+    decision's bag recorded (``normalised``: a raw sample and an absolute (H, 13) chunk -> the model's (H, 16))."""
     rows: dict[str, list[np.ndarray]] = {}
     flat, start, offset = [], 0, 0
+    proposed, recorded = [], []
     paths = {e["id"]: e["path"] for e in Manifest.load(samples.root).built()}
     for index, stored in enumerate(samples.episodes):
-        labels = label_episode(read_episode(Path(paths[stored.id]), ()), stored.timeline, reward, credit)
+        bag = Path(paths[stored.id])
+        labels = label_episode(read_episode(bag, ()), stored.timeline, reward, credit)
         accepted = stored.timeline.accepted
         decisions = decision_rows(labels, accepted, stride)
         count = len(decisions["tick"])
@@ -172,8 +197,28 @@ def _label_columns(samples: SampleDataset, reward: RewardConfig, credit: CreditC
         decisions["next_row"] = np.where(np.arange(count) < count - 1, offset + np.arange(count) + 1, -1)
         for key, value in decisions.items():
             rows.setdefault(key, []).append(value)
-        flat.append(start + np.arange(0, len(accepted), stride))
+        indices = start + np.arange(0, len(accepted), stride)
+        chunks = read_chunks(bag)
+        for sample_index, tick in zip(indices, decisions["tick"]):
+            chunk = recorded_proposal(chunks, float(stored.timeline.tick_time(int(tick))))
+            recorded.append(chunk is not None)
+            proposed.append(normalised(samples.sample(int(sample_index)), chunk) if chunk is not None else None)
+        flat.append(indices)
         start, offset = start + len(accepted), offset + count
     columns = {k: np.concatenate(v) for k, v in rows.items()}
     columns["episode_ids"] = np.array([e.id for e in samples.episodes])
-    return columns, np.concatenate(flat) if flat else np.zeros(0, np.int64)
+    shape = next((p.shape for p in proposed if p is not None), (samples.config.horizon, 16))
+    stacked = np.stack([p if p is not None else np.zeros(shape, np.float32) for p in proposed]) if proposed else (
+        np.zeros((0, *shape), np.float32))
+    return (columns, np.concatenate(flat) if flat else np.zeros(0, np.int64),
+            {"proposed": stacked, "proposal_recorded": np.array(recorded, bool)})
+
+
+def recorded_proposal(chunks: Stream, time_s: float) -> np.ndarray | None:
+    """(H, 13) the latest chunk of ``chunks`` decided for an observation at or before ``time_s``, its rows elapsed by
+    then dropped (the last repeated); None before the first."""
+    index = int(np.searchsorted(chunks.stamps_s, time_s + 1e-6, side="right")) - 1
+    if index < 0:
+        return None
+    chunk = chunks.values[index]
+    return advance_chunk(chunk, min(elapsed_rows(float(chunks.stamps_s[index]), time_s), len(chunk) - 1))

@@ -3,8 +3,9 @@
 The critic's loss is the distributional TD term against a Polyak-averaged target critic plus its four auxiliary
 heads (``params/refine/critic.yaml`` weights them): the next row's measured wrench, the contact intensity c_t,
 the chain's progress and the success ranking (does the sub-goal in force complete later). The TD term reads
-the applied proposal of each transition (the rollout's executed chunk, safety-filtered) and, at the successor,
-one of the policy's own proposals there.
+the proposal the rollout's policy made at each decision (recorded in its bag) and, at the successor, one of the
+policy's own proposals there. The vision-and-state critic (``read_wrench: false``) reads h without the wrench
+history and neither the proposal's wrench columns nor the two wrench-made auxiliary targets (the wrench, c_t).
 """
 from __future__ import annotations
 
@@ -79,7 +80,7 @@ class CriticTrainConfig:
 
 def tensors(transitions: Transitions) -> dict[str, torch.Tensor]:
     """The transitions' columns the critic reads, as tensors (what :func:`critic_loss` indexes)."""
-    names = ("representation", "executed", "proposals", "next_wrench", "next_wrench_valid", "reward", "intensity",
+    names = ("representation", "proposed", "proposals", "next_wrench", "next_wrench_valid", "reward", "intensity",
              "progress", "subgoal_reached", "done", "next_row")
     return {n: torch.from_numpy(np.ascontiguousarray(getattr(transitions, n))) for n in names}
 
@@ -89,8 +90,8 @@ def critic_loss(critic: ActionWrenchCritic, target: ActionWrenchCritic, data: di
                 ) -> tuple[torch.Tensor, dict[str, float]]:
     """The TD term on the rows with a target (a successor, or terminal) plus ``aux_weight`` times the auxiliary
     losses on all of ``rows``; and the parts as floats."""
-    h, executed = data["representation"][rows].float(), data["executed"][rows].float()
-    output = critic(h, executed)
+    h, proposed = data["representation"][rows].float(), data["proposed"][rows].float()
+    output = critic(h, proposed)
     reached = data["subgoal_reached"][rows].float()
     valid = data["next_wrench_valid"][rows].float()
     wrench = ((output.wrench - data["next_wrench"][rows].float()).pow(2).mean(-1) * valid).sum() / valid.sum().clamp(
@@ -98,6 +99,8 @@ def critic_loss(critic: ActionWrenchCritic, target: ActionWrenchCritic, data: di
     aux = {"wrench": wrench, "intensity": F.mse_loss(output.intensity, data["intensity"][rows].float()),
            "progress": F.mse_loss(output.progress, data["progress"][rows].float()),
            "success": F.binary_cross_entropy_with_logits(output.success_logit, reached)}
+    if not critic.config.read_wrench:  # the vision-and-state baseline learns nothing of the wrench (c_t is made of it)
+        del aux["wrench"], aux["intensity"]
     successor, done = data["next_row"][rows], data["done"][rows]
     trained = (successor >= 0) | done
     parts = {k: float(v.detach()) for k, v in aux.items()}
@@ -108,7 +111,7 @@ def critic_loss(critic: ActionWrenchCritic, target: ActionWrenchCritic, data: di
         k = data["proposals"].shape[1]
         choice = torch.randint(0, k, (len(picked),), generator=generator)
         td = distributional_td_loss(critic, target, data["representation"][picked].float(),
-                                    data["executed"][picked].float(), data["reward"][picked].float(),
+                                    data["proposed"][picked].float(), data["reward"][picked].float(),
                                     data["done"][picked], data["representation"][after].float(),
                                     data["proposals"][after, choice].float(), gamma)
         parts["td"] = float(td.detach())
@@ -124,7 +127,7 @@ def train_critic(transitions: Transitions, config: CriticTrainConfig,
     torch.manual_seed(config.seed)
     data = tensors(transitions)
     critic = ActionWrenchCritic(config.critic_config(transitions.representation.shape[1],
-                                                     transitions.executed.shape[1]))
+                                                     transitions.proposed.shape[1]))
     target = copy.deepcopy(critic).requires_grad_(False)
     optimiser = torch.optim.Adam(critic.parameters(), lr=config.lr)
     generator = torch.Generator().manual_seed(config.seed)
@@ -158,10 +161,10 @@ def values(critic: ActionWrenchCritic, transitions: Transitions, batch_size: int
 
 
 @torch.no_grad()
-def applied_q(critic: ActionWrenchCritic, transitions: Transitions, batch_size: int = 512) -> np.ndarray:
-    """Q(h_t, Y_t) of every transition's applied proposal."""
+def proposed_q(critic: ActionWrenchCritic, transitions: Transitions, batch_size: int = 512) -> np.ndarray:
+    """Q(h_t, Y_t) of every transition's proposal (the one its rollout made)."""
     data = tensors(transitions)
-    out = [critic.q(data["representation"][i:i + batch_size].float(), data["executed"][i:i + batch_size].float())
+    out = [critic.q(data["representation"][i:i + batch_size].float(), data["proposed"][i:i + batch_size].float())
            for i in range(0, len(transitions), batch_size)]
     return torch.cat(out).numpy() if out else np.zeros(0)
 

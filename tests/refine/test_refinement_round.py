@@ -1,6 +1,6 @@
 """Value-guided refinement end to end on synthetic bags: classifier-free guidance (s = 0 is the unguided policy
-exactly), the tag in the instruction, the vocabulary grown by the fine-tune, the critic's TD target on the applied
-chunk, the labels per tick, and a whole round (dataset, transitions, critic, labels, update) that resumes."""
+exactly), the tag in the instruction, the vocabulary grown by the fine-tune, the critic's TD term on the recorded
+proposal, the labels per tick, and a whole round (dataset, transitions, critic, labels, update) that resumes."""
 from __future__ import annotations
 
 import dataclasses
@@ -13,15 +13,17 @@ import torch
 from tiny_policy import tiny_dataset, train_tiny
 
 from facet0_policy.checkpoint import load_checkpoint
+from facet0_policy.data.loader import SampleDataset
 from facet0_policy.data.store import Manifest
-from facet0_policy.interface import BackendConfig, make_backend
+from facet0_policy.data.transforms import absolute_chunk
+from facet0_policy.interface import BackendConfig, elapsed_rows, make_backend
 from facet0_policy.model.coarse import Guidance
 from facet0_policy.model.flow import masked_mse
 from facet0_policy.model.vocab import POSITIVE_TAG, Tokenizer, guided_vocabulary, tagged, task_vocabulary
-from facet0_policy.refine.critic import ActionWrenchCritic
+from facet0_policy.refine.critic import ActionWrenchCritic, CriticConfig
 from facet0_policy.refine.labels import EpisodeLabels
 from facet0_policy.refine.round import VARIANTS, RefineConfigs, refine_round, update_train_config
-from facet0_policy.refine.transitions import Transitions, coarse_model, decision_rows
+from facet0_policy.refine.transitions import Transitions, build_transitions, coarse_model, decision_rows, encode
 from facet0_policy.refine.update import UpdateConfig, sample_labels
 from facet0_policy.refine.value import CriticTrainConfig, critic_loss, tensors
 from facet0_policy.train.data import SampleLabels
@@ -35,7 +37,7 @@ REFINE_PARAMS = params_dir() / "refine"
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("refine")
-    dataset = tiny_dataset(root)
+    dataset = tiny_dataset(root, coarse_chunks=True)
     return {"root": root, "bags": root / "bags", "dataset": dataset,
             "coarse": train_tiny(dataset, root / "coarse", "coarse", steps=3)}
 
@@ -76,6 +78,31 @@ def test_guidance_at_s_zero_is_the_unguided_policy_exactly_and_s_one_the_tagged_
     assert torch.equal(sample(Guidance(tagged_ids, 0.0)), unguided)
     assert torch.allclose(sample(Guidance(tagged_ids, 1.0)), sample(None, tagged_ids), atol=1e-5)
     assert not torch.allclose(sample(Guidance(tagged_ids, 2.0)), unguided, atol=1e-4)
+
+
+def test_the_vision_critics_outputs_do_not_move_when_the_wrench_history_changes(tiny) -> None:
+    model = coarse_model(load_checkpoint(tiny["coarse"]))
+    assert model.wrench_encoder is not None  # the joint model reads the wrench history: h does unless told not to
+    batch = _model_batch(model, Tokenizer(model.config.vocabulary))
+    other = {**batch, "wrench_history": batch["wrench_history"] + 3.0}
+    proposal = torch.randn(1, model.config.horizon, 16, generator=torch.Generator().manual_seed(1))
+    joint, vision = (ActionWrenchCritic(CriticConfig(model.config.width, model.config.horizon, read_wrench=r))
+                     for r in (True, False))
+
+    def outputs(critic: ActionWrenchCritic, inputs: dict, read_wrench: bool) -> torch.Tensor:
+        h, _ = encode(model, inputs, 1, 0.0, torch.Generator().manual_seed(0), read_wrench)
+        out = critic(h, proposal)
+        return torch.cat([out.logits, out.wrench, out.intensity[:, None], out.progress[:, None],
+                          out.success_logit[:, None]], -1)
+
+    with torch.no_grad():
+        assert torch.equal(outputs(vision, batch, False), outputs(vision, other, False))
+        assert not torch.allclose(outputs(joint, batch, True), outputs(joint, other, True))
+    transitions = _transitions()
+    data = tensors(dataclasses.replace(transitions, representation=np.eye(4, model.config.width, dtype=np.float32)))
+    vision_small = ActionWrenchCritic(CriticConfig(model.config.width, 2, read_wrench=False, width=8, atoms=5))
+    _, parts = critic_loss(vision_small, vision_small, data, torch.arange(4), 0.9, 1.0, torch.Generator())
+    assert "wrench" not in parts and "intensity" not in parts and {"progress", "success", "td"} <= set(parts)
 
 
 def test_the_tag_survives_a_long_instruction_and_the_guided_vocabulary_keeps_every_id() -> None:
@@ -122,7 +149,8 @@ def _transitions(rows: int = 4) -> Transitions:
     z = np.zeros
     return Transitions(
         episode=z(rows, np.int64), tick=np.arange(rows) * 2, representation=np.eye(rows, 4, dtype=np.float32),
-        executed=np.random.default_rng(0).normal(size=(rows, 2, 16)).astype(np.float32),
+        proposed=np.random.default_rng(0).normal(size=(rows, 2, 16)).astype(np.float32),
+        proposal_recorded=np.ones(rows, bool),
         proposals=z((rows, 1, 2, 16), np.float32), next_wrench=z((rows, 6), np.float32),
         next_wrench_valid=np.ones(rows, bool), reward=np.arange(rows, dtype=float), intensity=np.linspace(0, 1, rows),
         in_contact=np.array([False, False, True, True][:rows]), intervened=z(rows, bool), progress=z(rows),
@@ -130,7 +158,7 @@ def _transitions(rows: int = 4) -> Transitions:
         done=np.array([False, False, False, True][:rows]), episode_ids=np.array(["e0"]))
 
 
-def test_the_critics_td_term_reads_the_applied_chunk_not_the_policys_proposal_at_the_same_tick() -> None:
+def test_the_critics_td_term_reads_the_recorded_proposal_not_a_regenerated_one_at_the_same_tick() -> None:
     transitions = _transitions()
     config = CriticTrainConfig(width=8, atoms=5, v_min=0.0, v_max=4.0)
     torch.manual_seed(0)
@@ -142,8 +170,31 @@ def test_the_critics_td_term_reads_the_applied_chunk_not_the_policys_proposal_at
 
     base = td(transitions)
     own = dataclasses.replace(transitions, proposals=transitions.proposals + 5.0)
-    applied = dataclasses.replace(transitions, executed=transitions.executed + 5.0)
-    assert td(own) == base and td(applied) != base
+    recorded = dataclasses.replace(transitions, proposed=transitions.proposed + 1.0)
+    assert td(own) == base and td(recorded) != base
+
+
+def test_a_transitions_proposal_is_the_recorded_chunk_with_its_predicted_wrench_not_a_wrench_measured_later(
+        tiny) -> None:
+    checkpoint = load_checkpoint(tiny["coarse"])
+    configs = _tiny_configs()
+    transitions = build_transitions(tiny["dataset"], checkpoint, configs.reward, configs.credit, stride=2)
+    recorded = transitions.proposal_recorded
+    assert recorded.any() and not recorded.all()  # the synthetic chunks start at 0.5 s: earlier decisions regenerate
+    samples = SampleDataset(tiny["dataset"], "all", images=False)
+    starts = np.cumsum([0] + [len(e.timeline.accepted) for e in samples.episodes])
+    for row in np.flatnonzero(recorded)[:12]:
+        episode = samples.episodes[transitions.episode[row]]
+        tick = int(transitions.tick[row])
+        index = starts[transitions.episode[row]] + int(np.flatnonzero(episode.timeline.accepted == tick)[0])
+        raw = samples.sample(int(index))
+        chunk = absolute_chunk(raw["state"], checkpoint.normalizer.denormalize("relative_chunk",
+                                                                               transitions.proposed[row]))
+        stamp = -chunk[0, 9] - 100.0  # the chunk's predicted fz names its stamp
+        time_s = float(episode.timeline.tick_time(tick))
+        assert stamp <= time_s + 1e-6 and time_s - stamp < 0.1 + 1e-6  # the latest chunk decided by the tick
+        np.testing.assert_allclose(chunk[0, 0], stamp + elapsed_rows(stamp, time_s) / 15.0, atol=1e-5)  # advanced
+        assert abs(chunk[0, 9] - raw["target"][0, 9]) > 50.0  # not the measured wrench (fz -1 N)
 
 
 def test_each_tick_takes_its_decisions_label_and_awr_weights_stay_bounded() -> None:

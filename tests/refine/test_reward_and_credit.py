@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from facet0_policy.refine.credit import CreditConfig, contact_intensity, credit_scores, positive_labels
-from facet0_policy.refine.reward import JudgeTrace, RewardConfig, step_rewards
+from facet0_policy.refine.reward import JudgeTrace, RewardConfig, chain_progress, step_rewards
 from facet0_sim.tasks import TASKS
 
 REPO = Path(__file__).resolve().parents[2]
@@ -42,6 +42,33 @@ def test_forcing_a_completion_earns_less_than_completing_cleanly() -> None:
     clean = trace([0, 0, 1], [0, 1, 0], wrench=[0.4, 0.8, 0.0])
     forced = trace([0, 0, 1], [0, 1, 0], wrench=[1.4, 1.8, 0.0])
     assert step_rewards(forced, CONFIG).sum() < step_rewards(clean, CONFIG).sum() - 2.0
+
+
+def test_on_ticks_a_completion_pays_the_decision_before_it_and_shows_in_the_progress_of_the_tick_after() -> None:
+    t = trace([0, 0, 0, 1], [0, 0, 1, 0], dt=0.1)  # pick completes at 0.2 s
+    ticks = np.array([0.0, 1 / 15, 2 / 15, 3 / 15, 4 / 15])  # 0.2 s lies in (2/15, 3/15]
+    assert np.flatnonzero(step_rewards(t, CONFIG, ticks)).tolist() == [2]  # tick 2's decision led to it
+    assert chain_progress(t, ticks).tolist() == [0.0, 0.0, 0.0, 0.5, 0.5]  # complete from tick 3 on
+    early = trace([0, 1], [1, 0], dt=0.1)  # before the first tick, and past the last: clipped to the ends
+    assert np.flatnonzero(step_rewards(early, CONFIG, np.array([0.05, 0.06]))).tolist() == [0]
+
+
+@pytest.mark.parametrize("success, reason, terminal", [(True, "complete", True), (False, "complete", True),
+                                                       (False, "timeout", False)])
+def test_an_episode_is_terminal_when_its_chain_completes_with_a_violation_or_not(tmp_path, success, reason,
+                                                                                 terminal) -> None:
+    from synthetic_bags import BagSpec, write_bag  # noqa: PLC0415 (the bag writer: only this test)
+
+    from facet0_policy.data.bag import read_episode  # noqa: PLC0415
+    from facet0_policy.data.config import SampleConfig  # noqa: PLC0415
+    from facet0_policy.data.sampling import cut_episode  # noqa: PLC0415
+    from facet0_policy.refine.labels import label_episode  # noqa: PLC0415
+
+    episode = read_episode(write_bag(tmp_path / "bag", BagSpec(success=success, reason=reason)))
+    assert (episode.success, episode.complete) == (success, reason == "complete")
+    config = RewardConfig.load(REPO / "params" / "refine" / "reward.yaml")
+    labels = label_episode(episode, cut_episode(episode, SampleConfig()), config, CreditConfig())
+    assert labels.terminal == terminal  # a violation costs reward; it does not make the end a truncation
 
 
 def test_a_sub_goal_without_a_budget_and_bad_config_values_are_named() -> None:
