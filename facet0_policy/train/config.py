@@ -56,8 +56,9 @@ class TrainConfig:
             not shifted: the model learns to read where the goal is from them and from the task.
         state_noise_probability: the share of training samples that get the offset.
         tag_probability: value refinement only (a run given per-sample labels): the share of a positive frame's
-            draws that carry the positive tag in its instruction (the guided branch); its other draws and every
-            other frame train the unguided branch, so that branch sees the whole data distribution.
+            draws that carry the positive tag in its instruction (the guided branch); its other draws, weighted by
+            1 / (1 - tag_probability), and every other frame train the unguided branch, so that branch sees the
+            whole data distribution at the data's own weights (1: the unguided branch sees no positive frame).
         target_clip: a target row whose normalised action (or wrench) columns reach beyond this many standard
             deviations does not train them (its mask is cleared); 0: none. Rollouts, unlike demonstrations,
             hold rows far off the statistics the model was fitted on (a target pressed into contact, a handover).

@@ -118,6 +118,8 @@ class ModelSamples(Dataset):
             positive, weight = self.labels.at(episode.id, tick)
             if positive and float(torch.rand(())) < self.tag_probability:
                 sample["instruction"] = tagged(sample["instruction"])
+            elif positive and self.tag_probability < 1.0:  # the unguided branch sees a positive at its full weight
+                weight = weight / (1.0 - self.tag_probability)
         features = sample_features(self.config, self.normalizer, self.tokenizer, sample, **self.lengths)
         if self.target_clip > 0:
             clip_rows(features, self.target_clip)

@@ -137,6 +137,15 @@ def test_the_fine_tune_grows_the_vocabulary_by_the_tag_and_keeps_every_trained_r
     assert sample["weight"].item() == 2.0 and POSITIVE_TAG in Tokenizer(trainer.model_config.vocabulary).decode(
         sample["instruction"].tolist())  # tag_probability 1: a positive frame is always tagged
     refined = trainer.run()
+    half = Trainer(update_train_config(start, {**config.train, "tag_probability": 0.5}), dataset, tmp_path / "half",
+                   init=start, progress=False, labels=labels).train_set
+    torch.manual_seed(0)
+    draws = [half[0] for _ in range(200)]
+    tags = np.array([POSITIVE_TAG in Tokenizer(trainer.model_config.vocabulary).decode(d["instruction"].tolist())
+                     for d in draws])
+    weights = np.array([d["weight"].item() for d in draws])
+    assert 0.35 < tags.mean() < 0.65 and np.all(weights[tags] == 2.0) and np.all(weights[~tags] == 4.0)
+    # the untagged draws, half of them at twice the weight, give the unguided branch the frame at its own weight
     backend = make_backend("flow", BackendConfig(checkpoint=str(refined), guidance_scale=2.0))
     assert backend.guidance_scale == 2.0
     with pytest.raises(ValueError, match="positive tag"):
