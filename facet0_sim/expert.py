@@ -51,8 +51,9 @@ class ExpertConfig:
     Args:
         approach_height: m, the pre-grasp pose is this far above the grasp pose.
         pick_capture: m; a TCP below the pre-grasp height and off the grasp's axis by less than a funnel that narrows
-            from this at the pre-grasp height to twice ``position_tolerance`` at the grasp heads straight for the
-            grasp; from outside it, the pick goes back to the pre-grasp pose first.
+            from this at the pre-grasp height ...
+        pick_capture_grasp: m, ... to this at the grasp heads straight for the grasp; from outside it, the pick
+            goes back to the pre-grasp pose first (the open fingers clear the grip tab by far more).
         lift_height: m, a picked part is lifted this far above where it is grasped.
         transport_clearance: m, the part's bottom edge is this far above the slot entrance while held.
         hold_offset: m, the hold ends over where the slot would be on the nominal chassis, up to this far off
@@ -99,7 +100,8 @@ class ExpertConfig:
     """
 
     approach_height: float = 0.05
-    pick_capture: float = 0.01
+    pick_capture: float = 0.012
+    pick_capture_grasp: float = 0.005
     lift_height: float = 0.04
     transport_clearance: float = 0.04
     hold_offset: float = 0.004
@@ -132,6 +134,7 @@ class ExpertConfig:
 
     def __post_init__(self) -> None:
         for name, low, high in (("approach_height", 0.005, 0.2), ("pick_capture", 0.0, 0.05),
+                                ("pick_capture_grasp", 0.0, 0.05),
                                 ("lift_height", 0.005, 0.2),
                                 ("transport_clearance", 0.005, 0.1), ("hold_offset", 0.0, 0.02),
                                 ("hold_yaw_offset", 0.0, 0.3), ("align_clearance", 0.0, 0.005),
@@ -355,10 +358,11 @@ class ScriptedExpert:
         here = obs.tcp_pose
         release = cfg.release_opening  # just past the part, not fully: wide-open fingers would strike a socket's walls
         on_part = self._on_part(obs)  # m the tool has backed off the grip tab, None when clear of it
-        # closed fingers pressing on the part touch it too, and count as holding it: a grip has the tab between them
-        gripping = obs.part_held and obs.gripper_opening > cfg.closed_opening
+        # fingers closed on the tab (closed fully, they press on nothing and may touch it): open to the release first;
+        # fingers open as far (a student's may be opened further) back off, even while they and the hand still touch
+        # the part (it then reads as held: at the release opening, that stopped a student's push for good)
         opening = cfg.closed_opening < obs.gripper_opening < release - 0.05
-        if on_part is not None and on_part < 0.003 and (gripping or opening):
+        if on_part is not None and on_part < 0.003 and opening:
             return [Waypoint(here, release, final=True)]  # open on the tab before backing off, or the part is dragged
         if on_part is not None and obs.gripper_opening >= release - 0.05:
             backed_off = (self._grasp_pose(obs)[0] - here[1][:, 2] * cfg.release_clearance, here[1])
@@ -511,17 +515,16 @@ class ScriptedExpert:
 
     def _in_pick_funnel(self, here: Pose, grasp: Pose) -> bool:
         """The TCP is on its way down to ``grasp``: at most the approach height before it, off its axis by less than
-        the funnel allows at that height (``pick_capture`` at the pre-grasp height, twice the position tolerance at
-        the grasp), oriented within PICK_FUNNEL_ANGLE_SCALE times the angle tolerance. With the axis alone (1.5 mm),
+        the funnel allows at that height (``pick_capture`` at the pre-grasp height, ``pick_capture_grasp`` at the
+        grasp), oriented within PICK_FUNNEL_ANGLE_SCALE times the angle tolerance. With the axis alone (1.5 mm),
         a student 2-3 mm off it on its way down was labelled with a climb back to the pre-grasp pose, 50 mm up: a
         DAgger round taught it to hover 15-40 mm above the part."""
         cfg = self.config
         along, off_axis = _along_and_off(here[0], grasp[0], grasp[1][:, 2])
         if not -cfg.approach_height - cfg.position_tolerance <= along <= cfg.position_tolerance:
             return False
-        at_grasp = 2.0 * cfg.position_tolerance
         height = min(1.0, max(0.0, -along) / cfg.approach_height)
-        allowed = at_grasp + max(0.0, cfg.pick_capture - at_grasp) * height
+        allowed = cfg.pick_capture_grasp + max(0.0, cfg.pick_capture - cfg.pick_capture_grasp) * height
         return (off_axis < allowed
                 and _angle_between(here[1], grasp[1]) < cfg.angle_tolerance * PICK_FUNNEL_ANGLE_SCALE)
 

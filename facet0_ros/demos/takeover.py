@@ -30,6 +30,7 @@ from msg_schemas.wire import Perturbation
 TAKEOVER_COARSE, TAKEOVER_REFINEMENT = "takeover-coarse", "takeover-refinement"
 NO_OFFSET = (0.0,) * 6
 MARK_MARGIN_S = 0.1  # the mark outlasts the window: the last learned chunk runs until the next refinement decision
+DAGGER_SEGMENT_S = 1.0  # s per draw of DecisionMix: ten coarse decisions, one of them drives
 
 
 @dataclass(frozen=True)
@@ -120,24 +121,31 @@ class TakeoverSchedule:
 
 
 class DecisionMix:
-    """DAgger's mixture (``facet0 dagger``): at each coarse decision the expert's plan is executed with probability
-    ``beta``, the learned policy's chunk otherwise; the loop's ``ChunkPerturbation`` too (it offsets and marks
-    nothing: every tick of such an episode is labelled with the expert's plan for its state, whoever drove).
+    """DAgger's mixture (``facet0 dagger``): in each segment of ``segment_s`` the expert's plan is executed with
+    probability ``beta``, the learned policy's chunks otherwise; the loop's ``ChunkPerturbation`` too (it offsets
+    and marks nothing: every tick of such an episode is labelled with the expert's plan for its state, whoever
+    drove).
 
-    The draw is a function of the episode's seed and the decision's index on the coarse grid, so both slots
-    of one decision period agree and a seed replays.
+    The draw is a function of the episode's seed and the segment's index on the coarse grid, so both slots of one
+    decision period agree and a seed replays. Segments, not single decisions: drawn per 0.1 s decision, the two
+    alternated every decision or two, and where they disagreed (a student's hold 5-10 mm from the expert's) the
+    arm never came to rest: 12 of 48 RAM and Disk episodes of a round stalled in a hold, which needs a steady pose.
 
     Args:
-        beta: the expert's share of the decisions, [0, 1].
+        beta: the expert's share of the segments, [0, 1].
         decision_period_s: s between coarse decisions (1 / the coarse node's rate_hz).
+        segment_s: s of one draw, a whole number of decisions (at least one).
     """
 
-    def __init__(self, beta: float, decision_period_s: float) -> None:
+    def __init__(self, beta: float, decision_period_s: float, segment_s: float = DAGGER_SEGMENT_S) -> None:
         if not 0.0 <= beta <= 1.0:
             raise ValueError(f"DecisionMix.beta = {beta}, allowed [0, 1]")
         if not decision_period_s > 0.0:
             raise ValueError(f"DecisionMix.decision_period_s = {decision_period_s} s, expected > 0")
+        if not segment_s > 0.0:
+            raise ValueError(f"DecisionMix.segment_s = {segment_s} s, expected > 0")
         self.beta, self.decision_period_s = beta, decision_period_s
+        self.decisions_per_segment = max(1, round(segment_s / decision_period_s))
         self.marks: list[Perturbation] = []
         self.reset(0)
 
@@ -146,7 +154,8 @@ class DecisionMix:
 
     def learned_drives_at(self, observation: PolicyObservation) -> bool:
         decision = int(np.floor(observation.time_s / self.decision_period_s + 1e-6))
-        return float(np.random.default_rng([self._seed, decision, 0xDA6]).random()) >= self.beta
+        segment = decision // self.decisions_per_segment
+        return float(np.random.default_rng([self._seed, segment, 0xDA6]).random()) >= self.beta
 
     def apply(self, chunk: np.ndarray, now_s: float, subgoal_index: int) -> tuple[np.ndarray, Perturbation | None]:
         return chunk, None

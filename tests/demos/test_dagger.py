@@ -20,7 +20,8 @@ from facet0_ros.expert_labels import plan_labels
 STATE = {"scene_input": "privileged", "views": []}
 
 
-def test_the_mixture_gives_the_expert_a_beta_share_of_decisions_the_same_for_both_slots_and_seeds() -> None:
+def test_the_mixture_gives_the_expert_a_beta_share_of_one_second_segments_the_same_for_both_slots_and_seeds(
+        ) -> None:
     mix = DecisionMix(0.3, 0.1)
     mix.reset(7)
 
@@ -30,6 +31,8 @@ def test_the_mixture_gives_the_expert_a_beta_share_of_decisions_the_same_for_bot
 
     coarse = [mix.learned_drives_at(At(0.1 * k)) for k in range(2000)]
     assert 0.65 < np.mean(coarse) < 0.75  # the student drives 1 - beta of the decisions
+    segments = np.reshape(coarse, (-1, 10))
+    assert np.all(segments == segments[:, :1])  # in whole 1 s segments: ten decisions of one driver
     assert [mix.learned_drives_at(At(0.1 * k + 0.05)) for k in range(2000)] == coarse  # the refinement agrees
     mix.reset(8)
     assert [mix.learned_drives_at(At(0.1 * k)) for k in range(2000)] != coarse
