@@ -51,6 +51,9 @@ class TaskSummary:
     privileged: bool = False  # a learned policy on the privileged /sim/expert_view (the state student)
     ft_fault_rate: float = 0.0  # trials ended by a protective stop on a lost F/T wrench
     ended: tuple[str, ...] = ()  # "seed N: reason" of each trial that did not complete
+    intervention_rate: float = math.nan  # supervised runs: the share of trials in which the supervisor took over
+    recovery_rate: float = math.nan  # supervised runs: the share of detected breaches the policy resolved itself
+    detections: int = 0  # supervised runs: breaches detected, over all trials
 
 
 def add_parser(commands: Any) -> None:
@@ -79,7 +82,8 @@ def add_parser(commands: Any) -> None:
     check.set_defaults(func=run_check)
 
 
-Job = tuple[str, tuple[int, ...], ResolvedPolicy, str]  # task, seeds, policy, fixture params file ("": the task's)
+# task, seeds, policy, fixture params file ("": the task's)[, the supervisor's grace window in s (a supervised run)]
+Job = tuple[str, tuple[int, ...], ResolvedPolicy, str] | tuple[str, tuple[int, ...], ResolvedPolicy, str, float]
 
 
 def _run_trials(job: Job) -> list[dict]:
@@ -88,15 +92,38 @@ def _run_trials(job: Job) -> list[dict]:
     from facet0_ros.cell_loop import CellLoop  # noqa: PLC0415 (the loop loads the sim, mujoco: only when a check runs, not for facet0 --help)
     from facet0_ros.config.cell import CellParams  # noqa: PLC0415 (with the loop)
 
-    task, seeds, policy, fixture = job
+    task, seeds, policy, fixture, *supervised = job
     params = CellParams.load().with_policy(policy)
     if fixture:
         params = dataclasses.replace(params, cell_sim=dataclasses.replace(params.cell_sim, fixture_params_file=fixture))
-    loop = CellLoop(task, params=params)
+    supervisor, backends = None, None
+    if supervised:
+        supervisor, params, backends = _supervised(task, params, policy, supervised[0])
+    loop = CellLoop(task, params=params, backends=backends)
+    loop.perturbation = supervisor
     try:
-        return [_report_dict(loop.run_trial(seed)) for seed in seeds]
+        return [_supervised_report(loop, supervisor, seed) if supervisor else _report_dict(loop.run_trial(seed))
+                for seed in seeds]
     finally:
         loop.close()
+
+
+def _supervised(task: str, params: Any, policy: ResolvedPolicy, grace_s: float) -> tuple[Any, Any, Any]:
+    """(the supervisor, params, backends) of a supervised run: the shipped envelope with a grace window."""
+    from facet0_ros.demos.intervention import InterventionConfig, InterventionSupervisor  # noqa: PLC0415 (the loop)
+    from facet0_ros.demos.takeover import switched_params  # noqa: PLC0415 (as above)
+
+    supervisor = InterventionSupervisor(TASKS.get(task), dataclasses.replace(InterventionConfig.load(),
+                                                                             grace_s=grace_s))
+    return (supervisor, *switched_params(task, params, policy, supervisor))
+
+
+def _supervised_report(loop: Any, supervisor: Any, seed: int) -> dict:
+    """A supervised trial's report with what the supervisor saw: its interventions and every detected breach."""
+    report = _report_dict(loop.run_trial(seed))
+    supervisor.finish(loop.clock_s)
+    return {**report, "supervision": {"interventions": [asdict(m) for m in supervisor.marks],
+                                      "detections": [asdict(d) for d in supervisor.detections]}}
 
 
 def _report_dict(report: Any) -> dict:
@@ -125,7 +152,18 @@ def summarise(task: str, reports: Sequence[dict], policy: ResolvedPolicy | None 
                           for slot in reports[0].get("inference_ms_p50", {})},
         ft_fault_rate=sum(r.get("reason") == "ft_fault" for r in reports) / n,
         ended=tuple(f"seed {r['seed']}: {r['reason']}" for r in reports if r.get("reason", "complete") != "complete"),
-        **(policy.report_fields() if policy else {}))
+        **_supervision(reports), **(policy.report_fields() if policy else {}))
+
+
+def _supervision(reports: Sequence[dict]) -> dict[str, float]:
+    """The intervention and recovery rates of supervised trials (none for unsupervised ones)."""
+    supervised = [r["supervision"] for r in reports if "supervision" in r]
+    if not supervised:
+        return {}
+    detections = [d for s in supervised for d in s["detections"]]
+    return {"intervention_rate": sum(bool(s["interventions"]) for s in supervised) / len(supervised),
+            "recovery_rate": (sum(d["recovered"] for d in detections) / len(detections)) if detections else math.nan,
+            "detections": len(detections)}
 
 
 def format_table(summaries: Iterable[TaskSummary]) -> str:

@@ -60,6 +60,19 @@ def int_in_range(name: str, low: int, high: int) -> Callable[[str], int]:
     return parse
 
 
+def float_in_range(name: str, low: float, high: float) -> Callable[[str], float]:
+    """An argparse ``type`` for a finite number option in [low, high]; the error names the option and the range."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not low <= value <= high:  # NaN fails too
+            raise argparse.ArgumentTypeError(f"{name} = {value} out of range [{low}, {high}]")
+        return value
+    return parse
+
+
 ALL_TASKS = "all"
 
 

@@ -11,6 +11,10 @@ rollout leaves the envelope of the sub-goal in force:
   more than the chamfer, from the privileged view (the part's pose against its installed pose, in the slot
   frame).
 
+With a ``grace_s`` it waits that long after it first sees a breach: a policy that is back inside the envelope
+(or has completed the sub-goal) by then recovered on its own, and the supervisor does not take over. Every
+breach it saw is a :class:`Detection` (recovered or not): the paper's recovery rate is the share recovered.
+
 It hands back once the sub-goal in force has advanced (it completed it), or, for a force or lateral breach,
 once it has driven ``recover_s`` and the envelope holds again. Each segment is an
 :class:`~msg_schemas.wire.Intervention` on ``/demo/intervention``; whether its sub-goal was completed is
@@ -45,6 +49,8 @@ class InterventionConfig:
         near_axis_m: m, ... within this of its axis (an attempted insertion; farther is still the approach),
             [1e-3, 0.1]. The check runs in the contact-critical sub-goals (align, place, push, press).
         recover_s: s the supervisor drives at least after a force or lateral breach, [0, 30].
+        grace_s: s between seeing a breach and taking over, [0, 30] (0: at once; the rollouts that train a
+            critic take over at once, a supervised evaluation gives the policy a chance to recover).
     """
 
     stall_s: Mapping[str, float] = field(default_factory=dict)
@@ -53,12 +59,14 @@ class InterventionConfig:
     near_entrance_m: float = 0.003
     near_axis_m: float = 0.02
     recover_s: float = 1.0
+    grace_s: float = 0.0
 
     def __post_init__(self) -> None:
         for verb, budget in self.stall_s.items():
             check_range("InterventionConfig", f"stall_s[{verb!r}]", budget, 0.5, 600.0)
         for name, low, high in (("off_axis_fraction", 0.05, 1.0), ("lateral_error_m", 1e-4, 0.01),
-                                ("near_entrance_m", 0.0, 0.05), ("near_axis_m", 1e-3, 0.1), ("recover_s", 0.0, 30.0)):
+                                ("near_entrance_m", 0.0, 0.05), ("near_axis_m", 1e-3, 0.1), ("recover_s", 0.0, 30.0),
+                                ("grace_s", 0.0, 30.0)):
             check_range("InterventionConfig", name, getattr(self, name), low, high)
 
     def stall_budget(self, verb: str) -> float:
@@ -115,6 +123,17 @@ def breach(observation: PolicyObservation, config: InterventionConfig, time_in_s
     return None
 
 
+@dataclass(frozen=True)
+class Detection:
+    """A breach of the envelope the supervisor saw: when, in which sub-goal, why, and whether the policy was back
+    inside it (or past the sub-goal) within the grace window, without a takeover."""
+
+    time_s: float
+    subgoal_index: int
+    reason: str
+    recovered: bool
+
+
 class InterventionSupervisor:
     """Decides, on every decision of both slots, whether the learned policy or the supervisor drives.
 
@@ -131,19 +150,27 @@ class InterventionSupervisor:
     def reset(self, seed: int) -> None:
         """A new trial (``seed``: the loop's ChunkPerturbation signature; the supervisor draws nothing)."""
         self.marks, self._pending = [], []
+        self.detections: list[Detection] = []
         self._subgoal, self._since = -1, 0.0
         self._active: tuple[float, int, str] | None = None
+        self._seen: tuple[float, int, str] | None = None  # a breach within its grace window
 
     def learned_drives_at(self, observation: PolicyObservation) -> bool:
         now, index = observation.time_s, observation.subgoal_index
         if index != self._subgoal:
             if self._active is not None:
                 self._hand_back(now)  # the supervisor completed the sub-goal
+            self._resolve(recovered=True)  # the policy completed it within the grace window
             self._subgoal, self._since = index, now
         reason = breach(observation, self.config, now - self._since)
         if self._active is None:
-            if reason is not None and 0 <= index < len(self.spec.subgoals):
-                self._active = (now, index, reason)
+            if reason is None:
+                self._resolve(recovered=True)
+            elif 0 <= index < len(self.spec.subgoals):
+                self._seen = self._seen or (now, index, reason)
+                if now - self._seen[0] >= self.config.grace_s:
+                    self._active = (now, index, self._seen[2])
+                    self._resolve(recovered=False)
             return self._active is None
         start, _, cause = self._active
         if cause != "stalled" and now - start >= self.config.recover_s and reason is None:
@@ -152,9 +179,16 @@ class InterventionSupervisor:
         return False
 
     def finish(self, now_s: float) -> None:
-        """The trial ended: an intervention still running ends now."""
+        """The trial ended: an intervention still running ends now; a breach still in its grace window was not
+        recovered."""
         if self._active is not None:
             self._hand_back(now_s)
+        self._resolve(recovered=False)
+
+    def _resolve(self, recovered: bool) -> None:
+        if self._seen is not None:
+            self.detections.append(Detection(*self._seen, recovered=recovered))
+            self._seen = None
 
     def apply(self, chunk: np.ndarray, now_s: float, subgoal_index: int) -> tuple[np.ndarray, Intervention | None]:
         """The chunk unchanged, and the mark of an intervention that ended since the last call (the loop

@@ -200,7 +200,6 @@ class PlainRecorder:
 
     def _switched(self, task: str, params: Any, policy: Any, takeover: str) -> tuple[Any, Any]:
         """The params and backends of the expert switched with ``policy`` (takeover windows or interventions)."""
-        from facet0_policy.interface import default_backends  # noqa: PLC0415 (with the loop)
         from facet0_ros.demos import intervention  # noqa: PLC0415 (with the loop)
         from facet0_ros.demos import takeover as switch  # noqa: PLC0415 (with the loop)
         from facet0_sim.tasks import TASKS  # noqa: PLC0415 (mujoco: only in a worker)
@@ -213,11 +212,7 @@ class PlainRecorder:
         else:
             self.switch = intervention.InterventionSupervisor(
                 spec, intervention.InterventionConfig.load(intervention.config_path(self.params_dir)))
-        params = dataclasses.replace(params, **{node: dataclasses.replace(getattr(params, node), checkpoint="")
-                                                for node in ("coarse_policy", "refinement_expert")})
-        params = params.for_task(task, coarse_policy=switch.TAKEOVER_COARSE,
-                                 refinement_expert=switch.TAKEOVER_REFINEMENT)
-        return params, switch.takeover_backends(default_backends(), policy, self.switch)
+        return switch.switched_params(task, params, policy, self.switch)
 
     def record(self, plan: EpisodePlan, out_dir: Path) -> EpisodeOutcome:
         from facet0_ros.bag.sink import MessageBag  # noqa: PLC0415 (rclpy serialization: only in a worker)

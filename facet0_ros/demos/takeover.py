@@ -210,3 +210,15 @@ def takeover_backends(registry: BackendRegistry, policy: Any, schedule: Switch) 
     takeover.register(TAKEOVER_REFINEMENT, entry("scripted", policy.refinement_backend,
                                                  policy.refinement_checkpoint))
     return takeover
+
+
+def switched_params(task: str, params: Any, policy: Any, schedule: Switch) -> tuple[Any, BackendRegistry]:
+    """The cell's ``params`` (a ``CellParams``) and backends for ``task`` with the expert switched with ``policy``'s
+    slots by ``schedule`` (takeover windows, DAgger's mixture, a supervisor): both slots run the takeover backends,
+    the learned checkpoints in their registry entries."""
+    from facet0_policy.interface import default_backends  # noqa: PLC0415 (the entry points: only in a loop's process)
+
+    params = dataclasses.replace(params, **{node: dataclasses.replace(getattr(params, node), checkpoint="")
+                                            for node in ("coarse_policy", "refinement_expert")})
+    params = params.for_task(task, coarse_policy=TAKEOVER_COARSE, refinement_expert=TAKEOVER_REFINEMENT)
+    return params, takeover_backends(default_backends(), policy, schedule)

@@ -13,3 +13,4 @@ lateral_error_m: 0.0015   # the chamfer: a part this far off its seat's axis at 
 near_entrance_m: 0.003    # the lateral check starts this far above the entrance ...
 near_axis_m: 0.02         # ... and this close to its axis (align, place, push, press only)
 recover_s: 1.0            # after a force or lateral breach, the supervisor drives at least this long
+grace_s: 0.0              # s between seeing a breach and taking over (facet0 cell evaluate --supervised --grace S sets it)

@@ -1,6 +1,7 @@
 """Rollouts with interventions: the envelope, the supervisor's take-over and hand-back, the marks, the bags."""
 from __future__ import annotations
 
+import dataclasses
 import shutil
 import subprocess
 import sys
@@ -95,6 +96,28 @@ def test_the_supervisor_hands_back_after_a_force_breach_once_it_drove_recover_s_
     assert supervisor.drain() == supervisor.marks == [Intervention(0.5, 1.5, align, "align", "off_axis_force")]
 
 
+def test_with_a_grace_window_a_breach_the_policy_clears_in_time_is_a_recovery_and_a_longer_one_a_takeover() -> None:
+    supervisor = InterventionSupervisor(RAM, dataclasses.replace(CONFIG, grace_s=0.5))
+    align = [g.verb for g in RAM.subgoals].index("align")
+    pushing = (0.6 * RAM.subgoals[align].f_max, 0.0, 0.0)
+
+    def pushed(now: float) -> bool:  # the policy pushes across the axis for 0.3 s (it recovers), then for 1 s
+        return 0.5 <= now < 0.8 or 2.0 <= now < 3.0
+
+    drives = [supervisor.learned_drives_at(_observation(0.05 * k, align, pushing if pushed(0.05 * k) else
+                                                        (0.0, 0.0, 0.0))) for k in range(100)]
+    expert = [0.05 * i for i, d in enumerate(drives) if not d]
+    assert expert[0] == pytest.approx(2.5)  # the second breach, after its 0.5 s of grace; the first never
+    assert [(d.time_s, d.reason, d.recovered) for d in supervisor.detections] == [
+        (pytest.approx(0.5), "off_axis_force", True), (pytest.approx(2.0), "off_axis_force", False)]
+    assert [m.start_s for m in supervisor.marks] == [pytest.approx(2.5)]
+    supervisor.reset(0)  # a stall that ends in the sub-goal's completion within the grace window: recovered
+    for k in range(54):
+        supervisor.learned_drives_at(_observation(0.1 * k, 0))
+    assert supervisor.learned_drives_at(_observation(5.4, 1))
+    assert [(d.reason, d.recovered) for d in supervisor.detections] == [("stalled", True)] and not supervisor.marks
+
+
 def test_a_stalled_sub_goal_stays_with_the_supervisor_until_it_advances_and_a_trial_end_closes_a_mark() -> None:
     supervisor = InterventionSupervisor(RAM, CONFIG)
     observations = [_observation(0.1 * i, 0) for i in range(80)] + [_observation(8.0 + 0.1 * i, 1)
@@ -175,3 +198,22 @@ def test_collect_refuses_the_scripted_policy_an_unknown_one_and_evaluation_seeds
         result = _collect(*common, *extra)
         assert result.returncode == 2 and message in result.stderr, (extra, result.stderr)
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.slow
+def test_a_supervised_check_trial_takes_over_a_grace_window_after_each_breach_it_does_not_see_recovered(
+        monkeypatch) -> None:
+    from facet0_policy.presets import resolve_policy  # noqa: PLC0415 (the presets: only this test)
+    from facet0_ros.commands import cell_check  # noqa: PLC0415 (the loop: only this test)
+    from facet0_ros.demos import intervention  # noqa: PLC0415
+
+    hasty = InterventionConfig(stall_s={verb: 0.5 for verb in ("press",)}, recover_s=1.0)  # the lever: presses only
+    monkeypatch.setattr(intervention.InterventionConfig, "load", classmethod(lambda cls, path=None: hasty))
+    (report,) = cell_check._run_trials(("lever", (100000,), resolve_policy("state"), "", 1.0))
+    detections, interventions = report["supervision"]["detections"], report["supervision"]["interventions"]
+    assert detections and all(d["reason"] == "stalled" for d in detections)  # every press outlasts 0.5 s
+    missed = [d for d in detections if not d["recovered"]]
+    assert 1 <= len(interventions) <= len(missed)
+    for mark in interventions:  # each takeover one grace window after the breach it follows
+        assert any(abs(mark["start_s"] - (d["time_s"] + 1.0)) < 0.11 for d in missed), (mark, missed)
+    assert cell_check.summarise("lever", [report]).intervention_rate == 1.0
