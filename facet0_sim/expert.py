@@ -53,7 +53,8 @@ class ExpertConfig:
         pick_capture: m; a TCP below the pre-grasp height and off the grasp's axis by less than a funnel that narrows
             from this at the pre-grasp height ...
         pick_capture_grasp: m, ... to this at the grasp heads straight for the grasp; from outside it, the pick
-            goes back to the pre-grasp pose first (the open fingers clear the grip tab by far more).
+            goes back to the pre-grasp pose first (the open fingers clear the grip tab by far more). A student that
+            stopped 3 mm above the grasp and 7.5 mm off its axis was labelled with a 50 mm climb at 5 mm.
         lift_height: m, a picked part is lifted this far above where it is grasped.
         transport_clearance: m, the part's bottom edge is this far above the slot entrance while held.
         hold_offset: m, the hold ends over where the slot would be on the nominal chassis, up to this far off
@@ -101,7 +102,7 @@ class ExpertConfig:
 
     approach_height: float = 0.05
     pick_capture: float = 0.012
-    pick_capture_grasp: float = 0.005
+    pick_capture_grasp: float = 0.012
     lift_height: float = 0.04
     transport_clearance: float = 0.04
     hold_offset: float = 0.004

@@ -116,13 +116,13 @@ def test_a_pick_off_the_grasp_axis_on_the_way_down_heads_for_the_grasp_and_from_
         tcp = (grasp[0] - axis * height + across * off_axis, grasp[1])
         return expert.plan(replace(observation, tcp_pose=tcp))
 
-    for height, off_axis in ((0.03, 0.004), (0.01, 0.003), (0.005, 0.0025)):  # inside the funnel: straight down
+    for height, off_axis in ((0.03, 0.004), (0.01, 0.003), (0.005, 0.0025), (0.004, 0.008)):  # inside the funnel
         rows = plan_from(height, off_axis)
         heights = [float(-(row[:3] - grasp[0]) @ axis) for row in rows]
         assert all(b <= a + 1e-9 for a, b in zip([height, *heights], heights)), (height, off_axis)
         offs = [float(np.linalg.norm(np.cross(row[:3] - grasp[0], axis))) for row in rows]
         assert offs[-1] < 1e-6 and rows[-1, 6] < 0.5  # at the grasp, closing
-    climbing = plan_from(0.01, config.pick_capture)  # 10 mm off, 10 mm up: back to the pre-grasp pose first
+    climbing = plan_from(0.01, config.pick_capture + 0.002)  # outside the funnel: back to the pre-grasp pose first
     assert max(float(-(row[:3] - grasp[0]) @ axis) for row in climbing) > 0.8 * config.approach_height
 
 
