@@ -12,7 +12,7 @@ import time
 from collections import Counter
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -65,6 +65,13 @@ class BuildReport:
     samples_built: int = 0
     rejected: Counter = field(default_factory=Counter)
     seconds: float = 0.0
+
+    def merge(self, other: BuildReport) -> None:
+        """Add ``other``'s figures (a worker's part of the build) to these."""
+        for name in ("built", "unchanged", "excluded", "removed", "skipped"):
+            getattr(self, name).extend(getattr(other, name))
+        self.samples_built += other.samples_built
+        self.rejected.update(other.rejected)
 
     def summary(self) -> str:
         """A few lines for the terminal."""
@@ -158,14 +165,18 @@ def _scene(bag: Path, timeline: Timeline) -> np.ndarray | None:
 
 
 def build_dataset(bag_paths: Iterable[Path], root: Path, options: BuildOptions | None = None,
-                  progress: Callable[[Iterable], Iterable] | None = None) -> BuildReport:
+                  progress: Callable[[Iterable], Iterable] | None = None,
+                  map_jobs: Callable[[Callable, list], Iterable] | None = None) -> BuildReport:
     """Build or update the dataset at ``root`` from the bags named (the dataset becomes exactly those bags).
 
     Args:
         bag_paths: bag directories, or directories holding bags.
         root: the dataset directory (created if absent).
         options: config, split fraction, failed trials.
-        progress: wraps the iteration over bags (e.g. ``tqdm``); None for none.
+        progress: wraps the iteration over the bags to build (e.g. ``tqdm``); None for none.
+        map_jobs: ``map_jobs(function, jobs)`` yields ``function(job)`` of every job in any order, e.g. in worker
+            processes (each bag's episode is its own folder; the manifest is written here, after each); None: in
+            this process, in order.
     """
     options = options or BuildOptions()
     if options.config.labels != EXECUTED:
@@ -181,15 +192,49 @@ def build_dataset(bag_paths: Iterable[Path], root: Path, options: BuildOptions |
         report.removed.append(manifest.entries.pop(stale)["id"])
         remove_episode(root, report.removed[-1])
     manifest.save(root)
-    for bag in progress(bags) if progress else bags:
-        _update(root, bag, ids[bag], manifest, options, report)
+    jobs = [(root, bag, ids[bag], record, options) for bag in bags
+            if (record := _settle(root, bag, ids[bag], manifest, options, report)) is not None]
+    results = _Sized((map_jobs or map)(_build_job, jobs), len(jobs))
+    for bag, entry, part in progress(results) if progress else results:
+        if entry is None:
+            manifest.entries.pop(str(bag), None)
+        else:
+            manifest.entries[str(bag)] = entry
+        report.merge(part)
+        manifest.save(root)
     report.seconds = time.perf_counter() - start
     return report
 
 
-def _update(root: Path, bag: Path, episode_id: str, manifest: Manifest, options: BuildOptions,
-            report: BuildReport) -> None:
-    """Bring one bag's episode up to date and save the manifest."""
+class _Sized:
+    """An iterator with a length (a progress bar's total)."""
+
+    def __init__(self, items: Iterable, count: int) -> None:
+        self.items, self.count = iter(items), count
+
+    def __iter__(self) -> Iterator:
+        return self.items
+
+    def __len__(self) -> int:
+        return self.count
+
+
+def _build_job(job: tuple[Path, Path, str, BagRecord, BuildOptions]) -> tuple[Path, dict | None, BuildReport]:
+    """One bag's episode built (in any process): (the bag, its manifest entry or None if skipped, what it did)."""
+    root, bag, episode_id, record, options = job
+    report = BuildReport()
+    try:
+        return bag, _build_one(root, bag, episode_id, record, options, report), report
+    except EpisodeError as error:
+        remove_episode(root, episode_id)
+        report.skipped.append((bag.name, str(error)))
+        return bag, None, report
+
+
+def _settle(root: Path, bag: Path, episode_id: str, manifest: Manifest, options: BuildOptions,
+            report: BuildReport) -> BagRecord | None:
+    """The bag's fingerprint if its episode must be built; None where it is up to date or now excluded (the
+    manifest saved)."""
     previous = manifest.entries.get(str(bag))
     known = None if previous is None else BagRecord(previous["path"], previous["size"], previous["mtime_ns"],
                                                      previous["sha256"])
@@ -198,17 +243,11 @@ def _update(root: Path, bag: Path, episode_id: str, manifest: Manifest, options:
         keep = previous["success"] or options.include_failed
         if (previous["status"] == "built") == keep:  # built and wanted, or excluded and still not wanted
             report.unchanged.append(episode_id)
-            return
+            return None
         if not keep:  # a failed trial built before, now excluded
             remove_episode(root, episode_id)
             manifest.entries[str(bag)] = {**previous, "status": "excluded", "samples": 0}
             report.excluded.append(episode_id)
             manifest.save(root)
-            return
-    try:
-        manifest.entries[str(bag)] = _build_one(root, bag, episode_id, record, options, report)
-    except EpisodeError as error:
-        manifest.entries.pop(str(bag), None)
-        remove_episode(root, episode_id)
-        report.skipped.append((bag.name, str(error)))
-    manifest.save(root)
+            return None
+    return record

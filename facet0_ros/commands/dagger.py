@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
             return code
         start = args.dataset if index == 0 else out / f"round_{index - 1}" / "dataset"
         dataset = _dataset(args.demos + [out / f"round_{k}" / "episodes" for k in range(index + 1)],
-                           round_dir / "dataset", start)
+                           round_dir / "dataset", start, args.jobs)
         checkpoint = _fine_tune(config, dataset, round_dir / "train", checkpoint, args.steps)
         print(f"round {index}: fine-tuned coarse checkpoint {checkpoint}", file=sys.stderr)
         evaluation = _evaluate(dataclasses.replace(policy, coarse_checkpoint=str(checkpoint)), args,
@@ -136,19 +136,22 @@ def _collect(args: argparse.Namespace, index: int, folder: Path, policy: str, ch
     return record_plans(plans, argparse.Namespace(**{**vars(args), "output": folder}), unit=f"round {index}")
 
 
-def _dataset(bags: list[Path], root: Path, start: Path | None = None) -> Path:
-    """Every tick of ``bags`` labelled with the expert's plan for its state; failed trials kept (their labels are the
-    expert's all the same). A new ``root`` starts as a copy of the dataset ``start`` (None: empty)."""
+def _dataset(bags: list[Path], root: Path, start: Path | None = None, jobs: int = 1) -> Path:
+    """Every tick of ``bags`` labelled with the expert's plan for its state, in ``jobs`` worker processes; failed
+    trials kept (their labels are the expert's all the same). A new ``root`` starts as a copy of the dataset
+    ``start`` (None: empty)."""
     from tqdm import tqdm  # noqa: PLC0415
 
     from facet0_policy.data.build import BuildOptions, build_dataset  # noqa: PLC0415
     from facet0_policy.data.config import SampleConfig  # noqa: PLC0415
+    from facet0_ros.commands.workers import run_jobs  # noqa: PLC0415 (multiprocessing: only when building)
 
     options = BuildOptions(SampleConfig.from_params(labels="plan"), include_failed=True)
     if start is not None and not (root / "dataset.json").exists():
         copy_dataset(start, root)
     report = build_dataset(bags, root, options, progress=lambda items: tqdm(items, desc="dataset", unit="bag",
-                                                                            file=sys.stderr))
+                                                                            file=sys.stderr),
+                           map_jobs=lambda function, items: run_jobs(function, items, jobs))
     print(report.summary(), file=sys.stderr)
     return root
 

@@ -112,6 +112,24 @@ def test_corrupt_truncated_and_incomplete_bags_are_skipped_by_name_and_the_rest_
     assert "4 bag(s) skipped" in report.summary() and "ram_000103" in report.summary()
 
 
+def test_a_build_in_worker_processes_makes_the_same_dataset_as_one_in_order(tmp_path, bags):
+    from facet0_ros.commands.workers import run_jobs  # noqa: PLC0415 (the spawned pool the batch commands use)
+
+    bad = _truncated(bags[0], tmp_path / "bad" / "ram_000101")
+    serial = build_dataset([*bags, bad], tmp_path / "serial", OPTIONS)
+    pooled = build_dataset([*bags, bad], tmp_path / "pooled", OPTIONS,
+                           map_jobs=lambda function, jobs: run_jobs(function, jobs, 2))
+    assert sorted(pooled.built) == sorted(serial.built) and pooled.samples_built == serial.samples_built
+    assert [name for name, _ in pooled.skipped] == ["ram_000101"] and pooled.rejected == serial.rejected
+    ids = [e["id"] for e in Manifest.load(tmp_path / "serial").built()]
+    assert sorted(e["id"] for e in Manifest.load(tmp_path / "pooled").built()) == sorted(ids)
+    for episode_id in ids:
+        one, other = (tmp_path / root / "episodes" / episode_id / "arrays.npz" for root in ("serial", "pooled"))
+        assert one.read_bytes() == other.read_bytes()
+    assert build_dataset([*bags, bad], tmp_path / "pooled", OPTIONS,
+                         map_jobs=lambda function, jobs: run_jobs(function, jobs, 2)).built == []  # up to date
+
+
 def test_the_split_is_fixed_by_the_episode_id():
     ids = [f"ram_{i:06d}" for i in range(2000)]
     val = [i for i in ids if split_of(i, 0.1) == "val"]
