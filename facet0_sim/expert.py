@@ -53,8 +53,8 @@ class ExpertConfig:
         pick_capture: m; a TCP below the pre-grasp height and off the grasp's axis by less than a funnel that narrows
             from this at the pre-grasp height ...
         pick_capture_grasp: m, ... to this at the grasp heads straight for the grasp; from outside it, the pick
-            goes back to the pre-grasp pose first (the open fingers clear the grip tab by far more). A student that
-            stopped 3 mm above the grasp and 7.5 mm off its axis was labelled with a 50 mm climb at 5 mm.
+            goes back to the pre-grasp pose first (the open fingers clear the grip tab by far more). With a funnel 3 mm
+            wide at the grasp, a student that stopped 3 mm above it and 7.5 mm off its axis was labelled with a climb.
         lift_height: m, a picked part is lifted this far above where it is grasped.
         transport_clearance: m, the part's bottom edge is this far above the slot entrance while held.
         hold_offset: m, the hold ends over where the slot would be on the nominal chassis, up to this far off
