@@ -151,9 +151,9 @@ def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, s
             the normalised 0 a model falls back on where it is unsure means "stay", not the data's mean
             motion (which is 2-7 mm forward and 4-12 mm down in the rows a 0.5 s horizon executes).
         per_verb: also the relative chunk's stats of each sub-goal verb with ``min_row_samples`` samples or more
-            (``relative_chunk@VERB``). Pooled over the verbs, a pick's and a press's spread (row 0: 2-4 mm)
-            sets the scale, and the 0.5 mm an align still has to correct, or a place's 0.1 mm rows, cost a
-            tenth of a standard deviation or less.
+            (``relative_chunk@VERB``), each std at least ROW_STD_FLOOR of the stats over all verbs. Pooled over
+            the verbs, a pick's and a press's spread (row 0: 2-4 mm) sets the scale, and the 0.5 mm an align
+            still has to correct, or a place's 0.1 mm rows, cost a tenth of a standard deviation or less.
         rotation: how the relative chunk holds the rotation (:data:`CHUNK_ROTATIONS`).
     """
     from facet0_policy.data.loader import SampleDataset  # noqa: PLC0415 (torch, only when a normalizer is fitted)
@@ -176,9 +176,11 @@ def fit_normalizer(root: Path, split: str = "train", max_samples: int = 20000, s
         members = verbs == verb
         valid = min(action_mask[members].any(axis=1).sum(), wrench_mask[members].any(axis=1).sum())
         if verb and valid >= min_row_samples:
-            chunk_stats[group_field("relative_chunk", verb)] = _relative_chunk_stats(
-                targets[members], action_mask[members], wrench_mask[members], per_row, min_row_samples,
-                centre_offsets)
+            own = _relative_chunk_stats(targets[members], action_mask[members], wrench_mask[members], per_row,
+                                        min_row_samples, centre_offsets)
+            floor = ROW_STD_FLOOR * chunk_stats["relative_chunk"].std  # a column the verb hardly moves (a pick's
+            # tilt: 0.001 in a 6-D column) must not turn a student's tilted wrist into labels 1000 std away
+            chunk_stats[group_field("relative_chunk", verb)] = FieldStats(own.mean, np.maximum(own.std, floor))
     return Normalizer({"kinematic_state": FieldStats.from_samples(states),
                        "wrench_history": FieldStats.from_samples(history), **chunk_stats})
 

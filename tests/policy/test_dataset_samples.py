@@ -303,6 +303,9 @@ def test_per_verb_chunk_stats_are_each_verbs_own_and_a_sample_is_normalised_with
         own = normalizer.field_stats("relative_chunk", verb)
         assert np.allclose(own.mean[:10], targets[masks][:, :10].mean(axis=0), atol=1e-9)
         assert not np.allclose(own.std[:3], pooled.std[:3])
+        spread = targets[masks].std(axis=0)
+        floor = np.maximum(0.1 * pooled.std[:10], 1e-6)  # a tenth of the all-verb spread (and FieldStats' own)
+        assert np.allclose(own.std[:10], np.maximum(spread[:10], floor))
         sample = members[0]
         normalised = Normalize(normalizer)(sample)["target"]
         assert np.allclose(normalised, (sample["target"] - own.mean) / own.std)
