@@ -4,6 +4,10 @@ An adapted folder (what the ``local-actor`` backend loads) holds ``adapt.json`` 
 the frozen coarse checkpoint it reads h^c and the normalisation from, the exploration noise), ``actor.safetensors``
 and ``bottleneck.safetensors``; the TD3 critics are saved beside them for the next online batch
 (``critics.safetensors``) but are not part of the deployed policy.
+
+The bottleneck is the refined coarse checkpoint's where a ``facet0 refine`` round saved one beside it
+(:func:`save_frozen_bottleneck`: fitted at the end of refinement, frozen); adaptation then trains the actor alone.
+Without one it is fitted on the adaptation's demonstrations and counts among the trained parameters.
 """
 from __future__ import annotations
 
@@ -20,6 +24,7 @@ from facet0_policy.adapt.data import TASK_MASK, AdaptationData
 from facet0_policy.adapt.td3 import LocalAdaptation
 
 ADAPT_FILE = "adapt.json"
+FROZEN_BOTTLENECK, FROZEN_BOTTLENECK_CONFIG = "bottleneck.safetensors", "bottleneck.json"  # in a coarse checkpoint
 
 
 @dataclass(frozen=True)
@@ -33,6 +38,7 @@ class AdaptedActor:
     a_max: np.ndarray
     coarse_checkpoint: str
     exploration_std: float = 0.0  # Gaussian noise on the normalised action while collecting (0: deployment)
+    bottleneck_frozen: bool = False  # the coarse checkpoint's (refinement's), not fitted by this adaptation
 
     def save(self, folder: Path, learner: LocalAdaptation | None = None) -> None:
         folder.mkdir(parents=True, exist_ok=True)
@@ -45,7 +51,8 @@ class AdaptedActor:
             critics.update({f"target_actor.{k}": v for k, v in learner.target_actor.state_dict().items()})
             save_file({k: v.contiguous() for k, v in critics.items()}, str(folder / "critics.safetensors"))
         meta = {"config": asdict(self.config), "a_min": self.a_min.tolist(), "a_max": self.a_max.tolist(),
-                "coarse_checkpoint": self.coarse_checkpoint, "exploration_std": self.exploration_std}
+                "coarse_checkpoint": self.coarse_checkpoint, "exploration_std": self.exploration_std,
+                "bottleneck_frozen": self.bottleneck_frozen}
         (folder / ADAPT_FILE).write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
 
     @classmethod
@@ -59,10 +66,44 @@ class AdaptedActor:
         actor.load_state_dict(load_file(str(folder / "actor.safetensors")))
         bottleneck.load_state_dict(load_file(str(folder / "bottleneck.safetensors")))
         return cls(config, bottleneck.eval(), actor.eval(), np.array(meta["a_min"]), np.array(meta["a_max"]),
-                   meta["coarse_checkpoint"], float(meta.get("exploration_std", 0.0)))
+                   meta["coarse_checkpoint"], float(meta.get("exploration_std", 0.0)),
+                   bool(meta.get("bottleneck_frozen", False)))
 
     def with_exploration(self, std: float) -> AdaptedActor:
         return replace(self, exploration_std=std)
+
+    @property
+    def trained_modules(self) -> list[torch.nn.Module]:
+        """What the adaptation trained: the actor, and the bottleneck unless it came frozen with the checkpoint."""
+        return [self.actor] if self.bottleneck_frozen else [self.actor, self.bottleneck]
+
+    @property
+    def frozen_modules(self) -> list[torch.nn.Module]:
+        """What it deploys untrained besides the coarse model: the bottleneck where it came frozen."""
+        return [self.bottleneck] if self.bottleneck_frozen else []
+
+
+def save_frozen_bottleneck(bottleneck: FacetBottleneck, checkpoint: Path) -> None:
+    """E_z beside a coarse checkpoint's files (its widths in FROZEN_BOTTLENECK_CONFIG), for adaptation to read."""
+    widths = {"representation_width": bottleneck.encoder[1].in_features,
+              "facet_width": bottleneck.encoder[-1].out_features}
+    save_file({k: v.contiguous() for k, v in bottleneck.state_dict().items()}, str(checkpoint / FROZEN_BOTTLENECK))
+    (checkpoint / FROZEN_BOTTLENECK_CONFIG).write_text(json.dumps(widths) + "\n", encoding="utf-8")
+
+
+def load_frozen_bottleneck(checkpoint: Path, config: LocalActorConfig) -> FacetBottleneck | None:
+    """The coarse checkpoint's frozen E_z, or None where it has none; ValueError if its widths are not
+    ``config``'s."""
+    checkpoint = Path(checkpoint)
+    if not (checkpoint / FROZEN_BOTTLENECK).is_file():
+        return None
+    widths = json.loads((checkpoint / FROZEN_BOTTLENECK_CONFIG).read_text(encoding="utf-8"))
+    wanted = {"representation_width": config.representation_width, "facet_width": config.facet_width}
+    if widths != wanted:
+        raise ValueError(f"{checkpoint}: its frozen bottleneck is {widths}, the local actor's config wants {wanted}")
+    bottleneck = FacetBottleneck(config.representation_width, config.facet_width)
+    bottleneck.load_state_dict(load_file(str(checkpoint / FROZEN_BOTTLENECK)))
+    return bottleneck.eval().requires_grad_(False)
 
 
 def load_learner(folder: Path, adapted: AdaptedActor, seed: int = 0) -> LocalAdaptation:

@@ -32,7 +32,7 @@ from facet0_policy.data.store import Manifest
 from facet0_policy.model.inputs import REQUIRED_STATS
 from facet0_policy.refine.credit import CreditConfig
 from facet0_policy.refine.reward import RewardConfig
-from facet0_policy.refine.transitions import Transitions, build_transitions
+from facet0_policy.refine.transitions import Transitions, build_transitions, representations
 from facet0_policy.refine.update import UpdateConfig, decision_scores, sample_labels
 from facet0_policy.refine.value import CriticTrainConfig, load_critic, proposed_q, save_critic, train_critic, values
 from facet0_policy.train.config import TrainConfig
@@ -127,8 +127,26 @@ def refine_round(round_dir: Path, rollouts: Sequence[Path], start: Path, configs
                       labels=SampleLabels.load(labels_path)).run()
     summary["policy"] = {"checkpoint": str(refined), "steps": train_config.steps,
                          "guidance_scale": configs.update.guidance_scale if configs.update.guided else 0.0}
+    summary["bottleneck"] = _freeze_bottleneck(dataset, refined)
     save()
     return refined
+
+
+def _freeze_bottleneck(dataset: Path, refined: Path) -> dict[str, Any]:
+    """E_z fitted on the refined model's h^c over the round's data and saved, frozen, beside its checkpoint
+    (``facet0 adapt`` reads it and trains the local actor alone); what it did."""
+    from facet0_policy.adapt.actor import FacetBottleneck, LocalActorConfig, parameter_count  # noqa: PLC0415
+    from facet0_policy.adapt.train import FROZEN_BOTTLENECK, save_frozen_bottleneck, train_bottleneck  # noqa: PLC0415
+    from msg_schemas.share import params_dir  # noqa: PLC0415
+
+    checkpoint = load_checkpoint(refined, kind="coarse")
+    config = replace(LocalActorConfig.load(params_dir() / "adapt" / "local_actor.yaml"),
+                     representation_width=int(checkpoint.model_config["width"]))
+    if not (refined / FROZEN_BOTTLENECK).is_file():
+        h = representations(dataset, checkpoint)
+        save_frozen_bottleneck(train_bottleneck(h, config), refined)
+    return {"file": str(refined / FROZEN_BOTTLENECK), "facet_width": config.facet_width,
+            "parameters": parameter_count(FacetBottleneck(config.representation_width, config.facet_width))}
 
 
 def _episodes(dataset: Path) -> list:

@@ -129,6 +129,20 @@ def encode(model: CoarsePolicyModel, batch: dict[str, torch.Tensor], proposals: 
     return h, flow.view(b, proposals, *flow.shape[1:])
 
 
+@torch.no_grad()
+def representations(dataset: Path, checkpoint: Checkpoint, max_samples: int = 2048, batch_size: int = 32,
+                    seed: int = 0) -> np.ndarray:
+    """(N, D) h^c of up to ``max_samples`` samples of ``dataset`` (all splits, drawn by ``seed``) under the coarse
+    model of ``checkpoint``: what a bottleneck fitted on that model reads."""
+    model = coarse_model(checkpoint)
+    config = model.config
+    samples = ModelSamples(dataset, "all", config, checkpoint.normalizer, Tokenizer(config.vocabulary),
+                           {k: getattr(config, k) for k in _LENGTHS})
+    picks = np.random.default_rng(seed).choice(len(samples), min(max_samples, len(samples)), replace=False)
+    loader = DataLoader(Subset(samples, np.sort(picks).tolist()), batch_size)
+    return np.concatenate([model.representation(model.context(batch)).numpy() for batch in loader])
+
+
 def build_transitions(dataset: Path, checkpoint: Checkpoint, reward: RewardConfig, credit: CreditConfig,
                       stride: int = 1, proposals: int = 1, batch_size: int = 32, seed: int = 0,
                       progress: Callable[[Iterable], Iterable] | None = None, read_wrench: bool = True

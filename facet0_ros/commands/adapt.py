@@ -122,7 +122,13 @@ def _fit(out: Path, name: str, coarse: str, args: argparse.Namespace, demonstrat
     (the first: the bottleneck fitted and the box taken from the demonstrations)."""
     from facet0_policy.adapt.actor import LocalActor, LocalActorConfig  # noqa: PLC0415 (torch: only when adapting)
     from facet0_policy.adapt.data import AdaptationData, action_box, build_adaptation_data  # noqa: PLC0415
-    from facet0_policy.adapt.train import AdaptedActor, load_learner, train_actor, train_bottleneck  # noqa: PLC0415
+    from facet0_policy.adapt.train import (  # noqa: PLC0415
+        AdaptedActor,
+        load_frozen_bottleneck,
+        load_learner,
+        train_actor,
+        train_bottleneck,
+    )
     from facet0_policy.checkpoint import load_checkpoint  # noqa: PLC0415
     from facet0_policy.data.build import BuildOptions, build_dataset  # noqa: PLC0415
     from facet0_policy.refine.credit import CreditConfig  # noqa: PLC0415
@@ -145,8 +151,13 @@ def _fit(out: Path, name: str, coarse: str, args: argparse.Namespace, demonstrat
     if previous is None:
         config = LocalActorConfig.load(params_dir() / "adapt" / "local_actor.yaml")
         demos = AdaptationData.load(out / "demos.npz")
-        adapted = AdaptedActor(config, train_bottleneck(demos.representation, config), LocalActor(config),
-                               *action_box(demos.applied), coarse_checkpoint=coarse)
+        frozen = load_frozen_bottleneck(Path(coarse), config)
+        if frozen is None:
+            print(f"{coarse}: no frozen bottleneck beside it (a facet0 refine round saves one): fitting E_z on the "
+                  "demonstrations; it counts among the trained parameters", file=sys.stderr)
+        bottleneck = frozen if frozen is not None else train_bottleneck(demos.representation, config)
+        adapted = AdaptedActor(config, bottleneck, LocalActor(config), *action_box(demos.applied),
+                               coarse_checkpoint=coarse, bottleneck_frozen=frozen is not None)
     else:
         adapted = AdaptedActor.load(previous).with_exploration(0.0)
     learner = load_learner(previous or folder, adapted, seed=index)
@@ -186,8 +197,8 @@ def _evaluate(policy: Any, actor: Path, args: argparse.Namespace, path: Path) ->
         rows[name] = {"success": format_rate(summary.successes, summary.trials), "trials": reports}
     adapted = AdaptedActor.load(actor)
     coarse = sum(v.numel() for v in load_checkpoint(policy.coarse_checkpoint).state_dict.values())
-    fraction = trained_fraction([adapted.actor, adapted.bottleneck], [coarse])
-    print(f"trained parameters: {100 * fraction:.1f} % of the deployed policy (the local actor and the bottleneck; "
-          "the frozen coarse model)", file=sys.stderr)
+    fraction = trained_fraction(adapted.trained_modules, [coarse, *adapted.frozen_modules])
+    trained = "the local actor" + ("" if adapted.bottleneck_frozen else " and the bottleneck")
+    print(f"trained parameters: {100 * fraction:.1f} % of the deployed policy ({trained})", file=sys.stderr)
     path.write_text(json.dumps({**rows, "trained_fraction": fraction, "actor": str(actor)}, indent=1,
                                default=float), encoding="utf-8")

@@ -4,15 +4,24 @@ bounded target on every row, its rotation the reference's."""
 from __future__ import annotations
 
 import dataclasses
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from tiny_policy import IMAGE_SIZE, TINY_ACTOR_FIELDS, tiny_adaptation_data, tiny_dataset, train_tiny
 
 from facet0_policy.adapt.actor import LocalActor, LocalActorConfig
 from facet0_policy.adapt.data import POSITION_MARGIN_M, AdaptationData, action_box
-from facet0_policy.adapt.train import AdaptedActor, load_learner, train_actor, train_bottleneck
+from facet0_policy.adapt.train import (
+    AdaptedActor,
+    load_frozen_bottleneck,
+    load_learner,
+    save_frozen_bottleneck,
+    train_actor,
+    train_bottleneck,
+)
 from facet0_policy.checkpoint import load_checkpoint
 from facet0_policy.data.loader import SampleDataset
 from facet0_policy.interface import BackendConfig, MissingInput, PolicyObservation, data_ticks, make_backend
@@ -89,6 +98,28 @@ def test_the_adapted_actor_trains_saves_loads_and_runs_bounded_in_the_refinement
     assert not np.allclose(first[0, :3], chunk[0, :3])
     noisy.reset()
     assert np.array_equal(noisy.infer(_observation(reference)), first)  # seeded per trial
+
+
+def test_a_bottleneck_frozen_beside_the_coarse_checkpoint_loads_and_adaptation_then_trains_the_actor_alone(
+        demos, tmp_path) -> None:
+    checkpoint = tmp_path / "refined"
+    shutil.copytree(demos["coarse"], checkpoint)
+    assert load_frozen_bottleneck(checkpoint, CONFIG) is None  # none saved: adaptation fits its own
+    fitted = train_bottleneck(demos["data"].representation, CONFIG, steps=5)
+    save_frozen_bottleneck(fitted, checkpoint)
+    frozen = load_frozen_bottleneck(checkpoint, CONFIG)
+    h = torch.from_numpy(demos["data"].representation[:4]).float()
+    assert torch.equal(frozen(h), fitted(h)) and not any(p.requires_grad for p in frozen.parameters())
+    adapted = AdaptedActor(CONFIG, frozen, LocalActor(CONFIG), *action_box(demos["data"].applied),
+                           coarse_checkpoint=str(checkpoint), bottleneck_frozen=True)
+    adapted.save(tmp_path / "actor")
+    loaded = AdaptedActor.load(tmp_path / "actor")
+    assert loaded.bottleneck_frozen and loaded.trained_modules == [loaded.actor]
+    assert loaded.frozen_modules == [loaded.bottleneck]
+    unfrozen = dataclasses.replace(loaded, bottleneck_frozen=False)
+    assert unfrozen.trained_modules == [unfrozen.actor, unfrozen.bottleneck] and unfrozen.frozen_modules == []
+    with pytest.raises(ValueError, match="facet_width"):
+        load_frozen_bottleneck(checkpoint, dataclasses.replace(CONFIG, facet_width=CONFIG.facet_width + 1))
 
 
 def test_facet0_adapt_refuses_a_missing_variant_before_recording(tmp_path, capsys) -> None:

@@ -12,6 +12,8 @@ import pytest
 import torch
 from tiny_policy import tiny_dataset, train_tiny
 
+from facet0_policy.adapt.actor import LocalActorConfig
+from facet0_policy.adapt.train import load_frozen_bottleneck
 from facet0_policy.checkpoint import load_checkpoint
 from facet0_policy.data.loader import SampleDataset
 from facet0_policy.data.store import Manifest
@@ -239,6 +241,10 @@ def test_a_whole_round_on_synthetic_rollouts_refines_the_policy_and_resumes(tiny
     labels = SampleLabels.load(tmp_path / "round_0" / "labels.npz")
     positives = np.concatenate(list(labels.positive.values()))
     assert (positives.any() if variant != "awr" else not positives.any())
+    assert summary["bottleneck"]["file"] == str(refined / "bottleneck.safetensors")  # fitted on the refined model
+    width = load_checkpoint(refined).model_config["width"]
+    actor_config = LocalActorConfig.load(REFINE_PARAMS.parent / "adapt" / "local_actor.yaml")
+    assert load_frozen_bottleneck(refined, dataclasses.replace(actor_config, representation_width=width)) is not None
     stamp = (tmp_path / "round_0" / "critic" / "critic.safetensors").stat().st_mtime_ns
     assert refine_round(tmp_path / "round_0", [tiny["bags"]], tiny["coarse"], configs, progress=False) == refined
     assert (tmp_path / "round_0" / "critic" / "critic.safetensors").stat().st_mtime_ns == stamp  # resumed, not redone
