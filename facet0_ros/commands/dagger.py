@@ -64,7 +64,8 @@ def add_parser(subparsers: Any) -> None:
                         help="a dataset already built from the --demos bags with --labels plan: round 0's starts "
                              "from a copy of it (hard links) and builds only the bags it lacks (default: none)")
     parser.add_argument("--train-config", type=Path, default=None, metavar="YAML",
-                        help="the fine-tuning config (default: params/train/<its coarse checkpoint's name>.yaml)")
+                        help="TrainConfig fields the fine-tune replaces in the student's own training config (its "
+                             "checkpoint's; default: params/train/dagger.yaml)")
     parser.add_argument("--steps", type=int_in_range("--steps", 1, 10**7), default=1500,
                         help="fine-tuning updates per round (default 1500)")
     parser.add_argument("--eval-trials", type=int_in_range("--eval-trials", 0, 1000), default=20,
@@ -100,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.output
     out.mkdir(parents=True, exist_ok=True)
     policy = resolve_policy(args.policy, checkpoint=str(args.checkpoint) if args.checkpoint else None)
-    config = args.train_config or _train_config(policy.coarse_checkpoint)
+    config = args.train_config or _train_config()
     rows = [("plain BC", _evaluate(policy, args, out / "bc" / "evaluation.json"))]
     checkpoint = Path(policy.coarse_checkpoint)
     for index in range(args.rounds):
@@ -122,10 +123,10 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _train_config(checkpoint: str) -> Path:
+def _train_config() -> Path:
     from msg_schemas.share import params_dir  # noqa: PLC0415
 
-    return params_dir() / "train" / f"{Path(checkpoint).name}.yaml"
+    return params_dir() / "train" / "dagger.yaml"
 
 
 def _collect(args: argparse.Namespace, index: int, folder: Path, policy: str, checkpoint: Path) -> int:
@@ -166,12 +167,22 @@ def copy_dataset(source: Path, target: Path) -> None:
     partial.rename(target)
 
 
-def _fine_tune(config: Path, dataset: Path, run_dir: Path, init: Path, steps: int) -> Path:
-    """The student fine-tuned ``steps`` updates on ``dataset`` from ``init`` (a rerun resumes the run folder)."""
-    from facet0_policy.train.config import TrainConfig  # noqa: PLC0415 (torch: only when training)
+def _fine_tune(overrides: Path, dataset: Path, run_dir: Path, init: Path, steps: int) -> Path:
+    """The student fine-tuned ``steps`` updates on ``dataset`` from ``init``, under ``init``'s own training config
+    with the fields of the YAML ``overrides`` (a rerun resumes the run folder). Its own config: a checkpoint trained
+    with relative rotations or per-verb statistics is fine-tuned with them."""
+    import yaml  # noqa: PLC0415
+
+    from facet0_policy.checkpoint import load_checkpoint  # noqa: PLC0415 (torch: only when training)
+    from facet0_policy.train.config import TrainConfig  # noqa: PLC0415
     from facet0_policy.train.trainer import Trainer  # noqa: PLC0415
 
-    return Trainer(TrainConfig.load(config, steps=steps), dataset, run_dir, init=init).run()
+    fields = yaml.safe_load(overrides.read_text(encoding="utf-8")) or {}
+    if not isinstance(fields, dict):
+        raise ValueError(f"{overrides}: expected a mapping of TrainConfig fields")
+    own = load_checkpoint(init, kind="coarse").train_config
+    config = TrainConfig.from_dict({**own, **fields, "steps": steps}, f"{init}'s train config + {overrides}")
+    return Trainer(config, dataset, run_dir, init=init).run()
 
 
 def _evaluate(policy: Any, args: argparse.Namespace, path: Path) -> dict[str, Any] | None:

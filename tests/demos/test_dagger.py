@@ -105,3 +105,14 @@ def test_a_copied_dataset_shares_the_episode_files_and_a_build_into_it_leaves_th
     assert len(report.built) == 1  # only the bag the source lacks
     assert (tmp_path / "source" / "dataset.json").read_bytes() == manifest
     assert len(Manifest.load(tmp_path / "copy").built()) == 3
+
+
+def test_the_shipped_fine_tune_overrides_are_train_config_fields_over_the_students_own() -> None:
+    from facet0_policy.train.config import TrainConfig  # noqa: PLC0415 (torch-free, but only here)
+    from msg_schemas.share import params_dir  # noqa: PLC0415
+
+    overrides = yaml.safe_load((params_dir() / "train" / "dagger.yaml").read_text())
+    own = tiny_config("coarse", **STATE).to_dict() | {"per_verb_stats": True}
+    config = TrainConfig.from_dict({**own, **overrides, "steps": 7}, "test")
+    assert config.target_clip == 20.0 and config.lr == overrides["lr"] and config.steps == 7
+    assert config.per_verb_stats and config.model == TrainConfig.from_dict(own, "own").model  # the student's kind kept
