@@ -40,6 +40,7 @@ ROW_PERIOD_S = 1.0 / 15.0  # s between rows, the contract's
 SEAT_SPEED_FRACTION = 0.25  # of the guarded speed, the slowest a part nears its seat
 ALIGN_FUNNEL_M_PER_RAD = 0.05  # an angular error counts as this much lateral error per radian in the align's funnel
 GRASP_TIE = 0.3  # rad: two grasps whose wrist turns differ by less are a tie, broken by the TCP's orientation
+PICK_FUNNEL_TOP = 0.005  # m below the pre-grasp pose: the pick's funnel starts there (see _in_pick_funnel)
 PICK_FUNNEL_ANGLE_SCALE = 3.0  # of the angle tolerance: the wrist may still be turning on the way down to a grasp
 BRAKE_SUBSTEPS = 4  # Euler steps per row of the braking pace (it reaches the end in finite time)
 
@@ -519,10 +520,14 @@ class ScriptedExpert:
         the funnel allows at that height (``pick_capture`` at the pre-grasp height, ``pick_capture_grasp`` at the
         grasp), oriented within PICK_FUNNEL_ANGLE_SCALE times the angle tolerance. With the axis alone (1.5 mm),
         a student 2-3 mm off it on its way down was labelled with a climb back to the pre-grasp pose, 50 mm up: a
-        DAgger round taught it to hover 15-40 mm above the part."""
+        DAgger round taught it to hover 15-40 mm above the part. The funnel's top lies PICK_FUNNEL_TOP below the
+        pre-grasp pose, so the expert's own approach still ends there (cutting across from its side changed the
+        grasp, and a RAM press later crossed its F_max); on the axis, as before, from the pre-grasp height down."""
         cfg = self.config
+        if self._over(here, grasp, cfg.approach_height):
+            return True
         along, off_axis = _along_and_off(here[0], grasp[0], grasp[1][:, 2])
-        if not -cfg.approach_height - cfg.position_tolerance <= along <= cfg.position_tolerance:
+        if not -cfg.approach_height + PICK_FUNNEL_TOP <= along <= cfg.position_tolerance:
             return False
         height = min(1.0, max(0.0, -along) / cfg.approach_height)
         allowed = cfg.pick_capture_grasp + max(0.0, cfg.pick_capture - cfg.pick_capture_grasp) * height
