@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -35,6 +36,16 @@ WINDOW_S = 4.0
 SIM_STATE_RATE_HZ = 200.0  # the sim serves a new device state once per control period: no topic exceeds it
 PLACE, PRESS = 3, 4  # the RAM chain: pick, hold, align, place, press
 FT_LOST_S = 3.0  # each lost F/T stream lasts this long (wall clock)
+STATE_MAX_AGE_S = 0.25  # the policy nodes' state_max_age_s here (shipped: 0.05; see the test)
+
+
+def _accept_older_state(work_dir: Path, max_age_s: float) -> None:
+    """The policy nodes' params files of the run in ``work_dir`` with ``state_max_age_s`` raised to ``max_age_s``."""
+    for node in ("coarse_policy", "refinement_expert"):
+        path = work_dir / f"{node}.yaml"
+        values = yaml.safe_load(path.read_text(encoding="utf-8"))
+        values[node]["ros__parameters"]["state_max_age_s"] = max_age_s
+        path.write_text(yaml.safe_dump(values), encoding="utf-8")
 
 
 def _set_fault_ft(ros, client, kind: str) -> None:
@@ -62,12 +73,17 @@ def _lose_ft_in(ros, client: TrialClient, params, subgoals: list[int], index: in
 @pytest.mark.slow
 def test_every_contract_topic_at_its_rate_and_a_clean_shutdown(tmp_path, ros):
     segment = f"facet0_smoke_{os.getpid()}"
-    # The normal scheduler for every node: on a machine too slow to hold the 200 Hz chain, SCHED_FIFO gives the
-    # chain both cores and the coarse policy published nothing in the window (seen on a 2-core CI machine).
+    # The control chain under SCHED_FIFO, as `facet0 run` starts it: under the normal scheduler, with this test's
+    # subscriber on every topic, the chain fell behind (3,340 missed periods a minute) and the pick never ended in
+    # 90 s (2026-12-24, 2 cores, with the code that had passed here before). With the chain first, the policy nodes
+    # get what is left and their observation lags the state (62 ms at the median): at the shipped 50 ms they held
+    # for a stale state and the coarse policy published nothing in the window, so here they accept older state.
     # This test is about the topics and the shutdown; bench_cell measures the schedule.
     # A generous trial timeout: on a loaded machine the sim runs below realtime, and the press must be reached.
-    options = RunOptions(task="ram", mode="realtime", trial_timeout_s=90.0, realtime_priority=False)
-    description = load_cell_description(realtime_description(options, tmp_path, params_dir() / "cell.yaml", segment))
+    options = RunOptions(task="ram", mode="realtime", trial_timeout_s=90.0, realtime_priority=True)
+    description = realtime_description(options, tmp_path, params_dir() / "cell.yaml", segment)
+    _accept_older_state(tmp_path, STATE_MAX_AGE_S)
+    description = load_cell_description(description)
     log = open(tmp_path / "cell.log", "w", encoding="utf-8")
     launcher = Launcher(description, output=log)
     counts: dict[str, list[float]] = {}
