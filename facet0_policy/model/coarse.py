@@ -164,13 +164,10 @@ class CoarsePolicyModel(nn.Module):
         prefix, valid = self.prefix(batch)
         condition = [self.state_encoder(batch["state"]).unsqueeze(1),
                      (self.subgoal_embedding(batch["subgoal"]) + self.verb_embedding(batch["verb"])).unsqueeze(1)]
-        positions = self.condition_position[1:3]
         if self.wrench_encoder is not None and wrench:
             condition.insert(0, self.wrench_encoder(batch["wrench_history"], batch["wrench_history_mask"]))
-            positions = self.condition_position[:3]
-        elif self.wrench_encoder is None:
-            positions = self.condition_position[:2]
-        tokens = torch.cat(condition, 1) + positions
+        first = int(self.wrench_encoder is not None and not wrench)  # W_h's position left empty
+        tokens = torch.cat(condition, 1) + self.condition_position[first:first + len(condition)]
         n = tokens.shape[1]
         own = torch.ones(n, n, dtype=torch.bool, device=tokens.device)
         mask = _mask(valid, n, own)

@@ -73,10 +73,12 @@ class RefineConfigs:
         return "credit" if self.critic.read_wrench else "vision-critic"
 
 
-def update_train_config(checkpoint: Path, overrides: Mapping[str, Any]) -> TrainConfig:
-    """The fine-tune's TrainConfig: the checkpoint's own training config with ``overrides`` applied."""
+def update_train_config(checkpoint: Path, overrides: Mapping[str, Any], source: str = "update.yaml train"
+                        ) -> TrainConfig:
+    """A fine-tune's TrainConfig: the checkpoint's own training config with ``overrides`` (from ``source``,
+    named in errors) applied."""
     own = load_checkpoint(checkpoint, kind="coarse", required_stats=REQUIRED_STATS).train_config
-    return TrainConfig.from_dict({**own, **overrides}, f"{checkpoint} train config + update.yaml train")
+    return TrainConfig.from_dict({**own, **overrides}, f"{checkpoint} train config + {source}")
 
 
 def refine_round(round_dir: Path, rollouts: Sequence[Path], start: Path, configs: RefineConfigs,

@@ -129,15 +129,19 @@ def encode(model: CoarsePolicyModel, batch: dict[str, torch.Tensor], proposals: 
     return h, flow.view(b, proposals, *flow.shape[1:])
 
 
+def _model_samples(dataset: Path, checkpoint: Checkpoint, config: CoarseModelConfig) -> ModelSamples:
+    """Every sample of ``dataset`` (all splits) as ``checkpoint``'s coarse model reads it."""
+    return ModelSamples(dataset, "all", config, checkpoint.normalizer, Tokenizer(config.vocabulary),
+                        {k: getattr(config, k) for k in _LENGTHS})
+
+
 @torch.no_grad()
 def representations(dataset: Path, checkpoint: Checkpoint, max_samples: int = 2048, batch_size: int = 32,
                     seed: int = 0) -> np.ndarray:
     """(N, D) h^c of up to ``max_samples`` samples of ``dataset`` (all splits, drawn by ``seed``) under the coarse
     model of ``checkpoint``: what a bottleneck fitted on that model reads."""
     model = coarse_model(checkpoint)
-    config = model.config
-    samples = ModelSamples(dataset, "all", config, checkpoint.normalizer, Tokenizer(config.vocabulary),
-                           {k: getattr(config, k) for k in _LENGTHS})
+    samples = _model_samples(dataset, checkpoint, model.config)
     picks = np.random.default_rng(seed).choice(len(samples), min(max_samples, len(samples)), replace=False)
     loader = DataLoader(Subset(samples, np.sort(picks).tolist()), batch_size)
     return np.concatenate([model.representation(model.context(batch)).numpy() for batch in loader])
@@ -165,8 +169,7 @@ def build_transitions(dataset: Path, checkpoint: Checkpoint, reward: RewardConfi
         raise ValueError(f"build_transitions: stride = {stride}, proposals = {proposals}, allowed >= 1 each")
     model = coarse_model(checkpoint)
     config = model.config
-    samples = ModelSamples(dataset, "all", config, checkpoint.normalizer, Tokenizer(config.vocabulary),
-                           {k: getattr(config, k) for k in _LENGTHS})
+    samples = _model_samples(dataset, checkpoint, config)
 
     def normalised(raw: dict, chunk: np.ndarray) -> np.ndarray:
         relative = relative_chunk(raw["state"], chunk, config.chunk_rotation)

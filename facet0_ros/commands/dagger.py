@@ -173,15 +173,13 @@ def _fine_tune(overrides: Path, dataset: Path, run_dir: Path, init: Path, steps:
     with relative rotations or per-verb statistics is fine-tuned with them."""
     import yaml  # noqa: PLC0415
 
-    from facet0_policy.checkpoint import load_checkpoint  # noqa: PLC0415 (torch: only when training)
-    from facet0_policy.train.config import TrainConfig  # noqa: PLC0415
+    from facet0_policy.refine.round import update_train_config  # noqa: PLC0415 (torch: only when training)
     from facet0_policy.train.trainer import Trainer  # noqa: PLC0415
 
     fields = yaml.safe_load(overrides.read_text(encoding="utf-8")) or {}
     if not isinstance(fields, dict):
         raise ValueError(f"{overrides}: expected a mapping of TrainConfig fields")
-    own = load_checkpoint(init, kind="coarse").train_config
-    config = TrainConfig.from_dict({**own, **fields, "steps": steps}, f"{init}'s train config + {overrides}")
+    config = update_train_config(init, {**fields, "steps": steps}, str(overrides))
     return Trainer(config, dataset, run_dir, init=init).run()
 
 

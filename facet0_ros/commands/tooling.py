@@ -49,25 +49,22 @@ def guarded(prog: str, func: Callable[[Any], int]) -> Callable[[Any], int]:
 
 def int_in_range(name: str, low: int, high: int) -> Callable[[str], int]:
     """An argparse ``type`` for an integer option in [low, high]; the error names the option and the range."""
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"{name} = {value} out of range [{low}, {high}]")
-        return value
-    return parse
+    return _in_range(name, low, high, int, "an integer")
 
 
 def float_in_range(name: str, low: float, high: float) -> Callable[[str], float]:
-    """An argparse ``type`` for a finite number option in [low, high]; the error names the option and the range."""
-    def parse(text: str) -> float:
+    """An argparse ``type`` for a number option in [low, high] (NaN is out of range); the error names the option and
+    the range."""
+    return _in_range(name, low, high, float, "a number")
+
+
+def _in_range(name: str, low: Any, high: Any, convert: Callable[[str], Any], noun: str) -> Callable[[str], Any]:
+    def parse(text: str) -> Any:
         try:
-            value = float(text)
+            value = convert(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not low <= value <= high:  # NaN fails too
+            raise argparse.ArgumentTypeError(f"{name} must be {noun}, got {text!r}") from None
+        if not low <= value <= high:
             raise argparse.ArgumentTypeError(f"{name} = {value} out of range [{low}, {high}]")
         return value
     return parse
